@@ -1,0 +1,1 @@
+"""sar_viz: terrain-aware MPC for heterogeneous biped + quadrotor search and rescue."""

@@ -1,0 +1,1 @@
+"""Benchmarks that print figures (run by `sar-viz bench`); never timed tests."""

@@ -1,0 +1,153 @@
+"""What one mission step produces: plain data for viewers (the viser app) and reports.
+
+`Mission.step()` returns a `StepRecord`. Nothing here knows about viser, files or plots.
+Arrays are numpy; positions are world-frame metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RobotState:
+    id: str
+    kind: str
+    """`biped` or `quadrotor`."""
+    position_m: tuple[float, float, float]
+    """CoM (biped) or body (quadrotor) position [m]."""
+    heading_rad: float
+    """Heading (biped) or direction of travel (quadrotor) [rad]."""
+    task: str
+    """Name of the task the robot is on (`SEARCH`, `RESCUE_QUAD`, ...)."""
+    subject: str | None
+    """Subject the task is about, if any."""
+    target_m: tuple[float, float]
+    """Current navigation target [m]."""
+    plan_m: np.ndarray
+    """MPC predicted positions, shape (N + 1, 3) [m]."""
+    carrying: str | None = None
+    """Subject id being carried, if any."""
+    lateral_slope: float = 0.0
+    """|lateral slope| of the true terrain under a biped in its heading frame (0 for quadrotors)."""
+
+
+@dataclass(frozen=True)
+class TargetChoice:
+    """A search robot's chosen candidate target and the score terms that chose it."""
+
+    robot_id: str
+    target_m: tuple[float, float]
+    total: float
+    belief: float
+    """S_b."""
+    traversability: float
+    """S_t."""
+    time: float
+    """S_d."""
+
+
+@dataclass(frozen=True)
+class SubjectState:
+    id: str
+    true_position_m: tuple[float, float]
+    status: str
+    """`unknown`, `found`, `carried`, `rescued` or `unsatisfiable`."""
+    position_m: tuple[float, float]
+    """Where the subject is now (moves while carried) [m]."""
+    automaton_state: int
+    automaton_waiting_for: str
+    """Human-readable: which observation the automaton needs next."""
+    rescued_by: str | None = None
+    """`quadrotor` or `biped` once delivered."""
+    wind: bool = False
+    untraversable: bool = False
+
+
+@dataclass(frozen=True)
+class Event:
+    step: int
+    kind: str
+    """`found`, `picked_up`, `delivered`, `task_change`, `automaton_step`, `solver_fallback`,
+    `unsatisfiable`, `environment`, `mission_complete`."""
+    message: str
+    robot_id: str | None = None
+    subject_id: str | None = None
+
+
+@dataclass(frozen=True)
+class Metrics:
+    avg_belief: float
+    """Mean belief GP mean over the display grid."""
+    avg_terrain_std: float
+    """Mean terrain GP std over the display grid [m]."""
+    n_terrain_points: int
+    n_belief_points: int
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    step: int
+    t_s: float
+    robots: tuple[RobotState, ...]
+    subjects: tuple[SubjectState, ...]
+    targets: tuple[TargetChoice, ...]
+    """Search targets chosen at this step (empty when no re-assignment happened)."""
+    events: tuple[Event, ...]
+    metrics: Metrics
+    stage_ms: dict[str, float]
+    """Wall time of each stage: sense, maps, automata, allocate, assign, mpc, move; and tick."""
+    mpc_status: str
+    """Solver status of this step's team MPC (`ok`, `fallback_shifted`, `fallback_stop`)."""
+    terrain_changed: bool = True
+    """The terrain estimate changed this step (viewers refresh their mesh only then)."""
+    mission_complete: bool = False
+    extra: dict[str, object] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GridView:
+    """A field on a regular grid, for display and metrics. Arrays have shape (len(ys), len(xs))."""
+
+    xs: np.ndarray
+    ys: np.ndarray
+    layers: dict[str, np.ndarray]
+    """E.g. terrain: `mean`, `std`, `slope`; belief: `mean`, `std`; truth: `elevation`."""
+    version: int
+    """Increments whenever the underlying data change."""
+
+
+# Commands a viewer may send; the mission applies them between steps (never mid-step).
+@dataclass(frozen=True)
+class SetWeights:
+    kind: str
+    """`biped` or `quadrotor`."""
+    w_b: float
+    w_t: float
+    w_d: float
+
+
+@dataclass(frozen=True)
+class SetAlphas:
+    alpha_b: float
+    alpha_t: float
+
+
+@dataclass(frozen=True)
+class SetEnvironment:
+    """Force the environment observations for every subject; None means "from the world"."""
+
+    wind: bool | None = None
+    untraversable: bool | None = None
+
+
+@dataclass(frozen=True)
+class SetAblation:
+    conflict_resolution: bool = True
+    traversability: bool = True
+    slope_cost: bool = True
+
+
+Command = SetWeights | SetAlphas | SetEnvironment | SetAblation
