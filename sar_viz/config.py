@@ -381,7 +381,9 @@ class Scenario:
     mission: MissionConfig = MissionConfig()
     tasks: tuple[TaskConfig, ...] = field(default_factory=_default_tasks)
     """Robot tasks."""
-    observation_tasks: dict[str, tuple[str, ...]] = field(default_factory=_default_observation_tasks)
+    observation_tasks: dict[str, tuple[str, ...]] = field(
+        default_factory=_default_observation_tasks
+    )
     """Robot-centric observation -> names of the tasks it calls for."""
     formulas: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_FORMULAS))
     """Named scLTL formulas over the observations."""

@@ -137,10 +137,12 @@ class SetAlphas:
 
 @dataclass(frozen=True)
 class SetEnvironment:
-    """Force the environment observations for every subject; None means "from the world"."""
+    """Force the environment observations; None means "from the world"."""
 
     wind: bool | None = None
     untraversable: bool | None = None
+    subject: str | None = None
+    """Only this subject (None: every subject)."""
 
 
 @dataclass(frozen=True)

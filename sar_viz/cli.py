@@ -1,0 +1,207 @@
+"""`sar-viz` command line: serve | run | bench | experiment | check | scenarios.
+
+Every command turns a bad scenario or bad argument into one clear line on stderr and exit
+status 1 (2 for argument syntax, argparse's convention), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
+
+DEFAULT_SCENARIO = "paper_default"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sar-viz", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("serve", help="start the interactive viser server")
+    _scenario_arg(s)
+    s.add_argument("--seed", type=int, default=None, help="mission seed (default: scenario's)")
+    s.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
+    s.add_argument("--port", type=_port, default=8080, help="port (8080)")
+    s.set_defaults(func=_cmd_serve)
+
+    r = sub.add_parser("run", help="run one mission headless and write a run directory")
+    _scenario_arg(r)
+    r.add_argument("--steps", type=_positive_int, default=None,
+                   help="step limit (default: scenario's mission.max_steps)")
+    r.add_argument("--seed", type=int, default=None, help="mission seed (default: scenario's)")
+    r.add_argument("--out", type=Path, default=None, help="output dir (runs/<scenario>-s<seed>)")
+    _ablation_args(r)
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    b = sub.add_parser("bench", help="print speed figures of the tick and its components")
+    _scenario_arg(b)
+    b.add_argument("--steps", type=_positive_int, default=200, help="mission steps (200)")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.add_argument("--no-components", action="store_true",
+                   help="skip the GP / MPC / auction / scene micro-benchmarks")
+    b.set_defaults(func=_cmd_bench)
+
+    e = sub.add_parser("experiment", help="the paper's comparisons over many seeds")
+    _scenario_arg(e)
+    e.add_argument("--seeds", type=_positive_int, default=20, help="number of seeds (20)")
+    e.add_argument("--steps", type=_positive_int, default=1000, help="step limit per run (1000)")
+    e.add_argument("--jobs", type=_positive_int, default=2, help="parallel processes (2)")
+    e.add_argument("--out", type=Path, default=Path("runs/experiment"), help="output dir")
+    e.set_defaults(func=_cmd_experiment)
+
+    c = sub.add_parser("check", help="validate a scenario file and summarize it")
+    c.add_argument("scenario", help="bundled scenario name or path to a .toml file")
+    c.set_defaults(func=_cmd_check)
+
+    ls = sub.add_parser("scenarios", help="list the bundled scenarios")
+    ls.set_defaults(func=_cmd_scenarios)
+    return p
+
+
+def _scenario_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"bundled scenario name or path to a .toml file ({DEFAULT_SCENARIO})")
+
+
+def _ablation_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-conflict-resolution", action="store_true",
+                   help="ablation: skip the consensus phase of the auction")
+    p.add_argument("--no-traversability", action="store_true",
+                   help="ablation: drop the traversability score S_t")
+    p.add_argument("--no-slope-cost", action="store_true",
+                   help="ablation: drop the lateral-slope cost from the MPC")
+    p.add_argument("--wind", choices=("on", "off"), default=None,
+                   help="force wind (O_E1) at every subject on or off (default: scenario zones)")
+
+
+def _port(text: str) -> int:
+    value = int(text)
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be in 0..65535, got {value}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _options(args: argparse.Namespace):  # -> MissionOptions
+    from sar_viz.mission import MissionOptions
+
+    return MissionOptions(
+        conflict_resolution=False if args.no_conflict_resolution else None,
+        traversability=False if args.no_traversability else None,
+        slope_cost=False if args.no_slope_cost else None,
+        wind=None if args.wind is None else args.wind == "on",
+    )
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    rows = list_scenarios()
+    width = max(len(name) for name, _ in rows)
+    for name, description in rows:
+        print(f"{name:<{width}}  {description}")
+    return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    kinds = {k: len(sc.robots_of(k)) for k in ("biped", "quadrotor")}
+    print(f"{sc.source}: ok")
+    print(f"  {sc.name}: {sc.description}")
+    print(f"  map {sc.map.size_m[0]:g} x {sc.map.size_m[1]:g} m, R = {sc.map.rescue_xy_m}")
+    print(f"  team: {kinds['biped']} bipeds, {kinds['quadrotor']} quadrotors "
+          f"({', '.join(r.id for r in sc.robots)})")
+    print("  subjects: " + ", ".join(f"{s.id} [{s.formula}]" for s in sc.subjects))
+    print(f"  wind zones: {len(sc.environment.wind_zones)}; MPC N={sc.mpc.horizon}, "
+          f"D={sc.mpc.step_s:g} s; T={sc.assignment.n_candidates}, "
+          f"M={sc.assignment.n_ellipse_samples}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from sar_viz.runner import run_mission
+
+    sc = load_scenario(args.scenario)
+    seed = sc.seed if args.seed is None else args.seed
+    out = args.out or Path("runs") / f"{sc.name}-s{seed}"
+    summary = run_mission(sc, seed, _options(args), out, steps=args.steps,
+                          progress=not args.quiet)
+    done = "complete" if summary.mission_complete else "not complete"
+    state = " (interrupted)" if summary.interrupted else ""
+    print(f"{summary.steps_run} steps, mission {done}{state}; wrote {out}")
+    for sid, info in summary.subjects.items():
+        print(f"  {sid}: found at step {info['found_step']}, rescued at step "
+              f"{info['rescued_step']} by {info['rescued_by']}")
+    if summary.terrain_std_reduction is not None:
+        print(f"  terrain std reduction: {100 * summary.terrain_std_reduction:.1f} %")
+    return 130 if summary.interrupted else 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from sar_viz.runner import bench_mission
+
+    sc = load_scenario(args.scenario)
+    result = bench_mission(sc, steps=args.steps)
+    if not args.no_components:
+        from sar_viz.benchmarks import run_components
+
+        result["components"] = run_components(quick=False)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"{sc.name}: {args.steps} steps, {result['steps_per_s']:.1f} steps/s, "
+          f"{result['n_terrain_points']} terrain points at the end")
+    print(f"  {'stage':<10} {'p50 ms':>8} {'p99 ms':>8}")
+    for name, fig in [*result["stages"].items(), ("tick", result["tick"])]:
+        print(f"  {name:<10} {fig['p50_ms']:8.2f} {fig['p99_ms']:8.2f}")
+    for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio"):
+        if key in result:
+            print(f"  {key}: {result[key]:.3f}")
+    for comp, figs in result.get("components", {}).items():
+        print(f"  [{comp}]")
+        for k, v in figs.items():
+            print(f"    {k}: {v:.3f}" if isinstance(v, float) else f"    {k}: {v}")
+    return 0
+
+
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from sar_viz.experiment import run_experiment
+
+    sc = load_scenario(args.scenario)
+    table = run_experiment(sc, seeds=args.seeds, steps=args.steps, jobs=args.jobs, out=args.out)
+    print(table)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from sar_viz.app import serve
+
+    load_scenario(args.scenario)  # fail early, with a clear message, before starting anything
+    serve(args.scenario, seed=args.seed, host=args.host, port=args.port)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

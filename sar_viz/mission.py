@@ -1,0 +1,617 @@
+"""One search-and-rescue mission: reset(seed) then step() -> StepRecord, one walking step D each.
+
+The loop reads like a control loop (DESIGN.md), one line a stage:
+    sense -> update maps -> step automata -> allocate tasks -> assign search targets
+    -> plan (team MPC) -> move robots -> record.
+No file I/O, no plotting, no viser here. Viewers send `record.Command`s through `apply()`, which
+take effect between steps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from sar_viz import auction, models
+from sar_viz.config import KindWeights, RobotConfig, Scenario
+from sar_viz.maps import BeliefMap, TerrainMap
+from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_points
+from sar_viz.record import (
+    Command,
+    Event,
+    GridView,
+    Metrics,
+    RobotState,
+    SetAblation,
+    SetAlphas,
+    SetEnvironment,
+    SetWeights,
+    StepRecord,
+    SubjectState,
+    TargetChoice,
+)
+from sar_viz.tasks import TaskAllocator, mapping_target
+from sar_viz.world import World, draw_belief_points
+
+STAGES = ("sense", "maps", "automata", "allocate", "assign", "mpc", "move", "metrics")
+METRICS_GRID = 40
+"""Metrics (average belief / terrain std) are averaged over a 40 x 40 grid each step: the
+display grid (100 x 100) is only computed when a viewer asks for it."""
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    """Switches a headless run or the GUI may set; None means "as the scenario says"."""
+
+    conflict_resolution: bool | None = None
+    traversability: bool | None = None
+    slope_cost: bool | None = None
+    wind: bool | None = None
+    """Force O_E1 for every subject (None: from the scenario's wind zones)."""
+    untraversable: bool | None = None
+    """Force O_E2 for every subject (None: from the terrain estimate's slope)."""
+
+    def as_dict(self) -> dict[str, bool | None]:
+        return {
+            "conflict_resolution": self.conflict_resolution,
+            "traversability": self.traversability,
+            "slope_cost": self.slope_cost,
+            "wind": self.wind,
+            "untraversable": self.untraversable,
+        }
+
+
+@dataclass
+class _Robot:
+    """Per-tick robot state (plain data)."""
+
+    cfg: RobotConfig
+    state: np.ndarray
+    """Biped: (x, y, z, v, theta). Quadrotor: 10-D (x, y, z, vx, vy, vz, thx, thy, wx, wy)."""
+    task: str = "SEARCH"
+    subject: str | None = None
+    target: tuple[float, float] = (0.0, 0.0)
+    carrying: str | None = None
+    steps_since_target: int = 0
+    choice: TargetChoice | None = None
+
+    @property
+    def xy(self) -> np.ndarray:
+        return self.state[:2]
+
+
+@dataclass
+class _Subject:
+    id: str
+    true_xy: np.ndarray
+    xy: np.ndarray
+    status: str = "unknown"
+    carriers: tuple[str, ...] = ()
+    rescued_by: str | None = None
+    env: dict[str, bool] = field(default_factory=lambda: {"wind": False, "untraversable": False})
+
+
+class Mission:
+    """A whole mission. Expensive pieces (the team MPC) are built once and survive `reset`."""
+
+    def __init__(self, scenario: Scenario, seed: int | None = None,
+                 options: MissionOptions | None = None) -> None:
+        self.scenario = scenario
+        self.options = options or MissionOptions()
+        self._mpc = TeamMPC(scenario)
+        self._candidates = auction.candidate_grid(
+            scenario.map.size_m, scenario.assignment.n_candidates
+        )
+        self._pending: list[Command] = []
+        self.reset(scenario.seed if seed is None else seed)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, seed: int | None = None) -> StepRecord:
+        sc = self.scenario
+        self.seed = seed if seed is not None else getattr(self, "seed", sc.seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._assign_cfg = replace(
+            sc.assignment,
+            conflict_resolution=_pick(self.options.conflict_resolution,
+                                      sc.assignment.conflict_resolution),
+            traversability=_pick(self.options.traversability, sc.assignment.traversability),
+        )
+        self._slope_cost = _pick(self.options.slope_cost, sc.mpc.slope_cost)
+        self._forced_env = {
+            s.id: {"wind": self.options.wind, "untraversable": self.options.untraversable}
+            for s in sc.subjects
+        }
+
+        belief_points = draw_belief_points(sc, self._rng)
+        self.world = World(sc, belief_points, self._rng)
+        self.terrain = TerrainMap(sc.terrain_gp, sc.map)
+        n0 = sc.terrain_gp.n_initial_samples
+        xy0 = self._rng.uniform((0.0, 0.0), sc.map.size_m, size=(n0, 2))
+        z0 = self.world.terrain.elevation(xy0) + self._rng.normal(
+            0.0, sc.sensing.terrain_noise_std_m, size=len(xy0)
+        )
+        self.terrain.add_samples(xy0, z0)
+        self.belief = BeliefMap(sc.belief, sc.map, belief_points, self._rng)
+        self.allocator = TaskAllocator(sc)
+        self._mpc.reset()
+
+        self._robots = {r.id: self._initial_robot(r) for r in sc.robots}
+        self._subjects = {
+            s.id: _Subject(s.id, np.array(p, float), np.array(p, float))
+            for s, p in zip(sc.subjects, self.world.subject_positions, strict=True)
+        }
+        self._step = 0
+        self._plan: Plan | None = None
+        self._last_targets: tuple[TargetChoice, ...] = ()
+        self._last_scores: dict[str, np.ndarray] = {}
+        self._events: list[Event] = []
+        self._force_retarget = False
+        self._complete = False
+        self._update_environment(initial=True)
+        self._allocate()
+        self._assign_search_targets(force=True)
+        return self._record({s: 0.0 for s in STAGES} | {"tick": 0.0}, "ok", terrain_changed=True)
+
+    def _initial_robot(self, r: RobotConfig) -> _Robot:
+        x, y, heading = r.start
+        ground = float(self.world.terrain.elevation(np.array([[x, y]]))[0])
+        if r.kind == "biped":
+            state = np.array([x, y, ground + self.scenario.biped.com_height_m, 0.0, heading])
+        else:
+            state = np.zeros(10)
+            state[:3] = (x, y, ground + self.scenario.quadrotor.cruise_altitude_m)
+        return _Robot(cfg=r, state=state, target=(x, y))
+
+    @property
+    def step_index(self) -> int:
+        return self._step
+
+    @property
+    def done(self) -> bool:
+        return self._complete or self._step >= self.scenario.mission.max_steps
+
+    def apply(self, command: Command) -> None:
+        """Queue a viewer's command; it takes effect at the start of the next step."""
+        self._pending.append(command)
+
+    # ------------------------------------------------------------------ the loop
+    def step(self) -> StepRecord:
+        t_tick = time.perf_counter()
+        ms: dict[str, float] = {}
+        self._events = []
+        self._apply_pending()
+        self._step += 1
+
+        t = time.perf_counter()
+        terrain_xy, terrain_z, clear_xy, detections = self._sense()
+        ms["sense"] = _ms(t)
+        t = time.perf_counter()
+        terrain_version = self.terrain.version
+        self.terrain.add_samples(terrain_xy, terrain_z)
+        self.belief.add_no_subject(clear_xy)
+        ms["maps"] = _ms(t)
+        t = time.perf_counter()
+        self._report_detections(detections)
+        self._update_environment()
+        ms["automata"] = _ms(t)
+        t = time.perf_counter()
+        self._allocate()
+        ms["allocate"] = _ms(t)
+        t = time.perf_counter()
+        self._set_task_targets()
+        self._assign_search_targets()
+        ms["assign"] = _ms(t)
+        t = time.perf_counter()
+        plan = self._solve_mpc()
+        ms["mpc"] = _ms(t)
+        t = time.perf_counter()
+        self._move(plan)
+        self._pick_up_and_deliver()
+        ms["move"] = _ms(t)
+        t = time.perf_counter()
+        record = self._record(ms, plan.status_label, self.terrain.version != terrain_version,
+                              t_tick=t_tick, t_metrics=t)
+        return record
+
+    # ------------------------------------------------------------------ stages
+    def _apply_pending(self) -> None:
+        for cmd in self._pending:
+            if isinstance(cmd, SetWeights):
+                w = KindWeights(w_b=cmd.w_b, w_t=cmd.w_t, w_d=cmd.w_d)
+                self._assign_cfg = replace(self._assign_cfg, **{cmd.kind: w})
+                self._force_retarget = True
+            elif isinstance(cmd, SetAlphas):
+                self._assign_cfg = replace(self._assign_cfg, alpha_b=cmd.alpha_b,
+                                           alpha_t=cmd.alpha_t)
+                self._force_retarget = True
+            elif isinstance(cmd, SetAblation):
+                self._assign_cfg = replace(self._assign_cfg,
+                                           conflict_resolution=cmd.conflict_resolution,
+                                           traversability=cmd.traversability)
+                self._slope_cost = cmd.slope_cost
+                self._force_retarget = True
+            elif isinstance(cmd, SetEnvironment):
+                for sid in [cmd.subject] if cmd.subject else list(self._forced_env):
+                    if sid in self._forced_env:
+                        self._forced_env[sid] = {"wind": cmd.wind,
+                                                 "untraversable": cmd.untraversable}
+                self._emit("environment", f"environment set for {cmd.subject or 'all'}: "
+                           f"wind={cmd.wind}, untraversable={cmd.untraversable}",
+                           subject_id=cmd.subject)
+        self._pending = []
+
+    def _sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[str, str]]]:
+        """Terrain samples, "no subject" samples and detections of every robot (SPEC 2)."""
+        xs, zs, clear = [], [], []
+        detections: list[tuple[str, str]] = []
+        unknown = [s for s in self._subjects.values() if s.status == "unknown"]
+        hidden_xy = np.array([s.true_xy for s in unknown]).reshape(-1, 2)
+        for robot in self._robots.values():
+            kind = robot.cfg.kind
+            pxy, pz = self.world.sense_terrain(robot.xy, kind, self._rng)
+            xs.append(pxy)
+            zs.append(pz)
+            clear.append(self.world.no_subject_samples(robot.xy, kind, self._rng, hidden_xy))
+            for sid in self.world.detect_subjects(robot.xy, kind,
+                                                  {s.id: s.true_xy for s in unknown}):
+                detections.append((robot.cfg.id, sid))
+        return (np.concatenate(xs), np.concatenate(zs),
+                np.concatenate(clear).reshape(-1, 2), detections)
+
+    def _report_detections(self, detections: list[tuple[str, str]]) -> None:
+        for robot_id, sid in detections:
+            subject = self._subjects[sid]
+            if subject.status != "unknown":
+                continue
+            subject.status = "found"
+            self._emit("found", f"{robot_id} found {sid}", robot_id, sid)
+            self._step_automaton(sid, "found")
+
+    def _update_environment(self, initial: bool = False) -> None:
+        """O_E1 / O_E2 per subject; the automaton steps when they change for a found subject
+        that is not yet picked up (in transit the subject's environment no longer matters)."""
+        for subject in self._subjects.values():
+            if subject.status in ("carried", "rescued"):
+                continue
+            forced = self._forced_env[subject.id]
+            wind, untraversable = forced["wind"], forced["untraversable"]
+            env = {
+                "wind": self.world.wind_at(subject.true_xy) if wind is None else wind,
+                "untraversable": (self._untraversable_at(subject.true_xy)
+                                  if untraversable is None else untraversable),
+            }
+            changed = env != subject.env
+            subject.env = env
+            if changed and not initial:
+                self._emit("environment", f"{subject.id}: wind={env['wind']}, "
+                           f"untraversable={env['untraversable']}", subject_id=subject.id)
+            if changed and subject.status in ("found", "unsatisfiable"):
+                self._step_automaton(subject.id, None)
+
+    def _untraversable_at(self, xy: np.ndarray) -> bool:
+        env = self.scenario.environment
+        ring = xy + env.untraversable_radius_m * _DISK
+        return bool(np.max(self.terrain.slope_magnitude(ring)) > env.slope_limit)
+
+    def _step_automaton(self, sid: str, robot_obs: str | None) -> None:
+        subject = self._subjects[sid]
+        before = self.allocator.state(sid)
+        if self.allocator.observe(sid, robot_obs, subject.env):
+            self._emit("automaton_step",
+                       f"{sid}: automaton {before} -> {self.allocator.state(sid)} "
+                       f"(waits for {self.allocator.waiting_for(sid)})", subject_id=sid)
+        if self.allocator.unsatisfiable(sid) and subject.status == "found":
+            subject.status = "unsatisfiable"
+            self._emit("unsatisfiable", f"{sid} cannot be rescued under the current "
+                       "environment; the mission goes on with the others", subject_id=sid)
+        elif subject.status == "unsatisfiable" and not self.allocator.unsatisfiable(sid):
+            subject.status = "found"
+
+    def _allocate(self) -> None:
+        robots = [(r.cfg.id, r.cfg.kind, tuple(r.xy)) for r in self._robots.values()]
+        positions = {s.id: tuple(s.xy) for s in self._subjects.values()}
+        allocation = self.allocator.allocate(robots, positions)
+        for rid, (task, sid) in allocation.tasks.items():
+            robot = self._robots[rid]
+            if (task, sid) != (robot.task, robot.subject):
+                self._emit("task_change", f"{rid}: {robot.task} -> {task}"
+                           + (f" ({sid})" if sid else ""), rid, sid)
+                robot.task, robot.subject = task, sid
+                robot.steps_since_target = 10**9  # a task change asks for a new target
+                robot.choice = None
+
+    def _behaviour(self, robot: _Robot) -> str:
+        return next(t.behaviour for t in self.scenario.tasks if t.name == robot.task)
+
+    def _set_task_targets(self) -> None:
+        """Rescue and mapping targets (paper Sec. V-B, V-C)."""
+        R = np.array(self.scenario.map.rescue_xy_m)
+        for robot in self._robots.values():
+            behaviour = self._behaviour(robot)
+            if behaviour == "rescue" and robot.subject is not None:
+                subject = self._subjects[robot.subject]
+                goal = R if subject.status == "carried" else subject.xy
+                team = sorted(r.cfg.id for r in self._robots.values()
+                              if r.task == robot.task and r.subject == robot.subject)
+                robot.target = tuple(goal + self._carry_offset(robot.cfg.id, team, goal))
+            elif behaviour == "mapping":
+                carriers = [r for r in self._robots.values()
+                            if r.carrying is not None and r.cfg.kind == "biped"]
+                if not carriers:
+                    carriers = [r for r in self._robots.values()
+                                if self._behaviour(r) == "rescue" and r.cfg.kind == "biped"]
+                if carriers:
+                    centre = np.mean([r.xy for r in carriers], axis=0)
+                    robot.target = _clip_to_map(
+                        mapping_target(tuple(centre), self.scenario.mission.mapping_orbit_radius_m,
+                                       self._step), self.scenario)
+
+    def _carry_offset(self, rid: str, team: list[str], goal: np.ndarray) -> np.ndarray:
+        """Bipeds carrying together stand on either side of the subject, a comfortable distance
+        apart inside the band [d_l, d_u]; the offset is perpendicular to the line to R."""
+        if len(team) < 2:
+            return np.zeros(2)
+        mpc = self.scenario.mpc
+        spacing = 0.5 * (mpc.d_lower_m + mpc.d_upper_m)
+        R = np.array(self.scenario.map.rescue_xy_m)
+        carrier_xy = np.mean([self._robots[r].xy for r in team], axis=0)
+        direction = R - carrier_xy
+        if np.linalg.norm(direction) < 1e-6:
+            direction = np.array([1.0, 0.0])
+        direction = direction / np.linalg.norm(direction)
+        normal = np.array([-direction[1], direction[0]])
+        k = team.index(rid)
+        return normal * spacing * (k - (len(team) - 1) / 2.0)
+
+    def _assign_search_targets(self, force: bool = False) -> None:
+        """Re-run the consensus-based auction for all searching robots when any of them reached
+        its target, changed task, or has held its target for `retarget_every_steps` (SPEC 2)."""
+        cfg = self._assign_cfg
+        searchers = [r for r in self._robots.values() if self._behaviour(r) == "search"]
+        for r in self._robots.values():
+            r.steps_since_target += 1
+        force = force or self._force_retarget
+        self._force_retarget = False
+        self._last_targets = ()
+        if not searchers:
+            return
+        due = force or any(
+            r.choice is None
+            or np.linalg.norm(r.xy - np.array(r.target)) < cfg.reach_m
+            or r.steps_since_target >= cfg.retarget_every_steps
+            for r in searchers
+        )
+        if not due:
+            return
+        ucb = self.belief.ucb(self._candidates, cfg.alpha_b)
+        result = auction.assign(
+            [r.cfg.id for r in searchers],
+            np.array([r.xy for r in searchers]),
+            [r.cfg.kind for r in searchers],
+            self._candidates,
+            ucb,
+            self.terrain.slope_magnitude,
+            cfg,
+            {"biped": self.scenario.biped.v_max_mps,
+             "quadrotor": self.scenario.quadrotor.v_max_mps},
+            self._rng,
+        )
+        choices = []
+        for i, r in enumerate(searchers):
+            choice = TargetChoice(
+                robot_id=r.cfg.id,
+                target_m=tuple(float(v) for v in result.targets_xy[i]),
+                total=float(result.total[i]),
+                belief=float(result.belief[i]),
+                traversability=float(result.traversability[i]),
+                time=float(result.time[i]),
+            )
+            r.target, r.choice, r.steps_since_target = choice.target_m, choice, 0
+            choices.append(choice)
+            self._last_scores[r.cfg.id] = result.score_matrix[i]
+        self._last_targets = tuple(choices)
+
+    def _solve_mpc(self) -> Plan:
+        states = {rid: r.state for rid, r in self._robots.items()}
+        targets = {rid: r.target for rid, r in self._robots.items()}
+        windows: dict[str, SlopeWindow] = {}
+        for rid, r in self._robots.items():
+            if r.cfg.kind == "biped":
+                pts = window_points(r.xy, self.scenario.mpc)
+                windows[rid] = SlopeWindow.from_gradients(
+                    r.xy, self.scenario.mpc, self.terrain.gradient(pts)
+                )
+        carrying_pairs = set()
+        for subject in self._subjects.values():
+            if subject.status == "carried" and len(subject.carriers) == 2:
+                carrying_pairs.add(frozenset(subject.carriers))
+        quad_ground = {
+            rid: float(self.terrain.elevation(r.xy[None, :])[0][0])
+            for rid, r in self._robots.items() if r.cfg.kind == "quadrotor"
+        }
+        plan = self._mpc.solve(states, targets, windows, carrying_pairs=carrying_pairs,
+                               quad_ground_m=quad_ground, slope_cost=self._slope_cost)
+        if plan.fallback is not None:
+            self._emit("solver_fallback", f"MPC {plan.status}: fell back to {plan.fallback}")
+        self._plan = plan
+        return plan
+
+    def _move(self, plan: Plan) -> None:
+        """Bipeds take one LIP step on the TRUE terrain; quadrotors fly the nonlinear plant."""
+        sc = self.scenario
+        for rid, robot in self._robots.items():
+            u = plan.inputs[rid][0]
+            if robot.cfg.kind == "biped":
+                x, y, _, _, theta = robot.state
+                grad = self.world.terrain.gradient(np.array([[x, y]]))[0]
+                sag = grad[0] * math.cos(theta) + grad[1] * math.sin(theta)
+                robot.state = models.lip_step(robot.state, u, sag, sc.biped, sc.mpc.step_s)
+            else:
+                robot.state = models.quad_plant_step(robot.state, u, sc.quadrotor, sc.mpc.step_s)
+            robot.state[:2] = np.clip(robot.state[:2], 0.0, sc.map.size_m)
+        for subject in self._subjects.values():
+            if subject.status == "carried":
+                subject.xy = np.mean([self._robots[c].xy for c in subject.carriers], axis=0)
+
+    def _pick_up_and_deliver(self) -> None:
+        """Capture and delivery radii: 0.5 m (quadrotor), 1.0 m from the subject (bipeds)."""
+        sc = self.scenario
+        R = np.array(sc.map.rescue_xy_m)
+        for subject in self._subjects.values():
+            team = [r for r in self._robots.values()
+                    if r.subject == subject.id and self._behaviour(r) == "rescue"]
+            if not team:
+                continue
+            kind = team[0].cfg.kind
+            radius = (sc.quadrotor.capture_radius_m if kind == "quadrotor"
+                      else sc.biped.capture_radius_m)
+            if subject.status == "found":
+                task = next(t for t in sc.tasks if t.name == team[0].task)
+                if len(team) >= task.n_min and all(
+                    np.linalg.norm(r.xy - subject.xy) <= radius + self._carry_reach(r, team)
+                    for r in team
+                ):
+                    subject.status = "carried"
+                    subject.carriers = tuple(r.cfg.id for r in team)
+                    for r in team:
+                        r.carrying = subject.id
+                    self._emit("picked_up", f"{subject.id} picked up by "
+                               + ", ".join(subject.carriers), subject_id=subject.id)
+            elif subject.status == "carried" and np.linalg.norm(subject.xy - R) <= radius:
+                subject.status = "rescued"
+                subject.rescued_by = kind
+                subject.xy = R.copy()
+                for cid in subject.carriers:
+                    self._robots[cid].carrying = None
+                self._emit("delivered", f"{subject.id} delivered to R by {kind}",
+                           subject_id=subject.id)
+                obs = "rescued_quad" if kind == "quadrotor" else "rescued_biped"
+                self._step_automaton(subject.id, obs)
+        if not self._complete and all(self.allocator.accepted(s) or
+                                      self._subjects[s].status == "unsatisfiable"
+                                      for s in self._subjects):
+            self._complete = True
+            self._emit("mission_complete", f"mission complete at step {self._step}")
+
+    def _carry_reach(self, robot: _Robot, team: list[_Robot]) -> float:
+        """Bipeds stand beside the subject, so each may be half the carry spacing further."""
+        if len(team) < 2:
+            return 0.0
+        mpc = self.scenario.mpc
+        return 0.25 * (mpc.d_lower_m + mpc.d_upper_m)
+
+    # ------------------------------------------------------------------ records and views
+    def _emit(self, kind: str, message: str, robot_id: str | None = None,
+              subject_id: str | None = None) -> None:
+        self._events.append(Event(self._step, kind, message, robot_id, subject_id))
+
+    def _record(self, ms: dict[str, float], mpc_status: str, terrain_changed: bool,
+                t_tick: float | None = None, t_metrics: float | None = None) -> StepRecord:
+        metrics = self._metrics()
+        if t_metrics is not None:
+            ms["metrics"] = _ms(t_metrics)
+        if t_tick is not None:
+            ms["tick"] = _ms(t_tick)
+        robots = []
+        for rid, r in self._robots.items():
+            lateral = 0.0
+            if r.cfg.kind == "biped":
+                grad = self.world.terrain.gradient(r.xy[None, :])[0]
+                theta = r.state[4]
+                lateral = abs(-grad[0] * math.sin(theta) + grad[1] * math.cos(theta))
+                heading = float(theta)
+            else:
+                heading = float(math.atan2(r.state[4], r.state[3])) if np.hypot(
+                    r.state[3], r.state[4]) > 0.05 else 0.0
+            plan_m = (self._plan.positions(rid) if self._plan is not None
+                      else np.repeat(r.state[None, :3], self.scenario.mpc.horizon + 1, axis=0))
+            robots.append(RobotState(
+                id=rid, kind=r.cfg.kind, position_m=tuple(float(v) for v in r.state[:3]),
+                heading_rad=heading, task=r.task, subject=r.subject,
+                target_m=tuple(float(v) for v in r.target), plan_m=plan_m,
+                carrying=r.carrying, lateral_slope=float(lateral),
+            ))
+        subjects = tuple(
+            SubjectState(
+                id=s.id, true_position_m=tuple(float(v) for v in s.true_xy), status=s.status,
+                position_m=tuple(float(v) for v in s.xy),
+                automaton_state=self.allocator.state(s.id),
+                automaton_waiting_for=self.allocator.waiting_for(s.id),
+                rescued_by=s.rescued_by, wind=s.env["wind"],
+                untraversable=s.env["untraversable"],
+            )
+            for s in self._subjects.values()
+        )
+        return StepRecord(
+            step=self._step, t_s=self._step * self.scenario.mpc.step_s, robots=tuple(robots),
+            subjects=subjects, targets=self._last_targets, events=tuple(self._events),
+            metrics=metrics, stage_ms=dict(ms), mpc_status=mpc_status,
+            terrain_changed=terrain_changed, mission_complete=self._complete,
+        )
+
+    def _metrics(self) -> Metrics:
+        g = self._metrics_grid()
+        _, terrain_std = self.terrain.elevation(g)
+        belief_mean, _ = self.belief.mean_std(g)
+        return Metrics(
+            avg_belief=float(np.mean(belief_mean)),
+            avg_terrain_std=float(np.mean(terrain_std)),
+            n_terrain_points=self.terrain.n_points,
+            n_belief_points=self.belief.n_points,
+        )
+
+    def _metrics_grid(self) -> np.ndarray:
+        if not hasattr(self, "_mgrid"):
+            sx, sy = self.scenario.map.size_m
+            xs = (np.arange(METRICS_GRID) + 0.5) * sx / METRICS_GRID
+            ys = (np.arange(METRICS_GRID) + 0.5) * sy / METRICS_GRID
+            X, Y = np.meshgrid(xs, ys)
+            self._mgrid = np.column_stack([X.ravel(), Y.ravel()])
+        return self._mgrid
+
+    def terrain_grid(self) -> GridView:
+        g = self.terrain.grid()
+        return GridView(g.xs, g.ys, {"mean": g.mean, "std": g.std, "slope": g.slope_mag},
+                        self.terrain.version)
+
+    def belief_grid(self) -> GridView:
+        g = self.belief.grid()
+        return GridView(g.xs, g.ys, {"mean": g.mean, "std": g.std}, self.belief.version)
+
+    def truth_grid(self, n: int = 80) -> GridView:
+        sx, sy = self.scenario.map.size_m
+        xs, ys = np.linspace(0, sx, n), np.linspace(0, sy, n)
+        X, Y = np.meshgrid(xs, ys)
+        z = self.world.terrain.elevation(np.column_stack([X.ravel(), Y.ravel()])).reshape(X.shape)
+        return GridView(xs, ys, {"elevation": z}, 0)
+
+    def candidates(self) -> np.ndarray:
+        return self._candidates
+
+    def candidate_scores(self) -> dict[str, np.ndarray]:
+        return dict(self._last_scores)
+
+
+_angles = np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False)
+_DISK = np.concatenate([
+    np.zeros((1, 2)),
+    0.5 * np.column_stack([np.cos(_angles), np.sin(_angles)]),
+    np.column_stack([np.cos(_angles), np.sin(_angles)]),
+])
+"""Unit-disk probe points for the O_E2 slope check around a subject."""
+
+
+def _pick(override: bool | None, default: bool) -> bool:
+    return default if override is None else override
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
+
+
+def _clip_to_map(xy: tuple[float, float], scenario: Scenario) -> tuple[float, float]:
+    sx, sy = scenario.map.size_m
+    return (float(np.clip(xy[0], 0.0, sx)), float(np.clip(xy[1], 0.0, sy)))

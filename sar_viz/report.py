@@ -1,0 +1,314 @@
+"""Run directories: metrics.csv, events.jsonl, summary.json, scenario.toml and plots/.
+
+Rows are written and flushed as the run goes, so an interrupted run keeps what it did; `close()`
+writes the summary and says whether the run was interrupted. Plots (paper Fig. 5 panels) are
+drawn with matplotlib's non-interactive Agg backend from the CSV columns.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sar_viz.config import Scenario
+from sar_viz.record import StepRecord
+
+
+def metrics_columns(scenario: Scenario) -> list[str]:
+    """CSV columns: the fixed ones, one lateral-slope column per biped, then timings."""
+    bipeds = [r.id for r in scenario.robots_of("biped")]
+    return (
+        ["step", "t_s", "avg_belief", "avg_terrain_std", "n_terrain_points", "n_belief_points"]
+        + [f"lateral_slope_{b}" for b in bipeds]
+        + ["mpc_status", "mpc_ms", "tick_ms"]
+        + [f"task_{r.id}" for r in scenario.robots]
+        + [f"automaton_{s.id}" for s in scenario.subjects]
+    )
+
+
+def metrics_row(record: StepRecord) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "step": record.step,
+        "t_s": round(record.t_s, 6),
+        "avg_belief": record.metrics.avg_belief,
+        "avg_terrain_std": record.metrics.avg_terrain_std,
+        "n_terrain_points": record.metrics.n_terrain_points,
+        "n_belief_points": record.metrics.n_belief_points,
+        "mpc_status": record.mpc_status,
+        "mpc_ms": round(record.stage_ms.get("mpc", 0.0), 3),
+        "tick_ms": round(record.stage_ms.get("tick", 0.0), 3),
+    }
+    for robot in record.robots:
+        if robot.kind == "biped":
+            row[f"lateral_slope_{robot.id}"] = robot.lateral_slope
+        row[f"task_{robot.id}"] = robot.task
+    for subject in record.subjects:
+        row[f"automaton_{subject.id}"] = subject.automaton_state
+    return row
+
+
+def event_dict(event: Any) -> dict[str, Any]:
+    return {k: v for k, v in asdict(event).items() if v is not None}
+
+
+@dataclass
+class RunSummary:
+    """What summary.json holds; filled in by `RunWriter` as records arrive."""
+
+    scenario: str
+    seed: int
+    options: dict[str, Any]
+    steps_run: int = 0
+    subjects: dict[str, dict[str, Any]] = field(default_factory=dict)
+    mission_complete: bool = False
+    interrupted: bool = False
+    terrain_std_initial: float | None = None
+    terrain_std_final: float | None = None
+    terrain_std_reduction: float | None = None
+    """(initial - final) / initial of the average terrain std."""
+    terrain_std_reduction_at_200: float | None = None
+    mean_abs_lateral_slope: dict[str, float] = field(default_factory=dict)
+    avg_belief_initial: float | None = None
+    avg_belief_final: float | None = None
+    tick_ms_p50: float | None = None
+    tick_ms_p99: float | None = None
+
+
+class RunWriter:
+    """Writes one run directory incrementally. Use as a context manager."""
+
+    def __init__(self, out_dir: Path, scenario: Scenario, scenario_toml: str, seed: int,
+                 options: dict[str, Any]) -> None:
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        (self.out_dir / "scenario.toml").write_text(scenario_toml)
+        self._columns = metrics_columns(scenario)
+        self._csv_file = open(self.out_dir / "metrics.csv", "w", newline="")  # noqa: SIM115
+        self._csv = csv.DictWriter(self._csv_file, fieldnames=self._columns)
+        self._csv.writeheader()
+        self._events_file = open(self.out_dir / "events.jsonl", "w")  # noqa: SIM115
+        self.summary = RunSummary(scenario=scenario.name, seed=seed, options=options)
+        for s in scenario.subjects:
+            self.summary.subjects[s.id] = {
+                "found_step": None, "rescued_step": None, "rescued_by": None,
+                "unsatisfiable": False,
+            }
+        self._slope_sums = {r.id: [0.0, 0] for r in scenario.robots_of("biped")}
+        self._tick_ms: list[float] = []
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        self.close(interrupted=exc_type is not None)
+
+    def write(self, record: StepRecord) -> None:
+        self._csv.writerow(metrics_row(record))
+        self._csv_file.flush()
+        for event in record.events:
+            self._events_file.write(json.dumps(event_dict(event)) + "\n")
+        self._events_file.flush()
+        self._update_summary(record)
+
+    def _update_summary(self, record: StepRecord) -> None:
+        s = self.summary
+        s.steps_run = record.step
+        std = record.metrics.avg_terrain_std
+        if s.terrain_std_initial is None:
+            s.terrain_std_initial = std
+            s.avg_belief_initial = record.metrics.avg_belief
+        s.terrain_std_final = std
+        s.avg_belief_final = record.metrics.avg_belief
+        if s.terrain_std_initial:
+            s.terrain_std_reduction = (s.terrain_std_initial - std) / s.terrain_std_initial
+            if record.step == 200:
+                s.terrain_std_reduction_at_200 = s.terrain_std_reduction
+        for subject in record.subjects:
+            entry = s.subjects[subject.id]
+            if subject.status != "unknown" and entry["found_step"] is None:
+                entry["found_step"] = record.step
+            if subject.status == "rescued" and entry["rescued_step"] is None:
+                entry["rescued_step"] = record.step
+                entry["rescued_by"] = subject.rescued_by
+            entry["unsatisfiable"] = subject.status == "unsatisfiable"
+        if record.step > 0:
+            for robot in record.robots:
+                if robot.kind == "biped":
+                    acc = self._slope_sums[robot.id]
+                    acc[0] += abs(robot.lateral_slope)
+                    acc[1] += 1
+            self._tick_ms.append(record.stage_ms.get("tick", 0.0))
+        s.mission_complete = record.mission_complete
+
+    def close(self, interrupted: bool = False) -> RunSummary:
+        if self._csv_file.closed:
+            return self.summary
+        s = self.summary
+        s.interrupted = interrupted
+        s.mean_abs_lateral_slope = {
+            rid: (acc[0] / acc[1] if acc[1] else math.nan) for rid, acc in self._slope_sums.items()
+        }
+        if self._tick_ms:
+            ordered = sorted(self._tick_ms)
+            s.tick_ms_p50 = _percentile(ordered, 50)
+            s.tick_ms_p99 = _percentile(ordered, 99)
+        self._csv_file.close()
+        self._events_file.close()
+        (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
+        return s
+
+
+def _percentile(ordered: list[float], q: float) -> float:
+    if not ordered:
+        return math.nan
+    k = (len(ordered) - 1) * q / 100.0
+    lo, hi = math.floor(k), math.ceil(k)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (k - lo)
+
+
+def _runs(values: list[str]) -> list[tuple[int, int, str]]:
+    """Run-length encoding: (start index, length, value)."""
+    runs: list[tuple[int, int, str]] = []
+    for i, v in enumerate(values):
+        if runs and runs[-1][2] == v:
+            runs[-1] = (runs[-1][0], runs[-1][1] + 1, v)
+        else:
+            runs.append((i, 1, v))
+    return runs
+
+
+def read_metrics(path: Path) -> dict[str, list[Any]]:
+    """Columns of a metrics.csv, numbers parsed where they parse."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    columns: dict[str, list[Any]] = {}
+    for row in rows:
+        for key, value in row.items():
+            columns.setdefault(key, []).append(_parse(value))
+    return columns
+
+
+def _parse(value: str) -> Any:
+    try:
+        return int(value)
+    except ValueError:
+        pass
+    try:
+        return float(value)
+    except ValueError:
+        return value
+
+
+def write_plots(run_dir: Path) -> list[Path]:
+    """PNG panels like the paper's Fig. 5 from a run directory's metrics.csv."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = read_metrics(run_dir / "metrics.csv")
+    plots = run_dir / "plots"
+    plots.mkdir(exist_ok=True)
+    written: list[Path] = []
+    steps = cols.get("step", [])
+
+    def save(fig: Any, name: str) -> None:
+        path = plots / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    for key, label, name in (
+        ("avg_belief", "average belief", "avg_belief.png"),
+        ("avg_terrain_std", "average terrain std [m]", "terrain_std.png"),
+    ):
+        fig, ax = plt.subplots(figsize=(5, 3))
+        ax.plot(steps, cols.get(key, []), color="tab:green")
+        ax.set_xlabel("step")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        save(fig, name)
+
+    fig, ax = plt.subplots(figsize=(5, 3))
+    for key in cols:
+        if key.startswith("lateral_slope_"):
+            ax.plot(steps, cols[key], label=key.removeprefix("lateral_slope_"))
+    ax.set_xlabel("step")
+    ax.set_ylabel("|lateral slope|")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "lateral_slopes.png")
+
+    task_keys = [k for k in cols if k.startswith("task_")]
+    auto_keys = [k for k in cols if k.startswith("automaton_")]
+    fig, axes = plt.subplots(2, 1, figsize=(6, 4), sharex=True)
+    names = sorted({str(v) for k in task_keys for v in cols[k]})
+    colour = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(names)}
+    for row, key in enumerate(task_keys):
+        for start, length, value in _runs([str(v) for v in cols[key]]):
+            axes[0].barh(row, length, left=steps[start], color=colour[value], linewidth=0)
+    axes[0].set_yticks(range(len(task_keys)), [k.removeprefix("task_") for k in task_keys])
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
+    axes[0].legend(handles, names, fontsize=7, loc="upper right")
+    axes[0].set_title("tasks and automaton states", fontsize=9)
+    for key in auto_keys:
+        axes[1].step(steps, cols[key], where="post", label=key.removeprefix("automaton_"))
+    axes[1].set_xlabel("step")
+    axes[1].set_ylabel("automaton state")
+    axes[1].legend(fontsize=7)
+    save(fig, "timeline.png")
+    return written
+
+
+def write_experiment(out: Path, scenario_name: str, results: list[Any], table: str) -> None:
+    """An experiment directory: table.md, runs.csv (one row per run) and figure panels."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(f"# {scenario_name}\n\n{table}\n")
+    scalar = [k for k, v in asdict(results[0]).items() if not isinstance(v, (list, tuple))]
+    with open(out / "runs.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=scalar)
+        w.writeheader()
+        for r in results:
+            w.writerow({k: getattr(r, k) for k in scalar})
+
+    def curves(variant: str, attr: str) -> Any:
+        return np.array([getattr(r, attr) for r in results if r.variant == variant])
+
+    for attr, label, name in (("belief_curve", "average belief", "belief_conflict.png"),
+                              ("terrain_std_curve", "average terrain std [m]", "terrain_std.png")):
+        fig, ax = plt.subplots(figsize=(5, 3))
+        for variant, colour in (("full", "tab:green"), ("no_conflict", "tab:red")):
+            c = curves(variant, attr)
+            if len(c) == 0:
+                continue
+            mean, sd = c.mean(axis=0), c.std(axis=0)
+            ax.plot(mean, color=colour, label=variant)
+            ax.fill_between(range(len(mean)), mean - sd, mean + sd, color=colour, alpha=0.2)
+        ax.set_xlabel("step")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4, 3))
+    data = [[r.mean_lateral_slope for r in results if r.variant == v]
+            for v in ("full", "no_terrain")]
+    ax.boxplot(data)
+    ax.set_xticks([1, 2], ["terrain terms on", "off"])
+    ax.set_ylabel("mean |lateral slope|")
+    fig.tight_layout()
+    fig.savefig(out / "lateral_slopes.png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,885 @@
+"""Scenario files: TOML -> frozen `sar_viz.config.Scenario`, checked once on load.
+
+A file only overrides: every key it leaves out keeps the dataclass default in `sar_viz.config`
+(SPEC.md section 2, the paper's Table I). TOML key names are exactly the dataclass field names,
+so `sar_viz/config.py` is the reference for every key, its unit and its meaning.
+
+Format (a compact example; `static_scenarios/paper_default.toml` shows every section)::
+
+    # One comment line saying what the scenario is for.
+    name = "example"                 # optional; defaults to the file stem
+    description = "One line shown by `sar-viz scenarios`"
+    seed = 0                         # default mission seed
+
+    [map]
+    size_m = [20.0, 20.0]            # the map is [0, 20] x [0, 20] m
+    rescue_xy_m = [19.0, 19.0]       # R
+
+    [terrain]                        # ground truth: tilt + hills + ridges
+    seed = 7
+    n_random_hills = 4               # drawn from terrain.seed, in addition to the explicit ones
+    hill_height_m = [-0.4, 0.8]      # [low, high] ranges of the random ones
+    [[terrain.hills]]
+    center_m = [10.0, 8.0]
+    height_m = 0.9
+    width_m = 2.0
+    [[terrain.ridges]]
+    start_m = [4.0, 14.0]
+    end_m = [14.0, 4.0]
+    height_m = 0.6
+    width_m = 1.0
+
+    [[robots]]                       # one table per robot; start = [x, y, heading_rad]
+    id = "biped_0"
+    kind = "biped"                   # "biped" | "quadrotor"
+    start = [1.0, 1.0, 0.0]
+
+    [[subjects]]
+    id = "S1"
+    formula = "S1"                   # a key of [formulas]
+    position_m = [12.0, 6.0]         # optional: else drawn near belief point `near_belief`
+    near_belief = 0
+
+    [belief]                         # explicit points, or n_random_points drawn from the seed
+    n_random_points = 4
+    [[belief.points]]
+    position_m = [12.0, 6.5]
+    confidence_m = 1.5
+
+    [assignment]
+    n_candidates = 100
+    [assignment.biped]               # weights of one kind; omitted weights keep their defaults
+    w_t = 1.0
+
+    [environment]
+    [[environment.wind_zones]]
+    center_m = [12.0, 6.0]
+    radius_m = 2.5
+
+    [[tasks]]                        # if present, replaces the whole default task list
+    name = "RESCUE_BIPED"
+    behaviour = "rescue"             # "search" | "rescue" | "mapping"
+    n_min = 2
+    n_max = 2                        # omit for unbounded
+    robots = ["biped"]
+
+    [observation_tasks]              # if present, replaces the whole default mapping
+    rescued_biped = ["RESCUE_BIPED", "MAPPING"]
+
+    [formulas]                       # if present, replaces the default S1 / S2 formulas
+    S1 = "F(found & ((!wind & X rescued_quad) | (wind & !untraversable & X rescued_biped)))"
+
+Other tables: `[terrain_gp]`, `[sensing]`, `[biped]`, `[quadrotor]`, `[mpc]`, `[mission]`, with
+the fields of the dataclass of the same name. Rules: ints are accepted where floats are expected
+(never booleans); NaN and infinities are rejected; nested tables (`[assignment.biped]`) override
+field by field; arrays of tables (`[[robots]]`, `[[tasks]]`, ...) and the `[formulas]` /
+`[observation_tasks]` tables replace their default as a whole. `source` is not a key: the loader
+sets it to the file's path.
+
+Every problem raises one `ScenarioError` whose message reads
+`<file>: <key path>: expected <what>, got <value>`, e.g.
+`static_scenarios/x.toml: mpc.horizon: expected a positive integer, got -3`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import re
+import tomllib
+import types
+import typing
+from collections.abc import Callable, Iterator
+from importlib import resources
+from importlib.abc import Traversable
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin, get_type_hints
+
+from sar_viz import config
+from sar_viz.config import (
+    ENVIRONMENT_OBSERVATIONS,
+    ROBOT_OBSERVATIONS,
+    AssignmentConfig,
+    BeliefConfig,
+    BeliefPointConfig,
+    BipedConfig,
+    EnvironmentConfig,
+    HillConfig,
+    KindWeights,
+    MapConfig,
+    MissionConfig,
+    MPCConfig,
+    QuadrotorConfig,
+    RidgeConfig,
+    RobotConfig,
+    Scenario,
+    SensingConfig,
+    SubjectConfig,
+    TaskConfig,
+    TerrainConfig,
+    TerrainGPConfig,
+    WindZoneConfig,
+)
+
+__all__ = [
+    "ScenarioError",
+    "check_scenario",
+    "list_scenarios",
+    "load_scenario",
+    "scenario_dirs",
+    "scenario_from_dict",
+    "scenario_to_toml",
+]
+
+SCENARIO_DIR_NAME = "static_scenarios"
+
+# Scenario fields a file may not set (the loader fills them in).
+_LOADER_FIELDS = frozenset({"source"})
+# Scenario fields without a dataclass default that a file may still leave out.
+_TOP_LEVEL_FALLBACKS = {"description": ""}
+
+
+class ScenarioError(Exception):
+    """A scenario file or value that cannot be used; the message names file, key and problem.
+
+    `source` is the file (or `<dict>`), `key` the dotted key path (`robots[2].start`, empty for
+    whole-file problems such as TOML syntax errors) and `detail` the rest of the message.
+    """
+
+    def __init__(self, source: str, key: str, detail: str) -> None:
+        self.source = source
+        self.key = key
+        self.detail = detail
+        super().__init__(f"{source}: {key}: {detail}" if key else f"{source}: {detail}")
+
+
+class _Invalid(Exception):
+    """Internal: a problem at a key path; turned into ScenarioError with the file name."""
+
+    def __init__(self, key: str, detail: str) -> None:
+        super().__init__(key, detail)
+        self.key = key
+        self.detail = detail
+
+
+# --------------------------------------------------------------------------------------------
+# Finding and loading files
+# --------------------------------------------------------------------------------------------
+
+
+def scenario_dirs() -> list[Traversable]:
+    """Folders searched for bundled scenarios, first match wins.
+
+    1. `static_scenarios/` at the repository root next to the `sar_viz` package (a checkout or
+       an editable install), 2. `sar_viz/static_scenarios/` inside the installed package (a
+       wheel; pyproject maps the repo folder there).
+    """
+    dirs: list[Traversable] = []
+    repo = Path(__file__).resolve().parent.parent / SCENARIO_DIR_NAME
+    if repo.is_dir():
+        dirs.append(repo)
+    try:
+        packaged = resources.files("sar_viz").joinpath(SCENARIO_DIR_NAME)
+        if packaged.is_dir() and not (isinstance(packaged, Path) and packaged.resolve() == repo):
+            dirs.append(packaged)
+    except (ModuleNotFoundError, OSError):  # a frozen or unusual install: the repo dir suffices
+        pass
+    return dirs
+
+
+def _bundled() -> dict[str, Traversable]:
+    found: dict[str, Traversable] = {}
+    for folder in scenario_dirs():
+        for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+            if entry.name.endswith(".toml") and entry.is_file():
+                found.setdefault(entry.name[: -len(".toml")], entry)
+    return found
+
+
+def _display(entry: Traversable) -> str:
+    """A short name for messages: relative to the working directory when possible."""
+    if isinstance(entry, Path):
+        try:
+            return str(entry.resolve().relative_to(Path.cwd().resolve()))
+        except ValueError:
+            return str(entry)
+    return f"{SCENARIO_DIR_NAME}/{entry.name}"
+
+
+def list_scenarios() -> list[tuple[str, str]]:
+    """Bundled scenarios as (name, description), sorted by name.
+
+    A file that does not parse is still listed, with its problem as the description.
+    """
+    out: list[tuple[str, str]] = []
+    for name, entry in sorted(_bundled().items()):
+        try:
+            description = tomllib.loads(entry.read_text(encoding="utf-8")).get("description", "")
+            description = description if isinstance(description, str) else ""
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            description = f"(unreadable: {exc})"
+        out.append((name, description))
+    return out
+
+
+def load_scenario(path_or_name: str | Path) -> Scenario:
+    """Read and check a scenario: a path to a `.toml` file, or a bundled scenario's bare name.
+
+    A `str` without a path separator and without a `.toml` suffix that is not an existing file
+    is a bundled name (`paper_default` -> `static_scenarios/paper_default.toml`).
+    """
+    text: str
+    if isinstance(path_or_name, Path) or _looks_like_path(str(path_or_name)):
+        path = Path(path_or_name)
+        source = str(path_or_name)
+        if not path.is_file():
+            raise ScenarioError(source, "", "no such scenario file")
+        stem = path.stem
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError(source, "", f"cannot read the file: {exc}") from None
+    else:
+        name = str(path_or_name)
+        bundled = _bundled()
+        if name not in bundled:
+            close = difflib.get_close_matches(name, list(bundled), n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise ScenarioError(
+                name, "", f"no such scenario{hint} (available: {', '.join(sorted(bundled))})"
+            )
+        entry = bundled[name]
+        source, stem = _display(entry), name
+        try:
+            text = entry.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError(source, "", f"cannot read the file: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:  # tomllib's message carries "(at line L, column C)"
+        raise ScenarioError(source, "", f"TOML syntax error: {exc}") from None
+    return scenario_from_dict(data, source=source, default_name=stem)
+
+
+def _looks_like_path(s: str) -> bool:
+    return "/" in s or "\\" in s or s.endswith(".toml") or Path(s).is_file()
+
+
+def scenario_from_dict(
+    data: dict[str, Any], source: str = "<dict>", default_name: str = "scenario"
+) -> Scenario:
+    """Build and check a Scenario from parsed TOML (nested dicts / lists / scalars)."""
+    try:
+        scenario = _parse_scenario(data, source, default_name)
+        _check(scenario)
+    except _Invalid as exc:
+        raise ScenarioError(source, exc.key, exc.detail) from None
+    return scenario
+
+
+def check_scenario(scenario: Scenario) -> None:
+    """Semantic checks on an already-built Scenario (e.g. one edited with dataclasses.replace).
+
+    Raises ScenarioError naming `scenario.source`.
+    """
+    try:
+        _check(scenario)
+    except _Invalid as exc:
+        raise ScenarioError(scenario.source, exc.key, exc.detail) from None
+
+
+# --------------------------------------------------------------------------------------------
+# Generic parsing: walk the dataclass fields and their type hints
+# --------------------------------------------------------------------------------------------
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINTS:
+        _HINTS[cls] = get_type_hints(cls, vars(config))
+    return _HINTS[cls]
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _show(value: Any) -> str:
+    """A value as the user wrote it (TOML spelling for booleans and special floats)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, dict):
+        return "a table" if value else "an empty table"
+    if isinstance(value, list | tuple):
+        text = "[" + ", ".join(_show(v) for v in value) + "]"
+    elif value is None:
+        return "nothing"
+    else:
+        text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _is_optional(hint: Any) -> tuple[bool, Any]:
+    if get_origin(hint) in (typing.Union, types.UnionType):
+        args = [a for a in get_args(hint) if a is not type(None)]
+        if len(args) == 1 and len(get_args(hint)) == 2:
+            return True, args[0]
+    return False, hint
+
+
+def _expected(hint: Any) -> str:
+    """How a type hint is described in messages."""
+    optional, inner = _is_optional(hint)
+    if optional:
+        return _expected(inner)
+    if hint is float:
+        return "a finite number"
+    if hint is bool:
+        return "true or false"
+    if hint is int:
+        return "an integer"
+    if hint is str:
+        return "a string"
+    if dataclasses.is_dataclass(hint):
+        return "a table"
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            if dataclasses.is_dataclass(args[0]):
+                return "an array of tables"
+            return f"an array whose items are each {_expected(args[0])}"
+        if all(a is float for a in args):
+            return f"an array of {len(args)} numbers"
+        return f"an array of {len(args)} items"
+    if origin is dict:
+        return "a table"
+    return str(hint)
+
+
+def _fail_type(hint: Any, value: Any, path: str) -> typing.NoReturn:
+    detail = f"expected {_expected(hint)}, got {_show(value)}"
+    if isinstance(value, str) and get_origin(hint) is Literal:
+        close = difflib.get_close_matches(value, [str(a) for a in get_args(hint)], n=1)
+        if close:
+            detail += f" (did you mean '{close[0]}'?)"
+    raise _Invalid(path, detail)
+
+
+def _parse_value(hint: Any, value: Any, path: str) -> Any:
+    optional, inner = _is_optional(hint)
+    if optional:  # TOML has no null: an optional value is either given or left out
+        return _parse_value(inner, value, path)
+    if dataclasses.is_dataclass(hint):
+        return _parse_table(hint, value, path)
+    if hint is bool:
+        if not isinstance(value, bool):
+            _fail_type(hint, value, path)
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail_type(hint, value, path)
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            _fail_type(hint, value, path)
+        try:
+            number = float(value)
+        except OverflowError:
+            _fail_type(hint, value, path)
+        if not math.isfinite(number):
+            _fail_type(hint, value, path)
+        return number
+    if hint is str:
+        if not isinstance(value, str):
+            _fail_type(hint, value, path)
+        return value
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Literal:
+        if isinstance(value, bool) or value not in args:
+            _fail_type(hint, value, path)
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            _fail_type(hint, value, path)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_parse_value(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            _fail_type(hint, value, path)
+        return tuple(_parse_value(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        if not isinstance(value, dict):
+            _fail_type(hint, value, path)
+        key_hint, value_hint = args
+        return {
+            _parse_value(key_hint, k, path): _parse_value(value_hint, v, _join(path, _key(k)))
+            for k, v in value.items()
+        }
+    raise TypeError(f"sar_viz.scenario cannot read a field of type {hint!r} ({path})")
+
+
+def _unknown_key(key: str, valid: list[str], path: str) -> typing.NoReturn:
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
+    if close:
+        detail = f"unknown key; did you mean '{close[0]}'?"
+    else:
+        detail = f"unknown key (valid keys: {', '.join(valid)})"
+    raise _Invalid(_join(path, _key(key)), detail)
+
+
+def _parse_table(cls: type, value: Any, path: str, base: Any = None) -> Any:
+    """One dataclass from a TOML table; missing keys come from `base` or the field defaults."""
+    if not isinstance(value, dict):
+        raise _Invalid(path, f"expected a table ({cls.__name__}), got {_show(value)}")
+    hints = _hints(cls)
+    fields = [f for f in dataclasses.fields(cls) if f.init]
+    names = [f.name for f in fields]
+    for key in value:
+        if key not in names:
+            _unknown_key(key, names, path)
+    kwargs: dict[str, Any] = {}
+    for f in fields:
+        key_path = _join(path, f.name)
+        has_default = (
+            f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+        )
+        if f.name in value:
+            if dataclasses.is_dataclass(hints[f.name]) and dataclasses.is_dataclass(f.default):
+                # a nested table overrides its default field by field ([assignment.biped])
+                kwargs[f.name] = _parse_table(hints[f.name], value[f.name], key_path, f.default)
+            else:
+                kwargs[f.name] = _parse_value(hints[f.name], value[f.name], key_path)
+        elif base is not None:
+            kwargs[f.name] = getattr(base, f.name)
+        elif has_default:
+            continue
+        elif _is_optional(hints[f.name])[0]:
+            kwargs[f.name] = None
+        else:
+            raise _Invalid(key_path, f"missing required key (expected {_expected(hints[f.name])})")
+    return cls(**kwargs)
+
+
+def _parse_scenario(data: Any, source: str, default_name: str) -> Scenario:
+    if not isinstance(data, dict):
+        raise _Invalid("", f"expected a TOML document (a table), got {_show(data)}")
+    names = [f.name for f in dataclasses.fields(Scenario) if f.name not in _LOADER_FIELDS]
+    for key in data:
+        if key not in names:
+            _unknown_key(key, names, "")
+    table = dict(data)
+    table.setdefault("name", default_name)
+    for key, fallback in _TOP_LEVEL_FALLBACKS.items():
+        table.setdefault(key, fallback)
+    for key, kind in (("robots", "robot"), ("subjects", "subject")):
+        if key not in table:
+            raise _Invalid(key, f"expected at least one {kind} ([[{key}]] tables), got none")
+    scenario = _parse_table(Scenario, table, "")
+    return dataclasses.replace(scenario, source=source)
+
+
+def _key(key: Any) -> str:
+    """A table key as written in a key path (quoted when it is not a bare TOML key)."""
+    key = str(key)
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+# --------------------------------------------------------------------------------------------
+# Semantic checks
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Rule:
+    ok: Callable[[Any], bool]
+    expected: str
+
+
+def _int_at_least(low: int) -> _Rule:
+    word = {0: "a non-negative integer", 1: "a positive integer"}.get(low, f"an integer >= {low}")
+    return _Rule(lambda v: v >= low, word)
+
+
+_POS = _Rule(lambda v: v > 0, "a positive number")
+_NONNEG = _Rule(lambda v: v >= 0, "a non-negative number")
+_POS_INT = _int_at_least(1)
+_NONNEG_INT = _int_at_least(0)
+_NONEMPTY = _Rule(lambda v: len(v) > 0, "a non-empty value")
+_POS_EACH = _Rule(lambda v: all(x > 0 for x in v), "positive numbers")
+_RANGE = _Rule(lambda v: v[0] <= v[1], "a range [low, high] with low <= high")
+_POS_RANGE = _Rule(lambda v: 0 < v[0] <= v[1], "a range [low, high] with 0 < low <= high")
+
+# Per-field rules applied by a generic walk over the resolved Scenario.
+_RULES: dict[tuple[type, str], _Rule] = {
+    (Scenario, "name"): _NONEMPTY,
+    (Scenario, "seed"): _NONNEG_INT,  # numpy seeds must be non-negative
+    (MapConfig, "size_m"): _POS_EACH,
+    (HillConfig, "width_m"): _POS,
+    (RidgeConfig, "width_m"): _POS,
+    (TerrainConfig, "seed"): _NONNEG_INT,
+    (TerrainConfig, "n_random_hills"): _NONNEG_INT,
+    (TerrainConfig, "n_random_ridges"): _NONNEG_INT,
+    (TerrainConfig, "hill_height_m"): _RANGE,
+    (TerrainConfig, "hill_width_m"): _POS_RANGE,
+    (TerrainConfig, "ridge_height_m"): _RANGE,
+    (TerrainConfig, "ridge_width_m"): _POS_RANGE,
+    (RobotConfig, "id"): _NONEMPTY,
+    (SubjectConfig, "id"): _NONEMPTY,
+    (SubjectConfig, "formula"): _NONEMPTY,
+    (SubjectConfig, "near_belief"): _NONNEG_INT,
+    (BeliefPointConfig, "confidence_m"): _POS,
+    (BeliefConfig, "n_random_points"): _POS_INT,
+    (BeliefConfig, "confidence_range_m"): _POS_RANGE,
+    (BeliefConfig, "samples_per_point"): _POS_INT,
+    (BeliefConfig, "subject_draw_std_m"): _NONNEG,
+    (BeliefConfig, "lengthscale_m"): _POS,
+    (BeliefConfig, "signal_std"): _POS,
+    (BeliefConfig, "noise_std"): _POS,
+    (BeliefConfig, "cell_m"): _POS,
+    (TerrainGPConfig, "n_initial_samples"): _POS_INT,
+    (TerrainGPConfig, "lengthscale_m"): _POS,
+    (TerrainGPConfig, "signal_std_m"): _POS,
+    (TerrainGPConfig, "noise_std_m"): _POS,
+    (TerrainGPConfig, "cell_m"): _POS,
+    (TerrainGPConfig, "display_grid"): _int_at_least(2),
+    (SensingConfig, "biped_terrain_radius_m"): _POS,
+    (SensingConfig, "quad_terrain_radius_m"): _POS,
+    (SensingConfig, "terrain_noise_std_m"): _NONNEG,
+    (SensingConfig, "biped_terrain_samples"): _POS_INT,
+    (SensingConfig, "quad_terrain_samples"): _POS_INT,
+    (SensingConfig, "biped_detect_radius_m"): _POS,
+    (SensingConfig, "quad_detect_radius_m"): _POS,
+    (SensingConfig, "no_subject_samples"): _POS_INT,
+    (BipedConfig, "com_height_m"): _POS,
+    (BipedConfig, "gravity_mps2"): _POS,
+    (BipedConfig, "v_max_mps"): _POS,
+    (BipedConfig, "dtheta_max_deg"): _Rule(lambda v: 0 < v <= 180, "a number in (0, 180]"),
+    (BipedConfig, "capture_radius_m"): _POS,
+    (QuadrotorConfig, "v_max_mps"): _POS,
+    (QuadrotorConfig, "d0"): _POS,
+    (QuadrotorConfig, "d1"): _POS,
+    (QuadrotorConfig, "n0"): _POS,
+    (QuadrotorConfig, "k_thrust"): _POS,
+    (QuadrotorConfig, "gravity_mps2"): _POS,
+    (QuadrotorConfig, "tilt_max_rad"): _Rule(
+        lambda v: 0 < v < math.pi / 2, "a number in (0, pi/2)"
+    ),
+    (QuadrotorConfig, "cruise_altitude_m"): _POS,
+    (QuadrotorConfig, "capture_radius_m"): _POS,
+    (QuadrotorConfig, "plant_substeps"): _POS_INT,
+    (MPCConfig, "horizon"): _POS_INT,
+    (MPCConfig, "step_s"): _POS,
+    (MPCConfig, "d_lower_m"): _POS,
+    (MPCConfig, "d_upper_m"): _POS,
+    (MPCConfig, "eps_m"): _NONNEG,
+    (MPCConfig, "target_weight"): _NONNEG,
+    (MPCConfig, "input_weight"): _NONNEG,
+    (MPCConfig, "slope_weight"): _NONNEG,
+    (MPCConfig, "window_half_m"): _POS,
+    (MPCConfig, "window_cells"): _int_at_least(2),
+    (MPCConfig, "max_iter"): _POS_INT,
+    (KindWeights, "w_b"): _NONNEG,
+    (KindWeights, "w_t"): _NONNEG,
+    (KindWeights, "w_d"): _NONNEG,
+    (AssignmentConfig, "n_candidates"): _POS_INT,
+    (AssignmentConfig, "n_ellipse_samples"): _POS_INT,
+    (AssignmentConfig, "ellipse_width_ratio"): _Rule(lambda v: 0 < v <= 1, "a number in (0, 1]"),
+    (AssignmentConfig, "alpha_b"): _NONNEG,
+    (AssignmentConfig, "alpha_t"): _NONNEG,
+    (AssignmentConfig, "max_rounds"): _POS_INT,
+    (AssignmentConfig, "reach_m"): _POS,
+    (AssignmentConfig, "retarget_every_steps"): _POS_INT,
+    (TaskConfig, "name"): _NONEMPTY,
+    (TaskConfig, "n_min"): _NONNEG_INT,
+    (TaskConfig, "n_max"): _Rule(lambda v: v is None or v >= 1, "a positive integer"),
+    (TaskConfig, "robots"): _Rule(lambda v: len(v) > 0, "a non-empty array of robot kinds"),
+    (WindZoneConfig, "radius_m"): _POS,
+    (EnvironmentConfig, "slope_limit"): _POS,
+    (EnvironmentConfig, "untraversable_radius_m"): _POS,
+    (MissionConfig, "max_steps"): _POS_INT,
+    (MissionConfig, "mapping_orbit_radius_m"): _POS,
+}
+
+
+def _walk(obj: Any, path: str) -> Iterator[tuple[Any, str, Any, str]]:
+    """(owner, field name, value, key path) of every field below `obj`, depth first."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key_path = _join(path, f.name)
+        yield obj, f.name, value, key_path
+        if dataclasses.is_dataclass(value):
+            yield from _walk(value, key_path)
+        elif isinstance(value, tuple):
+            for i, item in enumerate(value):
+                if dataclasses.is_dataclass(item):
+                    yield from _walk(item, f"{key_path}[{i}]")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _check(s: Scenario) -> None:
+    _check_fields(s)
+    _check_map_positions(s)
+    _check_robots(s)
+    _check_subjects(s)
+    _check_ranges(s)
+    _check_tasks(s)
+    _check_formulas(s)
+    _check_team(s)
+
+
+def _check_fields(s: Scenario) -> None:
+    for owner, name, value, path in _walk(s, ""):
+        numbers = value if isinstance(value, tuple) else (value,)
+        for v in numbers:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise _Invalid(path, f"expected a finite number, got {_show(value)}")
+        rule = _RULES.get((type(owner), name))
+        if rule is not None and not rule.ok(value):
+            raise _Invalid(path, f"expected {rule.expected}, got {_show(value)}")
+
+
+def _inside(s: Scenario, xy: tuple[float, ...], path: str, what: str = "a position") -> None:
+    w, h = s.map.size_m
+    if not (0.0 <= xy[0] <= w and 0.0 <= xy[1] <= h):
+        raise _Invalid(
+            path, f"expected {what} inside the map [0, {w:g}] x [0, {h:g}], got {_show(xy)}"
+        )
+
+
+def _check_map_positions(s: Scenario) -> None:
+    _inside(s, s.map.rescue_xy_m, "map.rescue_xy_m")
+    for i, p in enumerate(s.belief.points):
+        _inside(s, p.position_m, f"belief.points[{i}].position_m")
+    for i, z in enumerate(s.environment.wind_zones):
+        _inside(s, z.center_m, f"environment.wind_zones[{i}].center_m")
+
+
+def _check_unique(ids: list[str], what: str, table: str) -> None:
+    seen: dict[str, int] = {}
+    for i, rid in enumerate(ids):
+        if rid in seen:
+            raise _Invalid(
+                f"{table}[{i}].{what}",
+                f"expected a unique {what}, got {rid!r} (also {table}[{seen[rid]}].{what})",
+            )
+        seen[rid] = i
+
+
+def _check_robots(s: Scenario) -> None:
+    if not s.robots:
+        raise _Invalid("robots", "expected at least one robot ([[robots]] tables), got none")
+    _check_unique([r.id for r in s.robots], "id", "robots")
+    for i, r in enumerate(s.robots):
+        _inside(s, r.start, f"robots[{i}].start", "a start [x, y, heading_rad] with x, y")
+    # The team MPC keeps every biped pair at least d_l - eps apart (SPEC section 7), so a start
+    # closer than that is infeasible from the first tick.
+    d_min = s.mpc.d_lower_m - s.mpc.eps_m
+    bipeds = [(i, r) for i, r in enumerate(s.robots) if r.kind == "biped"]
+    for a, (i, ri) in enumerate(bipeds):
+        for j, rj in bipeds[a + 1 :]:
+            d = math.dist(ri.start[:2], rj.start[:2])
+            if d < d_min:
+                raise _Invalid(
+                    f"robots[{j}].start",
+                    f"expected bipeds to start at least d_lower_m - eps_m = {d_min:g} m apart, "
+                    f"got {_show(rj.start)}, {d:.3g} m from {ri.id} (robots[{i}])",
+                )
+
+
+def _check_subjects(s: Scenario) -> None:
+    if not s.subjects:
+        raise _Invalid("subjects", "expected at least one subject ([[subjects]] tables), got none")
+    _check_unique([x.id for x in s.subjects], "id", "subjects")
+    n_points = len(s.belief.points) or s.belief.n_random_points
+    for i, subject in enumerate(s.subjects):
+        if subject.formula not in s.formulas:
+            close = difflib.get_close_matches(subject.formula, list(s.formulas), n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise _Invalid(
+                f"subjects[{i}].formula",
+                f"expected the name of a formula in [formulas] "
+                f"({', '.join(s.formulas) or 'none defined'}){hint}, got {subject.formula!r}",
+            )
+        if subject.position_m is not None:
+            _inside(s, subject.position_m, f"subjects[{i}].position_m")
+        if subject.near_belief >= n_points:
+            raise _Invalid(
+                f"subjects[{i}].near_belief",
+                f"expected an index of a belief point (0 to {n_points - 1}), "
+                f"got {subject.near_belief}",
+            )
+
+
+def _check_ranges(s: Scenario) -> None:
+    pairs = (
+        ("biped.v_min_mps", s.biped.v_min_mps, "biped.v_max_mps", s.biped.v_max_mps),
+        ("biped.foot_min_m", s.biped.foot_min_m, "biped.foot_max_m", s.biped.foot_max_m),
+        ("mpc.d_lower_m", s.mpc.d_lower_m, "mpc.d_upper_m", s.mpc.d_upper_m),
+    )
+    for low_key, low, high_key, high in pairs:
+        if low > high:
+            raise _Invalid(low_key, f"expected a value <= {high_key} = {high:g}, got {low:g}")
+    if s.mpc.eps_m >= s.mpc.d_lower_m:
+        raise _Invalid(
+            "mpc.eps_m", f"expected a value < mpc.d_lower_m = {s.mpc.d_lower_m:g}, got {s.mpc.eps_m:g}"
+        )
+
+
+def _check_tasks(s: Scenario) -> None:
+    _check_unique([t.name for t in s.tasks], "name", "tasks")
+    for i, t in enumerate(s.tasks):
+        if t.n_max is not None and t.n_max < t.n_min:
+            raise _Invalid(f"tasks[{i}].n_max", f"expected n_max >= n_min = {t.n_min}, got {t.n_max}")
+    names = [t.name for t in s.tasks]
+    for obs, tasks in s.observation_tasks.items():
+        if obs not in ROBOT_OBSERVATIONS:
+            close = difflib.get_close_matches(obs, ROBOT_OBSERVATIONS, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise _Invalid(
+                f"observation_tasks.{_key(obs)}",
+                f"expected a robot-centric observation ({', '.join(ROBOT_OBSERVATIONS)}){hint}, "
+                f"got {obs!r}",
+            )
+        for j, task in enumerate(tasks):
+            if task not in names:
+                close = difflib.get_close_matches(task, names, n=1)
+                hint = f"; did you mean '{close[0]}'?" if close else ""
+                raise _Invalid(
+                    f"observation_tasks.{obs}[{j}]",
+                    f"expected the name of a task in [[tasks]] ({', '.join(names)}){hint}, "
+                    f"got {task!r}",
+                )
+
+
+_FORMULA_WORDS = frozenset({"true", "false", "F", "G", "X", "U"})
+_ATOMS = frozenset(ROBOT_OBSERVATIONS + ENVIRONMENT_OBSERVATIONS)
+
+
+def formula_atoms(formula: str) -> set[str]:
+    """Identifiers in a formula other than operators (a cheap check; scltl parses for real)."""
+    return set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", formula)) - _FORMULA_WORDS
+
+
+def _check_formulas(s: Scenario) -> None:
+    for name, formula in s.formulas.items():
+        path = f"formulas.{_key(name)}"
+        if not formula.strip():
+            raise _Invalid(path, "expected an scLTL formula, got an empty string")
+        for atom in sorted(formula_atoms(formula) - _ATOMS):
+            close = difflib.get_close_matches(atom, sorted(_ATOMS), n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise _Invalid(
+                path,
+                f"expected atoms among {', '.join(sorted(_ATOMS))}, got unknown atom "
+                f"{atom!r}{hint} in {formula!r}",
+            )
+
+
+def _check_team(s: Scenario) -> None:
+    """Every task a subject's formula can call for must be staffable by the team."""
+    index = {t.name: i for i, t in enumerate(s.tasks)}
+    for subject in s.subjects:
+        atoms = formula_atoms(s.formulas[subject.formula])
+        for obs in (o for o in ROBOT_OBSERVATIONS if o in atoms):
+            if obs not in s.observation_tasks:
+                raise _Invalid(
+                    f"observation_tasks.{obs}",
+                    f"expected the tasks that '{obs}' calls for (subject {subject.id}'s formula "
+                    f"{subject.formula!r} uses it), got nothing",
+                )
+            for name in s.observation_tasks[obs]:
+                task = s.tasks[index[name]]
+                eligible = sum(r.kind in task.robots for r in s.robots)
+                if eligible < task.n_min:
+                    raise _Invalid(
+                        f"tasks[{index[name]}].n_min",
+                        f"expected at most {eligible} (the team has {eligible} robot(s) of kind "
+                        f"{' or '.join(task.robots)}; subject {subject.id}'s formula uses "
+                        f"'{obs}', which calls for {name}), got {task.n_min}",
+                    )
+
+
+# --------------------------------------------------------------------------------------------
+# Writing: the fully resolved scenario as TOML
+# --------------------------------------------------------------------------------------------
+
+
+def scenario_to_toml(s: Scenario) -> str:
+    """Every field of `s` as TOML; `load` of the result gives `s` back (except `source`)."""
+    lines = [
+        f"# Scenario {s.name!r}, fully resolved (every key) by sar_viz.scenario.scenario_to_toml.",
+        f"# Read from: {s.source}",
+        "",
+    ]
+    _emit(lines, s, "", skip=_LOADER_FIELDS)
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def _is_table_value(value: Any) -> bool:
+    if dataclasses.is_dataclass(value) or isinstance(value, dict):
+        return True
+    return isinstance(value, tuple) and bool(value) and dataclasses.is_dataclass(value[0])
+
+
+def _emit(lines: list[str], obj: Any, prefix: str, skip: frozenset[str] = frozenset()) -> None:
+    hints = _hints(type(obj))
+    fields = [f for f in dataclasses.fields(obj) if f.name not in skip]
+    tables = []
+    for f in fields:
+        value = getattr(obj, f.name)
+        if value is None:  # optional and absent: TOML leaves the key out
+            continue
+        if _is_table_value(value):
+            tables.append((f.name, value))
+        else:
+            lines.append(f"{f.name} = {_fmt(hints[f.name], value)}")
+    for name, value in tables:
+        header = _join(prefix, name)
+        if isinstance(value, tuple):
+            for item in value:
+                lines += ["", f"[[{header}]]"]
+                _emit(lines, item, header)
+        elif isinstance(value, dict):
+            _, value_hint = get_args(hints[name])
+            lines += ["", f"[{header}]"]
+            lines += [f"{_key(k)} = {_fmt(value_hint, v)}" for k, v in value.items()]
+        else:
+            lines += ["", f"[{header}]"]
+            _emit(lines, value, header)
+
+
+def _fmt(hint: Any, value: Any) -> str:
+    _, hint = _is_optional(hint)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if hint is float:
+        return repr(float(value))
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(value, tuple):
+        args = get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            item_hints = [args[0]] * len(value)
+        else:
+            item_hints = list(args) if len(args) == len(value) else [Any] * len(value)
+        if value and dataclasses.is_dataclass(value[0]):  # not reached: arrays of tables
+            raise TypeError("arrays of tables are emitted as [[tables]]")
+        return "[" + ", ".join(_fmt(h, v) for h, v in zip(item_hints, value)) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    raise TypeError(f"cannot write {value!r} as TOML")

@@ -1,0 +1,542 @@
+"""Tests of sar_viz.auction against independent references.
+
+- score terms: a per-robot, per-candidate loop over the paper's Eq. 12-15;
+- ellipse geometry: the focal-distance definition of an ellipse;
+- segment intersection: an exact rational (fractions.Fraction) parametric test, a different
+  algorithm from the orientation test under test;
+- consensus: brute force over every target tuple.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import statistics
+from dataclasses import replace
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from sar_viz.auction import (
+    ELLIPSE_MIN_SEMI_MAJOR_M,
+    assign,
+    candidate_grid,
+    conflict_matrix,
+    ellipse_axes,
+    ellipse_samples,
+    segments_intersect,
+    segments_intersect_many,
+    unit_disk_samples,
+)
+from sar_viz.config import AssignmentConfig, KindWeights, MapConfig
+
+V_MAX = {"biped": 0.4, "quadrotor": 1.5}
+
+
+# --------------------------------------------------------------------------- references
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def _crs(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def _on_segment_ref(x, a, b) -> bool:
+    if a == b:
+        return x == a
+    ab, ax = _sub(b, a), _sub(x, a)
+    return _crs(ab, ax) == 0 and 0 <= _dot(ax, ab) <= _dot(ab, ab)
+
+
+def ref_intersect(p1, p2, q1, q2) -> bool:
+    """Closed segments meet: solve p1 + s r = q1 + u s' for s, u in [0, 1] (no division, so it
+    is exact on Fractions), with the parallel / collinear / zero-length cases spelled out."""
+    r, s, qp = _sub(p2, p1), _sub(q2, q1), _sub(q1, p1)
+    den = _crs(r, s)
+    if den != 0:
+        tn, un = _crs(qp, s), _crs(qp, r)
+        if den < 0:
+            den, tn, un = -den, -tn, -un
+        return 0 <= tn <= den and 0 <= un <= den
+    if r == (0, 0) and s == (0, 0):
+        return p1 == q1
+    if r == (0, 0):
+        return _on_segment_ref(p1, q1, q2)
+    if s == (0, 0):
+        return _on_segment_ref(q1, p1, p2)
+    if _crs(qp, r) != 0:
+        return False  # parallel, distinct lines
+    rr = _dot(r, r)
+    t0 = _dot(qp, r)
+    t1 = t0 + _dot(s, r)
+    return min(t0, t1) <= rr and max(t0, t1) >= 0  # overlap of the projections, scaled by rr
+
+
+def ref_intersect_exact(p1, p2, q1, q2) -> bool:
+    f = [tuple(Fraction(float(c)) for c in v) for v in (p1, p2, q1, q2)]
+    return ref_intersect(*f)
+
+
+def slope_fn(points: np.ndarray) -> np.ndarray:
+    """A smooth, non-trivial |grad| field: gradient magnitude of two Gaussian hills + tilt."""
+    x, y = points[:, 0], points[:, 1]
+    gx = np.full_like(x, 0.02)
+    gy = np.full_like(y, 0.01)
+    for cx, cy, h, w in ((6.0, 7.0, 1.0, 2.0), (14.0, 12.0, -0.6, 2.5)):
+        e = h * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * w * w))
+        gx += -e * (x - cx) / (w * w)
+        gy += -e * (y - cy) / (w * w)
+    return np.hypot(gx, gy)
+
+
+def _belief_bump(cand: np.ndarray, centre, width_m: float, peak: float = 4.0) -> np.ndarray:
+    return 0.2 + peak * np.exp(-((cand - np.asarray(centre)) ** 2).sum(axis=1) / (2 * width_m**2))
+
+
+# --------------------------------------------------------------------------- candidates
+
+
+def test_candidate_grid_square_default():
+    c = candidate_grid((20.0, 20.0), 100)
+    assert c.shape == (100, 2)
+    odd = np.arange(1.0, 20.0, 2.0)
+    assert sorted(set(c[:, 0])) == list(odd)
+    assert sorted(set(c[:, 1])) == list(odd)
+    assert len({tuple(v) for v in c}) == 100
+
+
+@pytest.mark.parametrize(("n", "shape"), [(50, (8, 7)), (90, (10, 9)), (10, (4, 3)), (1, (1, 1))])
+def test_candidate_grid_non_square_is_complete(n, shape):
+    size = (30.0, 12.0)
+    c = candidate_grid(size, n)
+    nx, ny = shape
+    assert c.shape == (nx * ny, 2) and nx * ny >= n
+    xs, ys = np.unique(c[:, 0]), np.unique(c[:, 1])
+    np.testing.assert_allclose(xs, (np.arange(nx) + 0.5) * size[0] / nx)
+    np.testing.assert_allclose(ys, (np.arange(ny) + 0.5) * size[1] / ny)
+
+
+# --------------------------------------------------------------------------- ellipse
+
+
+def test_ellipse_samples_inside_and_cover_the_ellipse():
+    rng = np.random.default_rng(1)
+    robots = rng.uniform(0, 20, (3, 2))
+    cands = np.vstack([rng.uniform(0, 20, (5, 2)), robots[0] + [0.05, 0.0]])  # + a short one
+    disk = unit_disk_samples(rng, 4000)
+    ratio = 0.5
+    pts = ellipse_samples(robots, cands, disk, ratio)
+    assert pts.shape == (3, 6, 4000, 2)
+    _, major, a, b = ellipse_axes(robots, cands, ratio)
+    for i in range(3):
+        for j in range(6):
+            f1, f2 = robots[i], cands[j]
+            c = np.linalg.norm(f2 - f1) / 2
+            # Foci exact: a^2 - b^2 = c^2; ratio as configured unless floored by the minimum.
+            assert a[i, j] ** 2 - b[i, j] ** 2 == pytest.approx(c * c, abs=1e-9)
+            if c / math.sqrt(1 - ratio**2) >= ELLIPSE_MIN_SEMI_MAJOR_M:
+                assert b[i, j] / a[i, j] == pytest.approx(ratio)
+                assert a[i, j] == pytest.approx(c / math.sqrt(1 - ratio**2))
+            s = np.linalg.norm(pts[i, j] - f1, axis=1) + np.linalg.norm(pts[i, j] - f2, axis=1)
+            assert s.max() <= 2 * a[i, j] + 1e-9
+            assert s.max() >= 0.97 * 2 * a[i, j]  # reaches the boundary: not shrunk
+            rel = pts[i, j] - (f1 + f2) / 2
+            minor = np.array([-major[i, j, 1], major[i, j, 0]])
+            assert np.abs(rel @ minor).max() >= 0.95 * b[i, j]  # full width used
+            assert np.abs(rel @ major[i, j]).max() >= 0.95 * a[i, j]
+
+
+def test_ellipse_degenerate_robot_on_candidate_is_disk():
+    disk = unit_disk_samples(np.random.default_rng(2), 2000)
+    p = np.array([[4.0, 5.0]])
+    pts = ellipse_samples(p, p.copy(), disk, 0.5)
+    r = np.linalg.norm(pts[0, 0] - p[0], axis=1)
+    assert np.all(np.isfinite(pts))
+    assert r.max() <= ELLIPSE_MIN_SEMI_MAJOR_M + 1e-12
+    assert r.max() >= 0.95 * ELLIPSE_MIN_SEMI_MAJOR_M
+
+
+def test_ellipse_ratio_validated():
+    with pytest.raises(ValueError, match="ellipse_width_ratio"):
+        ellipse_axes(np.zeros((1, 2)), np.ones((1, 2)), 1.0)
+
+
+# --------------------------------------------------------------------------- scores
+
+
+def _reference_scores(robots, kinds, cands, ucb, cfg, disk, weights_by_kind):
+    """Loop over robots and candidates, evaluating the paper's Eq. 12-15 directly."""
+    n_r, n_t = len(robots), len(cands)
+    s_b = [[0.0] * n_t for _ in range(n_r)]
+    s_t = [[0.0] * n_t for _ in range(n_r)]
+    s_d = [[0.0] * n_t for _ in range(n_r)]
+    tot = [[0.0] * n_t for _ in range(n_r)]
+    rho = cfg.ellipse_width_ratio
+    for i in range(n_r):
+        w = weights_by_kind[kinds[i]]
+        px, py = robots[i]
+        for j in range(n_t):
+            tx, ty = cands[j]
+            dist = math.hypot(tx - px, ty - py)
+            s_b[i][j] = float(ucb[j])
+            s_d[i][j] = -dist / V_MAX[kinds[i]]
+            if cfg.traversability and w.w_t > 0:
+                c = dist / 2
+                a = max(c / math.sqrt(1 - rho * rho), ELLIPSE_MIN_SEMI_MAJOR_M)
+                b = math.sqrt(a * a - c * c)
+                ux, uy = ((tx - px) / dist, (ty - py) / dist) if dist > 0 else (1.0, 0.0)
+                slopes = []
+                for du, dv in disk:
+                    x = (px + tx) / 2 + a * du * ux - b * dv * uy
+                    y = (py + ty) / 2 + a * du * uy + b * dv * ux
+                    slopes.append(float(slope_fn(np.array([[x, y]]))[0]))
+                s_t[i][j] = -statistics.fmean(slopes) - cfg.alpha_t * statistics.pstdev(slopes)
+            w_t = w.w_t if cfg.traversability else 0.0
+            tot[i][j] = w.w_b * s_b[i][j] + w_t * s_t[i][j] + w.w_d * s_d[i][j]
+    return (np.array(m) for m in (s_b, s_t, s_d, tot))
+
+
+@pytest.mark.parametrize("traversability", [True, False])
+def test_score_terms_match_loop_reference(traversability):
+    rng = np.random.default_rng(3)
+    robots = rng.uniform(0, 20, (3, 2))
+    kinds = ["biped", "quadrotor", "biped"]
+    cands = np.vstack([rng.uniform(0, 20, (8, 2)), robots[2]])  # incl. a degenerate ellipse
+    ucb = rng.uniform(0, 4, 9)
+    cfg = replace(
+        AssignmentConfig(),
+        n_ellipse_samples=6,
+        traversability=traversability,
+        conflict_resolution=False,
+        reach_m=0.0,
+        biped=KindWeights(3.0, 2.0, 1.0),
+    )
+    calls = []
+
+    def counting_slope(points):
+        calls.append(len(points))
+        return slope_fn(points)
+
+    res = assign(
+        ["b0", "q0", "b1"], robots, kinds, cands, ucb, counting_slope, cfg, V_MAX,
+        np.random.default_rng(11),
+    )
+    disk = unit_disk_samples(np.random.default_rng(11), 6)  # assign's one documented draw
+    weights = {"biped": cfg.biped, "quadrotor": cfg.quadrotor}
+    s_b, s_t, s_d, tot = _reference_scores(robots, kinds, cands, ucb, cfg, disk, weights)
+    np.testing.assert_allclose(res.belief_scores, s_b, rtol=1e-12)
+    np.testing.assert_allclose(res.traversability_scores, s_t, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(res.time_scores, s_d, rtol=1e-12)
+    np.testing.assert_allclose(res.total_scores, tot, rtol=1e-9, atol=1e-12)
+    # Only the two bipeds are sampled (quadrotor w_t = 0), in a single call; none when off.
+    assert calls == ([2 * 9 * 6] if traversability else [])
+    assert np.all(res.traversability_scores[1] == 0.0)
+    if traversability:
+        assert np.all(res.traversability_scores[[0, 2]] < 0.0)
+    # Without consensus every robot takes its own argmax; per-robot fields are that column.
+    assert list(res.target_index) == list(np.argmax(tot, axis=1))
+    for i, rid in enumerate(res.robot_ids):
+        j = int(np.argmax(tot[i]))
+        one = res.for_robot(rid)
+        assert one.target_index == j and one.target_xy == tuple(cands[j])
+        assert one.total == pytest.approx(tot[i, j])
+        assert (one.belief, one.time) == pytest.approx((s_b[i, j], s_d[i, j]))
+        assert one.traversability == pytest.approx(s_t[i, j])
+
+
+def test_weights_override_and_map_clipping():
+    rng = np.random.default_rng(4)
+    robots = np.array([[0.5, 0.5], [19.5, 0.3]])
+    cands = candidate_grid((20.0, 20.0), 16)
+    seen = []
+
+    def recording_slope(points):
+        seen.append(points.copy())
+        return slope_fn(points)
+
+    override = {"b1": KindWeights(0.0, 0.0, 1.0), "biped": KindWeights(1.0, 1.0, 0.0)}
+    res = assign(
+        ["b0", "b1"], robots, ["biped", "biped"], cands, rng.uniform(0, 4, 16), recording_slope,
+        AssignmentConfig(conflict_resolution=False), V_MAX, rng, override,
+        map_cfg=MapConfig(size_m=(20.0, 20.0)),
+    )
+    assert res.weights == (override["biped"], override["b1"])
+    # b1 weighs only time: it takes the nearest eligible candidate.
+    d = np.linalg.norm(cands - robots[1], axis=1)
+    assert res.target_index[1] == int(np.argmin(d))
+    pts = np.concatenate(seen)
+    assert pts.min() >= 0.0 and pts.max() <= 20.0
+
+
+def test_reach_radius_makes_near_candidates_ineligible():
+    cands = candidate_grid((20.0, 20.0), 100)
+    robots = np.array([[5.0, 5.0]])  # standing on a candidate with the highest belief
+    ucb = _belief_bump(cands, (5.0, 5.0), 1.0)
+    res = assign(
+        ["q0"], robots, ["quadrotor"], cands, ucb, slope_fn, AssignmentConfig(), V_MAX,
+        np.random.default_rng(0),
+    )
+    assert not res.eligible[0, 22]  # the candidate at (5, 5)
+    assert np.linalg.norm(res.target_xy[0] - robots[0]) > AssignmentConfig().reach_m
+
+
+# --------------------------------------------------------------------------- segments
+
+
+DEGENERATE_CASES = [
+    # (p1, p2, q1, q2, expected, label)
+    ((0, 0), (2, 2), (0, 2), (2, 0), True, "proper crossing"),
+    ((0, 0), (2, 0), (2, 0), (3, 1), True, "shared endpoint"),
+    ((0, 0), (2, 0), (0, 0), (2, 0), True, "identical"),
+    ((0, 0), (3, 0), (1, 0), (5, 0), True, "collinear overlapping"),
+    ((0, 0), (2, 0), (2, 0), (4, 0), True, "collinear touching at an end"),
+    ((0, 0), (1, 0), (2, 0), (3, 0), False, "collinear disjoint"),
+    ((0, 0), (0, 1), (0, 2), (0, 3), False, "collinear disjoint vertical"),
+    ((0, 0), (2, 0), (0, 1), (2, 1), False, "parallel"),
+    ((0, 0), (4, 0), (2, 0), (2, 3), True, "T-junction"),
+    ((0, 0), (4, 0), (2, 1), (2, 3), False, "T almost (gap)"),
+    ((1, 1), (1, 1), (0, 0), (2, 2), True, "point on segment"),
+    ((1, 1), (1, 1), (0, 0), (2, 1), False, "point off segment"),
+    ((3, 3), (3, 3), (0, 0), (2, 2), False, "point on the line, beyond the end"),
+    ((1, 1), (1, 1), (1, 1), (1, 1), True, "equal points"),
+    ((1, 1), (1, 1), (1, 2), (1, 2), False, "distinct points"),
+    ((0, 0), (4, 4), (1, 1), (3, 3), True, "contained collinear"),
+]
+
+
+@pytest.mark.parametrize(("p1", "p2", "q1", "q2", "expected", "label"), DEGENERATE_CASES)
+def test_segment_degenerate_cases(p1, p2, q1, q2, expected, label):
+    assert ref_intersect_exact(p1, p2, q1, q2) is expected, label  # the reference itself
+    for a, b, c, d in ((p1, p2, q1, q2), (p2, p1, q1, q2), (q1, q2, p1, p2), (q2, q1, p2, p1)):
+        assert segments_intersect(a, b, c, d) is expected, label
+
+
+def test_segment_intersection_exhaustive_small_grid_vs_exact():
+    # Every segment pair on a 3 x 3 integer lattice: 6561 cases, dense in collinear, touching
+    # and zero-length configurations; float products are exact here, so equality must be exact.
+    pts = list(itertools.product(range(3), repeat=2))
+    quads = np.array(list(itertools.product(pts, repeat=4)), dtype=float)  # (6561, 4, 2)
+    got = segments_intersect_many(quads[:, 0], quads[:, 1], quads[:, 2], quads[:, 3])
+    want = np.array([ref_intersect(*map(tuple, q.astype(int))) for q in quads])
+    assert got.shape == want.shape
+    assert np.array_equal(got, want)
+    assert 0.2 < want.mean() < 0.9  # both outcomes well represented
+
+
+def test_segment_intersection_random_floats_vs_exact():
+    rng = np.random.default_rng(5)
+    quads = rng.uniform(0, 20, (1500, 4, 2))
+    got = segments_intersect_many(quads[:, 0], quads[:, 1], quads[:, 2], quads[:, 3])
+    want = np.array([ref_intersect_exact(*q) for q in quads])
+    assert np.array_equal(got, want)
+    assert 0.05 < want.mean() < 0.95
+
+
+# --------------------------------------------------------------------------- consensus
+
+
+def _random_instance(rng, n_robots, n_cand, map_m=20.0):
+    cands = candidate_grid((map_m, map_m), n_cand)
+    robots = rng.uniform(0, map_m, (n_robots, 2))
+    kinds = list(rng.choice(["biped", "quadrotor"], n_robots))
+    # A concentrated belief makes robots bid on the same area, so conflicts are common.
+    ucb = _belief_bump(cands, rng.uniform(0, map_m, 2), rng.uniform(2.0, 6.0))
+    ucb = ucb + rng.uniform(0, 0.3, len(cands))
+    ids = [f"r{k}" for k in range(n_robots)]
+    return ids, robots, kinds, cands, ucb
+
+
+def _final_conflicts_ref(robots, targets_xy):
+    n = len(robots)
+    return [
+        (i, j)
+        for i in range(n)
+        for j in range(i + 1, n)
+        if ref_intersect_exact(robots[i], targets_xy[i], robots[j], targets_xy[j])
+    ]
+
+
+def test_consensus_always_conflict_free_random_instances():
+    rng = np.random.default_rng(6)
+    n_with_conflicts = 0
+    for trial in range(150):
+        n_r = int(rng.integers(2, 7))
+        ids, robots, kinds, cands, ucb = _random_instance(rng, n_r, 100)
+        res = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng)
+        n_with_conflicts += bool(res.conflicts)
+        assert _final_conflicts_ref(robots, res.target_xy) == [], trial
+        assert res.conflict_free and not res.hit_round_limit and res.unresolved == ()
+        assert len(set(res.target_index.tolist())) == n_r
+        assert np.all(res.eligible[np.arange(n_r), res.target_index])
+        for c in res.conflicts:
+            i, j = c.robot_indices
+            s = res.total_scores
+            assert c.score_after == pytest.approx(s[i, c.new_targets[0]] + s[j, c.new_targets[1]])
+            assert c.new_targets != c.old_targets
+        if not res.conflicts:
+            assert list(res.target_index) == list(res.auction_target_index)
+    assert n_with_conflicts >= 50  # the instances do exercise the consensus phase
+
+
+def _brute_force(robots, cands, scores, fixed=None):
+    """Best conflict-free target tuple by enumeration; `fixed` pins some robots' targets."""
+    n_r, n_t = scores.shape
+    clash = {
+        (i, j): np.array(
+            [
+                [ref_intersect(tuple(robots[i]), tuple(cands[a]), tuple(robots[j]),
+                               tuple(cands[b])) for b in range(n_t)]
+                for a in range(n_t)
+            ]
+        )
+        for i in range(n_r)
+        for j in range(i + 1, n_r)
+    }
+    choices = [
+        [fixed[i]] if fixed and i in fixed else [a for a in range(n_t) if np.isfinite(scores[i, a])]
+        for i in range(n_r)
+    ]
+    best, best_tuple = -math.inf, None
+    for tup in itertools.product(*choices):
+        if any(clash[i, j][tup[i], tup[j]] for (i, j) in clash):
+            continue
+        v = sum(scores[i, tup[i]] for i in range(n_r))
+        if v > best:
+            best, best_tuple = v, tup
+    return best, best_tuple
+
+
+def _gap_study(n_robots, n_cand, n_trials, seed):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n_trials):
+        ids, robots, kinds, cands, ucb = _random_instance(rng, n_robots, n_cand, map_m=12.0)
+        res = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng)
+        scores = np.where(res.eligible, res.total_scores, -np.inf)
+        bf, _ = _brute_force(robots, cands, scores)
+        cons = float(res.total.sum())
+        upper = float(scores.max(axis=1).sum())  # each robot's own best: the auction's bid
+        spread = float(sum(np.ptp(scores[i][np.isfinite(scores[i])]) for i in range(n_robots)))
+        rows.append((res, robots, cands, scores, bf, cons, upper, spread))
+    return rows
+
+
+def test_consensus_two_robots_equals_brute_force():
+    # With two robots the pair search IS the enumeration of all conflict-free pairs: exact.
+    rows = _gap_study(2, 16, 40, seed=7)
+    assert sum(bool(r[0].conflicts) for r in rows) >= 10
+    for res, _, _, _, bf, cons, upper, _ in rows:
+        assert cons == pytest.approx(bf, abs=1e-9)
+        assert bf <= upper + 1e-9
+
+
+def test_consensus_three_robots_vs_brute_force():
+    rows = _gap_study(3, 9, 30, seed=8) + _gap_study(3, 16, 30, seed=9)
+    gaps, single = [], 0
+    for res, robots, cands, scores, bf, cons, upper, spread in rows:
+        # conflict-free => never above the best conflict-free tuple; which is below the bids.
+        assert cons <= bf + 1e-9 <= upper + 2e-9
+        if not res.conflicts:
+            assert cons == pytest.approx(upper)  # auction already conflict-free: optimal
+        auction_hits = conflict_matrix(robots, cands[res.auction_target_index])
+        pairs = list(zip(*np.nonzero(np.triu(auction_hits)), strict=True))
+        if len(pairs) == 1 and not any(c.relaxed for c in res.conflicts):
+            # One conflicting pair, the third robot untouched: the consensus result is the best
+            # conflict-free assignment reachable by changing only that pair.
+            (i, j), = pairs
+            k = ({0, 1, 2} - {int(i), int(j)}).pop()
+            restricted, _ = _brute_force(
+                robots, cands, scores, fixed={k: int(res.auction_target_index[k])}
+            )
+            assert cons == pytest.approx(restricted, abs=1e-9)
+            single += 1
+        gaps.append((bf - cons) / spread)
+    gaps = np.array(gaps)
+    assert single >= 5
+    # Observed (seeds 8, 9): most instances are optimal, the worst loses a few % of the range.
+    assert np.mean(gaps == 0) >= 0.6
+    assert gaps.mean() <= 0.03 and gaps.max() <= 0.15
+
+
+def test_belief_in_one_corner_spreads_robots_only_with_consensus():
+    cands = candidate_grid((20.0, 20.0), 100)
+    corner = np.array([19.0, 19.0])
+    ucb = _belief_bump(cands, corner, 2.5)
+    robots = np.array([[8.0, 8.5], [9.5, 7.0], [7.0, 10.0], [10.0, 10.2]])
+    ids = ["q0", "q1", "q2", "q3"]
+    kinds = ["quadrotor"] * 4
+    near_corner = lambda xy: np.linalg.norm(xy - corner, axis=1) <= 3.0  # noqa: E731
+    on = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX,
+                np.random.default_rng(0))
+    off = assign(ids, robots, kinds, cands, ucb, slope_fn,
+                 AssignmentConfig(conflict_resolution=False), V_MAX, np.random.default_rng(0))
+    assert np.all(off.target_xy == corner)  # all pile onto the belief peak
+    assert not off.conflict_free and len(off.unresolved) == 6
+    assert len(set(on.target_index.tolist())) == 4 and on.conflict_free
+    assert not np.all(near_corner(on.target_xy))
+    # A mixed team near the corner also ends on distinct, non-crossing targets.
+    mixed = assign(ids, np.array([[15.2, 16.4], [16.3, 14.6], [14.0, 14.0], [13.0, 15.5]]),
+                   ["biped", "biped", "quadrotor", "quadrotor"], cands, ucb, slope_fn,
+                   AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    assert len(set(mixed.target_index.tolist())) == 4 and mixed.conflict_free
+
+
+# --------------------------------------------------------------------------- edge cases
+
+
+def test_no_robot_and_single_robot():
+    cands = candidate_grid((20.0, 20.0), 16)
+    ucb = np.linspace(0, 1, 16)
+    empty = assign([], np.zeros((0, 2)), [], cands, ucb, slope_fn, AssignmentConfig(), V_MAX,
+                   np.random.default_rng(0))
+    assert empty.target_index.shape == (0,) and empty.total_scores.shape == (0, 16)
+    assert empty.conflict_free and empty.rounds_used == 0
+    one = assign(["b0"], np.array([[3.0, 3.0]]), ["biped"], cands, ucb, slope_fn,
+                 AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    assert one.target_index[0] == int(np.argmax(one.total_scores[0]))
+
+
+def test_robots_on_the_same_spot_are_reported_unresolved():
+    # Their segments always share the start point, so no conflict-free pair exists.
+    cands = candidate_grid((20.0, 20.0), 16)
+    robots = np.array([[4.0, 4.0], [4.0, 4.0], [12.0, 3.0]])
+    res = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, np.ones(16), slope_fn,
+                 AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    assert ("a", "b") in res.unresolved and not res.conflict_free
+    assert not res.hit_round_limit
+
+
+def test_round_limit_is_reported():
+    cands = candidate_grid((20.0, 20.0), 100)
+    ucb = _belief_bump(cands, (19.0, 19.0), 2.5)
+    robots = np.array([[8.0, 8.5], [9.5, 7.0], [7.0, 10.0]])
+    res = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
+                 AssignmentConfig(max_rounds=0), V_MAX, np.random.default_rng(0))
+    assert res.hit_round_limit and res.rounds_used == 0 and res.conflicts == ()
+    assert list(res.target_index) == list(res.auction_target_index)
+    ok = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
+                AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    assert not ok.hit_round_limit and ok.conflict_free and ok.rounds_used >= 1
+
+
+def test_same_seed_same_result_and_bad_input():
+    rng_a, rng_b = np.random.default_rng(12), np.random.default_rng(12)
+    ids, robots, kinds, cands, ucb = _random_instance(np.random.default_rng(1), 4, 100)
+    a = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng_a)
+    b = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng_b)
+    assert np.array_equal(a.target_index, b.target_index)
+    assert np.array_equal(a.total_scores, b.total_scores)
+    with pytest.raises(ValueError, match="unknown kind"):
+        assign(["x"], np.zeros((1, 2)), ["rover"], cands, ucb, slope_fn, AssignmentConfig(),
+               {"rover": 1.0}, rng_a)
+    with pytest.raises(ValueError, match="belief_ucb"):
+        assign(["x"], np.zeros((1, 2)), ["biped"], cands, ucb[:5], slope_fn, AssignmentConfig(),
+               V_MAX, rng_a)

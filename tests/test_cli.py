@@ -1,0 +1,101 @@
+"""The `sar-viz` command as a user runs it: real subprocesses, exit codes, files written."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sar_viz(*args: str, cwd: Path | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sar_viz", *args], capture_output=True, text=True,
+                          cwd=cwd or ROOT, timeout=timeout)
+
+
+def test_scenarios_lists_every_bundled_file_with_a_description():
+    out = sar_viz("scenarios")
+    assert out.returncode == 0, out.stderr
+    names = {line.split()[0] for line in out.stdout.splitlines() if line.strip()}
+    bundled = {p.stem for p in (ROOT / "static_scenarios").glob("*.toml")}
+    assert bundled <= names
+    assert {"paper_default", "windy", "rugged", "large_team"} <= names
+    for line in out.stdout.splitlines():
+        assert len(line.split(maxsplit=1)) == 2, f"no description: {line!r}"
+
+
+def test_check_summarizes_a_valid_scenario():
+    out = sar_viz("check", "paper_default")
+    assert out.returncode == 0, out.stderr
+    assert "ok" in out.stdout and "2 bipeds, 2 quadrotors" in out.stdout
+
+
+def test_check_reports_a_bad_file_in_one_line_without_traceback(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        'description = "bad"\n[mpc]\nhorizon = -3\n'
+        '[[robots]]\nid = "b"\nkind = "biped"\nstart = [1.0, 1.0, 0.0]\n'
+    )
+    out = sar_viz("check", str(bad))
+    assert out.returncode == 1
+    assert "Traceback" not in out.stderr
+    assert "bad.toml" in out.stderr and "mpc.horizon" in out.stderr and "-3" in out.stderr
+
+
+def test_check_names_a_missing_scenario():
+    out = sar_viz("check", "no_such_scenario")
+    assert out.returncode == 1
+    assert "no_such_scenario" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_run_writes_a_complete_run_directory(tmp_path: Path):
+    out_dir = tmp_path / "run"
+    out = sar_viz("run", "--scenario", "tiny", "--steps", "12", "--seed", "3", "--out",
+                  str(out_dir), "--quiet")
+    assert out.returncode == 0, out.stderr
+    rows = list(csv.DictReader(open(out_dir / "metrics.csv")))
+    assert [int(r["step"]) for r in rows] == list(range(13))
+    for col in ("t_s", "avg_belief", "avg_terrain_std", "n_terrain_points", "mpc_ms", "tick_ms"):
+        assert col in rows[0]
+    assert any(c.startswith("lateral_slope_") for c in rows[0])
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["steps_run"] == 12 and summary["seed"] == 3
+    assert summary["interrupted"] is False
+    assert set(summary["subjects"]) and "mission_complete" in summary
+    for sub in summary["subjects"].values():
+        assert {"found_step", "rescued_step", "rescued_by"} <= set(sub)
+    assert (out_dir / "scenario.toml").read_text().strip()
+    assert (out_dir / "events.jsonl").exists()
+    pngs = sorted(p.name for p in (out_dir / "plots").glob("*.png"))
+    assert {"avg_belief.png", "terrain_std.png", "lateral_slopes.png", "timeline.png"} <= set(pngs)
+
+
+def test_run_scenario_toml_is_the_resolved_scenario_and_loads_back(tmp_path: Path):
+    from sar_viz.scenario import load_scenario
+
+    out_dir = tmp_path / "run"
+    assert sar_viz("run", "--scenario", "tiny", "--steps", "2", "--out", str(out_dir),
+                   "--quiet").returncode == 0
+    again = load_scenario(out_dir / "scenario.toml")
+    original = load_scenario("tiny")
+    assert again.robots == original.robots and again.mpc == original.mpc
+
+
+def test_bench_json_has_the_documented_shape():
+    out = sar_viz("bench", "--scenario", "tiny", "--steps", "5", "--json", "--no-components")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert {"stages", "tick", "n_terrain_points", "steps_per_s"} <= set(result)
+    assert {"p50_ms", "p99_ms"} == set(result["tick"])
+    assert "mpc" in result["stages"] and result["steps_per_s"] > 0
+
+
+@pytest.mark.parametrize("args", [["run", "--steps", "0"], ["serve", "--port", "70000"]])
+def test_bad_arguments_exit_2_with_a_message(args: list[str]):
+    out = sar_viz(*args)
+    assert out.returncode == 2 and "Traceback" not in out.stderr

@@ -1,0 +1,159 @@
+"""The mission loop end to end on small scenarios: determinism and the paper's story lines."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sar_viz.mission import Mission, MissionOptions
+from sar_viz.record import SetAblation, SetEnvironment, SetWeights, StepRecord
+from sar_viz.scenario import list_scenarios, load_scenario
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return load_scenario("tiny")
+
+
+def _fingerprint(record: StepRecord) -> tuple:
+    """Everything of a record except wall-clock timings."""
+    return (
+        record.step,
+        tuple((r.id, r.position_m, r.heading_rad, r.task, r.subject, r.target_m,
+               r.plan_m.tobytes(), r.carrying, r.lateral_slope) for r in record.robots),
+        tuple((s.id, s.status, s.position_m, s.automaton_state) for s in record.subjects),
+        tuple((t.robot_id, t.target_m, t.total) for t in record.targets),
+        tuple((e.kind, e.message) for e in record.events),
+        (record.metrics.avg_belief, record.metrics.avg_terrain_std,
+         record.metrics.n_terrain_points),
+        record.mpc_status,
+    )
+
+
+def _run(mission: Mission, steps: int) -> list[StepRecord]:
+    records = []
+    while mission.step_index < steps and not mission.done:
+        records.append(mission.step())
+    return records
+
+
+def _run_to_end(mission: Mission, limit: int) -> list[StepRecord]:
+    records = _run(mission, limit)
+    assert mission.done, f"mission not complete after {mission.step_index} steps"
+    return records
+
+
+def test_same_seed_same_mission_bit_for_bit(tiny):
+    a = Mission(tiny, seed=11)
+    b = Mission(tiny, seed=11)
+    ra = [_fingerprint(r) for r in _run(a, 40)]
+    rb = [_fingerprint(r) for r in _run(b, 40)]
+    assert ra == rb
+
+
+def test_reset_replays_the_same_mission(tiny):
+    m = Mission(tiny, seed=5)
+    first = [_fingerprint(r) for r in _run(m, 15)]
+    m.reset(5)
+    again = [_fingerprint(r) for r in _run(m, 15)]
+    assert first == again
+
+
+def test_different_seeds_differ(tiny):
+    a = [_fingerprint(r) for r in _run(Mission(tiny, seed=1), 10)]
+    b = [_fingerprint(r) for r in _run(Mission(tiny, seed=2), 10)]
+    assert a != b
+
+
+def test_step_record_carries_every_stage_and_the_plan(tiny):
+    m = Mission(tiny, seed=0)
+    record = m.step()
+    for stage in ("sense", "maps", "automata", "allocate", "assign", "mpc", "move", "tick"):
+        assert stage in record.stage_ms and record.stage_ms[stage] >= 0.0
+    n = tiny.mpc.horizon
+    assert all(r.plan_m.shape == (n + 1, 3) for r in record.robots)
+    assert record.metrics.n_terrain_points > tiny.terrain_gp.n_initial_samples
+
+
+def test_terrain_std_and_belief_fall_as_the_team_explores(tiny):
+    m = Mission(tiny, seed=3)
+    start = m.reset(3).metrics
+    records = _run(m, 40)
+    end = records[-1].metrics
+    assert end.avg_terrain_std < 0.9 * start.avg_terrain_std
+    assert end.avg_belief < start.avg_belief
+
+
+def _events(records: list[StepRecord], kind: str) -> list:
+    return [e for r in records for e in r.events if e.kind == kind]
+
+
+def test_no_wind_s1_by_quadrotor_and_s2_by_bipeds_with_mapping(tiny):
+    m = Mission(tiny, seed=0, options=MissionOptions(wind=False))
+    records = _run_to_end(m, 400)
+    final = {s.id: s for s in records[-1].subjects}
+    assert final["S1"].status == "rescued" and final["S1"].rescued_by == "quadrotor"
+    assert final["S2"].status == "rescued" and final["S2"].rescued_by == "biped"
+    tasks_seen = {(r.id, r.task) for rec in records for r in rec.robots}
+    assert any(t == "MAPPING" for _, t in tasks_seen)
+    assert any(t == "RESCUE_BIPED" and rid.startswith("biped") for rid, t in tasks_seen)
+    # While the bipeds carry S2 their distance stays inside the band [d_l - eps, d_u + eps].
+    mpc = tiny.mpc
+    for rec in records:
+        carriers = [r for r in rec.robots if r.carrying == "S2"]
+        if len(carriers) == 2:
+            d = np.linalg.norm(np.subtract(carriers[0].position_m[:2],
+                                           carriers[1].position_m[:2]))
+            assert mpc.d_lower_m - mpc.eps_m - 1e-3 <= d <= mpc.d_upper_m + mpc.eps_m + 1e-3
+
+
+def test_wind_from_the_start_s1_goes_to_the_bipeds(tiny):
+    m = Mission(tiny, seed=0, options=MissionOptions(wind=True))
+    records = _run_to_end(m, 500)
+    s1 = next(s for s in records[-1].subjects if s.id == "S1")
+    assert s1.status == "rescued" and s1.rescued_by == "biped"
+
+
+def test_wind_switched_on_mid_flight_hands_s1_to_the_bipeds(tiny):
+    m = Mission(tiny, seed=0, options=MissionOptions(wind=False))
+    records: list[StepRecord] = []
+    while not any(r.task == "RESCUE_QUAD" for r in (records[-1].robots if records else ())):
+        records.append(m.step())
+        assert m.step_index < 300, "no quadrotor was sent to S1"
+    m.apply(SetEnvironment(wind=True))
+    records += _run_to_end(m, 600)
+    assert _events(records, "automaton_step")
+    after = records[-1]
+    s1 = next(s for s in after.subjects if s.id == "S1")
+    assert s1.rescued_by == "biped"
+
+
+def test_untraversable_with_wind_is_reported_and_the_rest_continues(tiny):
+    m = Mission(tiny, seed=0)
+    m.apply(SetEnvironment(wind=True, untraversable=True, subject="S1"))
+    m.apply(SetEnvironment(wind=False, untraversable=False, subject="S2"))
+    records = _run_to_end(m, 500)
+    final = {s.id: s for s in records[-1].subjects}
+    assert final["S1"].status == "unsatisfiable"
+    assert _events(records, "unsatisfiable")
+    assert final["S2"].status == "rescued"
+
+
+def test_commands_between_steps_never_crash(tiny):
+    m = Mission(tiny, seed=2)
+    m.apply(SetWeights("biped", 0.0, 0.0, 0.0))
+    m.apply(SetWeights("quadrotor", 1e6, 0.0, 1e-9))
+    m.apply(SetAblation(conflict_resolution=False, traversability=False, slope_cost=False))
+    for _ in range(5):
+        m.step()
+    m.apply(SetAblation())
+    assert m.step().step == 6
+
+
+@pytest.mark.parametrize("name", [n for n, _ in list_scenarios()])
+def test_every_bundled_scenario_runs_a_few_steps(name):
+    sc = load_scenario(name)
+    m = Mission(sc, seed=0)
+    records = _run(m, 3)
+    assert len(records) == 3
+    assert {r.id for r in records[-1].robots} == {r.id for r in sc.robots}
