@@ -320,13 +320,24 @@ class AssignmentResult:
     conflicts: tuple[ResolvedConflict, ...]
     """Conflicts resolved by the consensus phase, in order."""
     unresolved: tuple[tuple[str, str], ...]
-    """Pairs still in conflict at the end (no conflict-free pair of targets, or round limit)."""
+    """Pairs still in conflict at the end: no conflict-free pair of targets existed, the round
+    limit was hit, or the consensus phase is off (then: every conflict of the auction result)."""
     rounds_used: int
     """Consensus rounds that found at least one conflict (0: the auction was conflict-free)."""
     hit_round_limit: bool
-    """True when `max_rounds` rounds ran and conflicts were still being resolved."""
+    """True when `max_rounds` rounds ran and conflicts were left (they are in `unresolved`)."""
     conflict_free: bool
     """No two final segments intersect."""
+
+    @property
+    def targets_xy(self) -> np.ndarray:
+        """Alias of `target_xy` (the name sar_viz.mission reads)."""
+        return self.target_xy
+
+    @property
+    def score_matrix(self) -> np.ndarray:
+        """Alias of `total_scores` (the name sar_viz.mission reads)."""
+        return self.total_scores
 
     def for_robot(self, robot_id: str) -> RobotAssignment:
         i = self.robot_ids.index(robot_id)

@@ -22,8 +22,8 @@ Cost model, n data points, k added, r removed:
   The variance of a grid is exact but would cost O(n^2 nx ny) from scratch, so the GP *tracks*
   the last few grids it was asked for and updates their variance on every `add` / `remove` by the
   exact block formula var_new = var_old -/+ |D^{-1} (k_b(x) - W^T k(x))|^2 (W = K^{-1} K_{.,b}),
-  whose cost is O(n_active k nx ny), n_active being the rows of W that are not negligible
-  (their dropped total weight is bounded by `_W_TOL` * signal_var, i.e. exact to ~1e-12).
+  computed through low-rank bases of the separable axis factors (exact to round-off, see
+  `_TrackedGrid`): O(n k rx ry + k nx ny (rx + k)) with rx, ry ~ 37 for a 100 x 100 grid.
 
 Prior mean: a float, or the string "data" for the mean of the current training targets (the
 terrain GP's choice, SPEC section 2). alpha is always recomputed against the current mean, so
@@ -44,8 +44,8 @@ from scipy.optimize import minimize
 
 PriorMean = float | Literal["data"]
 
-_W_TOL = 1e-12
-"""Total |weight| of the rows of W = K^{-1} K_{.,b} dropped in a tracked-grid update."""
+_BASIS_RTOL = 1e-15
+"""Singular values kept in a tracked grid's axis basis, relative to the largest."""
 _PANEL = 64
 """Panel width of the blocked rank-r Cholesky update used by `remove`."""
 _MAX_TRACKED_GRIDS = 2
@@ -74,6 +74,29 @@ def _as_targets(y: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or infinite values")
     return arr
+
+
+class _TrackedGrid:
+    """Variance of one grid kept up to date, plus low-rank bases of its axis factors.
+
+    exp(-(g - c)^2 / 2 l^2) sampled on the grid g, as a function of any centre c, lies (to
+    round-off) in a space of small dimension r (about 37 for 100 points over 20 m at l = 1.75 m):
+    Vx spans it. The update then costs O(n k rx ry) instead of O(n k nx ny).
+    """
+
+    def __init__(self, xs, ys, var, lengthscale: float) -> None:
+        self.xs, self.ys, self.var = xs, ys, var
+        self.Vx = self._basis(xs, lengthscale)
+        self.Vy = self._basis(ys, lengthscale)
+
+    @staticmethod
+    def _basis(g: NDArray[np.float64], ell: float) -> NDArray[np.float64]:
+        # Centres farther than 9 l from every grid point give factors below 1e-17: ignore them.
+        c = np.linspace(g.min() - 9 * ell, g.max() + 9 * ell, max(4 * g.size, 400))
+        E = np.exp((g[None, :] - c[:, None]) ** 2 * (-0.5 / ell**2))
+        _, s, Vt = np.linalg.svd(E, full_matrices=False)
+        r = int(np.sum(s > _BASIS_RTOL * s[0]))
+        return Vt[:r].T.copy()  # (n_grid, r), orthonormal columns
 
 
 def _chol_rank_update(L: NDArray[np.float64], V: NDArray[np.float64]) -> None:
@@ -145,7 +168,21 @@ class GaussianProcess:
         self._beta_y = np.zeros(0)  # L^{-1} y
         self._beta_1 = np.zeros(0)  # L^{-1} 1
         self._alpha: NDArray[np.float64] | None = np.zeros(0)
-        self._grids: OrderedDict[tuple[bytes, bytes], NDArray[np.float64]] = OrderedDict()
+        self._grids: OrderedDict[tuple[bytes, bytes], _TrackedGrid] = OrderedDict()
+        # Two reusable flat buffers for the factor (ping-pong): growing or compacting L writes
+        # the new layout into the buffer that does not hold the current L. Reusing memory avoids
+        # the page faults of a fresh n^2 allocation (20 ms at n = 2000) on every tick.
+        if not hasattr(self, "_bufs"):
+            self._bufs: list[NDArray[np.float64]] = [np.empty(0), np.empty(0)]
+
+    def _factor_target(self, m: int) -> NDArray[np.float64]:
+        """An (m, m) C-contiguous view into the buffer that does not hold the current L."""
+        for i, buf in enumerate(self._bufs):
+            if not np.shares_memory(buf, self._L):
+                if buf.size < m * m:
+                    self._bufs[i] = buf = np.empty(int(m * m * 1.25) + 64)
+                return buf[: m * m].reshape(m, m)
+        raise AssertionError("unreachable: L lives in at most one buffer")
 
     @property
     def n(self) -> int:
@@ -238,8 +275,8 @@ class GaussianProcess:
             grids = self._grids
             self.fit(Xn, yn)
             self._grids = grids
-            for key in list(self._grids):
-                self._grids[key] = self._grid_var_full(*self._grid_axes(key))
+            for g in self._grids.values():
+                g.var = self._grid_var_full(g.xs, g.ys)
             return
         n = self.n
         K_on = self.kernel(self._X, Xn)
@@ -250,8 +287,9 @@ class GaussianProcess:
         if self._grids:
             W = solve_triangular(self._L, B, lower=True, trans="T", check_finite=False)
             self._update_grids(self._X, W, Xn, D, sign=-1.0)
-        L = np.zeros((n + k, n + k))
+        L = self._factor_target(n + k)
         L[:n, :n] = self._L
+        L[:n, n:] = 0.0
         L[n:, :n] = B.T
         L[n:, n:] = D
         self._beta_y = np.concatenate(
@@ -284,11 +322,23 @@ class GaussianProcess:
             grids = self._grids
             self._clear()
             self._grids = grids
-            for key in list(self._grids):
-                self._grids[key] = np.full(self._grids[key].shape, self.signal_var)
+            for g in self._grids.values():
+                g.var = np.full(g.var.shape, self.signal_var)
             return
         t = int(idx[0])  # every index before the first removed one is kept
-        L = self._L[np.ix_(kept, kept)]
+        L = self._factor_target(kept.size)
+        # Copy L[kept, kept] run by run (runs of consecutive kept indices): a handful of block
+        # copies instead of a fancy-indexed temporary.
+        cuts = np.flatnonzero(np.diff(kept) != 1) + 1
+        starts = np.concatenate([[0], cuts])
+        ends = np.concatenate([cuts, [kept.size]])
+        for a0, a1 in zip(starts, ends, strict=True):
+            src_a = slice(kept[a0], kept[a1 - 1] + 1)
+            for b0, b1 in zip(starts, ends, strict=True):
+                if b0 > a0:
+                    L[a0:a1, b0:b1] = 0.0
+                else:
+                    L[a0:a1, b0:b1] = self._L[src_a, kept[b0] : kept[b1 - 1] + 1]
         V = self._L[np.ix_(kept[t:], idx)]
         _chol_rank_update(L[t:, t:], V)
         X_rem = self._X[idx]
@@ -326,6 +376,18 @@ class GaussianProcess:
             var[s : s + step] -= np.einsum("ij,ij->j", V, V)
         return mean, np.maximum(var, 0.0)
 
+    def predict_mean(self, Xs: ArrayLike) -> NDArray[np.float64]:
+        """Posterior mean only, O(n m) (no triangular solve): for callers that skip the std."""
+        Xs = _as_points(Xs, "Xs")
+        mean = np.full(Xs.shape[0], self.mean_value)
+        if self.n == 0:
+            return mean
+        alpha = self.alpha
+        step = max(1, _CHUNK_ELEMS // self.n)
+        for s in range(0, Xs.shape[0], step):
+            mean[s : s + step] += self.kernel(Xs[s : s + step], self._X) @ alpha
+        return mean
+
     def grad_mean(self, Xs: ArrayLike) -> NDArray[np.float64]:
         """Analytic gradient of the posterior mean (paper Eq. 10), shape (m, 2)."""
         Xs = _as_points(Xs, "Xs")
@@ -342,14 +404,6 @@ class GaussianProcess:
         return out / self.lengthscale**2
 
     # ----------------------------------------------------------------- grids
-
-    @staticmethod
-    def _grid_key(xs: NDArray[np.float64], ys: NDArray[np.float64]) -> tuple[bytes, bytes]:
-        return (xs.tobytes(), ys.tobytes())
-
-    @staticmethod
-    def _grid_axes(key: tuple[bytes, bytes]):
-        return np.frombuffer(key[0]), np.frombuffer(key[1])
 
     def _grid_var_full(self, xs: NDArray[np.float64], ys: NDArray[np.float64]):
         """Exact latent variance on the grid from scratch, O(n^2 nx ny); shape (ny, nx)."""
@@ -378,28 +432,27 @@ class GaussianProcess:
 
         k_blk(x) - W^T k_base(x) is the posterior covariance (given the base data) between the
         block's points and x; D is the Cholesky factor of the block's posterior covariance plus
-        noise. Rows of W whose total |weight| is below _W_TOL are dropped (bounded error).
+        noise (block inverse of the factor, i.e. the variance half of a block Cholesky update).
         """
-        wmax = np.abs(W).max(axis=1)
-        order = np.argsort(wmax)
-        dropped = np.cumsum(wmax[order]) <= _W_TOL
-        active = np.sort(order[~dropped])
-        Xa, Wa = X_base[active], W[active]
         k = X_blk.shape[0]
-        for key in self._grids:
-            xs, ys = self._grid_axes(key)
-            ex = self._axis_factors(Xa[:, 0], xs)  # (a, nx)
-            ey = self._axis_factors(Xa[:, 1], ys)  # (a, ny)
-            # P[b, k, j] = sum_i W[i, b] ey[i, k] ex[i, j]: one GEMM via separability.
-            P = ((Wa[:, :, None] * ey[:, None, :]).reshape(len(active), -1).T @ ex).reshape(
-                k, ys.size, xs.size
-            )
-            kb = self._axis_factors(X_blk[:, 1], ys)[:, :, None] * self._axis_factors(
-                X_blk[:, 0], xs
-            )[:, None, :]
-            C = (self.signal_var * (kb - P)).reshape(k, -1)
-            Z = solve_triangular(D, C, lower=True, check_finite=False)
-            self._grids[key] += sign * np.einsum("ij,ij->j", Z, Z).reshape(ys.size, xs.size)
+        # Fold D^{-1} into the weights: Z = D^{-1} C = s2 (D^{-1} k_blk(x) - (W D^{-T})^T k(x)).
+        Dinv = solve_triangular(D, np.eye(k), lower=True, check_finite=False)
+        Wd = W @ Dinv.T  # (nb, k)
+        for g in self._grids.values():
+            xs, ys, Vx, Vy = g.xs, g.ys, g.Vx, g.Vy
+            ux = self._axis_factors(X_base[:, 0], xs) @ Vx  # (nb, rx)
+            uy = self._axis_factors(X_base[:, 1], ys) @ Vy  # (nb, ry)
+            # M[b] = uy^T diag(Wd[:, b]) ux, then P[b] = Vy M[b] Vx^T = sum_i Wd_ib ey_i ex_i^T.
+            M = np.empty((k, Vy.shape[1], Vx.shape[1]))
+            for b in range(k):
+                np.matmul((uy * Wd[:, b : b + 1]).T, ux, out=M[b])
+            P = Vy @ (M @ Vx.T)  # (k, ny, nx)
+            kb = (
+                self._axis_factors(X_blk[:, 1], ys)[:, :, None]
+                * self._axis_factors(X_blk[:, 0], xs)[:, None, :]
+            ).reshape(k, -1)
+            Z = self.signal_var * (Dinv @ kb - P.reshape(k, -1))
+            g.var += sign * np.einsum("ij,ij->j", Z, Z).reshape(ys.size, xs.size)
 
     def grid_products(
         self, xs: ArrayLike, ys: ArrayLike
@@ -417,18 +470,29 @@ class GaussianProcess:
         ys = np.ascontiguousarray(np.asarray(ys, dtype=float).ravel())
         if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
             raise ValueError("grid axes contain NaN or infinite values")
-        key = self._grid_key(xs, ys)
+        key = (xs.tobytes(), ys.tobytes())
         if key in self._grids:
             self._grids.move_to_end(key)
         else:
-            self._grids[key] = self._grid_var_full(xs, ys)
+            var = self._grid_var_full(xs, ys)
+            self._grids[key] = _TrackedGrid(xs.copy(), ys.copy(), var, self.lengthscale)
             while len(self._grids) > _MAX_TRACKED_GRIDS:
                 self._grids.popitem(last=False)
-        std = np.sqrt(np.maximum(self._grids[key], 0.0))
+        std = np.sqrt(np.maximum(self._grids[key].var, 0.0))
+        mean, grad_x, grad_y = self.grid_mean_grad(xs, ys)
+        return mean, std, grad_x, grad_y
+
+    def grid_mean_grad(
+        self, xs: ArrayLike, ys: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(mean, grad_x, grad_y) on the grid xs x ys, layout as `grid_products`, without the
+        variance: two separable matmuls, O(n (nx + ny) + n nx ny), and no grid is tracked."""
+        xs = np.ascontiguousarray(np.asarray(xs, dtype=float).ravel())
+        ys = np.ascontiguousarray(np.asarray(ys, dtype=float).ravel())
         shape = (ys.size, xs.size)
         if self.n == 0:
             z = np.zeros(shape)
-            return np.full(shape, self.mean_value), std, z, z.copy()
+            return np.full(shape, self.mean_value), z, z.copy()
         inv_l2 = 1.0 / self.lengthscale**2
         ex = self._axis_factors(self._X[:, 0], xs)
         ey = self._axis_factors(self._X[:, 1], ys)
@@ -438,7 +502,7 @@ class GaussianProcess:
         mean = self.mean_value + a_ey.T @ ex
         grad_x = a_ey.T @ dex
         grad_y = ((self.signal_var * self.alpha)[:, None] * dey).T @ ex
-        return mean, std, grad_x, grad_y
+        return mean, grad_x, grad_y
 
     # ------------------------------------------------------ hyperparameters
 

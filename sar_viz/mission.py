@@ -128,12 +128,7 @@ class Mission:
         belief_points = draw_belief_points(sc, self._rng)
         self.world = World(sc, belief_points, self._rng)
         self.terrain = TerrainMap(sc.terrain_gp, sc.map)
-        n0 = sc.terrain_gp.n_initial_samples
-        xy0 = self._rng.uniform((0.0, 0.0), sc.map.size_m, size=(n0, 2))
-        z0 = self.world.terrain.elevation(xy0) + self._rng.normal(
-            0.0, sc.sensing.terrain_noise_std_m, size=len(xy0)
-        )
-        self.terrain.add_samples(xy0, z0)
+        self.terrain.initialize(*self.world.initial_terrain_data(self._rng))
         self.belief = BeliefMap(sc.belief, sc.map, belief_points, self._rng)
         self.allocator = TaskAllocator(sc)
         self._mpc.reset()
@@ -212,7 +207,8 @@ class Mission:
         self._pick_up_and_deliver()
         ms["move"] = _ms(t)
         t = time.perf_counter()
-        record = self._record(ms, plan.status_label, self.terrain.version != terrain_version,
+        status = "ok" if plan.fallback is None else f"fallback_{plan.fallback}"
+        record = self._record(ms, status, self.terrain.version != terrain_version,
                               t_tick=t_tick, t_metrics=t)
         return record
 
@@ -294,7 +290,7 @@ class Mission:
     def _untraversable_at(self, xy: np.ndarray) -> bool:
         env = self.scenario.environment
         ring = xy + env.untraversable_radius_m * _DISK
-        return bool(np.max(self.terrain.slope_magnitude(ring)) > env.slope_limit)
+        return bool(np.max(self.terrain.slope_magnitude_lookup(ring)) > env.slope_limit)
 
     def _step_automaton(self, sid: str, robot_obs: str | None) -> None:
         subject = self._subjects[sid]
@@ -393,17 +389,18 @@ class Mission:
             [r.cfg.kind for r in searchers],
             self._candidates,
             ucb,
-            self.terrain.slope_magnitude,
+            self.terrain.slope_magnitude_lookup,
             cfg,
             {"biped": self.scenario.biped.v_max_mps,
              "quadrotor": self.scenario.quadrotor.v_max_mps},
             self._rng,
+            map_cfg=self.scenario.map,
         )
         choices = []
         for i, r in enumerate(searchers):
             choice = TargetChoice(
                 robot_id=r.cfg.id,
-                target_m=tuple(float(v) for v in result.targets_xy[i]),
+                target_m=tuple(float(v) for v in result.target_xy[i]),
                 total=float(result.total[i]),
                 belief=float(result.belief[i]),
                 traversability=float(result.traversability[i]),
@@ -411,7 +408,7 @@ class Mission:
             )
             r.target, r.choice, r.steps_since_target = choice.target_m, choice, 0
             choices.append(choice)
-            self._last_scores[r.cfg.id] = result.score_matrix[i]
+            self._last_scores[r.cfg.id] = result.total_scores[i]
         self._last_targets = tuple(choices)
 
     def _solve_mpc(self) -> Plan:
@@ -443,14 +440,14 @@ class Mission:
         """Bipeds take one LIP step on the TRUE terrain; quadrotors fly the nonlinear plant."""
         sc = self.scenario
         for rid, robot in self._robots.items():
-            u = plan.inputs[rid][0]
+            u = plan.first_input(rid)
             if robot.cfg.kind == "biped":
                 x, y, _, _, theta = robot.state
                 grad = self.world.terrain.gradient(np.array([[x, y]]))[0]
                 sag = grad[0] * math.cos(theta) + grad[1] * math.sin(theta)
                 robot.state = models.lip_step(robot.state, u, sag, sc.biped, sc.mpc.step_s)
             else:
-                robot.state = models.quad_plant_step(robot.state, u, sc.quadrotor, sc.mpc.step_s)
+                robot.state = models.quad_step_plant(robot.state, u, sc.quadrotor, sc.mpc.step_s)
             robot.state[:2] = np.clip(robot.state[:2], 0.0, sc.map.size_m)
         for subject in self._subjects.values():
             if subject.status == "carried":
@@ -526,7 +523,7 @@ class Mission:
             else:
                 heading = float(math.atan2(r.state[4], r.state[3])) if np.hypot(
                     r.state[3], r.state[4]) > 0.05 else 0.0
-            plan_m = (self._plan.positions(rid) if self._plan is not None
+            plan_m = (self._plan.states[rid][:, :3].copy() if self._plan is not None
                       else np.repeat(r.state[None, :3], self.scenario.mpc.horizon + 1, axis=0))
             robots.append(RobotState(
                 id=rid, kind=r.cfg.kind, position_m=tuple(float(v) for v in r.state[:3]),
@@ -553,24 +550,16 @@ class Mission:
         )
 
     def _metrics(self) -> Metrics:
-        g = self._metrics_grid()
-        _, terrain_std = self.terrain.elevation(g)
-        belief_mean, _ = self.belief.mean_std(g)
+        """Averages over a fixed grid of cell centres (the terrain GP tracks its variance)."""
+        sx, sy = self.scenario.map.size_m
+        xs = (np.arange(METRICS_GRID) + 0.5) * sx / METRICS_GRID
+        ys = (np.arange(METRICS_GRID) + 0.5) * sy / METRICS_GRID
         return Metrics(
-            avg_belief=float(np.mean(belief_mean)),
-            avg_terrain_std=float(np.mean(terrain_std)),
-            n_terrain_points=self.terrain.n_points,
-            n_belief_points=self.belief.n_points,
+            avg_belief=self.belief.average_mean(xs, ys),
+            avg_terrain_std=self.terrain.average_std(xs, ys),
+            n_terrain_points=self.terrain.n,
+            n_belief_points=self.belief.n,
         )
-
-    def _metrics_grid(self) -> np.ndarray:
-        if not hasattr(self, "_mgrid"):
-            sx, sy = self.scenario.map.size_m
-            xs = (np.arange(METRICS_GRID) + 0.5) * sx / METRICS_GRID
-            ys = (np.arange(METRICS_GRID) + 0.5) * sy / METRICS_GRID
-            X, Y = np.meshgrid(xs, ys)
-            self._mgrid = np.column_stack([X.ravel(), Y.ravel()])
-        return self._mgrid
 
     def terrain_grid(self) -> GridView:
         g = self.terrain.grid()

@@ -33,18 +33,34 @@ Format (a compact example; `static_scenarios/paper_default.toml` shows every sec
     id = "biped_0"
     kind = "biped"                   # "biped" | "quadrotor"
     start = [1.0, 1.0, 0.0]
+    [[robots]]
+    id = "biped_1"
+    kind = "biped"
+    start = [1.0, 2.5, 0.0]          # bipeds start >= mpc.d_lower_m - mpc.eps_m apart
+    [[robots]]
+    id = "quad_0"
+    kind = "quadrotor"
+    start = [2.0, 1.0, 0.0]
 
     [[subjects]]
     id = "S1"
     formula = "S1"                   # a key of [formulas]
     position_m = [12.0, 6.0]         # optional: else drawn near belief point `near_belief`
-    near_belief = 0
+    [[subjects]]
+    id = "S2"
+    formula = "S2"
+    near_belief = 1
 
     [belief]                         # explicit points, or n_random_points drawn from the seed
-    n_random_points = 4
     [[belief.points]]
     position_m = [12.0, 6.5]
     confidence_m = 1.5
+    [[belief.points]]
+    position_m = [5.0, 15.0]
+    confidence_m = 2.0
+
+    [mpc]
+    horizon = 10
 
     [assignment]
     n_candidates = 100
@@ -56,18 +72,40 @@ Format (a compact example; `static_scenarios/paper_default.toml` shows every sec
     center_m = [12.0, 6.0]
     radius_m = 2.5
 
-    [[tasks]]                        # if present, replaces the whole default task list
+    # [[tasks]], [observation_tasks] and [formulas], if present, replace their defaults as a
+    # whole; these are the defaults (the paper's).
+    [[tasks]]
+    name = "SEARCH"
+    behaviour = "search"             # "search" | "rescue" | "mapping"
+    n_min = 1                        # n_max omitted: unbounded
+    robots = ["biped", "quadrotor"]
+    [[tasks]]
+    name = "RESCUE_QUAD"
+    behaviour = "rescue"
+    n_min = 1
+    n_max = 1
+    robots = ["quadrotor"]
+    [[tasks]]
     name = "RESCUE_BIPED"
-    behaviour = "rescue"             # "search" | "rescue" | "mapping"
+    behaviour = "rescue"
     n_min = 2
-    n_max = 2                        # omit for unbounded
+    n_max = 2
     robots = ["biped"]
+    [[tasks]]
+    name = "MAPPING"
+    behaviour = "mapping"
+    n_min = 1
+    n_max = 1
+    robots = ["quadrotor"]
 
-    [observation_tasks]              # if present, replaces the whole default mapping
+    [observation_tasks]              # robot-centric observation -> the tasks it calls for
+    found = ["SEARCH"]
+    rescued_quad = ["RESCUE_QUAD"]
     rescued_biped = ["RESCUE_BIPED", "MAPPING"]
 
-    [formulas]                       # if present, replaces the default S1 / S2 formulas
+    [formulas]                       # scLTL over found, rescued_quad, rescued_biped, wind,
     S1 = "F(found & ((!wind & X rescued_quad) | (wind & !untraversable & X rescued_biped)))"
+    S2 = "F(found & !untraversable & X rescued_biped)"   # untraversable (SPEC section 6)
 
 Other tables: `[terrain_gp]`, `[sensing]`, `[biped]`, `[quadrotor]`, `[mpc]`, `[mission]`, with
 the fields of the dataclass of the same name. Rules: ints are accepted where floats are expected
@@ -126,6 +164,7 @@ from sar_viz.config import (
 __all__ = [
     "ScenarioError",
     "check_scenario",
+    "formula_atoms",
     "list_scenarios",
     "load_scenario",
     "scenario_dirs",
@@ -416,7 +455,10 @@ def _parse_value(hint: Any, value: Any, path: str) -> Any:
             return tuple(_parse_value(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             _fail_type(hint, value, path)
-        return tuple(_parse_value(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _parse_value(a, v, f"{path}[{i}]")
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if origin is dict:
         if not isinstance(value, dict):
             _fail_type(hint, value, path)
@@ -481,9 +523,10 @@ def _parse_scenario(data: Any, source: str, default_name: str) -> Scenario:
     table.setdefault("name", default_name)
     for key, fallback in _TOP_LEVEL_FALLBACKS.items():
         table.setdefault(key, fallback)
-    for key, kind in (("robots", "robot"), ("subjects", "subject")):
-        if key not in table:
-            raise _Invalid(key, f"expected at least one {kind} ([[{key}]] tables), got none")
+    # Missing robots / subjects are reported by the semantic checks, after the values that are
+    # present, so that one run of `sar-viz check` shows the problem the file actually has.
+    table.setdefault("robots", [])
+    table.setdefault("subjects", [])
     scenario = _parse_table(Scenario, table, "")
     return dataclasses.replace(scenario, source=source)
 
@@ -734,7 +777,8 @@ def _check_ranges(s: Scenario) -> None:
             raise _Invalid(low_key, f"expected a value <= {high_key} = {high:g}, got {low:g}")
     if s.mpc.eps_m >= s.mpc.d_lower_m:
         raise _Invalid(
-            "mpc.eps_m", f"expected a value < mpc.d_lower_m = {s.mpc.d_lower_m:g}, got {s.mpc.eps_m:g}"
+            "mpc.eps_m",
+            f"expected a value < mpc.d_lower_m = {s.mpc.d_lower_m:g}, got {s.mpc.eps_m:g}",
         )
 
 
@@ -742,7 +786,9 @@ def _check_tasks(s: Scenario) -> None:
     _check_unique([t.name for t in s.tasks], "name", "tasks")
     for i, t in enumerate(s.tasks):
         if t.n_max is not None and t.n_max < t.n_min:
-            raise _Invalid(f"tasks[{i}].n_max", f"expected n_max >= n_min = {t.n_min}, got {t.n_max}")
+            raise _Invalid(
+                f"tasks[{i}].n_max", f"expected n_max >= n_min = {t.n_min}, got {t.n_max}"
+            )
     names = [t.name for t in s.tasks]
     for obs, tasks in s.observation_tasks.items():
         if obs not in ROBOT_OBSERVATIONS:
@@ -879,7 +925,7 @@ def _fmt(hint: Any, value: Any) -> str:
             item_hints = list(args) if len(args) == len(value) else [Any] * len(value)
         if value and dataclasses.is_dataclass(value[0]):  # not reached: arrays of tables
             raise TypeError("arrays of tables are emitted as [[tables]]")
-        return "[" + ", ".join(_fmt(h, v) for h, v in zip(item_hints, value)) + "]"
+        return "[" + ", ".join(_fmt(h, v) for h, v in zip(item_hints, value, strict=True)) + "]"
     if isinstance(value, float):
         return repr(value)
     raise TypeError(f"cannot write {value!r} as TOML")

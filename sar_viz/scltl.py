@@ -13,7 +13,7 @@ Accepted spellings (ASCII first, then the paper's symbols and its LaTeX macros):
     next        X   ○ (U+25CB)  ◯ (U+25EF)  \\lnext \\next \\bigcirc \\circ
     until       U   𝒰 (U+1D4B0)  \\until
     and         &  &&  ∧   \\land \\wedge          or   |  ||  ∨   \\lor \\vee
-    not         !  ~   ¬   \\lnot \\neg            implies   ->  =>  →  ⇒  \\rightarrow \\to \\implies
+    not         !  ~   ¬   \\lnot \\neg            implies   ->  =>  →  ⇒  \\rightarrow \\to
     true        true  ⊤  \\true \\top              false     false  ⊥  \\false \\bot
 
 Atoms are identifiers `[a-z_][a-z0-9_]*`. An operator letter must not run into an identifier
@@ -124,7 +124,7 @@ def _prec(f: Formula) -> int:
     return _PREC_UNARY
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def to_text(f: Formula) -> str:
     """ASCII text of a formula that `parse_scltl` reads back to the same formula."""
     if isinstance(f, Const):
@@ -272,7 +272,7 @@ _OP_NAMES = {"X": "next", "F": "eventually", "U": "until"}
 @dataclass(frozen=True)
 class _Token:
     kind: str
-    """`atom`, `true`, `false`, an operator (`&`, `|`, `!`, `->`, `X`, `F`, `U`), `(`, `)`, `end`."""
+    """`atom`, `true`, `false`, an operator (`& | ! -> X F U`), `(`, `)` or `end`."""
     pos: int
     text: str
 
@@ -515,7 +515,7 @@ def _and(a: Obligation, b: Obligation) -> Obligation:
     return _absorb(out)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _dnf(f: Formula) -> Obligation:
     """Obligation "f holds at the next position"."""
     if f == FALSE:
@@ -530,7 +530,7 @@ def _dnf(f: Formula) -> Obligation:
     return frozenset((frozenset((f,)),))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _progress(f: Formula, letter: frozenset[str]) -> Obligation:
     """What remains of "f holds here" after reading `letter` here (formula progression)."""
     if isinstance(f, Const):

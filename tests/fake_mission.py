@@ -14,11 +14,11 @@ and offers `make_mission(scenario, seed)`, so it can serve as a `--backend` of
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
 from sar_viz.config import (
+    EnvironmentConfig,
     MapConfig,
     MPCConfig,
     RobotConfig,
@@ -27,7 +27,6 @@ from sar_viz.config import (
     TerrainGPConfig,
     WindZoneConfig,
 )
-from sar_viz.config import EnvironmentConfig as _Env
 from sar_viz.record import (
     Command,
     Event,
@@ -61,7 +60,7 @@ def fake_scenario(name: str = "fake_tiny", wind_zone: bool = False) -> Scenario:
         name=name, description="fake 20 x 20 m, 2 bipeds, 2 quadrotors", robots=robots,
         subjects=subjects, seed=3, source="<fake>", map=MapConfig(),
         terrain_gp=TerrainGPConfig(display_grid=40), mpc=MPCConfig(horizon=6),
-        environment=_Env(wind_zones=zones),
+        environment=EnvironmentConfig(wind_zones=zones),
     )
 
 
@@ -284,7 +283,3 @@ class FakeMission:
             mpc_status="ok" if self.step_index % 7 else "fallback_shifted",
             terrain_changed=True, mission_complete=self.done)
 
-
-def fake_mission_with(**changes: object) -> FakeMission:
-    """A fake mission on `fake_scenario()` with some scenario fields replaced."""
-    return FakeMission(replace(fake_scenario(), **changes))

@@ -13,9 +13,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def sar_viz(*args: str, cwd: Path | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sar_viz", *args], capture_output=True, text=True,
-                          cwd=cwd or ROOT, timeout=timeout)
+def sar_viz(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sar_viz", *args], capture_output=True,
+                          text=True, cwd=ROOT, timeout=timeout)
 
 
 def test_scenarios_lists_every_bundled_file_with_a_description():

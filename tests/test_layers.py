@@ -34,7 +34,7 @@ def _file_calls(path: Path) -> set[str]:
     for node in ast.walk(tree):
         if isinstance(node, ast.Call):
             f = node.func
-            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else ""
+            name = getattr(f, "id", None) or getattr(f, "attr", "")
             if name in FILE_CALLS:
                 found.add(name)
     return found

@@ -192,8 +192,9 @@ class MissionScene:
         self._belief_stride = bstride
         self.belief_cloud = self._add(sc.add_point_cloud(
             "/belief/heatmap", self._drape(bxy), self._belief_rgb(belief),
-            point_size=min(size_x, size_y) / MAX_BELIEF_POINTS_PER_AXIS * 0.9,
-            point_shape="square", point_shading="flat", visible=self.settings.show_belief))
+            # Dots smaller than the grid spacing: the terrain's colouring shows between them.
+            point_size=0.3 * self._belief_spacing_m(belief),
+            point_shape="circle", point_shading="flat", visible=self.settings.show_belief))
         self._belief_version = belief.version
 
         self._candidates = np.asarray(mission.candidates(), dtype=np.float64).reshape(-1, 2)
@@ -201,7 +202,7 @@ class MissionScene:
         self.candidate_cloud = self._add(sc.add_point_cloud(
             "/candidates/scores", self._candidate_points(),
             np.full((len(self._candidates), 3), 160, np.uint8), point_size=0.25,
-            point_shape="circle", point_shading="flat"))
+            point_shape="square", point_shading="flat"))
 
         n_robots = len(scenario.robots)
         self.robot_frames: dict[str, Any] = {}
@@ -219,7 +220,8 @@ class MissionScene:
             frame = self._add(sc.add_frame(f"/robots/{robot.id}", show_axes=False,
                                            position=(x, y, z0), wxyz=yaw_wxyz(heading)))
             mesh = mesh_for(robot.kind, scenario.biped.com_height_m)
-            self._add(sc.add_glb(f"/robots/{robot.id}/body", glb_data=_glb(mesh)))
+            self._add(sc.add_glb(f"/robots/{robot.id}/body", glb_data=_glb(mesh),
+                                  cast_shadow=False, receive_shadow=False))
             self.robot_labels[robot.id] = self._add(sc.add_label(
                 f"/robots/{robot.id}/label", robot.id,
                 position=(0.0, 0.0, 0.9 if robot.kind == "biped" else 0.35),
@@ -316,6 +318,12 @@ class MissionScene:
                 _stride(len(grid.ys), MAX_BELIEF_POINTS_PER_AXIS))
         gx, gy = np.meshgrid(grid.xs[::s], grid.ys[::s])
         return np.stack([gx.ravel(), gy.ravel()], 1), s
+
+    def _belief_spacing_m(self, grid: GridView) -> float:
+        s = self._belief_stride
+        dx = float(grid.xs[s] - grid.xs[0]) if len(grid.xs) > s else 1.0
+        dy = float(grid.ys[s] - grid.ys[0]) if len(grid.ys) > s else 1.0
+        return max(min(abs(dx), abs(dy)), 0.05)
 
     def _belief_rgb(self, grid: GridView) -> np.ndarray:
         s = self._belief_stride

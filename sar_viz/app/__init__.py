@@ -1,0 +1,9 @@
+"""The interactive viser app (the only package that imports viser).
+
+`serve(...)` runs a server until Ctrl-C (what `sar-viz serve` calls); `ViserApp` is the same
+server as an object with `start()` / `stop()`, for tests and notebooks.
+"""
+
+from sar_viz.app.server import ViserApp, add_serve_arguments, run_serve, serve
+
+__all__ = ["ViserApp", "add_serve_arguments", "run_serve", "serve"]

@@ -1,0 +1,343 @@
+"""GUI panels -> commands, and the status / plot panels the tick thread refreshes.
+
+Callbacks never touch the mission or the scene: they validate the widget's value (a browser can
+send anything, e.g. a typed-in number far outside a slider's range) and enqueue a command. When
+the tick thread itself sets a widget (after loading another scenario), `programmatic()` keeps the
+resulting callbacks from echoing commands back into the queue.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+import viser.uplot
+
+from sar_viz.app.commands import (
+    AnyCommand,
+    LoadScenario,
+    Pause,
+    Play,
+    Reset,
+    SetDisplay,
+    SetSpeed,
+    StepOnce,
+)
+from sar_viz.config import ROBOT_KINDS, Scenario
+from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights, StepRecord
+
+WEIGHT_RANGE = (0.0, 10.0)
+ALPHA_RANGE = (0.0, 10.0)
+SPEED_RANGE = (0.5, 30.0)
+SEED_RANGE = (0, 2**31 - 1)
+PLOT_HISTORY = 2000
+"""Points kept per live plot (older ones scroll out)."""
+
+
+def clamp(value: object, lo: float, hi: float, default: float) -> float:
+    """A finite float in [lo, hi]; `default` when the input is not a number at all."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return default
+    if not math.isfinite(v):
+        return default
+    return min(max(v, lo), hi)
+
+
+@dataclass
+class _History:
+    steps: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
+    belief: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
+    terrain_std: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
+    slopes: dict[str, deque[float]] = field(default_factory=dict)
+
+    def clear(self) -> None:
+        self.steps.clear()
+        self.belief.clear()
+        self.terrain_std.clear()
+        for d in self.slopes.values():
+            d.clear()
+
+
+class Panels:
+    """Every GUI widget of the app. Built once per server; `bind_scenario` adapts it."""
+
+    def __init__(self, server: viser.ViserServer, enqueue: Callable[[AnyCommand], None],
+                 scenario: Scenario, scenario_label: str, scenario_options: Sequence[str],
+                 seed: int, steps_per_s: float) -> None:
+        self.server = server
+        self._enqueue = enqueue
+        self._local = threading.local()
+        self.scenario = scenario
+        self.history = _History()
+        gui = server.gui
+
+        with gui.add_folder("Mission"):
+            self.error = gui.add_markdown("", visible=False)
+            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            self.step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT)
+            self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
+            self.speed = gui.add_slider("Steps per second", *SPEED_RANGE, 0.5,
+                                        clamp(steps_per_s, *SPEED_RANGE, 5.0))
+            self.seed = gui.add_number("Seed", int(seed), min=SEED_RANGE[0], max=SEED_RANGE[1],
+                                       step=1, hint="Used by Reset and when a scenario loads")
+            options = list(dict.fromkeys([scenario_label, *scenario_options]))
+            self.scenario_dropdown = gui.add_dropdown("Scenario", options,
+                                                      initial_value=scenario_label)
+        with gui.add_folder("Status"):
+            self.status = gui.add_markdown("*starting...*")
+        with gui.add_folder("Plots") as self.plots_folder:
+            self.plot_metrics = gui.add_uplot(
+                (np.zeros(1), np.zeros(1), np.zeros(1)),
+                (viser.uplot.Series(label="step"),
+                 viser.uplot.Series(label="avg belief", stroke="#d6336c", width=2),
+                 viser.uplot.Series(label="avg terrain std [m]", stroke="#1c7ed6", width=2)),
+                title="Belief and terrain std", aspect=1.6)
+            self.plot_slopes: viser.GuiUplotHandle | None = None
+        with gui.add_folder("Weights", expand_by_default=False):
+            self.weights: dict[str, dict[str, viser.GuiSliderHandle]] = {}
+            for kind in ROBOT_KINDS:
+                w = getattr(scenario.assignment, kind)
+                self.weights[kind] = {
+                    name: gui.add_slider(f"{name} {kind}", *WEIGHT_RANGE, 0.1,
+                                         clamp(getattr(w, name), *WEIGHT_RANGE, 0.0))
+                    for name in ("w_b", "w_t", "w_d")
+                }
+            a = scenario.assignment
+            self.alpha_b = gui.add_slider("alpha_b", *ALPHA_RANGE, 0.1,
+                                          clamp(a.alpha_b, *ALPHA_RANGE, 3.0))
+            self.alpha_t = gui.add_slider("alpha_t", *ALPHA_RANGE, 0.1,
+                                          clamp(a.alpha_t, *ALPHA_RANGE, 1.0))
+        with gui.add_folder("Environment"):
+            self.wind = gui.add_checkbox("Wind (O_E1)", False,
+                                         hint="Checked: wind at every subject. Unchecked: "
+                                              "from the scenario's wind zones.")
+            self.untraversable = gui.add_checkbox(
+                "Untraversable (O_E2)", False,
+                hint="Checked: every subject's terrain untraversable. Unchecked: from the "
+                     "terrain estimate's slope.")
+            self.conflict = gui.add_checkbox("Conflict resolution", a.conflict_resolution)
+            self.traversability = gui.add_checkbox("Traversability score", a.traversability)
+            self.slope_cost = gui.add_checkbox("Slope cost (MPC)", scenario.mpc.slope_cost)
+        with gui.add_folder("View", expand_by_default=False):
+            self.terrain_colour = gui.add_dropdown("Terrain colour", ("std", "slope"))
+            self.show_truth = gui.add_checkbox("Show true terrain", True)
+            self.show_belief = gui.add_checkbox("Show belief", True)
+            ids = [r.id for r in scenario.robots] or ["-"]
+            self.score_robot = gui.add_dropdown("Candidate scores of", ids)
+
+        self._wire()
+        self._build_slope_plot(scenario)
+
+    # -- callbacks: validate, enqueue, nothing else --------------------------------------------
+
+    def _send(self, command: AnyCommand) -> None:
+        if getattr(self._local, "quiet", False):
+            return
+        self._enqueue(command)
+
+    @contextlib.contextmanager
+    def programmatic(self) -> Iterator[None]:
+        """Set widgets from the tick thread without their callbacks enqueuing commands."""
+        self._local.quiet = True
+        try:
+            yield
+        finally:
+            self._local.quiet = False
+
+    def _seed_value(self) -> int:
+        return int(clamp(self.seed.value, *SEED_RANGE, 0))
+
+    def _wire(self) -> None:
+        self.play.on_click(lambda _: self._send(Play()))
+        self.pause.on_click(lambda _: self._send(Pause()))
+        self.step.on_click(lambda _: self._send(StepOnce()))
+        self.reset.on_click(lambda _: self._send(Reset(self._seed_value())))
+        self.speed.on_update(
+            lambda _: self._send(SetSpeed(clamp(self.speed.value, *SPEED_RANGE, 5.0))))
+        self.scenario_dropdown.on_update(
+            lambda _: self._send(LoadScenario(str(self.scenario_dropdown.value),
+                                              self._seed_value())))
+        for kind, sliders in self.weights.items():
+            for slider in sliders.values():
+                slider.on_update(lambda _, kind=kind: self._send(self.weights_command(kind)))
+        self.alpha_b.on_update(lambda _: self._send(self.alphas_command()))
+        self.alpha_t.on_update(lambda _: self._send(self.alphas_command()))
+        self.wind.on_update(lambda _: self._send(self.environment_command()))
+        self.untraversable.on_update(lambda _: self._send(self.environment_command()))
+        for box in (self.conflict, self.traversability, self.slope_cost):
+            box.on_update(lambda _: self._send(self.ablation_command()))
+        self.terrain_colour.on_update(lambda _: self._send(
+            SetDisplay("terrain_colour", str(self.terrain_colour.value))))
+        self.show_truth.on_update(
+            lambda _: self._send(SetDisplay("show_truth", bool(self.show_truth.value))))
+        self.show_belief.on_update(
+            lambda _: self._send(SetDisplay("show_belief", bool(self.show_belief.value))))
+        self.score_robot.on_update(
+            lambda _: self._send(SetDisplay("score_robot", str(self.score_robot.value))))
+
+    # -- the GUI's state as mission commands ----------------------------------------------------
+
+    def weights_command(self, kind: str) -> SetWeights:
+        s = self.weights[kind]
+        return SetWeights(kind, *(clamp(s[n].value, *WEIGHT_RANGE, 0.0)
+                                  for n in ("w_b", "w_t", "w_d")))
+
+    def alphas_command(self) -> SetAlphas:
+        return SetAlphas(clamp(self.alpha_b.value, *ALPHA_RANGE, 3.0),
+                         clamp(self.alpha_t.value, *ALPHA_RANGE, 1.0))
+
+    def environment_command(self) -> SetEnvironment:
+        # Unchecked means "from the world" (None), so scenario wind zones still work.
+        return SetEnvironment(wind=True if bool(self.wind.value) else None,
+                              untraversable=True if bool(self.untraversable.value) else None)
+
+    def ablation_command(self) -> SetAblation:
+        return SetAblation(bool(self.conflict.value), bool(self.traversability.value),
+                           bool(self.slope_cost.value))
+
+    def mission_commands(self) -> list[AnyCommand]:
+        """Everything the GUI currently says, to re-apply after a reset."""
+        return [*(self.weights_command(k) for k in self.weights), self.alphas_command(),
+                self.environment_command(), self.ablation_command()]
+
+    # -- updates from the tick thread ------------------------------------------------------------
+
+    def bind_scenario(self, scenario: Scenario, label: str) -> None:
+        """Show a newly loaded scenario's own settings (without echoing commands)."""
+        self.scenario = scenario
+        a = scenario.assignment
+        with self.programmatic():
+            opts = list(self.scenario_dropdown.options)
+            if label not in opts:
+                self.scenario_dropdown.options = [label, *opts]
+            self.scenario_dropdown.value = label
+            for kind, sliders in self.weights.items():
+                w = getattr(a, kind)
+                for name, slider in sliders.items():
+                    slider.value = clamp(getattr(w, name), *WEIGHT_RANGE, 0.0)
+            self.alpha_b.value = clamp(a.alpha_b, *ALPHA_RANGE, 3.0)
+            self.alpha_t.value = clamp(a.alpha_t, *ALPHA_RANGE, 1.0)
+            self.wind.value = False
+            self.untraversable.value = False
+            self.conflict.value = a.conflict_resolution
+            self.traversability.value = a.traversability
+            self.slope_cost.value = scenario.mpc.slope_cost
+            ids = [r.id for r in scenario.robots] or ["-"]
+            self.score_robot.options = ids
+            self.score_robot.value = ids[0]
+        self.history = _History()
+        self._build_slope_plot(scenario)
+
+    def revert_scenario_choice(self, label: str) -> None:
+        with self.programmatic():
+            self.scenario_dropdown.value = label
+
+    def show_error(self, message: str | None) -> None:
+        if message:
+            self.error.content = f"**Error:** {_escape(message)}"
+            self.error.visible = True
+        else:
+            self.error.visible = False
+
+    def _build_slope_plot(self, scenario: Scenario) -> None:
+        if self.plot_slopes is not None:
+            self.plot_slopes.remove()
+            self.plot_slopes = None
+        bipeds = [r.id for r in scenario.robots if r.kind == "biped"]
+        self.history.slopes = {rid: deque(maxlen=PLOT_HISTORY) for rid in bipeds}
+        if not bipeds:
+            return
+        palette = ("#e8590c", "#ae3ec9", "#2f9e44", "#1098ad")
+        with self.plots_folder:
+            self.plot_slopes = self.server.gui.add_uplot(
+                (np.zeros(1), *(np.zeros(1) for _ in bipeds)),
+                (viser.uplot.Series(label="step"),
+                 *(viser.uplot.Series(label=f"|lateral slope| {rid}",
+                                      stroke=palette[i % len(palette)], width=2)
+                   for i, rid in enumerate(bipeds))),
+                title="Bipeds' lateral slopes", aspect=1.6)
+
+    def record_history(self, record: StepRecord) -> None:
+        h = self.history
+        if h.steps and record.step <= h.steps[-1]:
+            h.clear()  # a reset: start the plots over
+        h.steps.append(float(record.step))
+        h.belief.append(float(record.metrics.avg_belief))
+        h.terrain_std.append(float(record.metrics.avg_terrain_std))
+        slopes = {r.id: r.lateral_slope for r in record.robots}
+        for rid, d in h.slopes.items():
+            d.append(float(slopes.get(rid, np.nan)))
+
+    def refresh_plots(self) -> None:
+        h = self.history
+        if not h.steps:
+            return
+        steps = np.asarray(h.steps)
+        self.plot_metrics.data = (steps, np.asarray(h.belief), np.asarray(h.terrain_std))
+        if self.plot_slopes is not None and h.slopes:
+            self.plot_slopes.data = (steps, *(np.asarray(d) for d in h.slopes.values()))
+
+    def refresh_status(self, text: str) -> None:
+        self.status.content = text
+
+
+def _escape(text: str) -> str:
+    return text.replace("<", "&lt;").replace(">", "&gt;")
+
+
+def status_markdown(record: StepRecord | None, *, playing: bool, steps_per_s: float,
+                    scenario_label: str, seed: int, fallbacks: int, last_fallback_step: int | None,
+                    done: bool, recent_events: Sequence[str], n_clients: int = 0) -> str:
+    """The Status panel: subjects' automata, robots' tasks and score terms, timings, solver."""
+    if record is None:
+        return "*no mission*"
+    state = "complete" if done else ("playing" if playing else "paused")
+    lines = [
+        f"**Step {record.step}** - t = {record.t_s:.1f} s - {state} "
+        f"({steps_per_s:g} steps/s) - `{scenario_label}` seed {seed} - "
+        f"{n_clients} browser{'s' if n_clients != 1 else ''} connected",
+        "",
+        "| subject | status | automaton | waits for | wind | untrav. |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in record.subjects:
+        by = f" by {s.rescued_by}" if s.rescued_by else ""
+        lines.append(f"| {s.id} | {s.status}{by} | q{s.automaton_state} | "
+                     f"{_escape(s.automaton_waiting_for)} | {'yes' if s.wind else 'no'} | "
+                     f"{'yes' if s.untraversable else 'no'} |")
+    choice = {t.robot_id: t for t in record.targets}
+    lines += ["", "| robot | task | target [m] | total | S_b | S_t | S_d |",
+              "|---|---|---|---|---|---|---|"]
+    for r in record.robots:
+        task = r.task + (f" {r.subject}" if r.subject else "")
+        if r.carrying:
+            task += f" (carrying {r.carrying})"
+        c = choice.get(r.id)
+        terms = (f"{c.total:.2f} | {c.belief:.2f} | {c.traversability:.2f} | {c.time:.2f}"
+                 if c is not None and r.task == "SEARCH" else "- | - | - | -")
+        lines.append(f"| {r.id} | {task} | ({r.target_m[0]:.1f}, {r.target_m[1]:.1f}) | "
+                     f"{terms} |")
+    stages = " - ".join(f"{k} {v:.1f}" for k, v in record.stage_ms.items())
+    last = f", last at step {last_fallback_step}" if last_fallback_step is not None else ""
+    lines += [
+        "",
+        f"**Stage ms:** {stages or '-'}",
+        "",
+        f"**MPC:** {record.mpc_status} - solver fallbacks so far: {fallbacks}{last}",
+        "",
+        f"**Maps:** avg belief {record.metrics.avg_belief:.3f} - avg terrain std "
+        f"{record.metrics.avg_terrain_std:.3f} m - {record.metrics.n_terrain_points} terrain / "
+        f"{record.metrics.n_belief_points} belief points",
+    ]
+    if recent_events:
+        lines += ["", "**Events:**", *(f"- {_escape(e)}" for e in recent_events)]
+    return "\n".join(lines)

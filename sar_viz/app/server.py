@@ -1,0 +1,456 @@
+"""`ViserApp`: a viser server, one mission, and the tick thread that runs it.
+
+Threads: viser runs its own event loop and calls GUI callbacks on its thread pool; those only put
+commands on `ViserApp.commands` (a `queue.Queue`). One tick thread owns the mission and the scene:
+it drains the queue, applies the commands between steps, steps the mission when playing, and
+sends each tick's scene changes inside `server.atomic()`. Nothing a browser sends can raise in
+the tick thread: bad values are clamped in the callbacks, and an exception from the mission or a
+failed scenario load is shown in the GUI, pausing the run instead of ending it.
+
+The app works with no browser connected (viser buffers the latest state for late joiners) and with
+several (every node is broadcast).
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import viser
+
+from sar_viz.app import gui as gui_mod
+from sar_viz.app.commands import (
+    AnyCommand,
+    LoadScenario,
+    Pause,
+    Play,
+    Reset,
+    SetDisplay,
+    SetSpeed,
+    StepOnce,
+)
+from sar_viz.app.scene import MissionScene, SceneSettings
+from sar_viz.config import Scenario
+from sar_viz.record import StepRecord
+
+MissionFactory = Callable[[Scenario, "int | None"], Any]
+"""(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface."""
+
+STATUS_HZ = 4.0
+"""Upper bound on Status-panel refreshes per second."""
+PLOT_HZ = 2.0
+"""Upper bound on live-plot refreshes per second."""
+MAX_COMMANDS_PER_TICK = 500
+"""Commands applied per loop pass; a flood of slider events cannot starve the mission."""
+ALL_INTERFACES = ("0.0.0.0", "::", "")
+
+
+def default_mission_factory(scenario: Scenario, seed: int | None) -> Any:
+    from sar_viz.mission import Mission
+
+    return Mission(scenario, seed=seed)
+
+
+def _default_load(name_or_path: str) -> Scenario:
+    from sar_viz.scenario import load_scenario
+
+    return load_scenario(name_or_path)
+
+
+def _default_list() -> list[tuple[str, str]]:
+    from sar_viz.scenario import list_scenarios
+
+    return list(list_scenarios())
+
+
+class ViserApp:
+    """The interactive server. `start()` returns once the server listens and step 0 is shown.
+
+    Args:
+        scenario: A loaded `Scenario`, or a bundled name / path for `load_scenario`.
+        seed: Mission seed (None: the scenario's).
+        host, port: Where to listen; port 0 picks a free port (see `port` after `start()`).
+        mission_factory: `(scenario, seed) -> Mission`; defaults to `sar_viz.mission.Mission`.
+        load_scenario, list_scenarios: default to `sar_viz.scenario`'s.
+        steps_per_s: Initial play speed.
+        autoplay: Start playing right away.
+    """
+
+    def __init__(self, scenario: Scenario | str, seed: int | None = None, *,
+                 host: str = "127.0.0.1", port: int = 8080,
+                 mission_factory: MissionFactory | None = None,
+                 load_scenario: Callable[[str], Scenario] | None = None,
+                 list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
+                 steps_per_s: float = 5.0, autoplay: bool = False) -> None:
+        self._factory = mission_factory or default_mission_factory
+        self._load = load_scenario or _default_load
+        self._list = list_scenarios or _default_list
+        if isinstance(scenario, str):
+            self.scenario_label = scenario
+            self.scenario = self._load(scenario)
+        else:
+            self.scenario_label = scenario.name
+            self.scenario = scenario
+        self.seed = int(self.scenario.seed if seed is None else seed)
+        self.host, self._requested_port = host, port
+        self.steps_per_s = gui_mod.clamp(steps_per_s, *gui_mod.SPEED_RANGE, 5.0)
+        self.playing = bool(autoplay)
+        self.commands: queue.Queue[AnyCommand] = queue.Queue()
+        self.settings = SceneSettings()
+        self.server: viser.ViserServer | None = None
+        self.mission: Any = None
+        self.scene: MissionScene | None = None
+        self.panels: gui_mod.Panels | None = None
+        self.record: StepRecord | None = None
+        self.error: str | None = None
+        self.ticks = 0
+        """Mission steps taken by the tick thread (reset with the mission)."""
+        self.commands_applied = 0
+        self.fallbacks = 0
+        self._last_fallback_step: int | None = None
+        self._events: deque[str] = deque(maxlen=6)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._step_requested = False
+        self._last_status_s = -1e9
+        self._last_plot_s = -1e9
+        self._status_dirty = True
+        self.idle = threading.Event()
+        """Set whenever the tick thread has drained the queue and is waiting (for tests)."""
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    @property
+    def port(self) -> int:
+        assert self.server is not None, "start() first"
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        host = "127.0.0.1" if self.host in ALL_INTERFACES else self.host
+        if ":" in host:
+            host = f"[{host}]"
+        return f"http://{host}:{self.port}"
+
+    def start(self) -> ViserApp:
+        mission = self._factory(self.scenario, self.seed)
+        record = mission.reset(self.seed)
+        server = viser.ViserServer(host=self.host, port=self._requested_port, verbose=False,
+                                   label="sar_viz")
+        self.server = server
+        try:
+            server.scene.set_up_direction("+z")
+            # Shadows cost more than they show on a 20 m map (and software-rendered browsers,
+            # e.g. CI's or a laptop without GPU, crawl with them).
+            server.scene.configure_default_lights(True, cast_shadow=False)
+            # No HDRI environment map: a software renderer stalls for seconds building it. An
+            # ambient light keeps the meshes as bright as the map would.
+            server.scene.configure_environment_map(None)
+            server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
+            sx, sy = self.scenario.map.size_m
+            # From the south-west corner, looking at the map's centre from about 40 deg up.
+            server.initial_camera.position = (0.05 * sx, -0.25 * sy, 0.6 * max(sx, sy))
+            server.initial_camera.look_at = (0.5 * sx, 0.45 * sy, 0.0)
+            # Only a flag: the status line shows the count at its next refresh.
+            server.on_client_connect(lambda _: self._mark_status_dirty())
+            server.on_client_disconnect(lambda _: self._mark_status_dirty())
+            labels = [name for name, _ in self._safe_list()]
+            self.panels = gui_mod.Panels(server, self.commands.put, self.scenario,
+                                         self.scenario_label, labels, self.seed,
+                                         self.steps_per_s)
+            self._install(mission, record)
+        except BaseException:
+            server.stop()
+            raise
+        self._thread = threading.Thread(target=self._loop, name="sar_viz-tick", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.commands.put(Pause())  # wake the loop
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+            self._thread = None
+        if self.server is not None:
+            self.server.stop()
+
+    def __enter__(self) -> ViserApp:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def enqueue(self, command: AnyCommand) -> None:
+        self.commands.put(command)
+
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """Block until the tick thread has applied everything queued so far (tests)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.idle.clear()
+            if self.commands.empty() and self.idle.wait(timeout=0.2) and self.commands.empty():
+                return True
+        return False
+
+    # -- the tick thread ---------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        next_step_s = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if self.playing or self._step_requested:
+                timeout = max(0.0, next_step_s - now)
+            else:
+                timeout = 0.25
+            batch: list[AnyCommand] = []
+            try:
+                if self.commands.empty():
+                    self.idle.set()
+                batch.append(self.commands.get(timeout=timeout))
+                while len(batch) < MAX_COMMANDS_PER_TICK:
+                    batch.append(self.commands.get_nowait())
+            except queue.Empty:
+                pass
+            if self._stop.is_set():
+                break
+            for command in batch:
+                self._guarded(self._handle, command)
+            now = time.monotonic()
+            if self._step_requested or (self.playing and now >= next_step_s):
+                self._step_requested = False
+                self._guarded(self._step_once)
+                period = 1.0 / self.steps_per_s
+                next_step_s = max(next_step_s + period, now) if self.playing else now
+            self._guarded(self._refresh_panels, now)
+
+    def _guarded(self, fn: Callable[..., None], *args: object) -> None:
+        """Run `fn`; any exception pauses the run and is shown in the GUI (never ends the loop)."""
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - the loop must survive anything
+            self.playing = False
+            self._set_error(f"{type(exc).__name__}: {exc}")
+            traceback.print_exc(file=sys.stderr)
+
+    def _handle(self, command: AnyCommand) -> None:
+        self.commands_applied += 1
+        if isinstance(command, Play):
+            if self.mission is not None and self.mission.done:
+                self._set_error("the mission is complete: press Reset to run it again")
+                return
+            self.playing = True
+            self._set_error(None)
+        elif isinstance(command, Pause):
+            self.playing = False
+        elif isinstance(command, StepOnce):
+            self.playing = False
+            self._step_requested = True
+        elif isinstance(command, SetSpeed):
+            self.steps_per_s = gui_mod.clamp(command.steps_per_s, *gui_mod.SPEED_RANGE, 5.0)
+        elif isinstance(command, Reset):
+            self._reset(command.seed)
+        elif isinstance(command, LoadScenario):
+            self._load_scenario(command.name_or_path, command.seed)
+        elif isinstance(command, SetDisplay):
+            self._set_display(command.field, command.value)
+        else:
+            self.mission.apply(command)
+            self._events.append(f"applied {type(command).__name__}")
+        self._status_dirty = True
+
+    def _set_display(self, name: str, value: object) -> None:
+        if name == "terrain_colour" and value in ("std", "slope"):
+            self.settings.terrain_colour = str(value)
+        elif name in ("show_truth", "show_belief"):
+            setattr(self.settings, name, bool(value))
+        elif name == "score_robot":
+            self.settings.score_robot = str(value)
+        else:
+            return
+        if self.scene is not None and self.record is not None:
+            with self._atomic():
+                self.scene.update(self.record, self.mission)
+                if name == "terrain_colour":
+                    self.scene.refresh_grids(self.mission, None, force=True)
+
+    def _step_once(self) -> None:
+        if self.mission is None:
+            return
+        if self.mission.done:
+            self.playing = False
+            return
+        try:
+            record = self.mission.step()
+        except Exception as exc:
+            self.playing = False
+            step = self.record.step + 1 if self.record is not None else "?"
+            traceback.print_exc(file=sys.stderr)
+            self._set_error(f"mission step {step} failed ({type(exc).__name__}: {exc}); "
+                            "paused. Press Play to try again or Reset.")
+            return
+        self.ticks += 1
+        self._show(record)
+        if self.mission.done:
+            self.playing = False
+
+    def _show(self, record: StepRecord) -> None:
+        self.record = record
+        if record.mpc_status != "ok":
+            self.fallbacks += 1
+            self._last_fallback_step = record.step
+        for event in record.events[-3:]:
+            self._events.append(f"step {event.step}: {event.message}")
+        assert self.panels is not None and self.scene is not None
+        self.panels.record_history(record)
+        with self._atomic():
+            self.scene.update(record, self.mission)
+        self._status_dirty = True
+
+    def _refresh_panels(self, now: float) -> None:
+        if self.panels is None:
+            return
+        if self._status_dirty and now - self._last_status_s >= 1.0 / STATUS_HZ:
+            self._last_status_s = now
+            self._status_dirty = False
+            done = bool(self.mission is not None and self.mission.done)
+            self.panels.refresh_status(gui_mod.status_markdown(
+                self.record, playing=self.playing, steps_per_s=self.steps_per_s,
+                scenario_label=self.scenario_label, seed=self.seed, fallbacks=self.fallbacks,
+                last_fallback_step=self._last_fallback_step, done=done,
+                recent_events=list(self._events),
+                n_clients=len(self.server.get_clients()) if self.server is not None else 0))
+        if now - self._last_plot_s >= 1.0 / PLOT_HZ:
+            self._last_plot_s = now
+            self.panels.refresh_plots()
+
+    def _mark_status_dirty(self) -> None:
+        self._status_dirty = True
+
+    def _atomic(self):
+        assert self.server is not None
+        return self.server.atomic()
+
+    def _set_error(self, message: str | None) -> None:
+        self.error = message
+        if self.panels is not None:
+            self.panels.show_error(message)
+        self._status_dirty = True
+
+    # -- reset and scenario switching ---------------------------------------------------------
+
+    def _install(self, mission: Any, record: StepRecord) -> None:
+        """Make `mission` the current one and (re)build the scene for it."""
+        assert self.server is not None
+        if self.scene is not None:
+            self.scene.remove()
+            self.scene = None
+        self.settings.score_robot = None
+        self.mission = mission
+        self.scene = MissionScene(self.server, mission, self.settings)
+        self.ticks = 0
+        self.fallbacks = 0
+        self._last_fallback_step = None
+        self._events.clear()
+        self._show(record)
+
+    def _reset(self, seed: int | None) -> None:
+        self.playing = False
+        seed = self.seed if seed is None else int(seed)
+        record = self.mission.reset(seed)
+        self.seed = seed
+        assert self.panels is not None
+        # The GUI's settings stay in effect across a reset: what the panel shows is what runs.
+        for command in self.panels.mission_commands():
+            self.mission.apply(command)
+        self._install(self.mission, record)
+        self._set_error(None)
+
+    def _load_scenario(self, name: str, seed: int | None) -> None:
+        assert self.panels is not None
+        if name == self.scenario_label:
+            return
+        old = (self.scenario, self.scenario_label, self.mission, self.seed)
+        try:
+            scenario = self._load(name)
+            seed = int(scenario.seed if seed is None else seed)
+            mission = self._factory(scenario, seed)
+            record = mission.reset(seed)
+        except Exception as exc:  # noqa: BLE001 - any failure keeps the running mission
+            self.panels.revert_scenario_choice(self.scenario_label)
+            self._set_error(f"could not load scenario {name!r}: {exc} "
+                            f"(still running {self.scenario_label!r})")
+            return
+        self.playing = False
+        try:
+            self.scenario, self.scenario_label, self.seed = scenario, name, seed
+            self._install(mission, record)
+            self.panels.bind_scenario(scenario, name)
+        except Exception:
+            self.scenario, self.scenario_label, self.mission, self.seed = old
+            self.panels.revert_scenario_choice(self.scenario_label)
+            self._install(self.mission, self.mission.reset(self.seed))
+            raise
+        with self.panels.programmatic():
+            self.panels.seed.value = seed
+        self._set_error(None)
+
+    def _safe_list(self) -> list[tuple[str, str]]:
+        try:
+            return list(self._list())
+        except Exception as exc:  # noqa: BLE001 - the dropdown then shows only the current one
+            print(f"warning: could not list scenarios: {exc}", file=sys.stderr)
+            return []
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _block_until_interrupted() -> None:
+    while True:
+        time.sleep(0.5)
+
+
+def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: str = "127.0.0.1",
+          port: int = 8080, mission_factory: MissionFactory | None = None, *,
+          load_scenario: Callable[[str], Scenario] | None = None,
+          list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
+          steps_per_s: float = 5.0, autoplay: bool = False) -> None:
+    """Run the interactive server until Ctrl-C (what `sar-viz serve` calls)."""
+    if host in ALL_INTERFACES:
+        print(f"warning: listening on all interfaces ({host or '*'}): anyone who can reach "
+              "this machine can open and drive the planner", file=sys.stderr, flush=True)
+    app = ViserApp(scenario_name_or_path, seed, host=host, port=port,
+                   mission_factory=mission_factory, load_scenario=load_scenario,
+                   list_scenarios=list_scenarios, steps_per_s=steps_per_s, autoplay=autoplay)
+    app.start()
+    print(f"sar_viz: serving {app.scenario_label!r} (seed {app.seed}) at {app.url}", flush=True)
+    print("open that URL in a browser; Ctrl-C stops the server", flush=True)
+    try:
+        _block_until_interrupted()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+
+
+def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default="paper_default",
+                        help="bundled scenario name or path to a .toml file (paper_default)")
+    parser.add_argument("--seed", type=int, default=None, help="mission seed (scenario's)")
+    parser.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8080, help="port (8080; 0 = any free one)")
+
+
+def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None = None,
+              **kwargs: Any) -> int:
+    serve(args.scenario, seed=args.seed, host=args.host, port=args.port,
+          mission_factory=mission_factory, **kwargs)
+    return 0

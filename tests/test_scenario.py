@@ -1,0 +1,482 @@
+"""Scenario files: bundled ones load, round-trip, and every bad input is one clear ScenarioError."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import random
+import textwrap
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import sar_viz.scenario as scenario_module
+from sar_viz.config import (
+    AssignmentConfig,
+    BeliefPointConfig,
+    KindWeights,
+    MPCConfig,
+    RobotConfig,
+    Scenario,
+    SubjectConfig,
+    TaskConfig,
+)
+from sar_viz.scenario import (
+    ScenarioError,
+    check_scenario,
+    list_scenarios,
+    load_scenario,
+    scenario_dirs,
+    scenario_from_dict,
+    scenario_to_toml,
+)
+
+BUNDLED = ("paper_default", "windy", "rugged", "large_team", "tiny")
+REPO_SCENARIOS = Path(__file__).resolve().parent.parent / "static_scenarios"
+
+
+def toml_inline(value: Any) -> str:
+    """Test-only TOML writer (inline tables), independent of scenario_to_toml."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_inline(v) for v in value) + "]"
+    if isinstance(value, dict):
+        items = (f"{json.dumps(k)} = {toml_inline(v)}" for k, v in value.items())
+        return "{" + ", ".join(items) + "}"
+    raise TypeError(value)
+
+
+def dict_to_toml(data: dict[str, Any]) -> str:
+    return "".join(f"{json.dumps(k)} = {toml_inline(v)}\n" for k, v in data.items())
+
+
+def tiny_dict() -> dict[str, Any]:
+    return tomllib.loads((REPO_SCENARIOS / "tiny.toml").read_text())
+
+
+def write(tmp_path: Path, data: dict[str, Any], name: str = "bad.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(dict_to_toml(data))
+    return path
+
+
+# --- bundled scenarios -------------------------------------------------------------------------
+
+
+def test_bundled_scenarios_are_listed_with_descriptions():
+    listed = dict(list_scenarios())
+    assert set(BUNDLED) <= set(listed)
+    assert all(listed[name].strip() for name in BUNDLED)
+    assert any(Path(str(d)).resolve() == REPO_SCENARIOS for d in scenario_dirs())
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_bundled_scenario_loads_and_round_trips(name, tmp_path):
+    text = (REPO_SCENARIOS / f"{name}.toml").read_text()
+    assert text.startswith("#"), "each bundled file starts with a comment"
+    assert "description" in tomllib.loads(text)
+    s = load_scenario(name)
+    assert s.name == name and s.source.endswith(f"static_scenarios/{name}.toml")
+    out = tmp_path / "resolved.toml"
+    out.write_text(scenario_to_toml(s))
+    back = load_scenario(out)
+    assert back.source == str(out)
+    assert dataclasses.replace(back, source=s.source) == s
+    # fully resolved: every section and field is written out
+    written = tomllib.loads(out.read_text())
+    for f in dataclasses.fields(Scenario):
+        if f.name != "source":
+            assert f.name in written, f.name
+    assert set(written["mpc"]) == {f.name for f in dataclasses.fields(MPCConfig)}
+
+
+def test_paper_default_matches_spec_table_one():
+    """SPEC section 2 / the paper's Table I, typed in independently."""
+    s = load_scenario("paper_default")
+    assert s.map.size_m == (20.0, 20.0) and s.map.rescue_xy_m == (19.0, 19.0)
+    assert (s.mpc.horizon, s.mpc.step_s) == (10, 0.4)
+    assert (s.mpc.d_lower_m, s.mpc.d_upper_m, s.mpc.eps_m) == (0.9, 2.0, 0.2)
+    a = s.assignment
+    assert (a.alpha_b, a.n_candidates, a.n_ellipse_samples, a.alpha_t) == (3.0, 100, 15, 1.0)
+    assert a.biped == KindWeights(w_b=3.0, w_t=1.0, w_d=1.0)
+    assert a.quadrotor == KindWeights(w_b=3.0, w_t=0.0, w_d=0.5)
+    assert (s.quadrotor.v_max_mps, s.biped.v_max_mps) == (1.5, 0.4)
+    assert s.mission.mapping_orbit_radius_m == 3.0
+    assert [r.kind for r in s.robots].count("biped") == 2
+    assert [r.kind for r in s.robots].count("quadrotor") == 2
+    assert [x.id for x in s.subjects] == ["S1", "S2"]
+    assert s.belief.points == () and s.belief.n_random_points == 4
+    assert s.belief.confidence_range_m == (1.0, 3.0)
+    assert s.terrain_gp.n_initial_samples == 40
+    assert s.formulas["S1"] == (
+        "F(found & ((!wind & X rescued_quad) | (wind & !untraversable & X rescued_biped)))"
+    )
+    assert s.formulas["S2"] == "F(found & !untraversable & X rescued_biped)"
+    tasks = {t.name: (t.n_min, t.n_max, t.robots) for t in s.tasks}
+    assert tasks == {
+        "SEARCH": (1, None, ("biped", "quadrotor")),
+        "RESCUE_QUAD": (1, 1, ("quadrotor",)),
+        "RESCUE_BIPED": (2, 2, ("biped",)),
+        "MAPPING": (1, 1, ("quadrotor",)),
+    }
+    assert s.observation_tasks == {
+        "found": ("SEARCH",),
+        "rescued_quad": ("RESCUE_QUAD",),
+        "rescued_biped": ("RESCUE_BIPED", "MAPPING"),
+    }
+
+
+def test_large_team_and_tiny_shapes():
+    big = load_scenario("large_team")
+    assert big.map.size_m == (40.0, 40.0) and len(big.subjects) == 3
+    assert len(big.robots_of("biped")) == 3 and len(big.robots_of("quadrotor")) == 3
+    tiny = load_scenario("tiny")
+    assert tiny.map.size_m == (10.0, 10.0) and tiny.assignment.n_candidates == 36
+    assert all(x.position_m is not None for x in tiny.subjects)
+
+
+# --- loading rules -----------------------------------------------------------------------------
+
+
+def test_a_file_only_overrides_and_ints_are_floats(tmp_path):
+    data = tiny_dict()
+    minimal = {k: data[k] for k in ("robots", "subjects", "belief")}
+    minimal["map"] = {"size_m": [10, 10], "rescue_xy_m": [9, 9]}
+    minimal["assignment"] = {"biped": {"w_t": 0}}
+    s = load_scenario(write(tmp_path, minimal, "minimal.toml"))
+    assert s.name == "minimal" and s.description == ""
+    assert (
+        s.mpc == MPCConfig()
+        and s.tasks == Scenario(name="x", description="", robots=(), subjects=()).tasks
+    )
+    assert s.map.size_m == (10.0, 10.0) and all(type(v) is float for v in s.map.size_m)
+    # a nested table overrides field by field
+    assert s.assignment.biped == KindWeights(w_b=3.0, w_t=0.0, w_d=1.0)
+    assert s.assignment.quadrotor == AssignmentConfig().quadrotor
+    assert s.robots[0] == RobotConfig("biped_0", "biped", (1.0, 1.0, 0.0))
+
+
+def test_the_documented_example_loads(tmp_path):
+    """The format example in the module docstring (copied into the README) is a valid file."""
+    block = scenario_module.__doc__.split("::\n\n", 1)[1].split("\nOther tables", 1)[0]
+    path = tmp_path / "example.toml"
+    path.write_text(textwrap.dedent(block))
+    s = load_scenario(path)
+    assert s.name == "example" and len(s.robots) == 3 and s.subjects[0].position_m == (12.0, 6.0)
+    assert s.environment.wind_zones[0].radius_m == 2.5 and len(s.terrain.ridges) == 1
+
+
+def test_load_by_name_path_and_str_agree():
+    by_name = load_scenario("tiny")
+    assert load_scenario(REPO_SCENARIOS / "tiny.toml") == dataclasses.replace(
+        by_name, source=str(REPO_SCENARIOS / "tiny.toml")
+    )
+    assert load_scenario(str(REPO_SCENARIOS / "tiny.toml")).name == "tiny"
+
+
+def test_unknown_names_and_missing_files():
+    with pytest.raises(
+        ScenarioError,
+        match=r"paper_defualt: no such scenario; did you mean "
+        r"'paper_default'\?",
+    ):
+        load_scenario("paper_defualt")
+    with pytest.raises(ScenarioError, match="nowhere/x.toml: no such scenario file"):
+        load_scenario("nowhere/x.toml")
+
+
+def test_round_trip_of_optional_values_and_odd_strings(tmp_path):
+    base = load_scenario("tiny")
+    s = dataclasses.replace(
+        base,
+        name='odd "name"',
+        description='quotes " \\ backslash, tab\t, newline\n, unicode \u00e9\u2192, del \x7f',
+        subjects=(SubjectConfig("S1", "S1", None, 1), SubjectConfig("S2", "S2", (3.0, 5.0))),
+        tasks=base.tasks + (TaskConfig("EXTRA", "search", 0, None, ("biped",)),),
+        formulas={**base.formulas, "with space": "F found"},
+        belief=dataclasses.replace(
+            base.belief, points=base.belief.points + (BeliefPointConfig((1.0, 9.0), 2.5),)
+        ),
+    )
+    check_scenario(s)
+    path = tmp_path / "odd.toml"
+    path.write_text(scenario_to_toml(s), encoding="utf-8")
+    back = load_scenario(path)
+    assert dataclasses.replace(back, source=s.source) == s
+
+
+def test_check_scenario_catches_programmatic_edits():
+    s = load_scenario("tiny")
+    bad = dataclasses.replace(s, mpc=dataclasses.replace(s.mpc, horizon=0))
+    with pytest.raises(ScenarioError, match=r"tiny.toml: mpc.horizon: expected a positive integer"):
+        check_scenario(bad)
+
+
+# --- errors ------------------------------------------------------------------------------------
+
+
+def _set(path: str, value: Any):
+    """A mutation that sets a dotted path (with [i] indices) in the parsed tiny scenario."""
+
+    def mutate(d: dict[str, Any]) -> None:
+        parts = path.replace("[", ".").replace("]", "").split(".")
+        node: Any = d
+        for p in parts[:-1]:
+            node = node[int(p)] if p.isdigit() else node.setdefault(p, {})
+        last = parts[-1]
+        if last.isdigit():
+            node[int(last)] = value
+        elif value is _DELETE:
+            del node[last]
+        else:
+            node[last] = value
+
+    return mutate
+
+
+_DELETE = object()
+
+
+def _without_biped_1(d):
+    d["robots"] = [r for r in d["robots"] if r["id"] != "biped_1"]
+
+
+def _one_task_unknown_kind(d):
+    d["tasks"] = [{"name": "A", "behaviour": "search", "n_min": 1, "robots": ["biped", "tank"]}]
+
+
+ERROR_CASES = [
+    # (mutation, key path in the message, offending value in the message)
+    (_set("mpcc", {}), "mpcc", "did you mean 'mpc'"),
+    (_set("mpc.horizn", 3), "mpc.horizn", "did you mean 'horizon'"),
+    (_set("robots[0].strat", [1, 1, 0]), "robots[0].strat", "did you mean 'start'"),
+    (_set("source", "x"), "source", "unknown key"),
+    (_set("mpc.horizon", "ten"), "mpc.horizon", "got 'ten'"),
+    (_set("mpc.horizon", True), "mpc.horizon", "got true"),
+    (_set("mpc.horizon", 2.5), "mpc.horizon", "got 2.5"),
+    (_set("mpc.slope_cost", 1), "mpc.slope_cost", "expected true or false, got 1"),
+    (_set("biped.v_max_mps", math.nan), "biped.v_max_mps", "got nan"),
+    (_set("terrain.base_m", -math.inf), "terrain.base_m", "got -inf"),
+    (_set("terrain.tilt", [0.0, math.inf]), "terrain.tilt[1]", "got inf"),
+    (_set("mpc", 3), "mpc", "expected a table (MPCConfig), got 3"),
+    (_set("map.size_m", [0, 10]), "map.size_m", "got [0.0, 10.0]"),
+    (_set("map.size_m", [10, 10, 10]), "map.size_m", "[10, 10, 10]"),
+    (_set("robots[1].start", [1, 2]), "robots[1].start", "got [1, 2]"),
+    (_set("sensing.quad_terrain_samples", 0), "sensing.quad_terrain_samples", "got 0"),
+    (_set("sensing.biped_detect_radius_m", -1.0), "sensing.biped_detect_radius_m", "got -1.0"),
+    (
+        _set("environment", {"wind_zones": [{"center_m": [5, 5], "radius_m": 0}]}),
+        "environment.wind_zones[0].radius_m",
+        "got 0.0",
+    ),
+    (
+        _set("environment", {"wind_zones": [{"center_m": [5, 15], "radius_m": 1}]}),
+        "environment.wind_zones[0].center_m",
+        "got [5.0, 15.0]",
+    ),
+    (_set("terrain.hills[0].width_m", -2), "terrain.hills[0].width_m", "got -2.0"),
+    (_set("terrain.hill_height_m", [1.0, -1.0]), "terrain.hill_height_m", "got [1.0, -1.0]"),
+    (_set("terrain.hill_width_m", [-1.0, 1.0]), "terrain.hill_width_m", "got [-1.0, 1.0]"),
+    (_set("biped.v_min_mps", 0.5), "biped.v_min_mps", "got 0.5"),
+    (_set("mpc.d_upper_m", 0.5), "mpc.d_lower_m", "got 0.9"),
+    (_set("robots[2].start", [12, 1, 0]), "robots[2].start", "got [12.0, 1.0, 0.0]"),
+    (_set("robots[1].start", [1.0, 1.3, 0.0]), "robots[1].start", "got [1.0, 1.3, 0.0]"),
+    (_set("subjects[0].position_m", [-1, 3]), "subjects[0].position_m", "got [-1.0, 3.0]"),
+    (_set("belief.points[1].position_m", [3, 11]), "belief.points[1].position_m", "[3.0, 11.0]"),
+    (_set("belief.points[0].confidence_m", 0), "belief.points[0].confidence_m", "got 0.0"),
+    (_set("map.rescue_xy_m", [11, 9]), "map.rescue_xy_m", "got [11.0, 9.0]"),
+    (_set("robots[1].id", "biped_0"), "robots[1].id", "got 'biped_0' (also robots[0].id)"),
+    (_set("subjects[1].id", "S1"), "subjects[1].id", "got 'S1'"),
+    (_set("robots", _DELETE), "robots", "got none"),
+    (_set("robots", []), "robots", "got none"),
+    (_set("subjects", _DELETE), "subjects", "got none"),
+    (_set("robots[0].kind", _DELETE), "robots[0].kind", "missing required key"),
+    (_set("robots[0].kind", "tank"), "robots[0].kind", "got 'tank'"),
+    (_set("robots[0].kind", "bipd"), "robots[0].kind", "did you mean 'biped'"),
+    (_set("subjects[1].formula", "S9"), "subjects[1].formula", "got 'S9'"),
+    (_set("formulas", {"S1": "F(found & windy)", "S2": "F found"}), "formulas.S1", "'windy'"),
+    (_set("formulas", {"S1": "  ", "S2": "F found"}), "formulas.S1", "empty string"),
+    (_set("subjects[0].near_belief", 5), "subjects[0].near_belief", "got 5"),
+    (_set("subjects[0].near_belief", -1), "subjects[0].near_belief", "got -1"),
+    (_one_task_unknown_kind, "tasks[0].robots[1]", "got 'tank'"),
+    (
+        _set(
+            "observation_tasks",
+            {
+                "found": ["SEARCH"],
+                "rescued_quad": ["RESCUE_QUADD"],
+                "rescued_biped": ["RESCUE_BIPED"],
+            },
+        ),
+        "observation_tasks.rescued_quad[0]",
+        "got 'RESCUE_QUADD'",
+    ),
+    (_set("observation_tasks", {"fond": ["SEARCH"]}), "observation_tasks.fond", "got 'fond'"),
+    (
+        _set("observation_tasks", {"found": ["SEARCH"]}),
+        "observation_tasks.rescued_quad",
+        "got nothing",
+    ),
+    (_without_biped_1, "tasks[2].n_min", "the team has 1 robot(s) of kind biped"),
+    (
+        _set(
+            "tasks",
+            [
+                {
+                    "name": "SEARCH",
+                    "behaviour": "search",
+                    "n_min": 2,
+                    "n_max": 1,
+                    "robots": ["biped"],
+                }
+            ],
+        ),
+        "tasks[0].n_max",
+        "got 1",
+    ),
+    (
+        _set("tasks", [{"name": "SEARCH", "behaviour": "hunt", "n_min": 1, "robots": ["biped"]}]),
+        "tasks[0].behaviour",
+        "got 'hunt'",
+    ),
+    (_set("seed", -1), "seed", "got -1"),
+    (_set("terrain.seed", -5), "terrain.seed", "got -5"),
+    (_set("quadrotor.tilt_max_rad", 2.0), "quadrotor.tilt_max_rad", "got 2.0"),
+]
+
+
+@pytest.mark.parametrize(("mutate", "key", "value"), ERROR_CASES, ids=[c[1] for c in ERROR_CASES])
+def test_bad_values_name_file_key_and_value(tmp_path, mutate, key, value):
+    data = tiny_dict()
+    mutate(data)
+    path = write(tmp_path, data)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: {key}: "), message
+    assert value in message, message
+    assert info.value.key == key and info.value.source == str(path)
+
+
+def test_message_format_matches_the_documented_example(tmp_path):
+    data = tiny_dict()
+    data["mpc"] = {"horizon": -3}
+    path = write(tmp_path, data, "x.toml")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value) == f"{path}: mpc.horizon: expected a positive integer, got -3"
+
+
+def test_team_check_only_for_tasks_the_formulas_reach(tmp_path):
+    """One biped is fine when no subject's formula can call for the two-biped rescue."""
+    data = tiny_dict()
+    _without_biped_1(data)
+    data["formulas"] = {"S1": "F(found & X rescued_quad)", "S2": "F(found & X rescued_quad)"}
+    assert len(load_scenario(write(tmp_path, data)).robots_of("biped")) == 1
+
+
+def test_toml_syntax_error_names_file_and_line(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text('description = "x"\n[mpc\nhorizon = 3\n')
+    with pytest.raises(ScenarioError, match=r"broken.toml: TOML syntax error: .*line 2"):
+        load_scenario(path)
+
+
+# --- fuzz: only ScenarioError or success -------------------------------------------------------
+
+_JUNK = [
+    "abc",
+    "",
+    -1,
+    0,
+    -2.5,
+    1e9,
+    math.nan,
+    math.inf,
+    True,
+    [],
+    {},
+    [1, 2, 3],
+    ["x"],
+    {"w_b": 1},
+    [{"a": 1}],
+    10**30,
+]
+
+
+def _leaves(node: Any, path: tuple = ()) -> list[tuple]:
+    out = [path] if path else []
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out += _leaves(v, path + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            out += _leaves(v, path + (i,))
+    return out
+
+
+def _mutate(data: dict[str, Any], rng: random.Random) -> str:
+    path = rng.choice(_leaves(data))
+    parent: Any = data
+    for p in path[:-1]:
+        parent = parent[p]
+    op = rng.random()
+    if op < 0.15 and isinstance(parent, dict):
+        del parent[path[-1]]
+        return f"del {path}"
+    if op < 0.25 and isinstance(parent, dict):
+        parent[path[-1] + "x"] = 1
+        return f"add {path}x"
+    value = copy.deepcopy(rng.choice(_JUNK))
+    if isinstance(parent[path[-1]], int | float) and not isinstance(parent[path[-1]], bool):
+        if rng.random() < 0.3:
+            value = -parent[path[-1]]
+    parent[path[-1]] = value
+    return f"{path} = {value!r}"
+
+
+def test_fuzzed_files_give_only_scenario_errors(tmp_path):
+    rng = random.Random(1234)
+    base = tomllib.loads((REPO_SCENARIOS / "paper_default.toml").read_text())
+    base["belief"]["points"] = [{"position_m": [5, 5], "confidence_m": 1}]
+    base["environment"] = {"wind_zones": [{"center_m": [9.0, 9.0], "radius_m": 2.0}]}
+    base["subjects"][1]["position_m"] = [10.0, 10.0]
+    base["subjects"][1]["near_belief"] = 0
+    outcomes = {"ok": 0, "error": 0}
+    for case in range(200):
+        data = copy.deepcopy(base)
+        what = [_mutate(data, rng) for _ in range(rng.choice((1, 1, 2)))]
+        try:
+            scenario_from_dict(data, source="fuzz.toml")
+            outcomes["ok"] += 1
+        except ScenarioError as exc:
+            assert str(exc).startswith("fuzz.toml: "), (case, what, exc)
+            outcomes["error"] += 1
+        except Exception as exc:  # pragma: no cover - the failure message is the point
+            pytest.fail(f"case {case} {what}: {type(exc).__name__}: {exc}")
+    assert outcomes["error"] > 100 and outcomes["ok"] > 5, outcomes
+    # and through files: random character deletions hit the TOML syntax path
+    text = (REPO_SCENARIOS / "tiny.toml").read_text()
+    for case in range(20):
+        i = rng.randrange(len(text))
+        path = tmp_path / f"cut{case}.toml"
+        path.write_text(text[:i] + text[i + 1 + rng.randrange(5) :])
+        try:
+            load_scenario(path)
+        except ScenarioError as exc:
+            assert str(exc).startswith(str(path)), exc

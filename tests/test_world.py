@@ -1,0 +1,272 @@
+"""Ground truth and sensors, against finite differences, brute force and sample statistics."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sar_viz.config import (
+    BeliefPointConfig,
+    HillConfig,
+    MapConfig,
+    RidgeConfig,
+    SubjectConfig,
+    TerrainConfig,
+)
+from sar_viz.scenario import load_scenario
+from sar_viz.world import (
+    BELIEF_MARGIN_FRACTION,
+    ProceduralTerrain,
+    World,
+    draw_belief_points,
+    draw_subject_positions,
+)
+
+MAP = MapConfig(size_m=(20.0, 20.0), rescue_xy_m=(19.0, 19.0))
+FLAT = TerrainConfig(tilt=(0.0, 0.0), n_random_hills=0, n_random_ridges=0)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper_default")
+
+
+def test_gradient_matches_central_differences(paper):
+    rough = dataclasses.replace(paper.terrain, n_random_ridges=3, seed=3)
+    terrain = ProceduralTerrain(rough, paper.map)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-1.0, 21.0, (400, 2))
+    # points right at and around ridge ends and on spines, where the projection switches
+    for r in terrain.ridges:
+        pts = np.vstack(
+            [
+                pts,
+                np.array(r.start_m) + rng.normal(0, 0.3, (20, 2)),
+                np.array(r.end_m) + rng.normal(0, 0.3, (20, 2)),
+            ]
+        )
+    h = 1e-6
+    fd = np.stack(
+        [
+            (terrain.elevation(pts + [h, 0]) - terrain.elevation(pts - [h, 0])) / (2 * h),
+            (terrain.elevation(pts + [0, h]) - terrain.elevation(pts - [0, h])) / (2 * h),
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(terrain.gradient(pts), fd, atol=1e-6)
+    assert np.abs(fd).max() > 0.1  # the test sees real slopes
+
+
+def test_elevation_matches_brute_force_reference():
+    """One hill and one ridge against a direct formula (ridge distance by a dense spine)."""
+    hill = HillConfig(center_m=(5.0, 6.0), height_m=0.8, width_m=1.5)
+    ridge = RidgeConfig(start_m=(2.0, 15.0), end_m=(15.0, 12.0), height_m=0.6, width_m=1.1)
+    cfg = dataclasses.replace(FLAT, base_m=0.3, tilt=(0.02, -0.01), hills=(hill,), ridges=(ridge,))
+    terrain = ProceduralTerrain(cfg, MAP)
+    pts = np.random.default_rng(1).uniform(0, 20, (300, 2))
+    spine = np.linspace(ridge.start_m, ridge.end_m, 4001)
+    d_ridge = np.min(np.linalg.norm(pts[:, None, :] - spine[None], axis=2), axis=1)
+    d_hill = np.linalg.norm(pts - hill.center_m, axis=1)
+    ref = (
+        0.3
+        + 0.02 * pts[:, 0]
+        - 0.01 * pts[:, 1]
+        + 0.8 * np.exp(-(d_hill**2) / (2 * 1.5**2))
+        + 0.6 * np.exp(-(d_ridge**2) / (2 * 1.1**2))
+    )
+    np.testing.assert_allclose(terrain.elevation(pts), ref, atol=1e-5)
+
+
+def test_explicit_hills_and_ridges_are_where_configured():
+    hill = HillConfig(center_m=(5.0, 5.0), height_m=1.2, width_m=2.0)
+    pit = HillConfig(center_m=(15.0, 5.0), height_m=-0.7, width_m=1.0)
+    ridge = RidgeConfig(start_m=(3.0, 15.0), end_m=(17.0, 15.0), height_m=0.5, width_m=1.0)
+    terrain = ProceduralTerrain(dataclasses.replace(FLAT, hills=(hill, pit), ridges=(ridge,)), MAP)
+    z = terrain.elevation([[5, 5], [15, 5], [10, 15], [10, 16], [3, 15], [18, 10]])
+    np.testing.assert_allclose(z, [1.2, -0.7, 0.5, 0.5 * np.exp(-0.5), 0.5, 0.0], atol=1e-3)
+    # a peak is a stationary point
+    np.testing.assert_allclose(terrain.gradient([[5.0, 5.0], [15.0, 5.0]]), 0.0, atol=1e-4)
+
+
+def test_random_features_are_seeded_inside_the_map_and_in_range():
+    cfg = TerrainConfig(n_random_hills=30, n_random_ridges=5, seed=42)
+    a = ProceduralTerrain(cfg, MAP)
+    b = ProceduralTerrain(cfg, MAP)
+    pts = np.random.default_rng(2).uniform(0, 20, (100, 2))
+    np.testing.assert_array_equal(a.elevation(pts), b.elevation(pts))
+    other = ProceduralTerrain(dataclasses.replace(cfg, seed=43), MAP)
+    assert np.abs(other.elevation(pts) - a.elevation(pts)).max() > 0.1
+    assert len(a.hills) == 30 and len(a.ridges) == 5
+    for h in a.hills:
+        assert 0 <= h.center_m[0] <= 20 and 0 <= h.center_m[1] <= 20
+        assert cfg.hill_height_m[0] <= h.height_m <= cfg.hill_height_m[1]
+        assert cfg.hill_width_m[0] <= h.width_m <= cfg.hill_width_m[1]
+    for r in a.ridges:
+        assert all(0 <= v <= 20 for v in r.start_m + r.end_m)
+        assert cfg.ridge_height_m[0] <= r.height_m <= cfg.ridge_height_m[1]
+    # adding random ridges does not move the random hills (independent streams)
+    fewer = ProceduralTerrain(dataclasses.replace(cfg, n_random_ridges=0), MAP)
+    assert fewer.hills == a.hills
+
+
+def test_grid_orientation_and_shapes(paper):
+    terrain = ProceduralTerrain(paper.terrain, paper.map)
+    xs, ys = np.linspace(0, 20, 7), np.linspace(0, 20, 5)
+    grid = terrain.grid(xs, ys)
+    assert grid.shape == (5, 7)
+    assert grid[3, 2] == pytest.approx(float(terrain.elevation([xs[2], ys[3]])))
+    assert terrain.gradient(np.zeros((4, 3, 2))).shape == (4, 3, 2)
+
+
+def test_bundled_terrain_slopes_stay_below_the_limit_except_rugged():
+    """Untraversable ground (O_E2) is only meant to appear in `rugged`."""
+    xs = np.linspace(0, 1, 121)
+    for name in ("paper_default", "windy", "tiny", "large_team", "rugged"):
+        s = load_scenario(name)
+        t = ProceduralTerrain(s.terrain, s.map)
+        gx, gy = np.meshgrid(xs * s.map.size_m[0], xs * s.map.size_m[1])
+        slope = np.linalg.norm(t.gradient(np.stack([gx, gy], -1)), axis=-1)
+        steep = slope.max() > s.environment.slope_limit
+        assert steep == (name == "rugged"), (name, slope.max())
+
+
+# --- belief points and subjects ----------------------------------------------------------------
+
+
+def test_draw_belief_points_random_and_explicit(paper):
+    pts = draw_belief_points(paper, np.random.default_rng(0))
+    assert len(pts) == 4
+    margin = BELIEF_MARGIN_FRACTION * 20.0
+    for p in pts:
+        assert margin <= p.position_m[0] <= 20 - margin and margin <= p.position_m[1] <= 20 - margin
+        assert 1.0 <= p.confidence_m <= 3.0
+    assert draw_belief_points(paper, np.random.default_rng(0)) == pts
+    assert draw_belief_points(paper, np.random.default_rng(1)) != pts
+    windy = load_scenario("windy")
+    assert draw_belief_points(windy, np.random.default_rng(0)) == windy.belief.points
+
+
+def test_subjects_are_drawn_near_their_belief_point(paper):
+    points = (BeliefPointConfig((6.0, 7.0), 2.0), BeliefPointConfig((14.0, 3.0), 1.0))
+    rng = np.random.default_rng(5)
+    draws = np.array([draw_subject_positions(paper, points, rng) for _ in range(4000)])
+    std = paper.belief.subject_draw_std_m
+    for k, p in enumerate(points[:2]):  # S1 near point 0, S2 near point 1
+        np.testing.assert_allclose(draws[:, k].mean(axis=0), p.position_m, atol=4 * std / 60)
+        np.testing.assert_allclose(draws[:, k].std(axis=0), std, rtol=0.06)
+
+
+def test_subjects_drawn_at_the_edge_are_clipped_into_the_map(paper):
+    s = dataclasses.replace(paper, subjects=(SubjectConfig("S1", "S1", None, 0),))
+    points = [((0.1, 19.9), 1.0)]  # (xy, c) tuples are accepted too
+    rng = np.random.default_rng(6)
+    draws = np.array([draw_subject_positions(s, points, rng)[0] for _ in range(500)])
+    assert np.all((draws >= 0) & (draws <= 20))
+    assert np.any(draws[:, 0] == 0.0) and np.any(draws[:, 1] == 20.0)
+
+
+def test_explicit_subject_positions_and_determinism():
+    tiny = load_scenario("tiny")
+    w = World(tiny, tiny.belief.points, np.random.default_rng(0))
+    assert w.subject_ids == ("S1", "S2")
+    np.testing.assert_array_equal(w.subject_positions, [[5.5, 2.5], [3.0, 5.0]])
+    paper = load_scenario("paper_default")
+    a = World(paper, draw_belief_points(paper, r := np.random.default_rng(9)), r)
+    b = World(paper, draw_belief_points(paper, r := np.random.default_rng(9)), r)
+    np.testing.assert_array_equal(a.subject_positions, b.subject_positions)
+
+
+# --- wind --------------------------------------------------------------------------------------
+
+
+def test_windy_scenario_has_wind_at_s1_only():
+    windy = load_scenario("windy")
+    w = World(windy, windy.belief.points, np.random.default_rng(0))
+    zone = windy.environment.wind_zones[0]
+    assert w.wind_at(w.subject_positions[0])
+    assert not w.wind_at(w.subject_positions[1])
+    edge = np.array(zone.center_m) + [zone.radius_m - 1e-9, 0]
+    assert w.wind_at(edge) and not w.wind_at(edge + [2e-9, 0])
+    assert not World(
+        load_scenario("paper_default"), windy.belief.points, np.random.default_rng(0)
+    ).wind_at(zone.center_m)
+
+
+# --- sensors -----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def world(paper):
+    return World(paper, draw_belief_points(paper, rng := np.random.default_rng(3)), rng)
+
+
+@pytest.mark.parametrize("kind", ["biped", "quadrotor"])
+@pytest.mark.parametrize("robot_xy", [(10.0, 10.0), (0.5, 19.5), (20.0, 0.0)])
+def test_terrain_samples_lie_in_footprint_and_map(world, kind, robot_xy):
+    rng = np.random.default_rng(7)
+    radius = world.terrain_radius_m(kind)
+    sensing = world.sensing
+    n = sensing.biped_terrain_samples if kind == "biped" else sensing.quad_terrain_samples
+    for _ in range(50):
+        xy, z = world.sense_terrain(robot_xy, kind, rng)
+        assert xy.shape == (n, 2) and z.shape == (n,)
+        assert np.all(np.linalg.norm(xy - robot_xy, axis=1) <= radius + 1e-12)
+        assert np.all(world.in_map(xy))
+
+
+def test_terrain_noise_and_uniform_footprint_statistics(paper):
+    sensing = dataclasses.replace(paper.sensing, quad_terrain_samples=40000)
+    w = World(
+        dataclasses.replace(paper, sensing=sensing), [((10, 10), 1.0)] * 4, np.random.default_rng(0)
+    )
+    xy, z = w.sense_terrain((10.0, 10.0), "quadrotor", np.random.default_rng(8))
+    err = z - w.terrain.elevation(xy)
+    assert abs(err.mean()) < 5 * 0.02 / np.sqrt(len(err))
+    assert err.std() == pytest.approx(paper.sensing.terrain_noise_std_m, rel=0.03)
+    # uniform over the disk: the fraction within half the radius is a quarter
+    r = np.linalg.norm(xy - [10.0, 10.0], axis=1) / w.terrain_radius_m("quadrotor")
+    assert np.mean(r < 0.5) == pytest.approx(0.25, abs=0.01)
+    assert np.mean(xy[:, 0] > 10.0) == pytest.approx(0.5, abs=0.01)
+
+
+def test_detection_radius_boundaries(world):
+    for kind in ("biped", "quadrotor"):
+        r = world.detect_radius_m(kind)
+        robot = np.array([10.0, 10.0])
+        direction = np.array([0.6, 0.8])
+        subjects = {
+            "in": robot + (r - 1e-9) * direction,
+            "out": robot + (r + 1e-9) * direction,
+            "at": robot,
+        }
+        assert world.detect_subjects(robot, kind, subjects) == ["in", "at"]
+    assert world.detect_radius_m("biped") == 1.0 and world.detect_radius_m("quadrotor") == 2.0
+    s1 = world.subject_positions[0]
+    assert "S1" in world.detect_subjects(s1 + [0.5, 0.0], "biped")
+    with pytest.raises(ValueError):
+        world.detect_subjects(s1, "tank")
+
+
+def test_no_subject_samples_avoid_undiscovered_subjects(world):
+    rng = np.random.default_rng(11)
+    robot = np.array([10.0, 10.0])
+    hidden = robot + [2.5, 0.0]  # just beyond the quadrotor's 2 m detection radius
+    kept = np.vstack(
+        [world.no_subject_samples(robot, "quadrotor", rng, exclude=[hidden]) for _ in range(300)]
+    )
+    assert np.all(np.linalg.norm(kept - robot, axis=1) <= 2.0 + 1e-12)
+    assert np.all(np.linalg.norm(kept - hidden, axis=1) > 2.0)
+    free = np.vstack([world.no_subject_samples(robot, "quadrotor", rng) for _ in range(300)])
+    assert len(free) == 300 * world.sensing.no_subject_samples
+    assert np.any(np.linalg.norm(free - hidden, axis=1) <= 2.0)  # the exclusion did something
+    corner = world.no_subject_samples((0.0, 0.0), "biped", rng)
+    assert np.all(world.in_map(corner)) and len(corner) == world.sensing.no_subject_samples
+
+
+def test_initial_terrain_data(world):
+    xy, z = world.initial_terrain_data(np.random.default_rng(4))
+    assert xy.shape == (40, 2) and z.shape == (40,)
+    assert np.all(world.in_map(xy))
+    assert np.abs(z - world.terrain.elevation(xy)).max() < 0.1
