@@ -53,6 +53,8 @@ FEASIBILITY_TOL = 1e-4
 """Largest constraint violation of an accepted iterate (same units as the constraints)."""
 VIOLATION_TOL_M = 1e-3
 """A band or state bound exceeded by more than this (after slack) marks a plan infeasible."""
+COLD_START_RESUMES = 2
+"""A cold start that hits max_iter is resumed from its iterate up to this many times."""
 CONSISTENCY_TOL_M = 0.3
 """A previous plan is reused as a fallback only if its step 1 is this close to the new state."""
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -228,6 +230,8 @@ class _Robot:
     p_target: np.ndarray
     p_extra: np.ndarray
     """Biped: window origin and polynomial coefficients; quadrotor: ground height."""
+    speed_slack: np.ndarray | None = None
+    """Quadrotor: (N, 1) indices of the speed-bound slack."""
 
 
 class _NLPBuilder:
@@ -288,9 +292,12 @@ def _default_solver_options(cfg: MPCConfig) -> dict:
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.max_iter": cfg.max_iter,
-        "ipopt.tol": 1e-6,
-        "ipopt.acceptable_tol": 1e-4,
-        "ipopt.acceptable_iter": 3,
+        # measured: these loose optimality tolerances stop after ~5 warm-started iterations
+        # with a cost within 0.03 % of a solve converged to 1e-10 (benchmarks/mpc.py); the
+        # constraint tolerances stay tight, so plans are dynamically consistent
+        "ipopt.tol": 1e-4,
+        "ipopt.acceptable_tol": 1e-2,
+        "ipopt.acceptable_iter": 1,
         "ipopt.constr_viol_tol": 1e-6,
         "ipopt.acceptable_constr_viol_tol": 1e-5,
         "ipopt.hessian_approximation": "exact",
@@ -325,7 +332,8 @@ class TeamMPC:
         self._build()
         opts = {**_default_solver_options(self.cfg), **(solver_options or {})}
         self._solver = ca.nlpsol("team_mpc", "ipopt", self._nlp, opts)
-        self._previous: SimpleNamespace | None = None
+        self._warm: SimpleNamespace | None = None  # last solver iterate: the next warm start
+        self._executing: np.ndarray | None = None  # decision vector of the last plan returned
         self.build_ms = (time.perf_counter() - t0) * 1e3
 
     # -- decision variables, parameters, objective, constraints ---------------------------------
@@ -422,7 +430,7 @@ class TeamMPC:
             f"{rid}_u", QUAD_NU, [-tilt, -tilt, 0.0], [tilt, tilt, 2.0 * self.u_hover[2]]
         )
         # the plant (nonlinear) drifts from the linear prediction: the speed bound is soft
-        slack, _ = nlp.variable(f"{rid}_speed_slack", 1, 0.0, np.inf)
+        slack, islack = nlp.variable(f"{rid}_speed_slack", 1, 0.0, np.inf)
         x0, px0 = nlp.parameter(f"{rid}_x0", QUAD_NX)
         target, ptarget = nlp.parameter(f"{rid}_target", 2)
         ground, pground = nlp.parameter(f"{rid}_ground", 1)
@@ -443,7 +451,8 @@ class TeamMPC:
             "input": cfg.input_weight * ca.sumsqr(us - hover),
         }
         slack_cost = BAND_PENALTY * ca.sum2(slack) + SLACK_QUADRATIC * ca.sumsqr(slack)
-        return _Robot(rid, "quadrotor", ix, iu, px0, ptarget, pground), traj, terms, slack_cost
+        robot = _Robot(rid, "quadrotor", ix, iu, px0, ptarget, pground, islack)
+        return robot, traj, terms, slack_cost
 
     def _build_band(self, nlp: _NLPBuilder, positions: Mapping[str, ca.SX]) -> ca.SX:
         """Biped-pair distance band d_l - eps <= d <= d_u + eps (paper Sec. VI), soft.
@@ -454,9 +463,11 @@ class TeamMPC:
         cfg, penalty = self.cfg, ca.SX(0)
         lower2 = (cfg.d_lower_m - cfg.eps_m) ** 2
         self._band_rows: list[np.ndarray] = []
+        self._band_slacks: list[tuple[np.ndarray, np.ndarray]] = []
         for a, b in self.pairs:
-            s_lo, _ = nlp.variable(f"{a}_{b}_band_lo", 1, 0.0, np.inf)
-            s_hi, _ = nlp.variable(f"{a}_{b}_band_hi", 1, 0.0, np.inf)
+            s_lo, i_lo = nlp.variable(f"{a}_{b}_band_lo", 1, 0.0, np.inf)
+            s_hi, i_hi = nlp.variable(f"{a}_{b}_band_hi", 1, 0.0, np.inf)
+            self._band_slacks.append((i_lo[:, 0], i_hi[:, 0]))
             rows = []
             for q in range(self.horizon):
                 d2 = ca.sumsqr(positions[a][:, q + 1] - positions[b][:, q + 1])
@@ -501,40 +512,55 @@ class TeamMPC:
 
         if not np.all(np.isfinite(inst.p)):
             return self._fallback(inst, "non-finite input", t0)
+        cold = self._warm is None
         w0, lam_x0, lam_g0 = self._initial_guess(inst)
-        try:
-            sol = self._solver(
-                x0=w0,
-                p=inst.p,
-                lbx=self._lbw,
-                ubx=self._ubw,
-                lbg=self._lbg,
-                ubg=inst.ubg,
-                lam_x0=lam_x0,
-                lam_g0=lam_g0,
-            )
-        except RuntimeError as err:  # IPOPT can throw on NaN evaluations
-            return self._fallback(inst, f"solver error: {err}", t0)
-        stats = self._solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        iters = int(stats.get("iter_count", 0))
+        iters = 0
+        # a cold start may take more than max_iter: resume from the iterate (a warm start)
+        for _ in range(1 + (COLD_START_RESUMES if cold else 0)):
+            try:
+                sol = self._solver(
+                    x0=w0,
+                    p=inst.p,
+                    lbx=self._lbw,
+                    ubx=self._ubw,
+                    lbg=self._lbg,
+                    ubg=inst.ubg,
+                    lam_x0=lam_x0,
+                    lam_g0=lam_g0,
+                )
+            except RuntimeError as err:  # IPOPT can throw on NaN evaluations
+                self._warm = None
+                return self._fallback(inst, f"solver error: {err}", t0, iterations=iters)
+            iters += int(self._solver.stats().get("iter_count", 0))
+            if self._solver.stats().get("return_status") != "Maximum_Iterations_Exceeded":
+                break
+            w0, lam_x0, lam_g0 = (np.asarray(sol[k]).ravel() for k in ("x", "lam_x", "lam_g"))
+        status = str(self._solver.stats().get("return_status", "unknown"))
         w = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
         violation = max(
             float(np.max(self._lbg - g, initial=0.0)), float(np.max(g - inst.ubg, initial=0.0))
         )
-        usable = bool(np.all(np.isfinite(w))) and violation <= FEASIBILITY_TOL
-        # an iterate stopped at max_iter is kept if feasible: IPOPT's iterates are interior
-        if not usable or status not in _IPOPT_OK | {"Maximum_Iterations_Exceeded"}:
-            return self._fallback(inst, status, t0, iterations=iters)
-        self._previous = SimpleNamespace(
-            w=w, lam_x=np.asarray(sol["lam_x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel()
+        finite = bool(np.all(np.isfinite(w))) and float(np.max(np.abs(w))) < 1e6
+        # even an unconverged iterate is the best start for the next tick (the robots move
+        # little in a step), so a hard instance converges over a few ticks
+        self._warm = (
+            SimpleNamespace(
+                w=w, lam_x=np.asarray(sol["lam_x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel()
+            )
+            if finite
+            else None
         )
+        # an iterate stopped at max_iter is kept if feasible: IPOPT's iterates are interior
+        converged = status in _IPOPT_OK or status == "Maximum_Iterations_Exceeded"
+        if not (finite and converged and violation <= FEASIBILITY_TOL):
+            return self._fallback(inst, status, t0, iterations=iters)
+        self._executing = w
         return self._make_plan(w, inst, status, True, None, iters, t0)
 
     def reset(self) -> None:
-        """Forget the previous solution (next solve is a cold start)."""
-        self._previous = None
+        """Forget the previous solution and plan (next solve is a cold start)."""
+        self._warm = self._executing = None
 
     def _parameters(
         self, inst: SimpleNamespace, targets: Mapping[str, object], ground: Mapping[str, float]
@@ -553,8 +579,8 @@ class TeamMPC:
     # -- initial values ----------------------------------------------------------------------------
     def _initial_guess(self, inst: SimpleNamespace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Previous solution shifted one step (primal and duals), else a heuristic rollout."""
-        if self._previous is not None:
-            prev = self._previous
+        if self._warm is not None:
+            prev = self._warm
             return prev.w[self._shift_w], prev.lam_x[self._shift_w], prev.lam_g[self._shift_g]
         w0 = np.zeros(self.n_w)
         for rid, rob in self._robots.items():
@@ -565,6 +591,16 @@ class TeamMPC:
                 xs, us = self._quad_rollout(inst.x0[rid], target, float(inst.p[rob.p_extra][0]))
             w0[rob.x] = xs[1:]
             w0[rob.u] = us
+            if rob.speed_slack is not None:  # slacks that make the guess satisfy the bounds
+                speed2 = np.sum(xs[1:, 3:5] ** 2, axis=1)
+                w0[rob.speed_slack[:, 0]] = np.maximum(speed2 - self.quad.v_max_mps**2, 0.0)
+        lower2 = (self.cfg.d_lower_m - self.cfg.eps_m) ** 2
+        for (a, b), (i_lo, i_hi), rows in zip(
+            self.pairs, self._band_slacks, self._band_rows, strict=True
+        ):
+            d2 = np.sum((w0[self._robots[a].x[:, :2]] - w0[self._robots[b].x[:, :2]]) ** 2, axis=1)
+            w0[i_lo] = np.maximum(lower2 - d2, 0.0)
+            w0[i_hi] = np.maximum(d2 - inst.ubg[rows[:, 1]], 0.0)
         return w0, np.zeros(self.n_w), np.zeros(self.n_g)
 
     def _biped_rollout(self, x0: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -605,33 +641,36 @@ class TeamMPC:
 
     # -- fallbacks ---------------------------------------------------------------------------------
     def _fallback(self, inst: SimpleNamespace, status: str, t0: float, iterations: int = 0) -> Plan:
-        """Shifted previous plan if it still fits the measured states, else a safe stop.
+        """The plan being executed, shifted one step, if it still fits the measured states and
+        keeps the band and bounds; else a safe stop.
 
         Either is re-simulated from the measured states through the numpy twins of the NLP's
-        dynamics, so the plan returned is always dynamically consistent.
+        dynamics, so the plan returned is always dynamically consistent; it becomes the plan
+        being executed, so consecutive failures shift it again.
         """
-        prev, self._previous = self._previous, None
+        prev, self._executing = self._executing, None
+        consistent = all(np.all(np.isfinite(x)) for x in inst.x0.values())
         inst.x0 = {rid: np.nan_to_num(x) for rid, x in inst.x0.items()}
         inst.p = np.nan_to_num(inst.p)
-        if prev is not None:
-            old = {rid: prev.w[rob.x] for rid, rob in self._robots.items()}
+        if prev is not None and consistent:
+            old = {rid: prev[rob.x] for rid, rob in self._robots.items()}
             if all(
                 np.linalg.norm(old[rid][0, :2] - inst.x0[rid][:2]) <= CONSISTENCY_TOL_M
                 for rid in self._robots
             ):
                 inputs = {
-                    rid: np.vstack([prev.w[rob.u][1:], self._stop_inputs(rid, old[rid][-1])[:1]])
+                    rid: np.vstack([prev[rob.u][1:], self._stop_inputs(rid, old[rid][-1])[:1]])
                     for rid, rob in self._robots.items()
                 }
-                plan = self._make_plan(
-                    self._pack(inst, inputs), inst, status, False, "shifted", iterations, t0
-                )
+                w = self._pack(inst, inputs)
+                plan = self._make_plan(w, inst, status, False, "shifted", iterations, t0)
                 if plan.feasible:
+                    self._executing = w
                     return plan
         inputs = {rid: self._stop_inputs(rid, inst.x0[rid]) for rid in self._robots}
-        return self._make_plan(
-            self._pack(inst, inputs), inst, status, False, "stop", iterations, t0
-        )
+        w = self._pack(inst, inputs)
+        self._executing = w
+        return self._make_plan(w, inst, status, False, "stop", iterations, t0)
 
     def _stop_inputs(self, rid: str, x: np.ndarray) -> np.ndarray:
         """Bipeds: one decelerating foot placement, then standing; quadrotors: hover in place."""

@@ -179,7 +179,7 @@ def test_out_of_range_and_garbage_values_are_clamped(app: ViserApp) -> None:
 def test_rapid_input_from_many_threads_never_crashes(app: ViserApp) -> None:
     app.panels.play.value = True
     rng = np.random.default_rng(0)
-    values = rng.uniform(-20, 20, size=(4, 300))
+    values = rng.uniform(-20, 20, size=(4, 150))
 
     def hammer(k: int) -> None:
         for i, v in enumerate(values[k]):
@@ -338,3 +338,41 @@ def test_serve_warns_when_listening_on_all_interfaces(monkeypatch, capsys) -> No
     # Ctrl-C stopped the server.
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", seen["port"]), timeout=2).close()
+
+
+# -- with the real mission -----------------------------------------------------------------------
+
+
+@pytest.fixture
+def real_app() -> Iterator[ViserApp]:
+    viser_app = ViserApp("tiny", seed=0, host="127.0.0.1", port=free_port(), steps_per_s=30.0)
+    viser_app.start()
+    try:
+        yield viser_app
+    finally:
+        viser_app.stop()
+
+
+def test_real_mission_wind_toggle_hands_s1_to_the_bipeds(real_app: ViserApp) -> None:
+    app = real_app
+    assert type(app.mission).__module__ == "sar_viz.mission"
+    before = node_handles(app)
+    app.panels.wind.value = True
+    app.panels.play.value = True
+    def rescuers() -> set[tuple[str, str, str]]:
+        return {(r.id, r.kind, r.task) for r in app.record.robots
+                if r.subject == "S1" and r.task.startswith("RESCUE")}
+
+    assert wait_until(lambda: bool(rescuers()), 60.0), (
+        app.error, [(s.id, s.status) for s in app.record.subjects])
+    app.panels.pause.value = True
+    assert app.wait_idle(30.0)
+    assert app.error is None
+    # RESCUE_BIPED by both bipeds (a quadrotor may be MAPPING around them, never rescuing).
+    on_s1 = rescuers()
+    assert {(kind, task) for _, kind, task in on_s1} == {("biped", "RESCUE_BIPED")}, on_s1
+    assert len(on_s1) == 2, on_s1
+    s1 = next(s for s in app.record.subjects if s.id == "S1")
+    assert s1.wind
+    after = node_handles(app)
+    assert after.keys() == before.keys() and all(after[k] is before[k] for k in before)

@@ -134,7 +134,8 @@ def open_page(browser, url: str):
     # viser runs a browser's GUI callbacks only once it has registered the client (after its
     # first camera message); the Status panel's client count says when that happened.
     page.wait_for_function(
-        "() => /[1-9]\\d* browsers? connected/.test(document.body.innerText)", timeout=60_000, polling=250)
+        "() => /[1-9]\\d* browsers? connected/.test(document.body.innerText)",
+        timeout=60_000, polling=250)
     return page
 
 
@@ -209,7 +210,8 @@ def test_wind_toggle_shows_in_status(page) -> None:
     page.wait_for_function(
         "() => { const r = [...document.querySelectorAll('table tr')]"
         ".map(tr => [...tr.cells].map(c => c.innerText.trim())).find(r => r[0] === 'S1');"
-        " return r && (r[4] === 'yes' || /carried|rescued/.test(r[1])); }", timeout=60_000, polling=250)
+        " return r && (r[4] === 'yes' || /carried|rescued/.test(r[1])); }",
+        timeout=60_000, polling=250)
     page.get_by_text("Pause", exact=True).click()
 
 

@@ -201,7 +201,8 @@ class MissionScene:
         self._candidate_z = self._drape(self._candidates)[:, 2] + 0.1
         self.candidate_cloud = self._add(sc.add_point_cloud(
             "/candidates/scores", self._candidate_points(),
-            np.full((len(self._candidates), 3), 160, np.uint8), point_size=0.25,
+            np.full((len(self._candidates), 3), 160, np.uint8),
+            point_size=0.0125 * min(size_x, size_y),
             point_shape="square", point_shading="flat"))
 
         n_robots = len(scenario.robots)
@@ -245,7 +246,8 @@ class MissionScene:
         self.chosen_targets = self._add(sc.add_point_cloud(
             "/candidates/chosen", start_pts + np.array([0.0, 0.0, 0.3]),
             np.array([self.robot_rgb[r.id] for r in scenario.robots], np.uint8).reshape(-1, 3),
-            point_size=0.6, point_shape="diamond", point_shading="flat"))
+            point_size=0.03 * min(size_x, size_y), point_shape="diamond",
+            point_shading="flat"))
         assert n_robots == len(self.robot_frames)
 
         self.subjects: dict[str, Any] = {}

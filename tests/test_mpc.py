@@ -1,0 +1,327 @@
+"""Team MPC: plans re-simulated through the models, bounds, band, slope ablation, recovery, and a
+closed-loop regression against saved results.
+
+Regenerate the saved regression data (after an intended change of the MPC) with
+    SAR_VIZ_REGEN_MPC=1 .venv/bin/pytest tests/test_mpc.py -k regression
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sar_viz.config import RobotConfig, Scenario, SubjectConfig
+from sar_viz.models import lip_step, local_slopes, quad_hover_input, quad_step_plant
+from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_points
+
+REGRESSION = Path(__file__).parent / "data" / "mpc_regression.json"
+TOL = 1e-5  # the solver's constraint tolerance (acceptable_constr_viol_tol)
+BAND = frozenset({"biped_0", "biped_1"})
+
+
+def make_scenario(n_bipeds: int = 2, n_quads: int = 2) -> Scenario:
+    robots = [
+        RobotConfig(f"biped_{i}", "biped", (1.0, 1.0 + 2.0 * i, 0.0)) for i in range(n_bipeds)
+    ]
+    robots += [RobotConfig(f"quad_{i}", "quadrotor", (2.0 + i, 2.0, 0.0)) for i in range(n_quads)]
+    return Scenario(
+        name="mpc_test",
+        description="MPC test team",
+        robots=tuple(robots),
+        subjects=(SubjectConfig("S1", "S1"),),
+    )
+
+
+@pytest.fixture(scope="module")
+def mpc() -> TeamMPC:
+    return TeamMPC(make_scenario())
+
+
+@pytest.fixture()
+def fresh(mpc: TeamMPC) -> TeamMPC:
+    mpc.reset()
+    return mpc
+
+
+def hover_at(x: float, y: float, z: float = 3.0) -> np.ndarray:
+    return np.array([x, y, z] + [0.0] * 7)
+
+
+def wavy_gradient(xy: np.ndarray) -> np.ndarray:
+    """Gradient of e = 0.6 sin(0.5 x) - 0.4 cos(0.4 y): a smooth rolling terrain."""
+    x, y = xy[..., 0], xy[..., 1]
+    return np.stack([0.3 * np.cos(0.5 * x), 0.16 * np.sin(0.4 * y)], axis=-1)
+
+
+def side_slope_gradient(xy: np.ndarray) -> np.ndarray:
+    """Gradient of e = 0.5 exp(-(x - 2.75)^2 / 2) tanh(y / 0.7): a hillside whose steep flank
+    lies across y = 0 around x = 2.75, level beyond |y| ~ 1.4 and far from x = 2.75."""
+    x, y = xy[..., 0], xy[..., 1]
+    bump = 0.5 * np.exp(-((x - 2.75) ** 2) / 2.0)
+    return np.stack([-(x - 2.75) * bump * np.tanh(y / 0.7), bump / 0.7 / np.cosh(y / 0.7) ** 2], -1)
+
+
+def windows_for(
+    mpc: TeamMPC, states: dict[str, np.ndarray], grad: Callable[[np.ndarray], np.ndarray]
+) -> dict[str, SlopeWindow]:
+    cfg = mpc.cfg
+    return {
+        b: SlopeWindow.from_gradients(states[b][:2], cfg, grad(window_points(states[b][:2], cfg)))
+        for b in mpc.biped_ids
+    }
+
+
+def default_states() -> dict[str, np.ndarray]:
+    return {
+        "biped_0": np.array([1.0, 1.0, 0.0, 0.0, 0.0]),
+        "biped_1": np.array([1.0, 2.5, 0.0, 0.0, 0.0]),
+        "quad_0": hover_at(2.0, 2.0),
+        "quad_1": hover_at(3.0, 2.0),
+    }
+
+
+def closed_loop(
+    mpc: TeamMPC,
+    states: dict[str, np.ndarray],
+    targets: dict[str, tuple[float, float]],
+    grad: Callable[[np.ndarray], np.ndarray],
+    ticks: int,
+    **solve_kwargs: object,
+) -> tuple[list[dict[str, np.ndarray]], list[Plan]]:
+    """Plan, apply the first inputs to the plants (exact LIP on the true terrain, nonlinear
+    quadrotor), repeat."""
+    history, plans = [dict(states)], []
+    for _ in range(ticks):
+        plan = mpc.solve(states, targets, windows_for(mpc, states, grad), **solve_kwargs)
+        nxt = {}
+        for rid, x in states.items():
+            u = plan.first_input(rid)
+            if rid.startswith("biped"):
+                gx, gy = grad(x[:2])
+                sag, _ = local_slopes(gx, gy, x[4])
+                nxt[rid] = lip_step(x, u, sag, mpc.biped, mpc.step_s)
+            else:
+                nxt[rid] = quad_step_plant(x, u, mpc.quad, mpc.step_s)
+        states = nxt
+        history.append(states)
+        plans.append(plan)
+    return history, plans
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def test_window_polynomial_reproduces_terrain_gradient(mpc: TeamMPC) -> None:
+    center = np.array([4.0, -3.0])
+    win = windows_for(mpc, {"biped_0": center, "biped_1": center}, wavy_gradient)["biped_0"]
+    rng = np.random.default_rng(0)
+    inside = center + rng.uniform(-2.5, 2.5, size=(200, 2))
+    np.testing.assert_allclose(win.gradient(inside), wavy_gradient(inside), atol=2e-4)
+    # outside the window the field clamps to its edge
+    np.testing.assert_allclose(
+        win.gradient(center + np.array([10.0, 0.0])), win.gradient(center + np.array([2.5, 0.0]))
+    )
+
+
+def test_plan_follows_models_and_bounds(fresh: TeamMPC) -> None:
+    mpc, states = fresh, default_states()
+    targets = {
+        "biped_0": (6.0, -1.0),
+        "biped_1": (5.0, 6.0),
+        "quad_0": (9.0, 2.0),
+        "quad_1": (3.0, -6.0),
+    }
+    windows = windows_for(mpc, states, wavy_gradient)
+    plan = mpc.solve(states, targets, windows, quad_ground_m={"quad_0": 0.5})
+    assert plan.ok and plan.fallback is None and plan.feasible, plan.status
+    b, q = mpc.biped, mpc.quad
+    for rid in mpc.biped_ids:
+        xs, us = plan.states[rid], plan.inputs[rid]
+        np.testing.assert_array_equal(xs[0], states[rid])
+        for k in range(mpc.horizon):  # re-simulate through the numpy model
+            gx, gy = windows[rid].gradient(xs[k, :2])
+            sag, _ = local_slopes(gx, gy, xs[k, 4])
+            np.testing.assert_allclose(
+                lip_step(xs[k], us[k], sag, b, mpc.step_s), xs[k + 1], atol=TOL
+            )
+        assert np.all(us[:, 0] >= b.foot_min_m - TOL) and np.all(us[:, 0] <= b.foot_max_m + TOL)
+        assert np.all(np.abs(us[:, 1]) <= math.radians(b.dtheta_max_deg) + TOL)
+        assert np.all(xs[1:, 3] >= b.v_min_mps - TOL) and np.all(xs[1:, 3] <= b.v_max_mps + TOL)
+        # the reported lateral slope (CasADi) is the numpy window's, rotated by the heading
+        grad = windows[rid].gradient(xs[1:, :2])
+        lat = local_slopes(grad[:, 0], grad[:, 1], xs[1:, 4])[1]
+        np.testing.assert_allclose(plan.lateral_slope[rid], lat, atol=1e-9)
+        assert plan.costs[rid]["slope"] == pytest.approx(10.0 * np.sum(lat**2), rel=1e-9)
+    for rid in mpc.quad_ids:
+        xs, us = plan.states[rid], plan.inputs[rid]
+        for k in range(mpc.horizon):
+            x_next = mpc.a_d @ xs[k] + mpc.b_d @ us[k] + mpc.c_d
+            np.testing.assert_allclose(x_next, xs[k + 1], atol=TOL)
+        assert np.all(np.abs(us[:, :2]) <= q.tilt_max_rad + TOL)
+        assert np.all(np.linalg.norm(xs[1:, 3:5], axis=1) <= q.v_max_mps + 1e-4)
+    # quad_0 climbs toward 3 m above its 0.5 m ground; both head for their targets
+    assert plan.states["quad_0"][-1, 2] > 3.1
+    assert plan.states["quad_0"][-1, 0] > states["quad_0"][0] + 2.0
+    # the costs the plan reports add up to the NLP objective (no slack used, up to IPOPT's
+    # bound relaxation of 1e-8 per slack times the penalty)
+    total = sum(v for c in plan.costs.values() for v in c.values())
+    assert total == pytest.approx(plan.total_cost, abs=0.05)
+
+
+def test_distance_band_upper_bound_holds_only_while_carrying(fresh: TeamMPC) -> None:
+    mpc = fresh
+    states = default_states()
+    targets = {"biped_0": (8.0, -6.0), "biped_1": (8.0, 9.0)}  # diverging targets
+    d_hi = mpc.cfg.d_upper_m + mpc.cfg.eps_m
+    d_lo = mpc.cfg.d_lower_m - mpc.cfg.eps_m
+
+    def distances(history):
+        return [np.linalg.norm(s["biped_0"][:2] - s["biped_1"][:2]) for s in history]
+
+    history, plans = closed_loop(mpc, states, targets, wavy_gradient, 20, carrying_pairs={BAND})
+    assert all(p.ok and p.feasible for p in plans)
+    assert max(distances(history)) <= d_hi + 1e-3
+    for p in plans:
+        planned = np.linalg.norm(p.states["biped_0"][:, :2] - p.states["biped_1"][:, :2], axis=1)
+        assert np.all(planned[1:] <= d_hi + 1e-4) and np.all(planned[1:] >= d_lo - 1e-4)
+    mpc.reset()
+    history, _ = closed_loop(mpc, states, targets, wavy_gradient, 20)
+    assert max(distances(history)) > d_hi + 0.5  # without the carry the band has no top
+
+
+def _mean_lateral_slope(history: list[dict[str, np.ndarray]], rid: str) -> float:
+    xs = np.array([s[rid] for s in history])
+    grad = side_slope_gradient(xs[:, :2])
+    return float(np.mean(np.abs(local_slopes(grad[:, 0], grad[:, 1], xs[:, 4])[1])))
+
+
+def test_slope_term_finds_a_flatter_path_and_still_arrives(fresh: TeamMPC) -> None:
+    mpc = fresh
+    states = default_states()
+    states["biped_1"] = np.array([1.0, 8.0, 0.0, 0.0, 0.0])  # out of the way
+    targets = {"biped_0": (5.5, 0.0), "biped_1": (1.0, 8.0)}
+    states["biped_0"] = np.array([0.0, 0.0, 0.0, 0.0, 0.0])  # the hillside lies ahead
+    runs = {}
+    for slope_cost in (True, False):
+        mpc.reset()
+        history, plans = closed_loop(
+            mpc, states, targets, side_slope_gradient, 50, slope_cost=slope_cost
+        )
+        assert all(p.ok for p in plans)
+        runs[slope_cost] = history
+        final = history[-1]["biped_0"][:2]
+        assert np.linalg.norm(final - np.array(targets["biped_0"])) < 0.6
+    with_slope = _mean_lateral_slope(runs[True], "biped_0")
+    without = _mean_lateral_slope(runs[False], "biped_0")
+    assert without > 0.2  # the straight line crosses the flank
+    assert with_slope < 0.6 * without
+    assert max(abs(s["biped_0"][1]) for s in runs[True]) > 0.5  # ... by a detour
+
+
+def test_quadrotor_reaches_target_at_max_speed(fresh: TeamMPC) -> None:
+    mpc = fresh
+    states = default_states()
+    states["quad_0"] = hover_at(0.0, 10.0)
+    targets = {"quad_0": (10.0, 10.0)}
+    history, plans = closed_loop(mpc, states, targets, wavy_gradient, 26)
+    assert all(p.ok for p in plans)
+    dist = [np.linalg.norm(s["quad_0"][:2] - np.array(targets["quad_0"])) for s in history]
+    arrived = next(i for i, d in enumerate(dist) if d < mpc.quad.capture_radius_m)
+    # 9.5 m at 1.5 m/s is 16 steps of 0.4 s; allow a few for speeding up and braking
+    assert 16 <= arrived <= 22
+    speeds = [np.linalg.norm(s["quad_0"][3:5]) for s in history]
+    assert max(speeds) <= mpc.quad.v_max_mps * 1.05  # nonlinear plant vs linear bound
+    assert max(speeds) > 0.9 * mpc.quad.v_max_mps
+    assert abs(history[-1]["quad_0"][2] - 3.0) < 0.05
+    assert dist[-1] < 0.2  # and it stays
+
+
+def test_bipeds_too_close_are_reported_and_recovered(fresh: TeamMPC) -> None:
+    mpc = fresh
+    states = default_states()
+    states["biped_1"] = np.array([1.0, 1.3, 0.0, 0.0, 0.0])  # 0.3 m from biped_0
+    targets = {"biped_0": (6.0, 1.0), "biped_1": (6.0, 1.3)}
+    history, plans = closed_loop(mpc, states, targets, wavy_gradient, 14, carrying_pairs={BAND})
+    first = plans[0]
+    assert not first.feasible and "band_lower:biped_0|biped_1" in first.violations
+    assert first.band_violation_m > 0.3
+    assert all(p.ok or p.fallback is not None for p in plans)
+    assert plans[-1].feasible and plans[-1].ok
+    d = np.linalg.norm(history[-1]["biped_0"][:2] - history[-1]["biped_1"][:2])
+    assert mpc.cfg.d_lower_m - mpc.cfg.eps_m - 1e-3 <= d <= mpc.cfg.d_upper_m + mpc.cfg.eps_m
+
+
+def test_solver_failures_fall_back_without_raising(fresh: TeamMPC) -> None:
+    mpc = fresh
+    states = default_states()
+    targets = {"biped_0": (6.0, 1.0), "biped_1": (6.0, 3.0), "quad_0": (8.0, 8.0)}
+    windows = windows_for(mpc, states, wavy_gradient)
+    plan = mpc.solve(states, targets, windows)
+    assert plan.ok
+    # next tick the robots are where the plan said, but an input is corrupt: shifted plan
+    moved = {rid: xs[1] for rid, xs in plan.states.items()}
+    bad = mpc.solve(moved, {**targets, "quad_0": (math.nan, 0.0)}, windows)
+    assert not bad.ok and bad.fallback == "shifted"
+    np.testing.assert_allclose(bad.inputs["biped_0"][:-1], plan.inputs["biped_0"][1:])
+    # with no consistent previous plan left: a safe stop
+    nan_state = {**moved, "biped_0": np.full(5, math.nan)}
+    stop = mpc.solve(nan_state, targets, windows)
+    assert not stop.ok and stop.fallback == "stop"
+    assert abs(stop.states["biped_1"][1, 3]) < 1e-9  # one decelerating step, then standing
+    assert np.allclose(stop.inputs["quad_1"][-1], quad_hover_input(mpc.quad), atol=0.05)
+    # and the next good tick solves again
+    again = mpc.solve(moved, targets, windows)
+    assert again.ok and again.fallback is None
+
+
+def _regression_run(mpc: TeamMPC) -> dict[str, list]:
+    mpc.reset()
+    states = default_states()
+    targets = {
+        "biped_0": (6.0, -1.0),
+        "biped_1": (5.0, 5.0),
+        "quad_0": (9.0, 2.0),
+        "quad_1": (3.0, -5.0),
+    }
+    history, plans = closed_loop(mpc, states, targets, wavy_gradient, 15, carrying_pairs={BAND})
+    return {
+        "states": {rid: [s[rid].tolist() for s in history] for rid in states},
+        "total_cost": [p.total_cost for p in plans],
+    }
+
+
+def test_closed_loop_regression(fresh: TeamMPC) -> None:
+    result = _regression_run(fresh)
+    if os.environ.get("SAR_VIZ_REGEN_MPC"):
+        REGRESSION.parent.mkdir(parents=True, exist_ok=True)
+        REGRESSION.write_text(json.dumps(result, indent=1) + "\n")
+    saved = json.loads(REGRESSION.read_text())
+    for rid, traj in saved["states"].items():
+        np.testing.assert_allclose(result["states"][rid], traj, atol=2e-3, err_msg=rid)
+    np.testing.assert_allclose(result["total_cost"], saved["total_cost"], rtol=1e-3)
+
+
+def test_scales_to_other_team_sizes() -> None:
+    mpc = TeamMPC(make_scenario(n_bipeds=3, n_quads=1))
+    assert len(mpc.pairs) == 3
+    states = {
+        "biped_0": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
+        "biped_1": np.array([0.0, 1.5, 0.0, 0.0, 0.0]),
+        "biped_2": np.array([1.5, 0.0, 0.0, 0.0, 0.0]),
+        "quad_0": hover_at(0.0, 0.0),
+    }
+    targets = {
+        "biped_0": (5.0, 0.0),
+        "biped_1": (5.0, 1.5),
+        "biped_2": (6.5, 0.0),
+        "quad_0": (5, 5),
+    }
+    plan = mpc.solve(states, targets, windows_for(mpc, states, wavy_gradient))
+    assert plan.ok and plan.feasible
+    assert set(plan.states) == set(states) and plan.states["biped_2"].shape == (11, 5)
