@@ -166,6 +166,12 @@ class SensingConfig:
     """Elevation samples per step per biped."""
     quad_terrain_samples: int = 10
     """Elevation samples per step per quadrotor."""
+    biped_terrain_every_steps: int = 1
+    """A biped adds its elevation samples to the map every this many steps (keyframe rate)."""
+    quad_terrain_every_steps: int = 1
+    """A quadrotor adds its elevation samples to the map every this many steps."""
+    quad_terrain_tasks: tuple[str, ...] = ()
+    """If not empty, a quadrotor maps terrain only while on one of these tasks (e.g. MAPPING)."""
     biped_detect_radius_m: float = 1.0
     """A biped detects a subject within this distance [m]."""
     quad_detect_radius_m: float = 2.0

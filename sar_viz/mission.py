@@ -245,16 +245,23 @@ class Mission:
         detections: list[tuple[str, str]] = []
         unknown = [s for s in self._subjects.values() if s.status == "unknown"]
         hidden_xy = np.array([s.true_xy for s in unknown]).reshape(-1, 2)
+        sensing = self.scenario.sensing
+        every = {"biped": sensing.biped_terrain_every_steps,
+                 "quadrotor": sensing.quad_terrain_every_steps}
         for robot in self._robots.values():
             kind = robot.cfg.kind
-            pxy, pz = self.world.sense_terrain(robot.xy, kind, self._rng)
-            xs.append(pxy)
-            zs.append(pz)
+            mapping_only = kind == "quadrotor" and sensing.quad_terrain_tasks
+            if self._step % every[kind] == 0 and (
+                not mapping_only or robot.task in sensing.quad_terrain_tasks
+            ):
+                pxy, pz = self.world.sense_terrain(robot.xy, kind, self._rng)
+                xs.append(pxy)
+                zs.append(pz)
             clear.append(self.world.no_subject_samples(robot.xy, kind, self._rng, hidden_xy))
             for sid in self.world.detect_subjects(robot.xy, kind,
                                                   {s.id: s.true_xy for s in unknown}):
                 detections.append((robot.cfg.id, sid))
-        return (np.concatenate(xs), np.concatenate(zs),
+        return (np.concatenate(xs).reshape(-1, 2), np.concatenate(zs) if zs else np.zeros(0),
                 np.concatenate(clear).reshape(-1, 2), detections)
 
     def _report_detections(self, detections: list[tuple[str, str]]) -> None:
@@ -263,22 +270,30 @@ class Mission:
             if subject.status != "unknown":
                 continue
             subject.status = "found"
+            subject.env = self._environment_of(subject)  # the letter that goes with `found`
             self._emit("found", f"{robot_id} found {sid}", robot_id, sid)
             self._step_automaton(sid, "found")
 
+    def _environment_of(self, subject: _Subject) -> dict[str, bool]:
+        """O_E1 from the wind zones, O_E2 from the terrain estimate's slope around the subject
+        (SPEC 6), unless a viewer forced them. O_E2 is only evaluated once a subject is found:
+        before that nobody knows where to look, and it is the costly one."""
+        forced = self._forced_env[subject.id]
+        wind, untraversable = forced["wind"], forced["untraversable"]
+        if wind is None:
+            wind = self.world.wind_at(subject.true_xy)
+        if untraversable is None:
+            untraversable = (subject.status != "unknown"
+                             and self._untraversable_at(subject.true_xy))
+        return {"wind": bool(wind), "untraversable": bool(untraversable)}
+
     def _update_environment(self, initial: bool = False) -> None:
-        """O_E1 / O_E2 per subject; the automaton steps when they change for a found subject
-        that is not yet picked up (in transit the subject's environment no longer matters)."""
+        """The automaton steps when O_E1 / O_E2 change for a found subject that is not yet
+        picked up (in transit the subject's environment no longer matters)."""
         for subject in self._subjects.values():
             if subject.status in ("carried", "rescued"):
                 continue
-            forced = self._forced_env[subject.id]
-            wind, untraversable = forced["wind"], forced["untraversable"]
-            env = {
-                "wind": self.world.wind_at(subject.true_xy) if wind is None else wind,
-                "untraversable": (self._untraversable_at(subject.true_xy)
-                                  if untraversable is None else untraversable),
-            }
+            env = self._environment_of(subject)
             changed = env != subject.env
             subject.env = env
             if changed and not initial:

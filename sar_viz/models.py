@@ -13,6 +13,7 @@ is the state's.
 
 from __future__ import annotations
 
+import functools
 import math
 from types import SimpleNamespace
 
@@ -194,8 +195,24 @@ def quad_step_linear(
 
 def quad_step_plant(state: object, u: object, quad: QuadrotorConfig, step_s: float) -> object:
     """The simulated plant: the nonlinear model over one step D under a zero-order-held input,
-    integrated with `quad.plant_substeps` classical RK4 sub-steps."""
+    integrated with `quad.plant_substeps` classical RK4 sub-steps.
+
+    A single numpy state goes through the same integrator traced once into a CasADi function
+    (160 model evaluations in numpy scalars cost ~4 ms a quadrotor a tick; the function ~20 us).
+    """
     state, u = _as_input(state), _as_input(u)
+    if isinstance(state, np.ndarray) and state.shape == (QUAD_NX,) and np.shape(u) == (QUAD_NU,):
+        return np.asarray(_plant_function(quad, step_s)(state, u)).reshape(QUAD_NX)
+    return _rk4_plant(state, u, quad, step_s)
+
+
+@functools.lru_cache(maxsize=16)
+def _plant_function(quad: QuadrotorConfig, step_s: float) -> ca.Function:
+    x, u = ca.SX.sym("x", QUAD_NX), ca.SX.sym("u", QUAD_NU)
+    return ca.Function("quad_plant", [x, u], [_rk4_plant(x, u, quad, step_s)])
+
+
+def _rk4_plant(state: object, u: object, quad: QuadrotorConfig, step_s: float) -> object:
     h = step_s / quad.plant_substeps
     x = state
     for _ in range(quad.plant_substeps):

@@ -44,7 +44,7 @@ from sar_viz.models import (
 )
 
 BAND_PENALTY = 1e4
-"""L1 weight of the distance-band and state-bound slacks: an exact penalty (larger than any
+"""L1 weight of the distance-band and quadrotor-speed slacks: an exact penalty (larger than any
 multiplier the band takes in practice), so a feasible instance solves as if the bounds were hard
 and an infeasible start (bipeds too close) gives the fastest recovery instead of a failure."""
 SLACK_QUADRATIC = 1e2

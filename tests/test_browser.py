@@ -36,11 +36,19 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                  "--disable-component-update", "--no-first-run"]
 STARTUP_TIMEOUT_S = 120.0
 
+# CI (.ci/run) installs Debian's chromium and sets SAR_VIZ_REQUIRE_BROWSER=1: there a missing
+# browser or Playwright is a failure, never a silent skip.
+REQUIRED = os.environ.get("SAR_VIZ_REQUIRE_BROWSER") == "1"
 if CHROMIUM is None:
-    pytest.skip("no chromium executable (looked for /usr/bin/chromium and chromium on PATH)",
-                allow_module_level=True)
+    reason = "no chromium executable (looked for /usr/bin/chromium and chromium on PATH)"
+    if REQUIRED:
+        raise RuntimeError(f"SAR_VIZ_REQUIRE_BROWSER=1 but {reason}")
+    pytest.skip(reason, allow_module_level=True)
 
-sync_api = pytest.importorskip("playwright.sync_api")
+if REQUIRED:
+    from playwright import sync_api
+else:
+    sync_api = pytest.importorskip("playwright.sync_api")
 
 
 def free_port() -> int:

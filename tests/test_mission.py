@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,9 @@ from sar_viz.scenario import list_scenarios, load_scenario
 
 @pytest.fixture(scope="module")
 def tiny():
-    return load_scenario("tiny")
+    sc = load_scenario("tiny")
+    # The story lines below set their own step budgets.
+    return replace(sc, mission=replace(sc.mission, max_steps=2000))
 
 
 def _fingerprint(record: StepRecord) -> tuple:
@@ -39,7 +43,8 @@ def _run(mission: Mission, steps: int) -> list[StepRecord]:
 
 def _run_to_end(mission: Mission, limit: int) -> list[StepRecord]:
     records = _run(mission, limit)
-    assert mission.done, f"mission not complete after {mission.step_index} steps"
+    assert records and records[-1].mission_complete, (
+        f"mission not complete after {mission.step_index} steps")
     return records
 
 
