@@ -156,22 +156,27 @@ class TerrainGPConfig:
 
 @dataclass(frozen=True)
 class SensingConfig:
+    """Sensors (SPEC section 2). The ranges are SPEC's; the sample counts and the quadrotors'
+    mapping-only terrain sensing were calibrated so that `paper_default` shows the paper's
+    terrain-std reduction (about 45 % in 200 steps; README "Sensing calibration")."""
+
     biped_terrain_radius_m: float = 1.5
     """Footprint radius of a biped's elevation sensing [m]."""
     quad_terrain_radius_m: float = 3.0
     """Footprint radius of a quadrotor's elevation sensing [m]."""
     terrain_noise_std_m: float = 0.02
     """Elevation measurement noise std [m]."""
-    biped_terrain_samples: int = 6
+    biped_terrain_samples: int = 3
     """Elevation samples per step per biped."""
-    quad_terrain_samples: int = 10
-    """Elevation samples per step per quadrotor."""
+    quad_terrain_samples: int = 6
+    """Elevation samples per step per quadrotor (while it maps, see `quad_terrain_tasks`)."""
     biped_terrain_every_steps: int = 1
     """A biped adds its elevation samples to the map every this many steps (keyframe rate)."""
     quad_terrain_every_steps: int = 1
     """A quadrotor adds its elevation samples to the map every this many steps."""
-    quad_terrain_tasks: tuple[str, ...] = ()
-    """If not empty, a quadrotor maps terrain only while on one of these tasks (e.g. MAPPING)."""
+    quad_terrain_tasks: tuple[str, ...] = ("MAPPING",)
+    """If not empty, a quadrotor maps terrain only while on one of these tasks (paper Sec. V-C:
+    the MAPPING task); while searching its downward sensor looks for subjects."""
     biped_detect_radius_m: float = 1.0
     """A biped detects a subject within this distance [m]."""
     quad_detect_radius_m: float = 2.0

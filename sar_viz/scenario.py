@@ -600,6 +600,9 @@ _RULES: dict[tuple[type, str], _Rule] = {
     (SensingConfig, "terrain_noise_std_m"): _NONNEG,
     (SensingConfig, "biped_terrain_samples"): _POS_INT,
     (SensingConfig, "quad_terrain_samples"): _POS_INT,
+    (SensingConfig, "biped_terrain_every_steps"): _POS_INT,
+    (SensingConfig, "quad_terrain_every_steps"): _POS_INT,
+    (TerrainGPConfig, "slope_grid"): _int_at_least(2),
     (SensingConfig, "biped_detect_radius_m"): _POS,
     (SensingConfig, "quad_detect_radius_m"): _POS,
     (SensingConfig, "no_subject_samples"): _POS_INT,
@@ -636,7 +639,7 @@ _RULES: dict[tuple[type, str], _Rule] = {
     (KindWeights, "w_d"): _NONNEG,
     (AssignmentConfig, "n_candidates"): _POS_INT,
     (AssignmentConfig, "n_ellipse_samples"): _POS_INT,
-    (AssignmentConfig, "ellipse_width_ratio"): _Rule(lambda v: 0 < v <= 1, "a number in (0, 1]"),
+    (AssignmentConfig, "ellipse_width_ratio"): _Rule(lambda v: 0 < v < 1, "a number in (0, 1)"),
     (AssignmentConfig, "alpha_b"): _NONNEG,
     (AssignmentConfig, "alpha_t"): _NONNEG,
     (AssignmentConfig, "max_rounds"): _POS_INT,
@@ -808,6 +811,12 @@ def _check_tasks(s: Scenario) -> None:
                     f"expected the name of a task in [[tasks]] ({', '.join(names)}){hint}, "
                     f"got {task!r}",
                 )
+    for j, task in enumerate(s.sensing.quad_terrain_tasks):
+        if task not in names:
+            raise _Invalid(
+                f"sensing.quad_terrain_tasks[{j}]",
+                f"expected the name of a task in [[tasks]] ({', '.join(names)}), got {task!r}",
+            )
 
 
 _FORMULA_WORDS = frozenset({"true", "false", "F", "G", "X", "U"})
