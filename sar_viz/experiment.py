@@ -11,7 +11,8 @@ Effects are paired differences over seeds (mean, Student-t 95 % CI).
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,13 +101,25 @@ def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float]:
     return float(arr.mean()), float(half)
 
 
-def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: Path) -> str:
+def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: Path,
+                   progress: bool = True) -> str:
     jobs_list = [(scenario, v, seed, steps) for seed in range(seeds) for v in VARIANTS]
+    results: list[RunResult] = []
+
+    def done(r: RunResult) -> None:
+        results.append(r)
+        if progress:
+            print(f"[{len(results)}/{len(jobs_list)}] {r.variant} seed {r.seed}: "
+                  f"{r.steps_run} steps, complete={r.complete}", file=sys.stderr, flush=True)
+
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = list(pool.map(_run_star, jobs_list))
+            for future in as_completed([pool.submit(_run_star, j) for j in jobs_list]):
+                done(future.result())
     else:
-        results = [_run_star(j) for j in jobs_list]
+        for j in jobs_list:
+            done(_run_star(j))
+    results.sort(key=lambda r: (r.seed, list(VARIANTS).index(r.variant)))
     table = summarize(results, seeds)
     write_experiment(out, scenario.name, results, table)
     return table

@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import Scenario
 from sar_viz.record import StepRecord
 
@@ -153,21 +154,11 @@ class RunWriter:
             rid: (acc[0] / acc[1] if acc[1] else math.nan) for rid, acc in self._slope_sums.items()
         }
         if self._tick_ms:
-            ordered = sorted(self._tick_ms)
-            s.tick_ms_p50 = _percentile(ordered, 50)
-            s.tick_ms_p99 = _percentile(ordered, 99)
+            s.tick_ms_p50, s.tick_ms_p99 = p50_p99(self._tick_ms)
         self._csv_file.close()
         self._events_file.close()
         (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
         return s
-
-
-def _percentile(ordered: list[float], q: float) -> float:
-    if not ordered:
-        return math.nan
-    k = (len(ordered) - 1) * q / 100.0
-    lo, hi = math.floor(k), math.ceil(k)
-    return ordered[lo] + (ordered[hi] - ordered[lo]) * (k - lo)
 
 
 def _runs(values: list[str]) -> list[tuple[int, int, str]]:

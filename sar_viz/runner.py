@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sar_viz.benchmarks.stats import p50_p99_dict
 from sar_viz.config import Scenario
 from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.report import RunSummary, RunWriter, write_plots
@@ -89,8 +90,8 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None)
         "scenario": scenario.name,
         "steps": len(ticks),
         "build_s": build_s,
-        "stages": {s: _p50_p99(v) for s, v in per_stage.items()},
-        "tick": _p50_p99(ticks),
+        "stages": {s: p50_p99_dict(v) for s, v in per_stage.items()},
+        "tick": p50_p99_dict(ticks),
         "n_terrain_points": n_points,
         "steps_per_s": len(ticks) / run_s if run_s > 0 else 0.0,
         "mission_complete": mission.done,
@@ -102,10 +103,3 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None)
         result["tick_p50_ms_at_end"] = late
         result["tick_growth_ratio"] = late / early if early > 0 else float("nan")
     return result
-
-
-def _p50_p99(values: list[float]) -> dict[str, float]:
-    if not values:
-        return {"p50_ms": float("nan"), "p99_ms": float("nan")}
-    arr = np.asarray(values)
-    return {"p50_ms": float(np.percentile(arr, 50)), "p99_ms": float(np.percentile(arr, 99))}

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig
 from sar_viz.record import GridView, Metrics, RobotState, StepRecord, SubjectState
 
@@ -83,11 +84,6 @@ class _SyntheticMission:
         return StepRecord(step=k, t_s=0.4 * k, robots=tuple(robots), subjects=subjects,
                           targets=(), events=(), metrics=Metrics(0.1, 0.3, 40, 80),
                           stage_ms={}, mpc_status="ok", terrain_changed=True)
-
-
-def _percentiles(samples_ms: list[float]) -> tuple[float, float]:
-    a = np.asarray(samples_ms)
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
 def _time_updates(server, scene, mission, steps: int) -> list[float]:
@@ -161,9 +157,9 @@ def _run(quick: bool) -> dict:
             refresh.append((time.perf_counter() - t0) * 1e3)
     finally:
         server.stop()
-    p50, p99 = _percentiles(no_client)
-    c50, c99 = _percentiles(one_client)
-    r50, r99 = _percentiles(refresh)
+    p50, p99 = p50_p99(no_client)
+    c50, c99 = p50_p99(one_client)
+    r50, r99 = p50_p99(refresh)
     return {
         "steps": steps,
         "update_p50_ms": p50,

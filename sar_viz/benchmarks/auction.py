@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from sar_viz.auction import assign, candidate_grid
+from sar_viz.benchmarks.stats import p50_p99_dict
 from sar_viz.config import AssignmentConfig, MapConfig
 
 _V_MAX = {"biped": 0.4, "quadrotor": 1.5}
@@ -96,11 +97,6 @@ def _instance(rng: np.random.Generator, cand: np.ndarray, size_m: float, contest
     return xy, mu + 3.0 * std  # UCB with alpha_b = 3 (the caller's job in a mission)
 
 
-def _stats(ms: list[float]) -> dict[str, float]:
-    a = np.asarray(ms)
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99))}
-
-
 def run(quick: bool = False) -> dict:
     """Time `assign` per slope function and belief layout; returns p50 / p99 figures in ms."""
     repeats = 30 if quick else 300
@@ -149,7 +145,7 @@ def run(quick: bool = False) -> dict:
                 rounds += res.rounds_used
                 limit += res.hit_round_limit
             out[f"{layout}/{name}"] = {
-                **_stats(ms),
+                **p50_p99_dict(ms),
                 "calls_with_conflict": with_conflict / repeats,
                 "conflicts_per_call": conflicts / repeats,
                 "rounds_per_call": rounds / repeats,
@@ -163,5 +159,5 @@ def run(quick: bool = False) -> dict:
             t0 = time.perf_counter()
             slope(pts)
             ms.append(1e3 * (time.perf_counter() - t0))
-        out[f"slope_only/{name}"] = _stats(ms)
+        out[f"slope_only/{name}"] = p50_p99_dict(ms)
     return out

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.gp import GaussianProcess
 
 N_POINTS = 2000
@@ -19,9 +20,8 @@ GRID = 100
 SIZE_M = 20.0
 
 
-def _ms(samples: list[float]) -> tuple[float, float]:
-    a = np.asarray(samples) * 1e3
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+def _ms(samples_s: list[float]) -> tuple[float, float]:
+    return p50_p99(np.asarray(samples_s) * 1e3)
 
 
 def run(quick: bool = False) -> dict:
