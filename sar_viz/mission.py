@@ -106,6 +106,7 @@ class Mission:
             scenario.map.size_m, scenario.assignment.n_candidates
         )
         self._pending: list[Command] = []
+        self._behaviour_of = {t.name: t.behaviour for t in scenario.tasks}
         self.reset(scenario.seed if seed is None else seed)
 
     # ------------------------------------------------------------------ lifecycle
@@ -140,7 +141,6 @@ class Mission:
         }
         self._step = 0
         self._plan: Plan | None = None
-        self._last_targets: tuple[TargetChoice, ...] = ()
         self._last_scores: dict[str, np.ndarray] = {}
         self._events: list[Event] = []
         self._force_retarget = False
@@ -335,7 +335,7 @@ class Mission:
                 robot.choice = None
 
     def _behaviour(self, robot: _Robot) -> str:
-        return next(t.behaviour for t in self.scenario.tasks if t.name == robot.task)
+        return self._behaviour_of[robot.task]
 
     def _set_task_targets(self) -> None:
         """Rescue and mapping targets (paper Sec. V-B, V-C)."""
@@ -347,7 +347,7 @@ class Mission:
                 goal = R if subject.status == "carried" else subject.xy
                 team = sorted(r.cfg.id for r in self._robots.values()
                               if r.task == robot.task and r.subject == robot.subject)
-                robot.target = tuple(goal + self._carry_offset(robot.cfg.id, team, goal))
+                robot.target = tuple(goal + self._carry_offset(robot.cfg.id, team))
             elif behaviour == "mapping":
                 carriers = [r for r in self._robots.values()
                             if r.carrying is not None and r.cfg.kind == "biped"]
@@ -360,7 +360,7 @@ class Mission:
                         mapping_target(tuple(centre), self.scenario.mission.mapping_orbit_radius_m,
                                        self._step), self.scenario)
 
-    def _carry_offset(self, rid: str, team: list[str], goal: np.ndarray) -> np.ndarray:
+    def _carry_offset(self, rid: str, team: list[str]) -> np.ndarray:
         """Bipeds carrying together stand on either side of the subject, a comfortable distance
         apart inside the band [d_l, d_u]; the offset is perpendicular to the line to R."""
         if len(team) < 2:
@@ -386,7 +386,6 @@ class Mission:
             r.steps_since_target += 1
         force = force or self._force_retarget
         self._force_retarget = False
-        self._last_targets = ()
         if not searchers:
             return
         due = force or any(
@@ -411,7 +410,6 @@ class Mission:
             self._rng,
             map_cfg=self.scenario.map,
         )
-        choices = []
         for i, r in enumerate(searchers):
             choice = TargetChoice(
                 robot_id=r.cfg.id,
@@ -422,9 +420,7 @@ class Mission:
                 time=float(result.time[i]),
             )
             r.target, r.choice, r.steps_since_target = choice.target_m, choice, 0
-            choices.append(choice)
             self._last_scores[r.cfg.id] = result.total_scores[i]
-        self._last_targets = tuple(choices)
 
     def _solve_mpc(self) -> Plan:
         states = {rid: r.state for rid, r in self._robots.items()}
@@ -483,7 +479,7 @@ class Mission:
             if subject.status == "found":
                 task = next(t for t in sc.tasks if t.name == team[0].task)
                 if len(team) >= task.n_min and all(
-                    np.linalg.norm(r.xy - subject.xy) <= radius + self._carry_reach(r, team)
+                    np.linalg.norm(r.xy - subject.xy) <= radius + self._carry_reach(team)
                     for r in team
                 ):
                     subject.status = "carried"
@@ -508,7 +504,7 @@ class Mission:
             self._complete = True
             self._emit("mission_complete", f"mission complete at step {self._step}")
 
-    def _carry_reach(self, robot: _Robot, team: list[_Robot]) -> float:
+    def _carry_reach(self, team: list[_Robot]) -> float:
         """Bipeds stand beside the subject, so each may be half the carry spacing further."""
         if len(team) < 2:
             return 0.0
@@ -559,7 +555,10 @@ class Mission:
         )
         return StepRecord(
             step=self._step, t_s=self._step * self.scenario.mpc.step_s, robots=tuple(robots),
-            subjects=subjects, targets=self._last_targets, events=tuple(self._events),
+            subjects=subjects,
+            targets=tuple(r.choice for r in self._robots.values()
+                          if r.choice is not None and self._behaviour(r) == "search"),
+            events=tuple(self._events),
             metrics=metrics, stage_ms=dict(ms), mpc_status=mpc_status,
             terrain_changed=terrain_changed, mission_complete=self._complete,
         )

@@ -94,7 +94,7 @@ class StepRecord:
     robots: tuple[RobotState, ...]
     subjects: tuple[SubjectState, ...]
     targets: tuple[TargetChoice, ...]
-    """Search targets chosen at this step (empty when no re-assignment happened)."""
+    """Every searching robot's current target and the score terms that chose it."""
     events: tuple[Event, ...]
     metrics: Metrics
     stage_ms: dict[str, float]
