@@ -378,8 +378,8 @@ class Mission:
         return normal * spacing * (k - (len(team) - 1) / 2.0)
 
     def _assign_search_targets(self, force: bool = False) -> None:
-        """Re-run the consensus-based auction for all searching robots when any of them reached
-        its target, changed task, or has held its target for `retarget_every_steps` (SPEC 2)."""
+        """Consensus-based auction (paper Sec. V-A) when a searching robot reached its target,
+        changed task, or has held its target for `retarget_every_steps` (SPEC 2)."""
         cfg = self._assign_cfg
         searchers = [r for r in self._robots.values() if self._behaviour(r) == "search"]
         for r in self._robots.values():
@@ -388,12 +388,13 @@ class Mission:
         self._force_retarget = False
         if not searchers:
             return
-        due = force or any(
-            r.choice is None
+        due = {
+            r.cfg.id for r in searchers
+            if force
+            or r.choice is None
             or np.linalg.norm(r.xy - np.array(r.target)) < cfg.reach_m
             or r.steps_since_target >= cfg.retarget_every_steps
-            for r in searchers
-        )
+        }
         if not due:
             return
         ucb = self.belief.ucb(self._candidates, cfg.alpha_b)
@@ -410,7 +411,13 @@ class Mission:
             self._rng,
             map_cfg=self.scenario.map,
         )
+        # Everyone bids, so the consensus sees the whole searching team, but only the robots
+        # that are due take their new target (SPEC 2: per robot). Re-targeting a slow biped
+        # whenever a fast quadrotor reaches its target made the biped turn back and forth.
         for i, r in enumerate(searchers):
+            self._last_scores[r.cfg.id] = result.total_scores[i]
+            if r.cfg.id not in due:
+                continue
             choice = TargetChoice(
                 robot_id=r.cfg.id,
                 target_m=tuple(float(v) for v in result.target_xy[i]),
@@ -420,7 +427,6 @@ class Mission:
                 time=float(result.time[i]),
             )
             r.target, r.choice, r.steps_since_target = choice.target_m, choice, 0
-            self._last_scores[r.cfg.id] = result.total_scores[i]
 
     def _solve_mpc(self) -> Plan:
         states = {rid: r.state for rid, r in self._robots.items()}

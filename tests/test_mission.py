@@ -162,3 +162,33 @@ def test_every_bundled_scenario_runs_a_few_steps(name):
     records = _run(m, 3)
     assert len(records) == 3
     assert {r.id for r in records[-1].robots} == {r.id for r in sc.robots}
+
+
+def test_a_searching_robot_changes_target_only_when_it_is_due():
+    """SPEC 2, per robot: on reaching its target, on a task change, or after holding it for
+    `retarget_every_steps`; another robot's re-assignment does not move it."""
+    sc = load_scenario("paper_default")
+    cfg = sc.assignment
+    m = Mission(sc, seed=4)
+    previous = m.reset(4)
+    held = {r.id: 0 for r in previous.robots}
+    changes = 0
+    for _ in range(120):
+        record = m.step()
+        for before, now in zip(previous.robots, record.robots, strict=True):
+            held[now.id] += 1
+            if now.target_m == before.target_m or now.task != "SEARCH":
+                continue
+            if before.task != "SEARCH":
+                held[now.id] = 0
+                continue
+            reached = np.hypot(*np.subtract(before.position_m[:2], before.target_m)) < cfg.reach_m
+            assert reached or held[now.id] >= cfg.retarget_every_steps, (
+                f"step {record.step}: {now.id} re-targeted after {held[now.id]} steps "
+                f"without reaching {before.target_m}")
+            held[now.id] = 0
+            changes += 1
+        previous = record
+        if m.done:
+            break
+    assert changes >= 10
