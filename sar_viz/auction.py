@@ -503,6 +503,7 @@ def assign(
     weights_override: Mapping[str, KindWeights] | None = None,
     *,
     map_cfg: MapConfig | None = None,
+    keep: Mapping[str, int] | None = None,
 ) -> AssignmentResult:
     """Auction + consensus for the searching robots (paper Sec. V-A, SPEC section 5).
 
@@ -518,6 +519,8 @@ def assign(
       would make paths along the border look easy.
     Candidates within `cfg.reach_m` of a robot are not eligible for it (they would count as
     reached at once and trigger an immediate retarget), unless no candidate is farther away.
+    - `keep`: robot id -> candidate index the robot keeps (it is not due for a new target): its
+      only eligible candidate, so the consensus plans around it and never moves it.
     """
     ids = tuple(str(r) for r in robot_ids)
     kinds = tuple(str(k) for k in robot_kinds)
@@ -564,6 +567,10 @@ def assign(
     dist = np.hypot(*(cand[None, :, :] - p[:, None, :]).transpose(2, 0, 1))
     eligible = dist > cfg.reach_m
     eligible[~eligible.any(axis=1)] = True
+    for rid, index in (keep or {}).items():
+        row = ids.index(rid)
+        eligible[row] = False
+        eligible[row, int(index)] = True
     bid = np.where(eligible, total, -np.inf)
     auction_targets = np.argmax(bid, axis=1) if n_r else np.zeros(0, dtype=int)
 

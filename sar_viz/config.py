@@ -140,8 +140,8 @@ class TerrainGPConfig:
     noise_std_m: float = 0.02
     """Observation noise std [m]."""
     cell_m: float = 0.5
-    """Data are kept one per grid cell of this size (newest wins) [m]. 0.5 m bounds n at 1600
-    on 20 x 20 m (about 3.5 cells per lengthscale); 0.25 m reaches n ~ 4800 in a 1000-step
+    """Data are kept one per grid cell of this size [m] (which one: `cell_policy`). 0.5 m bounds
+    n at 1600 on 20 x 20 m (about 3.5 cells per lengthscale); 0.25 m reaches n ~ 4800 in a 1000-step
     mission, where O(n^2) work per tick is too slow (sar_viz/benchmarks/gp.py)."""
     cell_policy: Literal["first", "newest"] = "first"
     """Which sample a cell keeps: the first (no GP downdates; the terrain is static) or the

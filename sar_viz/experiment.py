@@ -52,14 +52,17 @@ class RunResult:
 
 def run_one(scenario: Scenario, variant: str, seed: int, steps: int) -> RunResult:
     mission = Mission(scenario, seed=seed, options=VARIANTS[variant])
-    record = mission.reset(seed)
+    record = mission.initial_record
     belief = [record.metrics.avg_belief]
     std = [record.metrics.avg_terrain_std]
     slopes: list[float] = []
     ticks: list[float] = []
     rescued_by: dict[str, str | None] = {}
     complete_step = None
-    while mission.step_index < steps and not mission.done:
+    # Step on past completion (everyone searches) until the 200-step comparisons are measured,
+    # so a variant that finishes early is not frozen at its last values.
+    while mission.step_index < steps and not (mission.complete
+                                              and mission.step_index >= BELIEF_STEPS):
         record = mission.step()
         belief.append(record.metrics.avg_belief)
         std.append(record.metrics.avg_terrain_std)
@@ -70,7 +73,7 @@ def run_one(scenario: Scenario, variant: str, seed: int, steps: int) -> RunResul
                 rescued_by.setdefault(s.id, s.rescued_by)
         if record.mission_complete and complete_step is None:
             complete_step = record.step
-    # A mission that completed early keeps its last value for the fixed-horizon comparisons.
+    # (only a run cut short by `steps` < 200 is padded with its last values)
     b200 = _pad(belief, BELIEF_STEPS + 1)
     s200 = _pad(std, BELIEF_STEPS + 1)
     first_subject = scenario.subjects[0].id
@@ -120,7 +123,7 @@ def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: P
         for j in jobs_list:
             done(_run_star(j))
     results.sort(key=lambda r: (r.seed, list(VARIANTS).index(r.variant)))
-    table = summarize(results, seeds)
+    table = summarize(results)
     write_experiment(out, scenario.name, results, table)
     return table
 
@@ -129,7 +132,7 @@ def _run_star(args: tuple) -> RunResult:
     return run_one(*args)
 
 
-def summarize(results: list[RunResult], n_seeds: int) -> str:
+def summarize(results: list[RunResult]) -> str:
     by = {(r.variant, r.seed): r for r in results}
     seeds = sorted({r.seed for r in results})
 

@@ -1,10 +1,11 @@
 """Terrain and belief maps: GPs over the environment with bounded data (paper Sec. III-B, III-C).
 
-Both maps keep one observation per grid cell of `cell_m` (newest wins, SPEC section 4), so the GP
-size is bounded by the number of cells and a tick's cost does not grow over a long mission.
-Replacing a cell's observation removes the old point from the GP and adds the new one; both are
-incremental (see `sar_viz.gp`). Each change increments `version`, so viewers and the MPC know
-when to refresh; `grid()` is cached per version.
+Both maps keep one observation per grid cell of `cell_m` (SPEC section 4), so the GP size is
+bounded by the number of cells and a tick's cost does not grow over a long mission. The belief
+map keeps the newest observation of a cell, the terrain map the first (`cell_policy`, see
+`_CellBoundedGP`). Replacing a cell's observation removes the old point from the GP and adds the
+new one; both are incremental (see `sar_viz.gp`). Each change increments `version`, so viewers
+and the MPC know when to refresh; `grid()` is cached per version.
 
 Grid products use an image layout: arrays of shape (len(ys), len(xs)), row = y, column = x, over
 `display_grid` points per axis spanning the map edges inclusive.
@@ -188,7 +189,7 @@ class TerrainMap:
             self._data.version += 1
 
     def add_samples(self, xy: ArrayLike, z: ArrayLike) -> None:
-        """Add elevation samples (k, 2), (k,); one kept per cell, newest wins."""
+        """Add elevation samples (k, 2), (k,); one kept per cell (`cfg.cell_policy`)."""
         self._data.put(xy, z)
 
     def elevation(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

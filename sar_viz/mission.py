@@ -1,6 +1,6 @@
 """One search-and-rescue mission: reset(seed) then step() -> StepRecord, one walking step D each.
 
-The loop reads like a control loop (DESIGN.md), one line a stage:
+The loop reads like a control loop (../shared/DESIGN.md), one line a stage:
     sense -> update maps -> step automata -> allocate tasks -> assign search targets
     -> plan (team MPC) -> move robots -> record.
 No file I/O, no plotting, no viser here. Viewers send `record.Command`s through `apply()`, which
@@ -36,6 +36,8 @@ from sar_viz.record import (
 from sar_viz.tasks import TaskAllocator, mapping_target
 from sar_viz.world import World, draw_belief_points
 
+UNTRAVERSABLE_HYSTERESIS = 0.9
+"""O_E2 clears only when the slope falls below this fraction of `slope_limit`."""
 STAGES = ("sense", "maps", "automata", "allocate", "assign", "mpc", "move", "metrics")
 METRICS_GRID = 40
 """Metrics (average belief / terrain std) are averaged over a 40 x 40 grid each step: the
@@ -77,6 +79,8 @@ class _Robot:
     carrying: str | None = None
     steps_since_target: int = 0
     choice: TargetChoice | None = None
+    target_index: int = -1
+    """Index of the current search target among the candidates (-1: not a search target)."""
 
     @property
     def xy(self) -> np.ndarray:
@@ -145,10 +149,14 @@ class Mission:
         self._events: list[Event] = []
         self._force_retarget = False
         self._complete = False
+        self._waiting: tuple = ()
         self._update_environment(initial=True)
         self._allocate()
         self._assign_search_targets(force=True)
-        return self._record({s: 0.0 for s in STAGES} | {"tick": 0.0}, "ok", terrain_changed=True)
+        self.initial_record = self._record({s: 0.0 for s in STAGES} | {"tick": 0.0}, "ok",
+                                           terrain_changed=True)
+        """The step-0 record of the last reset (what `reset()` returned)."""
+        return self.initial_record
 
     def _initial_robot(self, r: RobotConfig) -> _Robot:
         x, y, heading = r.start
@@ -165,7 +173,13 @@ class Mission:
         return self._step
 
     @property
+    def complete(self) -> bool:
+        """Every subject is rescued (its automaton accepted) or cannot be (unsatisfiable)."""
+        return self._complete
+
+    @property
     def done(self) -> bool:
+        """Complete, or at the scenario's step limit (`mission.max_steps`)."""
         return self._complete or self._step >= self.scenario.mission.max_steps
 
     def apply(self, command: Command) -> None:
@@ -177,8 +191,8 @@ class Mission:
         t_tick = time.perf_counter()
         ms: dict[str, float] = {}
         self._events = []
-        self._apply_pending()
         self._step += 1
+        self._apply_pending()
 
         t = time.perf_counter()
         terrain_xy, terrain_z, clear_xy, detections = self._sense()
@@ -261,7 +275,8 @@ class Mission:
             for sid in self.world.detect_subjects(robot.xy, kind,
                                                   {s.id: s.true_xy for s in unknown}):
                 detections.append((robot.cfg.id, sid))
-        return (np.concatenate(xs).reshape(-1, 2), np.concatenate(zs) if zs else np.zeros(0),
+        return (np.concatenate(xs) if xs else np.zeros((0, 2)),
+                np.concatenate(zs) if zs else np.zeros(0),
                 np.concatenate(clear).reshape(-1, 2), detections)
 
     def _report_detections(self, detections: list[tuple[str, str]]) -> None:
@@ -284,7 +299,7 @@ class Mission:
             wind = self.world.wind_at(subject.true_xy)
         if untraversable is None:
             untraversable = (subject.status != "unknown"
-                             and self._untraversable_at(subject.true_xy))
+                             and self._untraversable_at(subject.true_xy, subject.env))
         return {"wind": bool(wind), "untraversable": bool(untraversable)}
 
     def _update_environment(self, initial: bool = False) -> None:
@@ -302,10 +317,14 @@ class Mission:
             if changed and subject.status in ("found", "unsatisfiable"):
                 self._step_automaton(subject.id, None)
 
-    def _untraversable_at(self, xy: np.ndarray) -> bool:
+    def _untraversable_at(self, xy: np.ndarray, current: dict[str, bool]) -> bool:
+        """Max slope of the estimate around the subject above the limit; once set it clears
+        only below 90 % of the limit, so a changing estimate cannot flip O_E2 every step."""
         env = self.scenario.environment
         ring = xy + env.untraversable_radius_m * _DISK
-        return bool(np.max(self.terrain.slope_magnitude_lookup(ring)) > env.slope_limit)
+        slope = float(np.max(self.terrain.slope_magnitude_lookup(ring)))
+        limit = env.slope_limit * (UNTRAVERSABLE_HYSTERESIS if current["untraversable"] else 1.0)
+        return slope > limit
 
     def _step_automaton(self, sid: str, robot_obs: str | None) -> None:
         subject = self._subjects[sid]
@@ -325,6 +344,13 @@ class Mission:
         robots = [(r.cfg.id, r.cfg.kind, tuple(r.xy)) for r in self._robots.values()]
         positions = {s.id: tuple(s.xy) for s in self._subjects.values()}
         allocation = self.allocator.allocate(robots, positions)
+        waiting = tuple(allocation.waiting)
+        if waiting != self._waiting:
+            for w in waiting:
+                if w not in self._waiting:
+                    self._emit("task_wait", f"{w.subject_id}: {w.task} waits: {w.reason}",
+                               subject_id=w.subject_id)
+            self._waiting = waiting
         for rid, (task, sid) in allocation.tasks.items():
             robot = self._robots[rid]
             if (task, sid) != (robot.task, robot.subject):
@@ -349,11 +375,10 @@ class Mission:
                               if r.task == robot.task and r.subject == robot.subject)
                 robot.target = tuple(goal + self._carry_offset(robot.cfg.id, team))
             elif behaviour == "mapping":
+                # the bipeds rescuing this mapping task's subject (carrying it, or on their way)
                 carriers = [r for r in self._robots.values()
-                            if r.carrying is not None and r.cfg.kind == "biped"]
-                if not carriers:
-                    carriers = [r for r in self._robots.values()
-                                if self._behaviour(r) == "rescue" and r.cfg.kind == "biped"]
+                            if r.cfg.kind == "biped" and r.subject == robot.subject
+                            and self._behaviour(r) == "rescue"]
                 if carriers:
                     centre = np.mean([r.xy for r in carriers], axis=0)
                     robot.target = _clip_to_map(
@@ -410,10 +435,11 @@ class Mission:
              "quadrotor": self.scenario.quadrotor.v_max_mps},
             self._rng,
             map_cfg=self.scenario.map,
+            keep={r.cfg.id: r.target_index for r in searchers if r.cfg.id not in due},
         )
-        # Everyone bids, so the consensus sees the whole searching team, but only the robots
-        # that are due take their new target (SPEC 2: per robot). Re-targeting a slow biped
-        # whenever a fast quadrotor reaches its target made the biped turn back and forth.
+        # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
+        # theirs and the consensus plans around them. Re-auctioning the whole team whenever a
+        # fast quadrotor reached its target made slow bipeds turn back and forth.
         for i, r in enumerate(searchers):
             self._last_scores[r.cfg.id] = result.total_scores[i]
             if r.cfg.id not in due:
@@ -427,6 +453,7 @@ class Mission:
                 time=float(result.time[i]),
             )
             r.target, r.choice, r.steps_since_target = choice.target_m, choice, 0
+            r.target_index = int(result.target_index[i])
 
     def _solve_mpc(self) -> Plan:
         states = {rid: r.state for rid, r in self._robots.items()}
@@ -504,11 +531,12 @@ class Mission:
                            subject_id=subject.id)
                 obs = "rescued_quad" if kind == "quadrotor" else "rescued_biped"
                 self._step_automaton(subject.id, obs)
-        if not self._complete and all(self.allocator.accepted(s) or
-                                      self._subjects[s].status == "unsatisfiable"
-                                      for s in self._subjects):
-            self._complete = True
+        # Not latched: a viewer may lift the wind that made a subject unsatisfiable.
+        complete = all(self.allocator.accepted(s) or self._subjects[s].status == "unsatisfiable"
+                       for s in self._subjects)
+        if complete and not self._complete:
             self._emit("mission_complete", f"mission complete at step {self._step}")
+        self._complete = complete
 
     def _carry_reach(self, team: list[_Robot]) -> float:
         """Bipeds stand beside the subject, so each may be half the carry spacing further."""

@@ -71,7 +71,7 @@ class Event:
     step: int
     kind: str
     """`found`, `picked_up`, `delivered`, `task_change`, `automaton_step`, `solver_fallback`,
-    `unsatisfiable`, `environment`, `mission_complete`."""
+    `unsatisfiable`, `environment`, `task_wait`, `mission_complete`."""
     message: str
     robot_id: str | None = None
     subject_id: str | None = None
@@ -80,9 +80,9 @@ class Event:
 @dataclass(frozen=True)
 class Metrics:
     avg_belief: float
-    """Mean belief GP mean over the display grid."""
+    """Mean belief GP mean over the metrics grid (40 x 40 cell centres)."""
     avg_terrain_std: float
-    """Mean terrain GP std over the display grid [m]."""
+    """Mean terrain GP std over the metrics grid [m]."""
     n_terrain_points: int
     n_belief_points: int
 
@@ -98,7 +98,8 @@ class StepRecord:
     events: tuple[Event, ...]
     metrics: Metrics
     stage_ms: dict[str, float]
-    """Wall time of each stage: sense, maps, automata, allocate, assign, mpc, move; and tick."""
+    """Wall time of each stage: sense, maps, automata, allocate, assign, mpc, move, metrics;
+    and the whole tick."""
     mpc_status: str
     """Solver status of this step's team MPC (`ok`, `fallback_shifted`, `fallback_stop`)."""
     terrain_changed: bool = True

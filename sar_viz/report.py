@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,7 +71,7 @@ class RunSummary:
     terrain_std_reduction: float | None = None
     """(initial - final) / initial of the average terrain std."""
     terrain_std_reduction_at_200: float | None = None
-    mean_abs_lateral_slope: dict[str, float] = field(default_factory=dict)
+    mean_abs_lateral_slope: dict[str, float | None] = field(default_factory=dict)
     avg_belief_initial: float | None = None
     avg_belief_final: float | None = None
     tick_ms_p50: float | None = None
@@ -105,6 +104,7 @@ class RunWriter:
         return self
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        # any exception cut the run short: the summary says it did not run to its end
         self.close(interrupted=exc_type is not None)
 
     def write(self, record: StepRecord) -> None:
@@ -150,8 +150,9 @@ class RunWriter:
             return self.summary
         s = self.summary
         s.interrupted = interrupted
+        # None, not NaN, for a biped that never stepped: NaN is not JSON
         s.mean_abs_lateral_slope = {
-            rid: (acc[0] / acc[1] if acc[1] else math.nan) for rid, acc in self._slope_sums.items()
+            rid: (acc[0] / acc[1] if acc[1] else None) for rid, acc in self._slope_sums.items()
         }
         if self._tick_ms:
             s.tick_ms_p50, s.tick_ms_p99 = p50_p99(self._tick_ms)

@@ -5,8 +5,12 @@ File writing is delegated to `sar_viz.report`; this module only drives the missi
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +23,7 @@ from sar_viz.scenario import scenario_to_toml
 
 
 class Progress:
-    """A one-line progress bar on stderr (only when stderr is a terminal or forced)."""
+    """A one-line progress bar on stderr (only when stderr is a terminal)."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         self.total, self.enabled = total, enabled
@@ -42,30 +46,45 @@ class Progress:
             sys.stderr.write("\n")
 
 
+@contextmanager
+def _interrupt_flag() -> Iterator[threading.Event]:
+    """Ctrl-C sets a flag that the loop checks between steps, instead of raising wherever it
+    lands: IPOPT catches the interrupt inside a solve and reports a failed solve, which would
+    turn a Ctrl-C into a fallback step and a run that claims it finished."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: flag.set())
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
                 steps: int | None = None, progress: bool = True,
                 plots: bool = True) -> RunSummary:
-    """Run until the mission completes or `steps`; rows are written as the run goes."""
+    """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
+    rows are written as the run goes, and Ctrl-C ends it after the current step."""
     limit = steps or scenario.mission.max_steps
-    mission = Mission(scenario, seed=seed, options=options)
-    writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict())
     bar = Progress(limit, enabled=progress and sys.stderr.isatty())
-    interrupted = False
-    try:
-        writer.write(mission.reset(seed))
-        while mission.step_index < limit and not mission.done:
-            record = mission.step()
-            writer.write(record)
-            found = sum(s.status != "unknown" for s in record.subjects)
-            rescued = sum(s.status == "rescued" for s in record.subjects)
-            bar.update(record.step, f"found {found} rescued {rescued}")
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
-        summary = writer.close(interrupted=interrupted)
-    if plots:
-        write_plots(out)
+    with _interrupt_flag() as interrupted:
+        writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict())
+        try:
+            mission = Mission(scenario, seed=seed, options=options)
+            writer.write(mission.initial_record)
+            while mission.step_index < limit and not mission.complete and not interrupted.is_set():
+                record = mission.step()
+                writer.write(record)
+                found = sum(s.status != "unknown" for s in record.subjects)
+                rescued = sum(s.status == "rescued" for s in record.subjects)
+                bar.update(record.step, f"found {found} rescued {rescued}")
+        finally:
+            bar.close()
+            summary = writer.close(interrupted=interrupted.is_set())
+        if plots and not interrupted.is_set():
+            write_plots(out)
     return summary
 
 
@@ -94,7 +113,7 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None)
         "tick": p50_p99_dict(ticks),
         "n_terrain_points": n_points,
         "steps_per_s": len(ticks) / run_s if run_s > 0 else 0.0,
-        "mission_complete": mission.done,
+        "mission_complete": mission.complete,
     }
     if len(ticks) >= 200:
         early = float(np.median(ticks[90:110]))

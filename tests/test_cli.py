@@ -99,3 +99,49 @@ def test_bench_json_has_the_documented_shape():
 def test_bad_arguments_exit_2_with_a_message(args: list[str]):
     out = sar_viz(*args)
     assert out.returncode == 2 and "Traceback" not in out.stderr
+
+
+def test_ctrl_c_ends_a_run_after_the_current_step_and_the_summary_says_so(tmp_path: Path):
+    import signal
+    import time
+
+    out_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "sar_viz", "run", "--scenario",
+                             "paper_default", "--steps", "600", "--out", str(out_dir), "--quiet"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        metrics = out_dir / "metrics.csv"
+        while not (metrics.exists() and len(metrics.read_text().splitlines()) > 8):
+            assert proc.poll() is None and time.monotonic() < deadline, "run did not start"
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and "Traceback" not in stderr
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    rows = list(csv.DictReader(open(out_dir / "metrics.csv")))
+    assert summary["steps_run"] == int(rows[-1]["step"]) >= 8
+    assert "fell back" not in (out_dir / "events.jsonl").read_text()  # no solve was cut short
+
+
+def test_steps_may_exceed_the_scenario_step_limit(tmp_path: Path):
+    text = (ROOT / "static_scenarios" / "tiny.toml").read_text()
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(text.replace("max_steps = 300", "max_steps = 3"))
+    assert "max_steps = 3" in scenario.read_text()
+    out_dir = tmp_path / "run"
+    out = sar_viz("run", "--scenario", str(scenario), "--steps", "6", "--out", str(out_dir),
+                  "--quiet")
+    assert out.returncode == 0, out.stderr
+    assert json.loads((out_dir / "summary.json").read_text())["steps_run"] == 6
+
+
+def test_an_unwritable_output_directory_is_one_clear_line(tmp_path: Path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    out = sar_viz("run", "--scenario", "tiny", "--steps", "1", "--out", str(blocker / "run"))
+    assert out.returncode == 1 and "Traceback" not in out.stderr and "error:" in out.stderr

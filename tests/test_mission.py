@@ -192,3 +192,35 @@ def test_a_searching_robot_changes_target_only_when_it_is_due():
         if m.done:
             break
     assert changes >= 10
+
+
+def test_searchers_targets_are_conflict_free_after_every_assignment():
+    """The robots that keep their target are fixed points of the consensus, so the team's
+    segments after a partial re-assignment are still conflict-free (paper Sec. V-A2)."""
+    from sar_viz.auction import conflict_matrix
+
+    m = Mission(load_scenario("paper_default"), seed=4)
+    previous = m.reset(4)
+    checked = 0
+    for _ in range(120):
+        record = m.step()
+        before = {r.id: r for r in previous.robots}
+        searchers = [r for r in record.robots
+                     if r.task == "SEARCH" and before[r.id].task == "SEARCH"]
+        if any(r.target_m != before[r.id].target_m for r in searchers) and len(searchers) > 1:
+            xy = np.array([before[r.id].position_m[:2] for r in searchers])
+            targets = np.array([r.target_m for r in searchers])
+            clash = conflict_matrix(xy, targets)
+            assert not clash.any(), f"step {record.step}: conflicting search targets"
+            checked += 1
+        previous = record
+    assert checked >= 5
+
+
+def test_a_step_in_which_no_robot_maps_terrain(tiny):
+    sensing = replace(tiny.sensing, biped_terrain_every_steps=2)  # quadrotors map on MAPPING
+    m = Mission(replace(tiny, sensing=sensing), seed=0)
+    n0 = m.initial_record.metrics.n_terrain_points
+    first = m.step()  # step 1: bipeds skip, quadrotors search
+    assert first.metrics.n_terrain_points == n0
+    assert m.step().metrics.n_terrain_points > n0
