@@ -154,7 +154,7 @@ def summarize(results: list[RunResult]) -> str:
     row("  ... without conflict resolution", single("no_conflict", "mean_belief_200"))
     row("  difference (with - without; < 0: faster belief reduction)",
         paired("full", "no_conflict", "mean_belief_200"))
-    row("mean bipeds' |lateral slope|, terrain terms on", single("full", "mean_lateral_slope"))
+    row("mean bipeds' abs. lateral slope, terrain terms on", single("full", "mean_lateral_slope"))
     row("  ... terrain terms off", single("no_terrain", "mean_lateral_slope"))
     row("  difference (on - off; < 0: gentler paths)",
         paired("full", "no_terrain", "mean_lateral_slope"))
