@@ -238,7 +238,7 @@ def write_plots(run_dir: Path) -> list[Path]:
 
     task_keys = [k for k in cols if k.startswith("task_")]
     auto_keys = [k for k in cols if k.startswith("automaton_")]
-    fig, axes = plt.subplots(2, 1, figsize=(6, 4), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 4), sharex=True)
     names = sorted({str(v) for k in task_keys for v in cols[k]})
     colour = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(names)}
     for row, key in enumerate(task_keys):
@@ -246,7 +246,7 @@ def write_plots(run_dir: Path) -> list[Path]:
             axes[0].barh(row, length, left=steps[start], color=colour[value], linewidth=0)
     axes[0].set_yticks(range(len(task_keys)), [k.removeprefix("task_") for k in task_keys])
     handles = [plt.Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
-    axes[0].legend(handles, names, fontsize=7, loc="upper right")
+    axes[0].legend(handles, names, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     axes[0].set_title("tasks and automaton states", fontsize=9)
     for key in auto_keys:
         axes[1].step(steps, cols[key], where="post", label=key.removeprefix("automaton_"))
