@@ -54,7 +54,8 @@ _CHUNK_ELEMS = 4_000_000
 """Largest temporary kernel block (elements) built at once when predicting many points."""
 
 
-def _as_points(X: ArrayLike, name: str) -> NDArray[np.float64]:
+def as_points(X: ArrayLike, name: str) -> NDArray[np.float64]:
+    """X as a finite (n, 2) float array (a single (2,) point becomes (1, 2)), or ValueError."""
     arr = np.asarray(X, dtype=float)
     if arr.ndim == 1 and arr.shape == (2,):
         arr = arr[None, :]
@@ -238,7 +239,7 @@ class GaussianProcess:
 
     def fit(self, X: ArrayLike, y: ArrayLike) -> GaussianProcess:
         """Batch fit: replace all data by (X, y) and factorize once, O(n^3 / 3)."""
-        X = _as_points(X, "X")
+        X = as_points(X, "X")
         y = _as_targets(y, X.shape[0], "y")
         self._clear()
         if X.shape[0] == 0:
@@ -266,7 +267,7 @@ class GaussianProcess:
 
         [[L, 0], [B^T, D]] with B = L^{-1} K_{o,n}, D D^T = K_nn + noise I - B^T B. O(n^2 k).
         """
-        Xn = _as_points(X_new, "X_new")
+        Xn = as_points(X_new, "X_new")
         yn = _as_targets(y_new, Xn.shape[0], "y_new")
         k = Xn.shape[0]
         if k == 0:
@@ -361,7 +362,7 @@ class GaussianProcess:
 
     def predict(self, Xs: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Posterior mean and latent variance (without observation noise) at Xs (m, 2)."""
-        Xs = _as_points(Xs, "Xs")
+        Xs = as_points(Xs, "Xs")
         m = Xs.shape[0]
         mean = np.full(m, self.mean_value)
         var = np.full(m, self.signal_var)
@@ -378,7 +379,7 @@ class GaussianProcess:
 
     def predict_mean(self, Xs: ArrayLike) -> NDArray[np.float64]:
         """Posterior mean only, O(n m) (no triangular solve): for callers that skip the std."""
-        Xs = _as_points(Xs, "Xs")
+        Xs = as_points(Xs, "Xs")
         mean = np.full(Xs.shape[0], self.mean_value)
         if self.n == 0:
             return mean
@@ -390,7 +391,7 @@ class GaussianProcess:
 
     def grad_mean(self, Xs: ArrayLike) -> NDArray[np.float64]:
         """Analytic gradient of the posterior mean (paper Eq. 10), shape (m, 2)."""
-        Xs = _as_points(Xs, "Xs")
+        Xs = as_points(Xs, "Xs")
         out = np.zeros((Xs.shape[0], 2))
         if self.n == 0:
             return out

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
-from sar_viz.gp import GaussianProcess
+from sar_viz.gp import GaussianProcess, as_points
 
 
 @dataclass(frozen=True)
@@ -59,17 +59,6 @@ class BeliefGrid:
     """Belief mean."""
     std: NDArray[np.float64]
     """Belief std."""
-
-
-def _points(xy: ArrayLike, name: str) -> NDArray[np.float64]:
-    arr = np.asarray(xy, dtype=float)
-    if arr.ndim == 1 and arr.shape == (2,):
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (k, 2), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return arr
 
 
 class _CellBoundedGP:
@@ -114,7 +103,7 @@ class _CellBoundedGP:
 
     def put(self, xy: ArrayLike, values: ArrayLike) -> None:
         """Insert samples; a sample replaces the cell's previous one (and earlier ones in xy)."""
-        xy = _points(xy, "xy")
+        xy = as_points(xy, "xy")
         v = np.asarray(values, dtype=float).reshape(-1)
         if v.shape != (xy.shape[0],):
             raise ValueError(f"values must have shape ({xy.shape[0]},), got {v.shape}")
@@ -194,12 +183,12 @@ class TerrainMap:
 
     def elevation(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Elevation mean and std [m] at xy (k, 2)."""
-        mean, var = self.gp.predict(_points(xy, "xy"))
+        mean, var = self.gp.predict(as_points(xy, "xy"))
         return mean, np.sqrt(var)
 
     def gradient(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Gradient of the elevation mean (k, 2) [m/m] (paper Eq. 10)."""
-        return self.gp.grad_mean(_points(xy, "xy"))
+        return self.gp.grad_mean(as_points(xy, "xy"))
 
     def slopes(
         self, xy: ArrayLike, heading_rad: ArrayLike
@@ -224,7 +213,7 @@ class TerrainMap:
         if self._slope_grid is None or self._slope_grid[0] != self.version:
             _, gx, gy = self.gp.grid_mean_grad(self._slope_xs, self._slope_ys)
             self._slope_grid = (self.version, np.hypot(gx, gy))
-        return bilinear(self._slope_xs, self._slope_ys, self._slope_grid[1], _points(xy, "xy"))
+        return bilinear(self._slope_xs, self._slope_ys, self._slope_grid[1], as_points(xy, "xy"))
 
     def average_std(self, xs: ArrayLike, ys: ArrayLike) -> float:
         """Mean elevation std over the grid xs x ys [m] (a tracked grid: cheap after the first)."""
@@ -323,11 +312,11 @@ class BeliefMap:
 
     def add_no_subject(self, xy: ArrayLike) -> None:
         """"No subject here" observations: target 0, replacing whatever the cell held."""
-        xy = _points(xy, "xy")
+        xy = as_points(xy, "xy")
         self._data.put(xy, np.zeros(xy.shape[0]))
 
     def mean_std(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        mean, var = self.gp.predict(_points(xy, "xy"))
+        mean, var = self.gp.predict(as_points(xy, "xy"))
         return mean, np.sqrt(var)
 
     def ucb(self, xy: ArrayLike, alpha_b: float) -> NDArray[np.float64]:
