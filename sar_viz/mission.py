@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from sar_viz import auction, models
-from sar_viz.config import KindWeights, RobotConfig, Scenario
+from sar_viz.config import ROBOT_KINDS, KindWeights, RobotConfig, Scenario
 from sar_viz.maps import BeliefMap, TerrainMap
 from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_points
 from sar_viz.record import (
@@ -183,7 +183,23 @@ class Mission:
         return self._complete or self._step >= self.scenario.mission.max_steps
 
     def apply(self, command: Command) -> None:
-        """Queue a viewer's command; it takes effect at the start of the next step."""
+        """Queue a viewer's command; it takes effect at the start of the next step.
+
+        A command that names an unknown robot kind or subject, or carries a negative or
+        non-finite weight, is refused here with a ValueError (the mission is left as it was)."""
+        if isinstance(command, SetWeights):
+            if command.kind not in ROBOT_KINDS:
+                raise ValueError(f"SetWeights.kind: expected one of {ROBOT_KINDS}, "
+                                 f"got {command.kind!r}")
+            _check_weights("SetWeights", w_b=command.w_b, w_t=command.w_t, w_d=command.w_d)
+        elif isinstance(command, SetAlphas):
+            _check_weights("SetAlphas", alpha_b=command.alpha_b, alpha_t=command.alpha_t)
+        elif isinstance(command, SetEnvironment):
+            if command.subject is not None and command.subject not in self._forced_env:
+                raise ValueError(f"SetEnvironment.subject: expected one of "
+                                 f"{sorted(self._forced_env)}, got {command.subject!r}")
+        elif not isinstance(command, SetAblation):
+            raise ValueError(f"not a mission command: {command!r}")
         self._pending.append(command)
 
     # ------------------------------------------------------------------ the loop
@@ -639,6 +655,12 @@ _DISK = np.concatenate([
     np.column_stack([np.cos(_angles), np.sin(_angles)]),
 ])
 """Unit-disk probe points for the O_E2 slope check around a subject."""
+
+
+def _check_weights(command: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{command}.{name}: expected a finite number >= 0, got {value!r}")
 
 
 def _pick(override: bool | None, default: bool) -> bool:

@@ -224,3 +224,17 @@ def test_a_step_in_which_no_robot_maps_terrain(tiny):
     first = m.step()  # step 1: bipeds skip, quadrotors search
     assert first.metrics.n_terrain_points == n0
     assert m.step().metrics.n_terrain_points > n0
+
+
+@pytest.mark.parametrize("command", [
+    SetWeights("tank", 1.0, 1.0, 1.0),
+    SetWeights("biped", -1.0, 0.0, 0.0),
+    SetWeights("biped", float("nan"), 0.0, 0.0),
+    SetEnvironment(wind=True, subject="S9"),
+])
+def test_bad_commands_are_refused_and_change_nothing(tiny, command):
+    m = Mission(tiny, seed=0)
+    reference = Mission(tiny, seed=0)
+    with pytest.raises(ValueError, match=type(command).__name__):
+        m.apply(command)
+    assert _fingerprint(m.step()) == _fingerprint(reference.step())
