@@ -659,3 +659,19 @@ def test_same_seed_same_result_and_bad_input():
             V_MAX,
             rng_a,
         )
+
+
+def test_a_kept_target_is_never_moved_and_the_others_plan_around_it():
+    cands = candidate_grid((20.0, 20.0), 100)
+    ucb = _belief_bump(cands, (19.0, 19.0), 2.5)
+    robots = np.array([[8.0, 8.5], [9.5, 7.0], [7.0, 10.0]])
+    free = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
+                  AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    # keep "a" on the target "b" was given: without the constraint they would now clash
+    kept = int(free.target_index[1])
+    res = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
+                 AssignmentConfig(), V_MAX, np.random.default_rng(0), keep={"a": kept})
+    assert res.target_index[0] == kept
+    assert res.conflict_free
+    assert not conflict_matrix(robots, cands[res.target_index]).any()
+    assert res.target_index[1] != kept
