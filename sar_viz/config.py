@@ -254,6 +254,9 @@ class MPCConfig:
     """Weight of the input regularization."""
     slope_weight: float = 10.0
     """Weight of the squared lateral slope of each biped step (paper Sec. VI)."""
+    heading_weight: float = 0.2
+    """Weight of facing the target, |target - position|^2 (1 - cos(heading error)) a step (not
+    in the paper; see `sar_viz.mpc`)."""
     slope_cost: bool = True
     """Slope minimization on/off (the paper's ablation)."""
     window_half_m: float = 2.5

@@ -232,6 +232,9 @@ class _Robot:
     """Biped: window origin and polynomial coefficients; quadrotor: ground height."""
     speed_slack: np.ndarray | None = None
     """Quadrotor: (N, 1) indices of the speed-bound slack."""
+    p_bearing: np.ndarray | None = None
+    """Biped: unit vector from the measured position to the target and the squared distance
+    (both 0 within reach of it)."""
 
 
 class _NLPBuilder:
@@ -398,6 +401,7 @@ class TeamMPC:
         origin, porigin = nlp.parameter(f"{rid}_origin", 2)
         coef_x, pcx = nlp.parameter(f"{rid}_cx", nc, nc)
         coef_y, pcy = nlp.parameter(f"{rid}_cy", nc, nc)
+        bearing, pbearing = nlp.parameter(f"{rid}_bearing", 3)
         half = cfg.window_half_m
         traj = ca.horzcat(x0, xs)
         # terrain gradient at steps 0..N, rotated into the robot frame (paper Eq. 11)
@@ -415,8 +419,18 @@ class TeamMPC:
             "target": cfg.target_weight * ca.sumsqr(xs[:2, :] - ca.repmat(target, 1, n)),
             "input": cfg.input_weight * ca.sumsqr(us),
             "slope": slope_on * cfg.slope_weight * ca.sumsqr(lat),  # the paper's slope term
+            # Not in the paper: a half turn takes 12 steps at 15 deg a step, more than the
+            # horizon, so with the distance cost alone a biped facing away from its target walks
+            # backwards at v_min (and a carrying partner is held to that pace by the band); a
+            # warm start from such a plan is a local minimum IPOPT does not leave. Per step
+            # |d|^2 (1 - cos(heading error)), d = target - position: scaled like the distance
+            # cost it competes with, and zero within reach of the target.
+            "heading": cfg.heading_weight * bearing[2] * ca.sum2(
+                1.0 - (ca.cos(xs[4, :]) * bearing[0] + ca.sin(xs[4, :]) * bearing[1])
+            ),
         }
-        robot = _Robot(rid, "biped", ix, iu, px0, ptarget, np.concatenate([porigin, pcx, pcy]))
+        robot = _Robot(rid, "biped", ix, iu, px0, ptarget, np.concatenate([porigin, pcx, pcy]),
+                       p_bearing=pbearing)
         return robot, traj, terms, lat
 
     def _build_quad(
@@ -572,6 +586,7 @@ class TeamMPC:
             p[rob.p_target] = np.asarray(targets.get(rid, inst.x0[rid][:2]), dtype=float)
             if rob.kind == "biped":
                 p[rob.p_extra] = _window_parameters(inst.wins[rid], self.cfg)
+                p[rob.p_bearing] = _bearing(inst.x0[rid][:2], p[rob.p_target])
             else:
                 p[rob.p_extra] = ground.get(rid, 0.0)
         return p
@@ -775,6 +790,13 @@ def _window_gradient(
     """(gx, gy) of the window polynomial at (x, y), symbolic in position and coefficients."""
     bx, by = _basis(x, y, origin, half_m, coef_x.shape[0] - 1, _CA)
     return ca.mtimes([bx, coef_x, by.T]), ca.mtimes([bx, coef_y, by.T])
+
+
+def _bearing(xy: np.ndarray, target: np.ndarray, reach_m: float = 0.5) -> np.ndarray:
+    """(unit vector from xy to target, squared distance); zeros within `reach_m`."""
+    d = np.asarray(target, dtype=float) - np.asarray(xy, dtype=float)
+    dist = float(np.hypot(d[0], d[1]))
+    return np.array([d[0] / dist, d[1] / dist, dist**2]) if dist > reach_m else np.zeros(3)
 
 
 def _window_parameters(win: SlopeWindow, cfg: MPCConfig) -> np.ndarray:

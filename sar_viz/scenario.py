@@ -631,6 +631,7 @@ _RULES: dict[tuple[type, str], _Rule] = {
     (MPCConfig, "target_weight"): _NONNEG,
     (MPCConfig, "input_weight"): _NONNEG,
     (MPCConfig, "slope_weight"): _NONNEG,
+    (MPCConfig, "heading_weight"): _NONNEG,
     (MPCConfig, "window_half_m"): _POS,
     (MPCConfig, "window_cells"): _int_at_least(2),
     (MPCConfig, "max_iter"): _POS_INT,

@@ -11,6 +11,7 @@ import json
 import math
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -325,3 +326,38 @@ def test_scales_to_other_team_sizes() -> None:
     plan = mpc.solve(states, targets, windows_for(mpc, states, wavy_gradient))
     assert plan.ok and plan.feasible
     assert set(plan.states) == set(states) and plan.states["biped_2"].shape == (11, 5)
+
+
+def _carry_toward_r(mpc: TeamMPC, heading_away: float) -> tuple[float, float]:
+    """Two bipeds carrying side by side, biped_1 facing away from R; they first stand still for
+    5 ticks (the warm start of a pick-up), then walk to R for 45. Returns (distance of their
+    midpoint to R, biped_1's final velocity)."""
+    mpc.reset()
+    direction = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    normal = np.array([-direction[1], direction[0]])
+    centre, goal = np.array([6.0, 6.0]), np.array([19.0, 19.0])
+    xs = {"biped_0": np.array([*(centre + 0.725 * normal), 1.0, 0.0, math.pi / 4]),
+          "biped_1": np.array([*(centre - 0.725 * normal), 1.0, 0.0, heading_away])}
+    to_r = {"biped_0": tuple(goal + 0.725 * normal), "biped_1": tuple(goal - 0.725 * normal)}
+    for tick in range(50):
+        targets = {b: tuple(xs[b][:2]) for b in xs} if tick < 5 else to_r
+        plan = mpc.solve(xs, targets, {b: SlopeWindow.flat(xs[b][:2], mpc.cfg) for b in xs},
+                         carrying_pairs={BAND})
+        xs = {b: np.asarray(lip_step(xs[b], plan.first_input(b), 0.0, mpc.biped, mpc.step_s))
+              for b in xs}
+    midpoint = 0.5 * (xs["biped_0"][:2] + xs["biped_1"][:2])
+    return float(np.linalg.norm(midpoint - goal)), float(xs["biped_1"][3])
+
+
+@pytest.mark.parametrize("heading_away", [math.pi / 4 + math.pi, math.pi / 4 + 2.5])
+def test_heading_term_turns_a_carrier_that_faces_away(heading_away: float):
+    """Without the heading term the warm-started plan walks biped_1 backwards at v_min for the
+    whole carry (a half turn needs 12 steps, the horizon is 10) and the band holds its partner
+    to that pace; with it biped_1 turns and the pair walks at full speed."""
+    base = make_scenario(n_bipeds=2, n_quads=0)
+    with_term = TeamMPC(base)
+    without = TeamMPC(replace(base, mpc=replace(base.mpc, heading_weight=0.0)))
+    d_on, v_on = _carry_toward_r(with_term, heading_away)
+    d_off, v_off = _carry_toward_r(without, heading_away)
+    assert v_off < 0.0 < 0.3 < v_on
+    assert d_on < d_off - 2.0
