@@ -134,7 +134,8 @@ class FakeMission:
         self._candidates = np.stack(np.meshgrid(np.linspace(1, 19, 10), np.linspace(1, 19, 10)),
                                     -1).reshape(-1, 2)
         self.choices = tuple(self._choice(rid) for rid in self.pos)
-        return self._record(())
+        self.initial_record = self._record(())
+        return self.initial_record
 
     @property
     def done(self) -> bool:

@@ -41,7 +41,8 @@ from sar_viz.config import Scenario
 from sar_viz.record import StepRecord
 
 MissionFactory = Callable[[Scenario, "int | None"], Any]
-"""(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface."""
+"""(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface, already reset
+for that seed (its step-0 record in `initial_record`)."""
 
 STATUS_HZ = 4.0
 """Upper bound on Status-panel refreshes per second."""
@@ -141,7 +142,7 @@ class ViserApp:
 
     def start(self) -> ViserApp:
         mission = self._factory(self.scenario, self.seed)
-        record = mission.reset(self.seed)
+        record = mission.initial_record  # the factory reset it: no second world / GP build
         server = viser.ViserServer(host=self.host, port=self._requested_port, verbose=False,
                                    label="sar_viz")
         self.server = server
@@ -382,7 +383,7 @@ class ViserApp:
             scenario = self._load(name)
             seed = int(scenario.seed if seed is None else seed)
             mission = self._factory(scenario, seed)
-            record = mission.reset(seed)
+            record = mission.initial_record
         except Exception as exc:  # noqa: BLE001 - any failure keeps the running mission
             self.panels.revert_scenario_choice(self.scenario_label)
             self._set_error(f"could not load scenario {name!r}: {exc} "
