@@ -186,6 +186,10 @@ class TerrainMap:
         mean, var = self.gp.predict(as_points(xy, "xy"))
         return mean, np.sqrt(var)
 
+    def elevation_mean(self, xy: ArrayLike) -> NDArray[np.float64]:
+        """Elevation mean [m] at xy (k, 2), without the O(n^2)-per-point variance."""
+        return self.gp.predict_mean(as_points(xy, "xy"))
+
     def gradient(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Gradient of the elevation mean (k, 2) [m/m] (paper Eq. 10)."""
         return self.gp.grad_mean(as_points(xy, "xy"))

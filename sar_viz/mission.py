@@ -486,7 +486,7 @@ class Mission:
             if subject.status == "carried" and len(subject.carriers) == 2:
                 carrying_pairs.add(frozenset(subject.carriers))
         quad_ground = {
-            rid: float(self.terrain.elevation(r.xy[None, :])[0][0])
+            rid: float(self.terrain.elevation_mean(r.xy[None, :])[0])
             for rid, r in self._robots.items() if r.cfg.kind == "quadrotor"
         }
         plan = self._mpc.solve(states, targets, windows, carrying_pairs=carrying_pairs,

@@ -161,3 +161,12 @@ def test_ucb_is_mean_plus_alpha_std_and_grid_matches():
     assert bm.grid() is g and g.mean.shape == (21, 21)
     G = np.stack(np.meshgrid(g.xs, g.ys), axis=-1).reshape(-1, 2)
     np.testing.assert_allclose(g.mean.ravel(), bm.mean_std(G)[0], atol=1e-9)
+
+
+def test_elevation_mean_equals_the_mean_of_elevation():
+    tm = TerrainMap(TerrainGPConfig(), MAP)
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(0.0, 20.0, (60, 2))
+    tm.initialize(xy, _terrain(xy))
+    P = rng.uniform(0.0, 20.0, (25, 2))
+    np.testing.assert_allclose(tm.elevation_mean(P), tm.elevation(P)[0], atol=1e-12)
