@@ -20,6 +20,7 @@ from sar_viz.config import ROBOT_KINDS, KindWeights, RobotConfig, Scenario
 from sar_viz.maps import BeliefMap, TerrainMap
 from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_points
 from sar_viz.record import (
+    AutomatonView,
     Command,
     Event,
     GridView,
@@ -33,6 +34,7 @@ from sar_viz.record import (
     SubjectState,
     TargetChoice,
 )
+from sar_viz.scltl import Automaton
 from sar_viz.tasks import TaskAllocator, mapping_target
 from sar_viz.world import World, draw_belief_points
 
@@ -646,6 +648,20 @@ class Mission:
 
     def candidate_scores(self) -> dict[str, np.ndarray]:
         return dict(self._last_scores)
+
+    def automata(self) -> dict[str, AutomatonView]:
+        """Each subject's minimal automaton as plain data (for drawing it)."""
+        return {s.id: automaton_view(s.id, self.allocator.automaton(s.id))
+                for s in self.scenario.subjects}
+
+
+def automaton_view(subject_id: str, a: Automaton) -> AutomatonView:
+    return AutomatonView(
+        subject_id=subject_id, formula=a.formula, atoms=a.atoms, states=a.states,
+        initial=a.initial, accepting=tuple(sorted(a.accepting)), sink=a.sink,
+        edges=tuple((s, t, guard) for s in a.states for guard, t in a.guards(s)),
+        descriptions=tuple(a.describe(s) for s in a.states),
+    )
 
 
 _angles = np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False)

@@ -7,8 +7,11 @@ Arrays are numpy; positions are world-frame metres.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+from sar_viz.config import Scenario
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,26 @@ class GridView:
     """Increments whenever the underlying data change."""
 
 
+@dataclass(frozen=True)
+class AutomatonView:
+    """A subject's minimal automaton as plain data, for drawing it (the current state is in
+    `SubjectState.automaton_state`)."""
+
+    subject_id: str
+    formula: str
+    """The formula in negation normal form (ASCII)."""
+    atoms: tuple[str, ...]
+    states: tuple[int, ...]
+    initial: int
+    accepting: tuple[int, ...]
+    sink: int | None
+    """The rejecting trap state, if any."""
+    edges: tuple[tuple[int, int, str], ...]
+    """(from state, to state, guard over the atoms), self-loops included."""
+    descriptions: tuple[str, ...]
+    """Per state, what it still waits for (a formula over the rest of the trace)."""
+
+
 # Commands a viewer may send; the mission applies them between steps (never mid-step).
 @dataclass(frozen=True)
 class SetWeights:
@@ -154,3 +177,42 @@ class SetAblation:
 
 
 Command = SetWeights | SetAlphas | SetEnvironment | SetAblation
+
+
+@runtime_checkable
+class MissionView(Protocol):
+    """What viewers (the app's scene and panels, a replay, a report) may read of a mission.
+
+    `sar_viz.mission.Mission` satisfies it, and so must every stand-in a viewer is driven by
+    (the app tests' fake mission, a replayed log): tests check both against this Protocol.
+    """
+
+    @property
+    def scenario(self) -> Scenario: ...
+    @property
+    def step_index(self) -> int: ...
+    @property
+    def done(self) -> bool:
+        """Complete, or at the scenario's step limit."""
+        ...
+    @property
+    def complete(self) -> bool: ...
+    @property
+    def initial_record(self) -> StepRecord:
+        """The step-0 record of the last reset."""
+        ...
+    def terrain_grid(self) -> GridView: ...
+    def belief_grid(self) -> GridView: ...
+    def truth_grid(self) -> GridView: ...
+    def candidates(self) -> np.ndarray: ...
+    def candidate_scores(self) -> dict[str, np.ndarray]: ...
+    def automata(self) -> dict[str, AutomatonView]: ...
+
+
+@runtime_checkable
+class SteerableMission(MissionView, Protocol):
+    """A mission a viewer can also drive: reset, step, and steer with `Command`s."""
+
+    def reset(self, seed: int | None = None) -> StepRecord: ...
+    def step(self) -> StepRecord: ...
+    def apply(self, command: Command) -> None: ...

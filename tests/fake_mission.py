@@ -27,7 +27,9 @@ from sar_viz.config import (
     TerrainGPConfig,
     WindZoneConfig,
 )
+from sar_viz.mission import automaton_view
 from sar_viz.record import (
+    AutomatonView,
     Command,
     Event,
     GridView,
@@ -41,6 +43,7 @@ from sar_viz.record import (
     SubjectState,
     TargetChoice,
 )
+from sar_viz.scltl import compile_scltl
 
 
 class ScenarioError(ValueError):
@@ -138,9 +141,17 @@ class FakeMission:
         return self.initial_record
 
     @property
+    def complete(self) -> bool:
+        return all(s["status"] == "rescued" for s in self.subjects.values())
+
+    @property
     def done(self) -> bool:
-        finished = all(s["status"] == "rescued" for s in self.subjects.values())
-        return finished or self.step_index >= self.scenario.mission.max_steps
+        return self.complete or self.step_index >= self.scenario.mission.max_steps
+
+    def automata(self) -> dict[str, AutomatonView]:
+        # The real automata of the scenario's formulas: cheap, and what a viewer draws.
+        return {s.id: automaton_view(s.id, compile_scltl(self.scenario.formulas[s.formula]))
+                for s in self.scenario.subjects}
 
     def apply(self, command: Command) -> None:
         self.applied.append(command)

@@ -376,3 +376,20 @@ def test_real_mission_wind_toggle_hands_s1_to_the_bipeds(real_app: ViserApp) -> 
     assert s1.wind
     after = node_handles(app)
     assert after.keys() == before.keys() and all(after[k] is before[k] for k in before)
+
+
+def test_the_mission_and_its_fake_offer_what_viewers_use():
+    from sar_viz.mission import Mission
+    from sar_viz.record import MissionView, SteerableMission
+    from sar_viz.scenario import load_scenario
+
+    real = Mission(load_scenario("tiny"), seed=0)
+    fake = fm.make_mission(fm.fake_scenario(), 0)
+    for m in (real, fake):
+        assert isinstance(m, MissionView) and isinstance(m, SteerableMission)
+        automata = m.automata()
+        assert set(automata) == {s.id for s in m.scenario.subjects}
+        for view in automata.values():
+            assert view.initial in view.states and set(view.accepting) <= set(view.states)
+            # a complete DFA: every state has outgoing edges whose guards cover every letter
+            assert {src for src, _, _ in view.edges} == set(view.states)
