@@ -20,8 +20,10 @@ import numpy as np
 from scipy import stats
 
 from sar_viz.config import Scenario
+from sar_viz.loop import StopRule, drive
 from sar_viz.mission import Mission, MissionOptions
 from sar_viz.report import write_experiment
+from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
 VARIANTS: dict[str, MissionOptions] = {
     "full": MissionOptions(),
@@ -30,8 +32,6 @@ VARIANTS: dict[str, MissionOptions] = {
     "wind_on": MissionOptions(wind=True),
     "wind_off": MissionOptions(wind=False),
 }
-BELIEF_STEPS = 200
-"""Average belief and terrain-std reduction are compared over the first 200 steps (Fig. 5)."""
 
 
 @dataclass(frozen=True)
@@ -52,45 +52,21 @@ class RunResult:
 
 def run_one(scenario: Scenario, variant: str, seed: int, steps: int) -> RunResult:
     mission = Mission(scenario, seed=seed, options=VARIANTS[variant])
-    record = mission.initial_record
-    belief = [record.metrics.avg_belief]
-    std = [record.metrics.avg_terrain_std]
-    slopes: list[float] = []
-    ticks: list[float] = []
-    rescued_by: dict[str, str | None] = {}
-    complete_step = None
+    metrics = MissionMetrics(scenario)
     # Step on past completion (everyone searches) until the 200-step comparisons are measured,
     # so a variant that finishes early is not frozen at its last values.
-    while mission.step_index < steps and not (mission.complete
-                                              and mission.step_index >= BELIEF_STEPS):
-        record = mission.step()
-        belief.append(record.metrics.avg_belief)
-        std.append(record.metrics.avg_terrain_std)
-        ticks.append(record.stage_ms["tick"])
-        slopes.extend(r.lateral_slope for r in record.robots if r.kind == "biped")
-        for s in record.subjects:
-            if s.status == "rescued":
-                rescued_by.setdefault(s.id, s.rescued_by)
-        if record.mission_complete and complete_step is None:
-            complete_step = record.step
-    # (only a run cut short by `steps` < 200 is padded with its last values)
-    b200 = _pad(belief, BELIEF_STEPS + 1)
-    s200 = _pad(std, BELIEF_STEPS + 1)
-    first_subject = scenario.subjects[0].id
+    drive(mission, StopRule(steps, min_steps=COMPARISON_STEPS), [metrics])
     return RunResult(
-        variant=variant, seed=seed, steps_run=mission.step_index,
-        complete=complete_step is not None, complete_step=complete_step,
-        mean_belief_200=float(np.mean(b200[1:])), belief_curve=tuple(b200),
-        terrain_std_curve=tuple(s200),
-        std_reduction_200=float((s200[0] - s200[-1]) / s200[0]),
-        mean_lateral_slope=float(np.mean(slopes)) if slopes else math.nan,
-        s1_rescued_by=rescued_by.get(first_subject),
-        tick_ms_p50=float(np.median(ticks)) if ticks else math.nan,
+        variant=variant, seed=seed, steps_run=metrics.steps_run,
+        complete=metrics.complete_step is not None, complete_step=metrics.complete_step,
+        mean_belief_200=metrics.mean_belief_comparison(),
+        belief_curve=tuple(metrics.curve(metrics.belief)),
+        terrain_std_curve=tuple(metrics.curve(metrics.terrain_std)),
+        std_reduction_200=metrics.std_reduction_comparison(),
+        mean_lateral_slope=metrics.pooled_lateral_slope(),
+        s1_rescued_by=metrics.rescued_by(scenario.subjects[0].id),
+        tick_ms_p50=metrics.tick_p50_p99()[0],
     )
-
-
-def _pad(values: list[float], n: int) -> list[float]:
-    return (values + [values[-1]] * n)[:n]
 
 
 def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float]:

@@ -13,17 +13,20 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import Scenario
-from sar_viz.record import StepRecord
+from sar_viz.kinds import profile
+from sar_viz.loop import Observer
+from sar_viz.record import MissionView, StepRecord
+from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
 
 def metrics_columns(scenario: Scenario) -> list[str]:
-    """CSV columns: the fixed ones, one lateral-slope column per biped, then timings."""
-    bipeds = [r.id for r in scenario.robots_of("biped")]
+    """CSV columns: the fixed ones, one lateral-slope column per walking robot (the bipeds),
+    then timings, tasks and automaton states."""
+    walkers = [r.id for r in scenario.robots if profile(r.kind).walks_on_terrain]
     return (
         ["step", "t_s", "avg_belief", "avg_terrain_std", "n_terrain_points", "n_belief_points"]
-        + [f"lateral_slope_{b}" for b in bipeds]
+        + [f"lateral_slope_{b}" for b in walkers]
         + ["mpc_status", "mpc_ms", "tick_ms"]
         + [f"task_{r.id}" for r in scenario.robots]
         + [f"automaton_{s.id}" for s in scenario.subjects]
@@ -43,7 +46,7 @@ def metrics_row(record: StepRecord) -> dict[str, Any]:
         "tick_ms": round(record.stage_ms.get("tick", 0.0), 3),
     }
     for robot in record.robots:
-        if robot.kind == "biped":
+        if profile(robot.kind).walks_on_terrain:
             row[f"lateral_slope_{robot.id}"] = robot.lateral_slope
         row[f"task_{robot.id}"] = robot.task
     for subject in record.subjects:
@@ -78,8 +81,9 @@ class RunSummary:
     tick_ms_p99: float | None = None
 
 
-class RunWriter:
-    """Writes one run directory incrementally. Use as a context manager."""
+class RunWriter(Observer):
+    """Writes one run directory incrementally; a loop observer (`sar_viz.loop`), or a context
+    manager fed with `write(record)`."""
 
     def __init__(self, out_dir: Path, scenario: Scenario, scenario_toml: str, seed: int,
                  options: dict[str, Any]) -> None:
@@ -92,13 +96,9 @@ class RunWriter:
         self._csv.writeheader()
         self._events_file = open(self.out_dir / "events.jsonl", "w")  # noqa: SIM115
         self.summary = RunSummary(scenario=scenario.name, seed=seed, options=options)
-        for s in scenario.subjects:
-            self.summary.subjects[s.id] = {
-                "found_step": None, "rescued_step": None, "rescued_by": None,
-                "unsatisfiable": False,
-            }
-        self._slope_sums = {r.id: [0.0, 0] for r in scenario.robots_of("biped")}
-        self._tick_ms: list[float] = []
+        self.metrics = MissionMetrics(scenario)
+        """The run's summary figures, computed where every other summary computes them."""
+        self.summary.subjects = self.metrics.subject_dicts()
 
     def __enter__(self) -> RunWriter:
         return self
@@ -107,55 +107,41 @@ class RunWriter:
         # any exception cut the run short: the summary says it did not run to its end
         self.close(interrupted=exc_type is not None)
 
+    # -- observer ---------------------------------------------------------------------------------
+    def on_start(self, mission: MissionView, record: StepRecord) -> None:
+        self.write(record)
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        self.write(record)
+
+    def on_end(self, mission: MissionView, interrupted: bool) -> None:
+        self.close(interrupted=interrupted)
+
+    # -- writing ----------------------------------------------------------------------------------
     def write(self, record: StepRecord) -> None:
         self._csv.writerow(metrics_row(record))
         self._csv_file.flush()
         for event in record.events:
             self._events_file.write(json.dumps(event_dict(event)) + "\n")
         self._events_file.flush()
-        self._update_summary(record)
-
-    def _update_summary(self, record: StepRecord) -> None:
-        s = self.summary
-        s.steps_run = record.step
-        std = record.metrics.avg_terrain_std
-        if s.terrain_std_initial is None:
-            s.terrain_std_initial = std
-            s.avg_belief_initial = record.metrics.avg_belief
-        s.terrain_std_final = std
-        s.avg_belief_final = record.metrics.avg_belief
-        if s.terrain_std_initial:
-            s.terrain_std_reduction = (s.terrain_std_initial - std) / s.terrain_std_initial
-            if record.step == 200:
-                s.terrain_std_reduction_at_200 = s.terrain_std_reduction
-        for subject in record.subjects:
-            entry = s.subjects[subject.id]
-            if subject.status != "unknown" and entry["found_step"] is None:
-                entry["found_step"] = record.step
-            if subject.status == "rescued" and entry["rescued_step"] is None:
-                entry["rescued_step"] = record.step
-                entry["rescued_by"] = subject.rescued_by
-            entry["unsatisfiable"] = subject.status == "unsatisfiable"
-        if record.step > 0:
-            for robot in record.robots:
-                if robot.kind == "biped":
-                    acc = self._slope_sums[robot.id]
-                    acc[0] += abs(robot.lateral_slope)
-                    acc[1] += 1
-            self._tick_ms.append(record.stage_ms.get("tick", 0.0))
-        s.mission_complete = record.mission_complete
+        self.metrics.add(record)
 
     def close(self, interrupted: bool = False) -> RunSummary:
         if self._csv_file.closed:
             return self.summary
-        s = self.summary
+        s, m = self.summary, self.metrics
         s.interrupted = interrupted
-        # None, not NaN, for a biped that never stepped: NaN is not JSON
-        s.mean_abs_lateral_slope = {
-            rid: (acc[0] / acc[1] if acc[1] else None) for rid, acc in self._slope_sums.items()
-        }
-        if self._tick_ms:
-            s.tick_ms_p50, s.tick_ms_p99 = p50_p99(self._tick_ms)
+        s.steps_run = m.steps_run
+        s.subjects = m.subject_dicts()
+        s.mission_complete = m.complete_at_end
+        if m.terrain_std:
+            s.terrain_std_initial, s.terrain_std_final = m.terrain_std[0], m.terrain_std[-1]
+            s.avg_belief_initial, s.avg_belief_final = m.belief[0], m.belief[-1]
+        s.terrain_std_reduction = m.std_reduction()
+        s.terrain_std_reduction_at_200 = m.std_reduction_at(COMPARISON_STEPS)
+        s.mean_abs_lateral_slope = m.mean_abs_lateral_slope()
+        if m.tick_ms:
+            s.tick_ms_p50, s.tick_ms_p99 = m.tick_p50_p99()
         self._csv_file.close()
         self._events_file.close()
         (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")

@@ -1,10 +1,11 @@
 """Headless runs: one mission into a run directory, and the whole-tick benchmark.
 
-File writing is delegated to `sar_viz.report`; this module only drives the mission.
+Both drive the mission with the one loop (`sar_viz.loop`); file writing is `sar_viz.report`'s.
 """
 
 from __future__ import annotations
 
+import resource
 import signal
 import sys
 import threading
@@ -12,23 +13,36 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
+from typing import Any
 
 import numpy as np
 
-from sar_viz.benchmarks.stats import p50_p99_dict
 from sar_viz.config import Scenario
+from sar_viz.enums import SubjectStatus
+from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
+from sar_viz.record import MissionView, StepRecord
 from sar_viz.report import RunSummary, RunWriter, write_plots
 from sar_viz.scenario import scenario_to_toml
+from sar_viz.timing import p50_p99_dict
 
 
-class Progress:
+class Progress(Observer):
     """A one-line progress bar on stderr (only when stderr is a terminal)."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         self.total, self.enabled = total, enabled
         self._t0 = time.perf_counter()
         self._last = 0.0
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        found = sum(s.status != SubjectStatus.UNKNOWN for s in record.subjects)
+        rescued = sum(s.status == SubjectStatus.RESCUED for s in record.subjects)
+        self.update(record.step, f"found {found} rescued {rescued}")
+
+    def on_end(self, mission: MissionView, interrupted: bool) -> None:
+        self.close()
 
     def update(self, step: int, note: str = "") -> None:
         now = time.perf_counter()
@@ -44,6 +58,7 @@ class Progress:
     def close(self) -> None:
         if self.enabled:
             sys.stderr.write("\n")
+            self.enabled = False
 
 
 @contextmanager
@@ -55,7 +70,11 @@ def _interrupt_flag() -> Iterator[threading.Event]:
     if threading.current_thread() is not threading.main_thread():
         yield flag
         return
-    previous = signal.signal(signal.SIGINT, lambda *_: flag.set())
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        flag.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
     try:
         yield flag
     finally:
@@ -67,58 +86,68 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
                 plots: bool = True) -> RunSummary:
     """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
     rows are written as the run goes, and Ctrl-C ends it after the current step."""
-    limit = steps or scenario.mission.max_steps
-    bar = Progress(limit, enabled=progress and sys.stderr.isatty())
     with _interrupt_flag() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict())
+        observers: list[Observer] = [writer]
         try:
             mission = Mission(scenario, seed=seed, options=options)
-            writer.write(mission.initial_record)
-            while mission.step_index < limit and not mission.complete and not interrupted.is_set():
-                record = mission.step()
-                writer.write(record)
-                found = sum(s.status != "unknown" for s in record.subjects)
-                rescued = sum(s.status == "rescued" for s in record.subjects)
-                bar.update(record.step, f"found {found} rescued {rescued}")
+            rule = StopRule.of(mission, steps)
+            observers.append(Progress(rule.max_steps, enabled=progress and sys.stderr.isatty()))
+            drive(mission, rule, observers, interrupted)
         finally:
-            bar.close()
             summary = writer.close(interrupted=interrupted.is_set())
         if plots and not interrupted.is_set():
             write_plots(out)
     return summary
 
 
-def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None) -> dict:
+class _StageTimes(Observer):
+    """The benchmark's collector: every stage's and the whole tick's wall time."""
+
+    def __init__(self) -> None:
+        self.stages: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.ticks: list[float] = []
+        self.n_points = 0
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        for stage in STAGES:
+            self.stages[stage].append(record.stage_ms.get(stage, 0.0))
+        self.ticks.append(record.stage_ms["tick"])
+        self.n_points = record.metrics.n_terrain_points
+
+
+def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None) -> dict[str, Any]:
     """Run `steps` headless and report p50/p99 of each stage and of the whole tick."""
     t_start = time.perf_counter()
     mission = Mission(scenario, seed=seed)
     build_s = time.perf_counter() - t_start
-    per_stage: dict[str, list[float]] = {s: [] for s in STAGES}
-    ticks: list[float] = []
+    times = _StageTimes()
     t_run = time.perf_counter()
-    n_points = 0
     # Keep stepping after the mission completes (everyone searches): the figures are per tick.
-    for _ in range(steps):
-        record = mission.step()
-        for stage in STAGES:
-            per_stage[stage].append(record.stage_ms.get(stage, 0.0))
-        ticks.append(record.stage_ms["tick"])
-        n_points = record.metrics.n_terrain_points
+    drive(mission, StopRule.fixed(steps), [times])
     run_s = time.perf_counter() - t_run
-    result = {
+    ticks = times.ticks
+    result: dict[str, Any] = {
         "scenario": scenario.name,
         "steps": len(ticks),
         "build_s": build_s,
-        "stages": {s: p50_p99_dict(v) for s, v in per_stage.items()},
+        "stages": {s: p50_p99_dict(v) for s, v in times.stages.items()},
         "tick": p50_p99_dict(ticks),
-        "n_terrain_points": n_points,
+        "n_terrain_points": times.n_points,
         "steps_per_s": len(ticks) / run_s if run_s > 0 else 0.0,
         "mission_complete": mission.complete,
     }
     if len(ticks) >= 200:
-        early = float(np.median(ticks[90:110]))
-        late = float(np.median(ticks[-20:]))
+        # growth with the mission's length: steps 100-200 against the last 100 steps
+        early = float(np.median(ticks[100:200]))
+        late = float(np.median(ticks[-100:]))
         result["tick_p50_ms_at_100"] = early
         result["tick_p50_ms_at_end"] = late
         result["tick_growth_ratio"] = late / early if early > 0 else float("nan")
+    result["peak_rss_mb"] = peak_rss_mb()
     return result
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far [MB] (Linux reports ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

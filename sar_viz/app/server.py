@@ -38,11 +38,13 @@ from sar_viz.app.commands import (
 )
 from sar_viz.app.scene import MissionScene, SceneSettings
 from sar_viz.config import Scenario
-from sar_viz.record import StepRecord
+from sar_viz.loop import StepObserver, StopRule, advance
+from sar_viz.record import SteerableMission, StepRecord
 
-MissionFactory = Callable[[Scenario, "int | None"], Any]
-"""(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface, already reset
-for that seed (its step-0 record in `initial_record`)."""
+MissionFactory = Callable[[Scenario, "int | None"], SteerableMission]
+"""(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface (the
+`SteerableMission` protocol), already reset for that seed (its step-0 record in
+`initial_record`)."""
 
 STATUS_HZ = 4.0
 """Upper bound on Status-panel refreshes per second."""
@@ -53,7 +55,7 @@ MAX_COMMANDS_PER_TICK = 500
 ALL_INTERFACES = ("0.0.0.0", "::", "")
 
 
-def default_mission_factory(scenario: Scenario, seed: int | None) -> Any:
+def default_mission_factory(scenario: Scenario, seed: int | None) -> SteerableMission:
     from sar_viz.mission import Mission
 
     return Mission(scenario, seed=seed)
@@ -106,7 +108,9 @@ class ViserApp:
         self.commands: queue.Queue[AnyCommand] = queue.Queue()
         self.settings = SceneSettings()
         self.server: viser.ViserServer | None = None
-        self.mission: Any = None
+        self.mission: SteerableMission | None = None
+        self.observers: list[StepObserver] = []
+        """Loop observers of the running mission besides the scene (e.g. a recorder)."""
         self.scene: MissionScene | None = None
         self.panels: gui_mod.Panels | None = None
         self.record: StepRecord | None = None
@@ -285,11 +289,12 @@ class ViserApp:
     def _step_once(self) -> None:
         if self.mission is None:
             return
-        if self.mission.done:
+        # the loop's stop rule, as every headless run uses it (`sar_viz.loop`)
+        if StopRule.of(self.mission).finished(self.mission):
             self.playing = False
             return
         try:
-            record = self.mission.step()
+            record = advance(self.mission, self.observers)
         except Exception as exc:
             self.playing = False
             step = self.record.step + 1 if self.record is not None else "?"
@@ -299,7 +304,7 @@ class ViserApp:
             return
         self.ticks += 1
         self._show(record)
-        if self.mission.done:
+        if StopRule.of(self.mission).finished(self.mission):
             self.playing = False
 
     def _show(self, record: StepRecord) -> None:

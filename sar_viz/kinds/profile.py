@@ -1,0 +1,73 @@
+"""What a robot kind is, as the mission core sees it: one `KindProfile` per kind.
+
+Everything that differs between bipeds and quadrotors outside the MPC's NLP is a field here, so
+the roles (simulator, planner, supervisor) and the viewers ask the profile instead of branching
+on the kind's name. The rows live in one module per kind (`biped.py`, `quadrotor.py`) and the
+table in `sar_viz.kinds`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sar_viz.config import AssignmentConfig, KindWeights, Scenario
+from sar_viz.enums import RobotKind
+
+FloatArray = NDArray[np.float64]
+TerrainGradient = Callable[[FloatArray], FloatArray]
+"""Exact gradient of the TRUE terrain at points (k, 2) -> (k, 2): only the simulator has one."""
+
+
+@dataclass(frozen=True)
+class KindSensing:
+    """A kind's sensors, read from the scenario's `[sensing]` section (SPEC section 2)."""
+
+    terrain_radius_m: float
+    """Footprint radius of the elevation sensor [m]."""
+    terrain_samples: int
+    """Elevation samples per sensing step."""
+    terrain_every_steps: int
+    """Elevation samples are added every this many steps (keyframes)."""
+    terrain_tasks: tuple[str, ...]
+    """If not empty, elevation is sensed only while on one of these tasks."""
+    detect_radius_m: float
+    """A subject within this distance is detected [m]."""
+
+
+@dataclass(frozen=True)
+class KindProfile:
+    """One robot kind: dynamics, sensing, limits, score weights and looks, keyed by `kind`."""
+
+    kind: RobotKind
+    state_dim: int
+    """Length of the state vector (biped 5, quadrotor 10; see `sar_viz.models`)."""
+    input_dim: int
+    """Length of the input vector."""
+    rescue_observation: str
+    """The robot-centric observation a delivery by this kind reports (O_R2 / O_R3)."""
+    walks_on_terrain: bool
+    """Its steps follow the ground: the MPC gets a slope window and the lateral slope under it
+    is measured (paper Sec. VI, Fig. 5b)."""
+    v_max_mps: Callable[[Scenario], float]
+    """Top speed (the time score's v_max, paper Sec. V-A) [m/s]."""
+    capture_radius_m: Callable[[Scenario], float]
+    """Pick-up / delivery radius [m] (SPEC section 2)."""
+    weights: Callable[[AssignmentConfig], KindWeights]
+    """The kind's score weights w_b, w_t, w_d (paper Table I)."""
+    sensing: Callable[[Scenario], KindSensing]
+    initial_state: Callable[[Scenario, tuple[float, float, float], float], FloatArray]
+    """(scenario, start (x, y, heading), true ground height there) -> state."""
+    plant_step: Callable[[Scenario, FloatArray, FloatArray, TerrainGradient], FloatArray]
+    """(scenario, state, input, true terrain gradient) -> next state: the simulated robot."""
+    heading_rad: Callable[[FloatArray], float]
+    """Heading (or direction of travel) of a state [rad]."""
+    body_height_m: Callable[[Scenario], float]
+    """Height of the state's position above the ground at rest [m] (CoM / cruise altitude)."""
+    mesh: str
+    """Name of the viewer's mesh for this kind (`sar_viz.app.meshes`)."""
+    label_height_m: float
+    """Height of a viewer's label above the robot's position [m]."""
