@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
+
+if TYPE_CHECKING:
+    from sar_viz.mission import MissionOptions
 
 DEFAULT_SCENARIO = "paper_default"
 
@@ -24,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    except OSError as exc:  # e.g. an --out directory that cannot be created
+    except OSError as exc:  # an --out that cannot be created, or is in use (RunDirError)
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
@@ -48,7 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--steps", type=_positive_int, default=None,
                    help="step limit (default: scenario's mission.max_steps)")
     r.add_argument("--seed", type=int, default=None, help="mission seed (default: scenario's)")
-    r.add_argument("--out", type=Path, default=None, help="output dir (runs/<scenario>-s<seed>)")
+    r.add_argument("--out", type=Path, default=None,
+                   help="output dir (default: a fresh runs/<scenario>-s<seed>[-N])")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run an --out directory already holds")
     _ablation_args(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
@@ -108,7 +116,7 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _options(args: argparse.Namespace):  # -> MissionOptions
+def _options(args: argparse.Namespace) -> MissionOptions:
     from sar_viz.mission import MissionOptions
 
     return MissionOptions(
@@ -143,22 +151,25 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from sar_viz.report import fresh_run_dir
     from sar_viz.runner import run_mission
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
-    out = args.out or Path("runs") / f"{sc.name}-s{seed}"
+    out = args.out or fresh_run_dir(Path("runs") / f"{sc.name}-s{seed}")
     summary = run_mission(sc, seed, _options(args), out, steps=args.steps,
-                          progress=not args.quiet)
+                          progress=not args.quiet, overwrite=args.overwrite)
     done = "complete" if summary.mission_complete else "not complete"
-    state = " (interrupted)" if summary.interrupted else ""
+    state = f" (interrupted by {summary.stop_signal})" if summary.interrupted else ""
     print(f"{summary.steps_run} steps, mission {done}{state}; wrote {out}")
     for sid, info in summary.subjects.items():
         print(f"  {sid}: found at step {info['found_step']}, rescued at step "
               f"{info['rescued_step']} by {info['rescued_by']}")
     if summary.terrain_std_reduction is not None:
         print(f"  terrain std reduction: {100 * summary.terrain_std_reduction:.1f} %")
-    return 130 if summary.interrupted else 0
+    if summary.interrupted:
+        return 128 + int(signal.Signals[summary.stop_signal or "SIGINT"])
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -178,7 +189,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"  {'stage':<10} {'p50 ms':>8} {'p99 ms':>8}")
     for name, fig in [*result["stages"].items(), ("tick", result["tick"])]:
         print(f"  {name:<10} {fig['p50_ms']:8.2f} {fig['p99_ms']:8.2f}")
-    for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio"):
+    for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio", "peak_rss_mb"):
         if key in result:
             print(f"  {key}: {result[key]:.3f}")
     for comp, figs in result.get("components", {}).items():

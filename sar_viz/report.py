@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +56,81 @@ def metrics_row(record: StepRecord) -> dict[str, Any]:
     return row
 
 
+class RunDirError(OSError):
+    """A run directory that cannot be used now; the message is one line naming it and why."""
+
+
+RUN_FILES = ("metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "plots")
+"""What a run writes into its directory (and what `--overwrite` replaces; nothing else is
+touched)."""
+LOCK_NAME = ".sar_viz-run.lock"
+"""Held (with the writer's pid) while a run writes its directory."""
+
+
+def holds_run(out_dir: Path) -> bool:
+    """The directory holds (part of) an earlier run."""
+    return any((Path(out_dir) / name).exists() for name in RUN_FILES[:3])
+
+
+def fresh_run_dir(base: Path) -> Path:
+    """`base`, or `base-2`, `base-3`, ... : the first that holds no run and is not locked, so
+    rerunning a command with a default output folder just works."""
+    candidate, k = Path(base), 1
+    while holds_run(candidate) or (candidate / LOCK_NAME).exists():
+        k += 1
+        candidate = Path(f"{base}-{k}")
+    return candidate
+
+
+class RunDirLock:
+    """An exclusive claim on a run directory: a lock file created with O_EXCL holding the pid.
+
+    A lock left by a process that no longer exists (killed with SIGKILL) is taken over."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.path = Path(out_dir) / LOCK_NAME
+        self._held = False
+
+    def acquire(self) -> None:
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid = self._owner()
+                if pid is not None and _alive(pid):
+                    raise RunDirError(
+                        f"{self.path.parent}: another run (pid {pid}) is writing this "
+                        "directory; choose another --out") from None
+                self.path.unlink(missing_ok=True)  # stale: its writer is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{os.getpid()}\n")
+            self._held = True
+            return
+        raise RunDirError(f"{self.path.parent}: could not lock the directory")
+
+    def _owner(self) -> int | None:
+        try:
+            return int(self.path.read_text().strip() or "0") or None
+        except (OSError, ValueError):
+            return None
+
+    def release(self) -> None:
+        if self._held:
+            self.path.unlink(missing_ok=True)
+            self._held = False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def event_dict(event: Any) -> dict[str, Any]:
     return {k: v for k, v in asdict(event).items() if v is not None}
 
@@ -69,6 +146,8 @@ class RunSummary:
     subjects: dict[str, dict[str, Any]] = field(default_factory=dict)
     mission_complete: bool = False
     interrupted: bool = False
+    stop_signal: str | None = None
+    """The signal that ended an interrupted run (SIGINT, SIGTERM, SIGHUP)."""
     terrain_std_initial: float | None = None
     terrain_std_final: float | None = None
     terrain_std_reduction: float | None = None
@@ -86,9 +165,30 @@ class RunWriter(Observer):
     manager fed with `write(record)`."""
 
     def __init__(self, out_dir: Path, scenario: Scenario, scenario_toml: str, seed: int,
-                 options: dict[str, Any]) -> None:
+                 options: dict[str, Any], overwrite: bool = False, plots: bool = False) -> None:
+        """Claims `out_dir` for this run: RunDirError if another run is writing it, or if it
+        holds an earlier run and `overwrite` is False (with it, the earlier run's files are
+        replaced; nothing else in the directory is touched). `plots`: `close()` draws the
+        plots/ panels of a run that was not interrupted."""
+        self.plots = plots
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = RunDirLock(self.out_dir)
+        self._lock.acquire()
+        try:
+            if holds_run(self.out_dir):
+                if not overwrite:
+                    raise RunDirError(f"{self.out_dir}: holds an earlier run; pass --overwrite "
+                                      "to replace it, or choose another --out")
+                for name in RUN_FILES:
+                    old = self.out_dir / name
+                    if old.is_dir():
+                        shutil.rmtree(old)
+                    else:
+                        old.unlink(missing_ok=True)
+        except BaseException:
+            self._lock.release()
+            raise
         (self.out_dir / "scenario.toml").write_text(scenario_toml)
         self._columns = metrics_columns(scenario)
         self._csv_file = open(self.out_dir / "metrics.csv", "w", newline="")  # noqa: SIM115
@@ -126,11 +226,13 @@ class RunWriter(Observer):
         self._events_file.flush()
         self.metrics.add(record)
 
-    def close(self, interrupted: bool = False) -> RunSummary:
+    def close(self, interrupted: bool = False, stop_signal: str | None = None) -> RunSummary:
+        """Write summary.json (and the plots), then let other runs use the directory."""
         if self._csv_file.closed:
             return self.summary
         s, m = self.summary, self.metrics
         s.interrupted = interrupted
+        s.stop_signal = stop_signal
         s.steps_run = m.steps_run
         s.subjects = m.subject_dicts()
         s.mission_complete = m.complete_at_end
@@ -144,7 +246,12 @@ class RunWriter(Observer):
             s.tick_ms_p50, s.tick_ms_p99 = m.tick_p50_p99()
         self._csv_file.close()
         self._events_file.close()
-        (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
+        try:
+            (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
+            if self.plots and not interrupted:
+                write_plots(self.out_dir)
+        finally:
+            self._lock.release()
         return s
 
 
@@ -187,6 +294,7 @@ def write_plots(run_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
 
     cols = read_metrics(run_dir / "metrics.csv")
     plots = run_dir / "plots"
@@ -231,7 +339,7 @@ def write_plots(run_dir: Path) -> list[Path]:
         for start, length, value in _runs([str(v) for v in cols[key]]):
             axes[0].barh(row, length, left=steps[start], color=colour[value], linewidth=0)
     axes[0].set_yticks(range(len(task_keys)), [k.removeprefix("task_") for k in task_keys])
-    handles = [plt.Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
+    handles = [Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
     axes[0].legend(handles, names, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     axes[0].set_title("tasks and automaton states", fontsize=9)
     for key in auto_keys:

@@ -23,7 +23,7 @@ from sar_viz.enums import SubjectStatus
 from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.record import MissionView, StepRecord
-from sar_viz.report import RunSummary, RunWriter, write_plots
+from sar_viz.report import RunSummary, RunWriter
 from sar_viz.scenario import scenario_to_toml
 from sar_viz.timing import p50_p99_dict
 
@@ -61,44 +61,82 @@ class Progress(Observer):
             self.enabled = False
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""Signals that end a headless run after the current step (Ctrl-C, a scheduler's kill, a closed
+terminal)."""
+
+
+class Interrupt(threading.Event):
+    """Set by a stop signal; remembers which one (for the summary and the exit status)."""
+
+    signum: int | None = None
+
+    @property
+    def signal_name(self) -> str | None:
+        return signal.Signals(self.signum).name if self.signum is not None else None
+
+    @property
+    def exit_status(self) -> int:
+        """128 + the signal's number, the shell's convention (SIGINT 130, SIGTERM 143)."""
+        return 128 + (self.signum or 0)
+
+
 @contextmanager
-def _interrupt_flag() -> Iterator[threading.Event]:
-    """Ctrl-C sets a flag that the loop checks between steps, instead of raising wherever it
-    lands: IPOPT catches the interrupt inside a solve and reports a failed solve, which would
+def _interrupt_flag() -> Iterator[Interrupt]:
+    """A stop signal sets a flag that the loop checks between steps, instead of raising wherever
+    it lands: IPOPT catches the interrupt inside a solve and reports a failed solve, which would
     turn a Ctrl-C into a fallback step and a run that claims it finished."""
-    flag = threading.Event()
+    flag = Interrupt()
     if threading.current_thread() is not threading.main_thread():
         yield flag
         return
 
     def handler(signum: int, frame: FrameType | None) -> None:
+        if flag.signum is None:
+            flag.signum = signum
         flag.set()
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
                 steps: int | None = None, progress: bool = True,
-                plots: bool = True) -> RunSummary:
+                plots: bool = True, overwrite: bool = False) -> RunSummary:
     """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
-    rows are written as the run goes, and Ctrl-C ends it after the current step."""
+    rows are written as the run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after
+    the current step with the summary saying so. `out` must not hold an earlier run unless
+    `overwrite` (report.RunDirError)."""
     with _interrupt_flag() as interrupted:
-        writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict())
-        observers: list[Observer] = [writer]
+        writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
+                           overwrite=overwrite, plots=plots)
+        observers: list[Observer] = [_WriteRows(writer)]
         try:
             mission = Mission(scenario, seed=seed, options=options)
             rule = StopRule.of(mission, steps)
             observers.append(Progress(rule.max_steps, enabled=progress and sys.stderr.isatty()))
             drive(mission, rule, observers, interrupted)
         finally:
-            summary = writer.close(interrupted=interrupted.is_set())
-        if plots and not interrupted.is_set():
-            write_plots(out)
+            summary = writer.close(interrupted=interrupted.is_set(),
+                                   stop_signal=interrupted.signal_name)
     return summary
+
+
+class _WriteRows(Observer):
+    """The run writer's rows; the runner closes it itself, with the stop signal."""
+
+    def __init__(self, writer: RunWriter) -> None:
+        self.writer = writer
+
+    def on_start(self, mission: MissionView, record: StepRecord) -> None:
+        self.writer.write(record)
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        self.writer.write(record)
 
 
 class _StageTimes(Observer):

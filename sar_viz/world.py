@@ -25,6 +25,7 @@ from sar_viz.config import (
     TerrainConfig,
     WindZoneConfig,
 )
+from sar_viz.kinds import profile
 
 __all__ = [
     "BELIEF_MARGIN_FRACTION",
@@ -285,10 +286,12 @@ class World:
     def in_map(self, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether points (..., 2) lie in [0, size_x] x [0, size_y]."""
         p = np.asarray(xy, dtype=float)
-        return np.all((p >= 0.0) & (p <= self.size_m), axis=-1)
+        inside: NDArray[np.bool_] = np.all((p >= 0.0) & (p <= self.size_m), axis=-1)
+        return inside
 
     def clip_to_map(self, xy: ArrayLike) -> FloatArray:
-        return np.clip(np.asarray(xy, dtype=float), 0.0, self.size_m)
+        clipped: FloatArray = np.clip(np.asarray(xy, dtype=float), 0.0, self.size_m)
+        return clipped
 
     def wind_mask(self, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether each point (..., 2) lies in some wind zone (closed disks)."""
@@ -306,13 +309,11 @@ class World:
 
     def terrain_radius_m(self, kind: str) -> float:
         """Radius of a robot kind's elevation-sensing footprint [m]."""
-        return _by_kind(
-            kind, self.sensing.biped_terrain_radius_m, self.sensing.quad_terrain_radius_m
-        )
+        return profile(kind).sensing(self.scenario).terrain_radius_m
 
     def detect_radius_m(self, kind: str) -> float:
         """A robot of this kind detects subjects within this distance [m]."""
-        return _by_kind(kind, self.sensing.biped_detect_radius_m, self.sensing.quad_detect_radius_m)
+        return profile(kind).sensing(self.scenario).detect_radius_m
 
     def sense_terrain(
         self, robot_xy: ArrayLike, kind: str, rng: np.random.Generator
@@ -323,7 +324,7 @@ class World:
         (1.5 m biped, 3 m quadrotor by default) inside the map, each with Gaussian noise of std
         terrain_noise_std_m.
         """
-        n = _by_kind(kind, self.sensing.biped_terrain_samples, self.sensing.quad_terrain_samples)
+        n = profile(kind).sensing(self.scenario).terrain_samples
         xy = sample_disk_in_map(robot_xy, self.terrain_radius_m(kind), n, self.map.size_m, rng)
         z = self.terrain.elevation(xy) + self.sensing.terrain_noise_std_m * rng.standard_normal(n)
         return xy, z
@@ -387,11 +388,3 @@ class World:
         xy = rng.uniform(0.0, self.size_m, (n, 2))
         z = self.terrain.elevation(xy) + self.sensing.terrain_noise_std_m * rng.standard_normal(n)
         return xy, z
-
-
-def _by_kind(kind: str, biped: Any, quadrotor: Any) -> Any:
-    if kind == "biped":
-        return biped
-    if kind == "quadrotor":
-        return quadrotor
-    raise ValueError(f"unknown robot kind {kind!r} (expected 'biped' or 'quadrotor')")

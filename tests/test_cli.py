@@ -145,3 +145,83 @@ def test_an_unwritable_output_directory_is_one_clear_line(tmp_path: Path):
     blocker.write_text("not a directory")
     out = sar_viz("run", "--scenario", "tiny", "--steps", "1", "--out", str(blocker / "run"))
     assert out.returncode == 1 and "Traceback" not in out.stderr and "error:" in out.stderr
+
+
+def _start_run(out_dir: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "sar_viz", "run", "--scenario",
+                             "paper_default", "--out", str(out_dir), "--quiet", *extra],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_rows(proc: subprocess.Popen, metrics: Path, rows: int) -> None:
+    import time
+
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and len(metrics.read_text().splitlines()) > rows):
+        assert proc.poll() is None and time.monotonic() < deadline, "run did not start"
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("sig, status", [("SIGTERM", 143), ("SIGHUP", 129)])
+def test_sigterm_and_sighup_end_a_run_like_ctrl_c(tmp_path: Path, sig: str, status: int):
+    import signal
+
+    out_dir = tmp_path / "run"
+    proc = _start_run(out_dir, "--steps", "600")
+    try:
+        _wait_for_rows(proc, out_dir / "metrics.csv", 5)
+        proc.send_signal(getattr(signal, sig))
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == status and "Traceback" not in stderr
+    assert f"interrupted by {sig}" in stdout
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["stop_signal"] == sig
+    rows = list(csv.DictReader(open(out_dir / "metrics.csv")))
+    assert summary["steps_run"] == int(rows[-1]["step"]) >= 5
+    assert not (out_dir / ".sar_viz-run.lock").exists()
+
+
+def test_a_second_run_into_a_directory_in_use_is_refused_and_the_first_completes(tmp_path):
+    out_dir = tmp_path / "shared"
+    first = _start_run(out_dir, "--steps", "40", "--seed", "1")
+    try:
+        _wait_for_rows(first, out_dir / "metrics.csv", 2)
+        second = sar_viz("run", "--scenario", "tiny", "--steps", "3", "--seed", "2", "--out",
+                         str(out_dir), "--quiet", "--overwrite", timeout=60)
+        assert second.returncode == 1 and "Traceback" not in second.stderr
+        assert "another run" in second.stderr and str(out_dir) in second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+        first.communicate(timeout=180)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    assert first.returncode == 0
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["seed"] == 1 and summary["steps_run"] == 40
+    rows = list(csv.DictReader(open(out_dir / "metrics.csv")))
+    assert [int(r["step"]) for r in rows] == list(range(41))
+
+
+def test_an_earlier_run_is_kept_unless_overwrite_and_default_folders_are_fresh(tmp_path):
+    out_dir = tmp_path / "run"
+    assert sar_viz("run", "--scenario", "tiny", "--steps", "2", "--out", str(out_dir),
+                   "--quiet").returncode == 0
+    again = sar_viz("run", "--scenario", "tiny", "--steps", "3", "--out", str(out_dir), "--quiet")
+    assert again.returncode == 1 and "earlier run" in again.stderr and "--overwrite" in again.stderr
+    assert json.loads((out_dir / "summary.json").read_text())["steps_run"] == 2
+    (out_dir / "notes.txt").write_text("mine")
+    forced = sar_viz("run", "--scenario", "tiny", "--steps", "3", "--out", str(out_dir),
+                     "--quiet", "--overwrite")
+    assert forced.returncode == 0, forced.stderr
+    assert json.loads((out_dir / "summary.json").read_text())["steps_run"] == 3
+    assert (out_dir / "notes.txt").read_text() == "mine"  # only the run's own files replaced
+    # without --out, rerunning the same command writes a fresh folder each time
+    for expected in ("tiny-s0", "tiny-s0-2"):
+        out = subprocess.run([sys.executable, "-m", "sar_viz", "run", "--scenario", "tiny",
+                              "--steps", "1", "--quiet"], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        assert f"wrote {Path('runs') / expected}" in out.stdout

@@ -6,6 +6,7 @@ Each module exposes `run(quick: bool = False) -> dict` of figures and prints not
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 COMPONENTS = {
     "gp": "sar_viz.benchmarks.gp",
@@ -15,9 +16,9 @@ COMPONENTS = {
 }
 
 
-def run_components(quick: bool = False) -> dict[str, dict]:
+def run_components(quick: bool = False) -> dict[str, dict[str, Any]]:
     """Run every component benchmark; a failing one reports its error instead of its figures."""
-    results: dict[str, dict] = {}
+    results: dict[str, dict[str, Any]] = {}
     for name, module_name in COMPONENTS.items():
         try:
             module = importlib.import_module(module_name)
