@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from sar_viz.config import ROBOT_KINDS, Scenario
+from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
 from sar_viz.enums import SubjectStatus
 from sar_viz.estimator import METRICS_GRID, Estimator
 from sar_viz.events import EventLog
@@ -46,10 +46,12 @@ from sar_viz.supervisor import UNTRAVERSABLE_HYSTERESIS, Supervisor
 from sar_viz.timing import StageClock
 from sar_viz.world import World, draw_belief_points
 
-__all__ = ["METRICS_GRID", "STAGES", "UNTRAVERSABLE_HYSTERESIS", "Mission", "MissionOptions",
-           "automaton_view"]
+__all__ = ["METRICS_GRID", "STAGES", "UNTRAVERSABLE_HYSTERESIS", "WIND_MID_RADIUS_M", "Mission",
+           "MissionOptions", "automaton_view"]
 
 STAGES = ("sense", "maps", "automata", "allocate", "assign", "mpc", "move", "metrics")
+WIND_MID_RADIUS_M = 1.5
+"""Radius of the wind zone `MissionOptions.wind_mid` raises at a found subject [m]."""
 FloatArray = NDArray[np.float64]
 
 
@@ -64,6 +66,11 @@ class MissionOptions:
     """Force O_E1 for every subject (None: from the scenario's wind zones)."""
     untraversable: bool | None = None
     """Force O_E2 for every subject (None: from the terrain estimate's slope)."""
+    wind_mid: bool = False
+    """Wind rises at a subject's location right after it is found (a wind zone of radius
+    `WIND_MID_RADIUS_M` appears there at the end of that step, after its rescuers were
+    allocated), for every subject whose formula observes `wind`: the next step observes O_E1 and
+    the automaton hands the subject over mid-mission (paper Fig. 5e, SPEC section 6)."""
 
     def as_dict(self) -> dict[str, bool | None]:
         return {
@@ -72,6 +79,7 @@ class MissionOptions:
             "slope_cost": self.slope_cost,
             "wind": self.wind,
             "untraversable": self.untraversable,
+            "wind_mid": self.wind_mid,
         }
 
 
@@ -116,6 +124,8 @@ class Mission:
         self._allocate()
         self.planner.assign_search_targets(self._robot_views(), self.belief_map, self.terrain_map,
                                            self._rng, force=True)
+        self._wind_rising: list[str] = []
+        """Subjects at which `wind_mid` raises wind at the end of this step."""
         self.initial_record = self._record(self.estimator.metrics(),
                                            {s: 0.0 for s in STAGES} | {"tick": 0.0}, "ok",
                                            terrain_changed=True)
@@ -194,8 +204,12 @@ class Mission:
         with clock("maps"):
             terrain_changed = est.update(y)
         with clock("automata"):
+            hidden = sup.hidden()
             sup.report_detections(y.detections, self._subject_xy(), self.world.wind_at,
                                   self.terrain_map.slope_magnitude_lookup)
+            if self.options.wind_mid:
+                self._wind_rising = [sid for sid in hidden - sup.hidden()
+                                     if "wind" in self._formula_atoms(sid)]
             self._update_environment()
         with clock("allocate"):
             self._allocate()
@@ -209,6 +223,7 @@ class Mission:
         with clock("move"):
             sim.move(motion)
             self._hand_over()
+            self._raise_wind()
         with clock("metrics"):
             metrics = est.metrics()
         status = "ok" if motion.fallback is None else f"fallback_{motion.fallback}"
@@ -247,6 +262,18 @@ class Mission:
         sup = self.supervisor
         return [RobotView(r.id, r.profile, r.state, *sup.tasks[r.id], sup.behaviour(r.id))
                 for r in self.simulator.robots.values()]
+
+    def _formula_atoms(self, subject_id: str) -> frozenset[str]:
+        return frozenset(self.supervisor.allocator.automaton(subject_id).atoms)
+
+    def _raise_wind(self) -> None:
+        """`wind_mid`: the environment changes at the subjects found this step (ground truth: a
+        wind zone appears; the team observes it through O_E1 from the next step on)."""
+        for sid in self._wind_rising:
+            xy = self.simulator.subjects[sid].hide_xy
+            zone = WindZoneConfig((float(xy[0]), float(xy[1])), WIND_MID_RADIUS_M)
+            self.world.wind_zones = (*self.world.wind_zones, zone)
+        self._wind_rising = []
 
     def _carrying_pairs(self) -> set[frozenset[str]]:
         return {frozenset(s.carriers) for s in self.simulator.subjects.values()

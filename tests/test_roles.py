@@ -344,3 +344,25 @@ def test_a_scenario_without_quadrotors_still_runs(paper):
         record = m.step()
     assert {r.task for r in record.robots} == {"SEARCH"}
     assert all(r.kind == "biped" for r in record.robots)
+
+
+def test_wind_mid_hands_a_found_s1_from_its_quadrotor_to_the_bipeds():
+    from sar_viz.mission import MissionOptions
+
+    sc = load_scenario("paper_default")
+    m = Mission(sc, seed=2, options=MissionOptions(wind_mid=True))
+    found_step = None
+    while m.step_index < 400 and not m.done:
+        record = m.step()
+        s1 = next(s for s in record.subjects if s.id == "S1")
+        if found_step is None and s1.status != "unknown":
+            found_step = record.step
+            # found this step: a quadrotor was sent (the wind rises after allocation)
+            assert ("RESCUE_QUAD", "S1") in {(r.task, r.subject) for r in record.robots}
+            assert not s1.wind
+        elif found_step is not None and record.step == found_step + 1:
+            assert s1.wind and s1.automaton_waiting_for == "rescued_biped"
+            assert {r.id for r in record.robots if (r.task, r.subject)
+                    == ("RESCUE_BIPED", "S1")} == {"biped_0", "biped_1"}
+    assert found_step is not None
+    assert next(s for s in record.subjects if s.id == "S1").rescued_by == "biped"
