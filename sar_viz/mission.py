@@ -253,8 +253,10 @@ class Mission:
     def _allocate(self) -> None:
         robots = [(r.id, r.kind.value, (float(r.xy[0]), float(r.xy[1])))
                   for r in self.simulator.robots.values()]
+        # the team knows where a subject is once it is found (and then where it is carried)
         positions = {sid: (float(s.xy[0]), float(s.xy[1]))
-                     for sid, s in self.simulator.subjects.items()}
+                     for sid, s in self.simulator.subjects.items()
+                     if self.supervisor.status(sid) is not SubjectStatus.UNKNOWN}
         for change in self.supervisor.allocate(robots, positions):
             self.planner.on_task_change(change.robot_id)
 

@@ -130,14 +130,15 @@ class Simulator:
         """Every robot's elevation samples, "no subject" samples and detections (SPEC 2).
 
         `tasks` is each robot's task name (a kind may sense terrain only on some tasks);
-        `hidden` the subjects not found yet: only those can be detected.
+        `hidden` the subjects not found yet: only those can be detected. "No subject" reports
+        cover the detection footprint wherever the hidden subjects are (a sensor never consults
+        the position of a subject it has not detected; one inside the footprint is detected).
         """
         xs: list[FloatArray] = []
         zs: list[FloatArray] = []
         clear: list[FloatArray] = []
         detections: list[tuple[str, str]] = []
         unknown = {sid: self.subjects[sid].hide_xy for sid in self.subjects if sid in hidden}
-        hidden_xy = np.array(list(unknown.values())).reshape(-1, 2)
         for robot in self.robots.values():
             sensing = robot.profile.sensing(self.scenario)
             if step % sensing.terrain_every_steps == 0 and (
@@ -146,7 +147,7 @@ class Simulator:
                 pxy, pz = self.world.sense_terrain(robot.xy, robot.kind, rng)
                 xs.append(pxy)
                 zs.append(pz)
-            clear.append(self.world.no_subject_samples(robot.xy, robot.kind, rng, hidden_xy))
+            clear.append(self.world.no_subject_samples(robot.xy, robot.kind, rng))
             for sid in self.world.detect_subjects(robot.xy, robot.kind, unknown):
                 detections.append((robot.id, sid))
         return Measurements(

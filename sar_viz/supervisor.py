@@ -127,9 +127,11 @@ class Supervisor:
     def update_environment(self, subject_xy: Mapping[str, FloatArray], wind_at: WindSensor,
                            slope_at: SlopeLookup, initial: bool = False) -> None:
         """The automaton steps when O_E1 / O_E2 change for a found subject that is not yet
-        picked up (in transit the subject's environment no longer matters)."""
+        picked up (in transit the subject's environment no longer matters). Nothing is observed
+        at a subject nobody has found: nobody knows where it is."""
         for subject in self.subjects.values():
-            if subject.status in (SubjectStatus.CARRIED, SubjectStatus.RESCUED):
+            if subject.status in (SubjectStatus.UNKNOWN, SubjectStatus.CARRIED,
+                                  SubjectStatus.RESCUED):
                 continue
             env = self._environment_of(subject, subject_xy[subject.id], wind_at, slope_at)
             changed = env != subject.env

@@ -366,3 +366,48 @@ def test_wind_mid_hands_a_found_s1_from_its_quadrotor_to_the_bipeds():
                     == ("RESCUE_BIPED", "S1")} == {"biped_0", "biped_1"}
     assert found_step is not None
     assert next(s for s in record.subjects if s.id == "S1").rescued_by == "biped"
+
+
+def _robot_fingerprint(record: StepRecord) -> tuple:
+    """What the team did and believes; not where the subjects truly are."""
+    return (
+        tuple((r.id, r.position_m, r.heading_rad, r.task, r.target_m, r.plan_m.tobytes())
+              for r in record.robots),
+        tuple((t.robot_id, t.target_m, t.total) for t in record.targets),
+        tuple((s.id, s.status, s.automaton_state, s.wind, s.untraversable)
+              for s in record.subjects),
+        tuple((e.kind, e.message) for e in record.events),
+        (record.metrics.avg_belief, record.metrics.avg_terrain_std,
+         record.metrics.n_belief_points, record.metrics.n_terrain_points),
+    )
+
+
+@pytest.mark.parametrize("name, seed", [("paper_default", 0), ("paper_default", 3),
+                                        ("large_team", 1)])
+def test_where_hidden_subjects_are_changes_nothing_until_someone_detects_one(name, seed):
+    """Sensors report only what they can observe (SPEC 2): two missions that differ only in
+    where the subjects hide are identical, step by step, until the first detection."""
+    base = load_scenario(name)
+    rng = np.random.default_rng(100 + seed)
+    far = []
+    for sub in base.subjects:  # two different hiding places per subject, away from the starts
+        places = []
+        while len(places) < 2:
+            p = rng.uniform(0.2, 0.8, 2) * np.array(base.map.size_m)
+            if min(math.dist(p, r.start[:2]) for r in base.robots) > 6.0:
+                places.append((float(p[0]), float(p[1])))
+        far.append(places)
+    a = replace(base, subjects=tuple(replace(s, position_m=far[i][0])
+                                     for i, s in enumerate(base.subjects)))
+    b = replace(base, subjects=tuple(replace(s, position_m=far[i][1])
+                                     for i, s in enumerate(base.subjects)))
+    ma, mb = Mission(a, seed=seed), Mission(b, seed=seed)
+    assert _robot_fingerprint(ma.initial_record) == _robot_fingerprint(mb.initial_record)
+    steps = 0
+    while steps < 150:
+        ra, rb = ma.step(), mb.step()
+        steps += 1
+        if any(e.kind == "found" for e in ra.events + rb.events):
+            break
+        assert _robot_fingerprint(ra) == _robot_fingerprint(rb), f"differ at step {steps}"
+    assert steps > 5  # the comparison covered a real stretch of search
