@@ -4,25 +4,33 @@
 - ellipse geometry: the focal-distance definition of an ellipse;
 - segment intersection: an exact rational (fractions.Fraction) parametric test, a different
   algorithm from the orientation test under test;
-- consensus: brute force over every target tuple.
+- consensus: brute force over every target tuple;
+- the bounded assignment (issue 11): today's algorithm, frozen in tests/auction_reference.py,
+  which it must reproduce bit for bit on small T, and brute force on pruned cases.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import statistics
 from dataclasses import replace
 from fractions import Fraction
 
+import auction_reference as today
 import numpy as np
 import pytest
 
 from sar_viz.auction import (
     ELLIPSE_MIN_SEMI_MAJOR_M,
+    AssignmentBudget,
+    _GridIndex,
     assign,
     candidate_grid,
     conflict_matrix,
+    conflicting_pairs,
+    consensus,
     ellipse_axes,
     ellipse_samples,
     segments_intersect,
@@ -413,41 +421,66 @@ def test_consensus_always_conflict_free_random_instances():
     assert n_with_conflicts >= 50  # the instances do exercise the consensus phase
 
 
+def _exact_clash_matrix(p, q, cands):
+    """(T, T): segment p -> cands[a] meets q -> cands[b], exactly. A filtered predicate: where
+    every orientation is far from 0 (|cross| > 1e-9, whose float sign is then certain) the
+    segments meet iff they cross properly; the others go to the rational test."""
+    a = cands[:, None, :]
+    b = cands[None, :, :]
+
+    def orient(o, u, v):
+        return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (
+            v[..., 0] - o[..., 0])
+
+    d = [orient(p, a, q), orient(p, a, b), orient(q, b, p), orient(q, b, a)]
+    d = [np.broadcast_to(x, (len(cands), len(cands))) for x in d]
+    sure = np.all([np.abs(x) > 1e-9 for x in d], axis=0)
+    out = (d[0] * d[1] < 0) & (d[2] * d[3] < 0)
+    for ia, ib in zip(*np.nonzero(~sure), strict=True):
+        out[ia, ib] = ref_intersect_exact(p, cands[ia], q, cands[ib])
+    return out
+
+
 def _brute_force(robots, cands, scores, fixed=None):
     """Best conflict-free target tuple by enumeration; `fixed` pins some robots' targets.
 
     Exact arithmetic matters here: in floats a shared endpoint can round to "just missed"."""
     n_r, n_t = scores.shape
     clash = {
-        (i, j): np.array(
-            [
-                [ref_intersect_exact(robots[i], cands[a], robots[j], cands[b]) for b in range(n_t)]
-                for a in range(n_t)
-            ]
-        )
+        (i, j): _exact_clash_matrix(robots[i], robots[j], cands)
         for i in range(n_r)
         for j in range(i + 1, n_r)
     }
-    choices = [
-        [fixed[i]] if fixed and i in fixed else [a for a in range(n_t) if np.isfinite(scores[i, a])]
-        for i in range(n_r)
-    ]
-    best, best_tuple = -math.inf, None
-    for tup in itertools.product(*choices):
-        if any(clash[i, j][tup[i], tup[j]] for (i, j) in clash):
-            continue
-        v = sum(scores[i, tup[i]] for i in range(n_r))
-        if v > best:
-            best, best_tuple = v, tup
-    return best, best_tuple
+    # Every tuple at once on an (T,) * R grid (T^R <= 262k here): the value sum, masked by the
+    # pairwise clashes and the pinned / ineligible choices; argmax = first best in product order.
+    value = np.zeros((1,) * n_r)
+    ok = np.ones((1,) * n_r, dtype=bool)
+    for i in range(n_r):
+        shape = [1] * n_r
+        shape[i] = n_t
+        allowed = np.isfinite(scores[i])
+        if fixed and i in fixed:
+            allowed = np.arange(n_t) == fixed[i]
+        value = value + np.where(allowed, scores[i], 0.0).reshape(shape)
+        ok = ok & allowed.reshape(shape)
+    for (i, j), c in clash.items():
+        shape = [1] * n_r
+        shape[i], shape[j] = n_t, n_t
+        ok = ok & ~c.reshape(shape)
+    value = np.where(ok, value, -np.inf)
+    flat = int(np.argmax(value))
+    if not np.isfinite(value.flat[flat]):
+        return -math.inf, None
+    return float(value.flat[flat]), tuple(int(v) for v in np.unravel_index(flat, value.shape))
 
 
-def _gap_study(n_robots, n_cand, n_trials, seed):
+def _gap_study(n_robots, n_cand, n_trials, seed, budget=None):
     rng = np.random.default_rng(seed)
     rows = []
     for _ in range(n_trials):
         ids, robots, kinds, cands, ucb = _random_instance(rng, n_robots, n_cand, map_m=12.0)
-        res = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng)
+        res = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng,
+                     budget=budget)
         scores = np.where(res.eligible, res.total_scores, -np.inf)
         bf, _ = _brute_force(robots, cands, scores)
         cons = float(res.total.sum())
@@ -675,3 +708,335 @@ def test_a_kept_target_is_never_moved_and_the_others_plan_around_it():
     assert res.conflict_free
     assert not conflict_matrix(robots, cands[res.target_index]).any()
     assert res.target_index[1] != kept
+
+
+# =========================================================================== bounded work
+# (issue 11) The bounded assignment against today's algorithm (tests/auction_reference.py, a
+# frozen copy of the module before the change) and against brute force.
+
+EVERYTHING = AssignmentBudget(
+    full_below=0, reach_periods=1e6, n_far=10**6, far_pool=None, pair_k_max=10**6
+)
+"""The bounded code path, made to score every candidate and search pairs uncapped."""
+
+
+def _assert_same(a, b, rng_a, rng_b):
+    """Same targets, same scores (bit for bit), same conflicts, same rng consumption."""
+    assert np.array_equal(a.target_index, b.target_index)
+    assert np.array_equal(a.auction_target_index, b.auction_target_index)
+    for name in ("total_scores", "belief_scores", "traversability_scores", "time_scores",
+                 "eligible", "total", "belief", "traversability", "time", "target_xy"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert [dataclasses.astuple(c) for c in a.conflicts] == [
+        dataclasses.astuple(c) for c in b.conflicts
+    ]
+    assert (a.unresolved, a.rounds_used, a.hit_round_limit, a.conflict_free) == (
+        b.unresolved, b.rounds_used, b.hit_round_limit, b.conflict_free
+    )
+    assert a.weights == b.weights
+    assert rng_a.bit_generator.state == rng_b.bit_generator.state
+
+
+def _small_case(rng, n_cand=None, n_robots=None, paper=False):
+    """A random call as the mission makes it, dense in the cases that stress the consensus:
+    bunched teams, ties (flat belief, integer positions on the candidate grid's lines), kept
+    targets, ablations, round limits."""
+    n_t = n_cand or int(rng.choice([16, 56, 100, 196, 400]))
+    cand = candidate_grid((20.0, 20.0), n_t)
+    n_r = n_robots or int(rng.integers(1, 7))
+    if rng.random() < 0.5:
+        robots = rng.uniform(3, 17, 2) + rng.uniform(-2, 2, (n_r, 2))
+    else:
+        robots = rng.uniform(0, 20, (n_r, 2))
+    if rng.random() < 0.2:
+        robots = np.round(robots)
+    kinds = ["biped", "biped", "quadrotor", "quadrotor"] if paper else list(
+        rng.choice(["biped", "quadrotor"], n_r))
+    ucb = _belief_bump(cand, rng.uniform(0, 20, 2), rng.uniform(1, 6)) + rng.uniform(
+        0, 0.3, len(cand))
+    if rng.random() < 0.1:
+        ucb = np.ones(len(cand))
+    cfg = AssignmentConfig(
+        conflict_resolution=paper or bool(rng.random() < 0.85),
+        traversability=paper or bool(rng.random() < 0.85),
+        max_rounds=20 if paper else int(rng.choice([0, 1, 20, 20])),
+    )
+    ids = [f"r{k}" for k in range(n_r)]
+    keep = {ids[k]: int(rng.integers(len(cand))) for k in range(n_r) if rng.random() < 0.25}
+    map_cfg = MapConfig() if paper or rng.random() < 0.5 else None
+    return dict(robot_ids=ids, robot_xy=robots, robot_kinds=kinds, candidates=cand,
+                belief_ucb=ucb, slope_magnitude=slope_fn, cfg=cfg, v_max_by_kind=V_MAX,
+                map_cfg=map_cfg, keep=keep)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_small_cases_identical_to_todays_algorithm(seed):
+    # T <= 400 (default budget: full mode): identical to the frozen copy in every output, with
+    # the UCB as an array or as a callable (then asked once, for all T).
+    rng = np.random.default_rng(100 + seed)
+    modes = set()
+    for _ in range(100):
+        case = _small_case(rng)
+        s = int(rng.integers(1 << 30))
+        rng_a, rng_b = np.random.default_rng(s), np.random.default_rng(s)
+        a = today.assign(**case, rng=rng_a)
+        if rng.random() < 0.5:
+            ucb, asked = case["belief_ucb"], []
+            case["belief_ucb"] = lambda idx, ucb=ucb, asked=asked: (asked.append(idx), ucb[idx])[1]
+            b = assign(**case, rng=rng_b)
+            assert len(asked) == 1 and np.array_equal(asked[0], np.arange(len(ucb)))
+        else:
+            b = assign(**case, rng=rng_b)
+        _assert_same(a, b, rng_a, rng_b)
+        assert b.work.mode == "full" and bool(b.scored.all())
+        modes.add(bool(a.conflicts))
+    assert modes == {True, False}
+
+
+def test_paper_default_identical_to_todays_algorithm():
+    # paper_default: T = 100, 2 bipeds + 2 quadrotors, map clipping, kept targets.
+    rng = np.random.default_rng(7)
+    with_conflicts = 0
+    for _ in range(200):
+        case = _small_case(rng, n_cand=100, n_robots=4, paper=True)
+        rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+        a = today.assign(**case, rng=rng_a)
+        b = assign(**case, rng=rng_b)
+        _assert_same(a, b, rng_a, rng_b)
+        with_conflicts += bool(a.conflicts)
+    assert with_conflicts >= 40
+
+
+def test_bounded_path_scoring_everything_is_todays_algorithm():
+    # The bounded code path (per-robot candidate sets, capped pair search) with sets and K
+    # covering all T reproduces today's algorithm bit for bit: same arithmetic per candidate.
+    rng = np.random.default_rng(8)
+    for _ in range(60):
+        case = _small_case(rng)
+        rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
+        a = today.assign(**case, rng=rng_a)
+        b = assign(**case, rng=rng_b, budget=EVERYTHING)
+        assert b.work.mode == "bounded"
+        _assert_same(a, b, rng_a, rng_b)
+
+
+def test_consensus_top_k_equals_full_pair_search_with_ties():
+    # Integer scores make exact ties common; pair_k = 1 doubles K many times. The certified
+    # top-K search must return exactly the T x T argmax (same tie-breaking: smallest (a, b)).
+    rng = np.random.default_rng(9)
+    resolved = 0
+    for _ in range(300):
+        n_t = int(rng.choice([9, 16, 36]))
+        cand = candidate_grid((6.0, 6.0), n_t)
+        n_r = int(rng.integers(2, 7))
+        robots = rng.integers(0, 7, (n_r, 2)).astype(float) if rng.random() < 0.5 else (
+            rng.uniform(0, 6, (n_r, 2)))
+        scores = rng.integers(-3, 3, (n_r, n_t)).astype(float)
+        scores[rng.random((n_r, n_t)) < 0.15] = -np.inf
+        scores[np.arange(n_r), rng.integers(0, n_t, n_r)] = 5.0  # every robot has a bid
+        targets = np.argmax(scores, axis=1)
+        ids = [str(k) for k in range(n_r)]
+        a = today.consensus(robots, cand, scores, targets, 20, ids)
+        b = consensus(robots, cand, scores, targets, 20, ids, pair_k=1)
+        assert np.array_equal(a[0], b[0])
+        assert [dataclasses.astuple(c) for c in a[1]] == [dataclasses.astuple(c) for c in b[1]]
+        assert a[2:] == b[2:]
+        resolved += len(a[1])
+    assert resolved >= 200
+
+
+def test_conflicting_pairs_is_the_upper_triangle_of_the_conflict_matrix():
+    rng = np.random.default_rng(10)
+    pruned = 0
+    for trial in range(400):
+        n = int(rng.integers(0, 14))
+        if trial % 2:  # integer lattice: shared endpoints, collinear, zero-length segments
+            p = rng.integers(0, 4, (n, 2)).astype(float)
+            t = rng.integers(0, 4, (n, 2)).astype(float)
+        else:
+            p = rng.uniform(0, 40, (n, 2))
+            t = p + rng.normal(0, 4, (n, 2))
+        want = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(conflict_matrix(p, t))),
+                                                  strict=True)] if n else []
+        tests = [0]
+        assert conflicting_pairs(p, t, tests) == want
+        assert tests[0] <= n * (n - 1) // 2
+        pruned += tests[0] < n * (n - 1) // 2
+    assert pruned >= 150  # the sweep does skip pairs whose boxes are apart
+
+
+@pytest.mark.parametrize(("size", "n"), [((20.0, 20.0), 100), ((30.0, 12.0), 50),
+                                         ((100.0, 100.0), 2500), ((5.0, 40.0), 7)])
+def test_grid_index_matches_a_distance_scan(size, n):
+    cand = candidate_grid(size, n)
+    grid = _GridIndex.of(cand)
+    assert grid is not None
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        xy = rng.uniform(-5, max(size) + 5, 2)
+        r = float(rng.uniform(0, max(size) / 2))
+        want = np.flatnonzero(np.linalg.norm(cand - xy, axis=1) <= r)
+        assert np.array_equal(np.sort(grid.within(xy, r)), want)
+    for max_points in (1, 10, 30, len(cand)):
+        pool = grid.pool(max_points)
+        assert 1 <= len(pool) <= max_points and len(set(pool.tolist())) == len(pool)
+        assert len(pool) == len(cand) or max_points < len(cand)
+    shuffled = cand[np.random.default_rng(0).permutation(len(cand))]
+    assert len(cand) < 3 or _GridIndex.of(shuffled) is None
+
+
+def _two_robot_brute_force(robots, cand, bid):
+    """max over all (a, b) of bid_0[a] + bid_1[b] with non-intersecting segments."""
+    clash = today.segments_intersect_many(robots[0], cand[:, None], robots[1], cand[None, :])
+    value = np.where(clash, -np.inf, bid[0][:, None] + bid[1][None, :])
+    return float(value.max())
+
+
+def test_bounded_two_robots_on_400_candidates_vs_brute_force():
+    # T = 400 on a 40 m map, bounded mode forced. With every candidate scored and K >= T the
+    # answer is the brute-force optimum exactly; with the default sets and K capped at 2 it is
+    # within a small fraction of the summed score range.
+    rng = np.random.default_rng(12)
+    cand = candidate_grid((40.0, 40.0), 400)
+    small_k = AssignmentBudget(full_below=0, pair_k=2, pair_k_max=2)
+    gaps, conflicts = [], 0
+    for _ in range(60):
+        home = rng.uniform(5, 35, 2)
+        robots = home + rng.uniform(-3, 3, (2, 2))
+        kinds = list(rng.choice(["biped", "quadrotor"], 2))
+        ucb = _belief_bump(cand, home + rng.uniform(-6, 6, 2), rng.uniform(1, 3)) + rng.uniform(
+            0, 0.3, 400)
+        args = (["a", "b"], robots, kinds, cand, ucb, slope_fn, AssignmentConfig(), V_MAX)
+        full = assign(*args, np.random.default_rng(0), budget=EVERYTHING)
+        bid = np.where(full.eligible, full.total_scores, -np.inf)
+        best = _two_robot_brute_force(robots, cand, bid)
+        assert float(full.total.sum()) == pytest.approx(best, abs=1e-9)
+        conflicts += bool(full.conflicts)
+        bounded = assign(*args, np.random.default_rng(0), budget=small_k)
+        assert bounded.work.mode == "bounded" and bounded.conflict_free
+        exact = float(full.total_scores[[0, 1], bounded.target_index].sum())
+        spread = float(np.ptp(full.total_scores, axis=1).sum())
+        gaps.append((best - exact) / spread)
+    gaps = np.array(gaps)
+    assert conflicts >= 20
+    # Observed (this seed and 3 others, 240 cases): 97-100 % optimal, largest loss 3.2 % of
+    # the score range; 0-2 capped searches per 60. The default K (16 .. 64) was optimal in all.
+    assert np.all(gaps >= -1e-12)
+    assert np.mean(gaps <= 1e-12) >= 0.9 and gaps.max() <= 0.05
+
+
+def test_bounded_many_robots_on_400_candidates_vs_todays_algorithm():
+    # 3-8 robots, T = 400, bounded mode forced with the default sets and K: the answer is
+    # conflict-free and mostly identical to today's full algorithm (itself not optimal).
+    rng = np.random.default_rng(13)
+    cand = candidate_grid((40.0, 40.0), 400)
+    bounded_budget = AssignmentBudget(full_below=0)
+    same, gaps = 0, []
+    n_cases = 40
+    for _ in range(n_cases):
+        n_r = int(rng.integers(3, 9))
+        home = rng.uniform(6, 34, 2)
+        robots = home + rng.uniform(-4, 4, (n_r, 2))
+        kinds = list(rng.choice(["biped", "quadrotor"], n_r))
+        ucb = _belief_bump(cand, home + rng.uniform(-8, 8, 2), rng.uniform(1, 3)) + rng.uniform(
+            0, 0.3, 400)
+        ids = [f"r{k}" for k in range(n_r)]
+        args = (ids, robots, kinds, cand, ucb, slope_fn, AssignmentConfig(), V_MAX)
+        ref = today.assign(*args, np.random.default_rng(0), map_cfg=MapConfig((40.0, 40.0)))
+        res = assign(*args, np.random.default_rng(0), map_cfg=MapConfig((40.0, 40.0)),
+                     budget=bounded_budget)
+        assert res.conflict_free == ref.conflict_free
+        assert _final_conflicts_ref(robots, res.target_xy) == [] or not ref.conflict_free
+        # scored where a score is shown; bids only on scored candidates
+        assert np.all(np.isnan(res.total_scores) == ~res.scored)
+        assert not np.any(res.eligible & ~res.scored)
+        np.testing.assert_array_equal(res.total_scores[res.scored], ref.total_scores[res.scored])
+        same += bool(np.array_equal(res.target_index, ref.target_index))
+        exact = float(ref.total_scores[np.arange(n_r), res.target_index].sum())
+        spread = float(np.ptp(ref.total_scores, axis=1).sum())
+        gaps.append((float(ref.total.sum()) - exact) / spread)
+    # Observed (this seed and 2 others): 120 / 120 identical.
+    assert same >= 0.9 * n_cases
+    assert max(abs(g) for g in gaps) <= 0.05
+
+
+def test_work_per_robot_is_flat_as_the_map_grows():
+    # Same team and 2 m candidate spacing on 40 ... 140 m maps (T = 400 ... 4900): candidates
+    # scored per robot, slope look-ups and UCB evaluations do not grow with T.
+    figures = {}
+    for size in (40.0, 60.0, 100.0, 140.0):
+        n_t = int(round(100 * (size / 20) ** 2))
+        cand = candidate_grid((size, size), n_t)
+        rng = np.random.default_rng(14)
+        robots = rng.uniform(0, size, (12, 2))
+        kinds = ["biped"] * 6 + ["quadrotor"] * 6
+        asked = []
+        ucb = _belief_bump(cand, rng.uniform(0, size, 2), 5.0)
+
+        def ucb_fn(idx, ucb=ucb, asked=asked):
+            asked.append(len(idx))
+            return ucb[idx]
+
+        res = assign([f"r{k}" for k in range(12)], robots, kinds, cand, ucb_fn, slope_fn,
+                     AssignmentConfig(), V_MAX, np.random.default_rng(0),
+                     map_cfg=MapConfig((size, size)), budget=AssignmentBudget(full_below=0))
+        w = res.work
+        assert len(asked) == 1 and asked[0] == w.ucb_points == int(np.any(res.scored, axis=0).sum())
+        assert w.slope_points == sum(w.scored_per_robot[:6]) * AssignmentConfig().n_ellipse_samples
+        figures[size] = (max(w.scored_per_robot[:6]), max(w.scored_per_robot[6:]), w.ucb_points)
+    biped, quad, ucb_points = zip(*figures.values(), strict=True)
+    # biped: <= 2 m-grid disk of 4.8 m (~22) + 32 far + kept; quadrotor: 18 m disk (~260) + pool
+    assert max(biped) <= 60 and max(quad) <= 260 + 400
+    assert max(biped[1:]) <= min(biped[1:]) + 5  # flat once the map is larger than the reach
+    assert max(ucb_points) <= 12 * 260 + 400 and ucb_points[-1] < 0.5 * 4900
+
+
+def test_bounded_keep_and_callable_checks():
+    cand = candidate_grid((60.0, 60.0), 900)
+    robots = np.array([[10.0, 10.0], [11.0, 10.5], [50.0, 50.0]])
+    ucb = _belief_bump(cand, (12.0, 12.0), 2.0)
+    far = int(np.argmin(np.linalg.norm(cand - [45.0, 5.0], axis=1)))  # kept, far from a
+    res = assign(["a", "b", "c"], robots, ["biped", "biped", "quadrotor"], cand, ucb, slope_fn,
+                 AssignmentConfig(), V_MAX, np.random.default_rng(0), keep={"a": far})
+    assert res.work.mode == "bounded"
+    assert res.target_index[0] == far and res.scored[0, far] and res.conflict_free
+    assert res.eligible[0].sum() == 1
+    with pytest.raises(ValueError, match="belief_ucb returned shape"):
+        assign(["a"], robots[:1], ["biped"], cand, lambda idx: np.zeros(3), slope_fn,
+               AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="keep names robot 'z'"):
+        assign(["a"], robots[:1], ["biped"], cand, ucb, slope_fn, AssignmentConfig(), V_MAX,
+               np.random.default_rng(0), keep={"z": 3})
+    with pytest.raises(ValueError, match="AssignmentBudget.pair_k"):
+        AssignmentBudget(pair_k=0)
+    with pytest.raises(ValueError, match="AssignmentBudget.far_pool"):
+        AssignmentBudget(far_pool=0)
+
+
+def test_bounded_three_robots_small_k_vs_brute_force():
+    # 3 robots, T = 36 / 64, bounded mode with K capped at 2: against the best conflict-free
+    # triple by enumeration. The consensus is greedy pair by pair, so neither it nor today's
+    # algorithm is optimal; the small K must not make it much worse than the paper's own gap.
+    budget = AssignmentBudget(full_below=0, pair_k=2, pair_k_max=2)
+    rows = _gap_study(3, 36, 25, seed=15, budget=budget) + _gap_study(3, 64, 15, seed=16,
+                                                                       budget=budget)
+    gaps = []
+    for res, _robots, _cands, _scores, bf, cons, upper, spread in rows:
+        assert res.work.mode == "bounded" and res.conflict_free
+        assert cons <= bf + 1e-9 <= upper + 2e-9
+        gaps.append((bf - cons) / spread)
+    gaps = np.array(gaps)
+    # Observed: 92.5 % optimal, mean 0.1 %, max 2.3 % of the summed score range -- the same
+    # answers as with K uncapped (no search needed more than K = 2 here).
+    assert np.mean(gaps <= 1e-12) >= 0.7
+    assert gaps.mean() <= 0.03 and gaps.max() <= 0.3
+
+
+def test_filtered_exact_clash_matrix_equals_the_rational_test():
+    rng = np.random.default_rng(17)
+    cands = candidate_grid((12.0, 12.0), 16)
+    for p, q in [(rng.uniform(0, 12, 2), rng.uniform(0, 12, 2)) for _ in range(6)] + [
+        (cands[3], cands[9]), (np.array([1.0, 5.0]), np.array([1.0, 9.0]))  # on grid lines
+    ]:
+        want = np.array([[ref_intersect_exact(p, a, q, b) for b in cands] for a in cands])
+        assert np.array_equal(_exact_clash_matrix(p, q, cands), want)
