@@ -85,7 +85,7 @@ class AssignmentBudget:
     n_far: int = 32
     """Candidates beyond the local reach that a robot with w_t > 0 scores exactly: the best by
     the cheap bound w_b S_b + w_d S_d. Robots with w_t = 0 (or traversability off) score every
-    far candidate: their exact score IS the cheap bound."""
+    candidate of the far pool: their exact score IS the cheap bound."""
     far_pool: int | None = 400
     """Far candidates come from a coarse sub-grid of the candidates with at most this many
     points (every s-th column and row), so a callable `belief_ucb` is evaluated only at the local
@@ -100,10 +100,10 @@ class AssignmentBudget:
     Full mode: no cap, so the pair search always equals the T x T one."""
 
     def __post_init__(self) -> None:
-        for name in ("full_below", "n_far", "pair_k", "pair_k_max"):
+        for name, least in (("full_below", 0), ("n_far", 0), ("pair_k", 1), ("pair_k_max", 1)):
             value = getattr(self, name)
-            if value < (0 if name in ("full_below", "n_far") else 1):
-                raise ValueError(f"AssignmentBudget.{name}: must be >= 1, got {value}")
+            if value < least:
+                raise ValueError(f"AssignmentBudget.{name}: must be >= {least}, got {value}")
         if not self.reach_periods > 0.0:
             raise ValueError(f"AssignmentBudget.reach_periods: must be > 0, got "
                              f"{self.reach_periods}")

@@ -23,6 +23,7 @@ same instances (identical targets, score gap) and the pair-search cap against no
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -151,17 +152,19 @@ class _Tally:
     """Timings and work counts over a series of calls."""
 
     assign_ms: list[float]
+    cpu_ms: list[float]
     scoring_ms: list[float]
     consensus_ms: list[float]
     results: list[AssignmentResult]
 
     @staticmethod
     def new() -> _Tally:
-        return _Tally([], [], [], [])
+        return _Tally([], [], [], [], [])
 
-    def add(self, ms: float, res: AssignmentResult) -> None:
+    def add(self, ms: tuple[float, float], res: AssignmentResult) -> None:
         assert res.work is not None
-        self.assign_ms.append(ms)
+        self.assign_ms.append(ms[0])
+        self.cpu_ms.append(ms[1])
         self.scoring_ms.append(1e3 * res.work.scoring_s)
         self.consensus_ms.append(1e3 * res.work.consensus_s)
         self.results.append(res)
@@ -170,6 +173,10 @@ class _Tally:
         n = len(self.results)
         out: Figures = {
             **p50_p99_dict(self.assign_ms),
+            # CPU time of the process during the call: what the call costs, less the waits for
+            # a core when other processes share the machine.
+            "cpu_p50_ms": float(np.percentile(self.cpu_ms, 50)),
+            "cpu_p99_ms": float(np.percentile(self.cpu_ms, 99)),
             "scoring_p50_ms": float(np.percentile(self.scoring_ms, 50)),
             "scoring_p99_ms": float(np.percentile(self.scoring_ms, 99)),
             "consensus_p50_ms": float(np.percentile(self.consensus_ms, 50)),
@@ -211,11 +218,12 @@ def _timed(
     rng: np.random.Generator,
     map_cfg: MapConfig,
     budget: AssignmentBudget | None = None,
-) -> tuple[float, AssignmentResult]:
-    t0 = time.perf_counter()
+) -> tuple[tuple[float, float], AssignmentResult]:
+    """((wall ms, CPU ms), result) of one `assign` call."""
+    c0, t0 = time.process_time(), time.perf_counter()
     res = assign(ids, xy, kinds, cand, ucb, slope, cfg, _V_MAX, rng, map_cfg=map_cfg,
                  budget=budget)
-    return 1e3 * (time.perf_counter() - t0), res
+    return (1e3 * (time.perf_counter() - t0), 1e3 * (time.process_time() - c0)), res
 
 
 # --------------------------------------------------------------------------- sections
@@ -325,6 +333,8 @@ def _scaling(repeats: int) -> Figures:
                 "mode": works[0].mode,
                 "assign_p50_ms": float(np.percentile(tally.assign_ms, 50)),
                 "assign_p50_ms_contested": float(np.percentile(tally_c.assign_ms, 50)),
+                "cpu_p50_ms": float(np.percentile(tally.cpu_ms, 50)),
+                "cpu_p50_ms_contested": float(np.percentile(tally_c.cpu_ms, 50)),
                 "scored_per_biped": float(np.mean([w.scored_per_robot[:6] for w in works])),
                 "scored_per_quadrotor": float(np.mean([w.scored_per_robot[6:] for w in works])),
                 "slope_points_per_biped": float(np.mean([w.slope_points for w in works])) / 6,
@@ -383,13 +393,14 @@ def _quality(repeats: int) -> Figures:
 
 def run(quick: bool = False) -> Figures:
     """Time `assign` at paper and large-area scale; work per robot vs map size; quality."""
-    out: Figures = {}
+    out: Figures = {"load_avg_1min_at_start": os.getloadavg()[0]}
     out.update(_paper_scale(30 if quick else 300))
     out.update(_large_area(20 if quick else 200))
     out.update(_scaling(5 if quick else 30))
     out.update(_quality(4 if quick else 40))
     out["note"] = (
-        "ms per assign call; bounded mode for T > AssignmentBudget.full_below (400); "
+        "ms per assign call (wall; cpu_* = CPU time of this process); "
+        "bounded mode for T > AssignmentBudget.full_below (400); "
         f"quality gaps are fractions of the summed score range (n = {4 if quick else 40})"
     )
     return out
