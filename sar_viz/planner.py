@@ -181,12 +181,14 @@ class Planner:
             np.array([r.xy for r in searchers]),
             [r.profile.kind.value for r in searchers],
             self.candidates,
-            belief.ucb(self.candidates, cfg.alpha_b),
+            # only where the auction needs it (bounded mode scores a bounded set per robot)
+            lambda idx: belief.ucb(self.candidates[idx], cfg.alpha_b),
             terrain.slope_magnitude_lookup,
             cfg,
             self._v_max,
             rng,
             map_cfg=self.scenario.map,
+            step_s=self.scenario.mpc.step_s,
             keep={r.id: self.robots[r.id].target_index for r in searchers if r.id not in due},
         )
         # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
