@@ -589,16 +589,6 @@ class AssignmentResult:
     work: AssignmentWork | None = None
     """Counts and timings of this call."""
 
-    @property
-    def targets_xy(self) -> FloatArray:
-        """Alias of `target_xy` (the name sar_viz.mission reads)."""
-        return self.target_xy
-
-    @property
-    def score_matrix(self) -> FloatArray:
-        """Alias of `total_scores` (the name sar_viz.mission reads)."""
-        return self.total_scores
-
     def for_robot(self, robot_id: str) -> RobotAssignment:
         i = self.robot_ids.index(robot_id)
         return RobotAssignment(

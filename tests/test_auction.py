@@ -262,7 +262,6 @@ def test_score_terms_match_loop_reference(traversability):
     assert far.sum() == 3 * 9 - 1
     best = np.argmax(np.where(far, tot, -np.inf), axis=1)
     assert list(res.target_index) == list(best)
-    assert res.targets_xy is res.target_xy and res.score_matrix is res.total_scores
     for i, rid in enumerate(res.robot_ids):
         j = int(best[i])
         one = res.for_robot(rid)

@@ -390,7 +390,7 @@ def test_where_hidden_subjects_are_changes_nothing_until_someone_detects_one(nam
     base = load_scenario(name)
     rng = np.random.default_rng(100 + seed)
     far = []
-    for sub in base.subjects:  # two different hiding places per subject, away from the starts
+    for _ in base.subjects:  # two different hiding places per subject, away from the starts
         places = []
         while len(places) < 2:
             p = rng.uniform(0.2, 0.8, 2) * np.array(base.map.size_m)
