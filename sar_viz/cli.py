@@ -37,10 +37,19 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("serve", help="start the interactive viser server")
-    _scenario_arg(s)
-    s.add_argument("--seed", type=int, default=None, help="mission seed (default: scenario's)")
+    s.add_argument("--scenario", action="append", default=None,
+                   help=f"bundled scenario name or path to a .toml file ({DEFAULT_SCENARIO}); "
+                        "repeat it to offer more files in the dropdown (the first is served)")
+    s.add_argument("--scenarios-dir", default=None, metavar="DIR",
+                   help="also offer every *.toml in DIR (listed at start)")
+    s.add_argument("--seed", type=_seed, default=None, help="mission seed (default: scenario's)")
     s.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
     s.add_argument("--port", type=_port, default=8080, help="port (8080)")
+    s.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="also accept pages from this origin, e.g. http://localhost:9000 for an "
+                        "SSH tunnel (repeatable)")
+    s.add_argument("--token", action="store_true",
+                   help="require a random token, carried by the printed URL")
     s.set_defaults(func=_cmd_serve)
 
     r = sub.add_parser("run", help="run one mission headless and write a run directory")
@@ -98,6 +107,21 @@ def _port(text: str) -> int:
     value = int(text)
     if not 0 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"port must be in 0..65535, got {value}")
+    return value
+
+
+SEED_MAX = 2**31 - 1
+"""Largest seed (`sar_viz.app.gui.SEED_RANGE`; every layer, msgpack and the browser included,
+carries it exactly)."""
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"seed must be in 0..{SEED_MAX}, got {value}")
     return value
 
 
@@ -199,11 +223,16 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    from sar_viz.app import serve
+    from sar_viz.app.server import ServeError, run_serve
 
-    load_scenario(args.scenario)  # fail early, with a clear message, before starting anything
-    serve(args.scenario, seed=args.seed, host=args.host, port=args.port)
-    return 0
+    args.scenario = args.scenario or [DEFAULT_SCENARIO]
+    for name in args.scenario:  # fail early, with a clear message, before starting anything
+        load_scenario(name)
+    try:
+        return run_serve(args)  # 0 after Ctrl-C, SIGTERM or SIGHUP (README: Commands)
+    except ServeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

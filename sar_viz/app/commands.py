@@ -7,9 +7,11 @@ and the scene are only ever touched by one thread.
 
 from __future__ import annotations
 
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 from sar_viz.record import Command as MissionCommand
+from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
 
 
 @dataclass(frozen=True)
@@ -54,3 +56,41 @@ class SetDisplay:
 
 AppCommand = Play | Pause | StepOnce | Reset | LoadScenario | SetSpeed | SetDisplay
 AnyCommand = AppCommand | MissionCommand
+
+
+def supersedes_key(command: AnyCommand) -> Hashable | None:
+    """Commands with equal keys replace each other's effect: only the last one in a batch
+    matters. None: the command is a cheap flag (Play, Pause, StepOnce) and is kept."""
+    if isinstance(command, Reset):
+        return ("reset",)
+    if isinstance(command, LoadScenario):
+        return ("load",)
+    if isinstance(command, SetSpeed):
+        return ("speed",)
+    if isinstance(command, SetDisplay):
+        return ("display", command.field)
+    if isinstance(command, SetWeights):
+        return ("weights", command.kind)
+    if isinstance(command, SetEnvironment):
+        return ("environment", command.subject)
+    if isinstance(command, (SetAlphas, SetAblation)):
+        return (type(command).__name__,)
+    return None
+
+
+def merge_batch(batch: Sequence[AnyCommand]) -> list[AnyCommand]:
+    """`batch` without the commands a later one in it supersedes, in the original order.
+
+    A Reset rebuilds the mission and the scene (tens of ms with the real mission), so 200 Reset
+    clicks that arrive together must cost one Reset, not 200 (issue 13). The state after the
+    merged batch is the state after the whole one: a dropped command only set what a later
+    command of the same key sets again (a Reset re-applies the GUI's current settings, a
+    LoadScenario replaces the mission).
+    """
+    last: dict[Hashable, int] = {}
+    for i, command in enumerate(batch):
+        key = supersedes_key(command)
+        if key is not None:
+            last[key] = i
+    return [c for i, c in enumerate(batch)
+            if (key := supersedes_key(c)) is None or last[key] == i]

@@ -4,8 +4,10 @@ Threads: viser runs its own event loop and calls GUI callbacks on its thread poo
 commands on `ViserApp.commands` (a `queue.Queue`). One tick thread owns the mission and the scene:
 it drains the queue, applies the commands between steps, steps the mission when playing, and
 sends each tick's scene changes inside `server.atomic()`. Nothing a browser sends can raise in
-the tick thread: bad values are clamped in the callbacks, and an exception from the mission or a
-failed scenario load is shown in the GUI, pausing the run instead of ending it.
+the tick thread: `guard.py` checks every request, frame and GUI value before viser acts on it,
+the callbacks clamp again, commands that arrive together are merged (`commands.merge_batch`),
+and an exception from the mission or a failed scenario load is shown in the GUI, pausing the run
+instead of ending it. The scenario dropdown offers, and loads, only the scenarios listed at start.
 
 The app works with no browser connected (viser buffers the latest state for late joiners) and with
 several (every node is broadcast).
@@ -14,17 +16,22 @@ several (every node is broadcast).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import queue
+import signal
 import sys
 import threading
 import time
 import traceback
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import viser
 
+from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
 from sar_viz.app.commands import (
     AnyCommand,
@@ -35,6 +42,7 @@ from sar_viz.app.commands import (
     SetDisplay,
     SetSpeed,
     StepOnce,
+    merge_batch,
 )
 from sar_viz.app.scene import MissionScene, SceneSettings
 from sar_viz.config import Scenario
@@ -49,8 +57,12 @@ STATUS_HZ = 4.0
 PLOT_HZ = 2.0
 """Upper bound on live-plot refreshes per second."""
 MAX_COMMANDS_PER_TICK = 500
-"""Commands applied per loop pass; a flood of slider events cannot starve the mission."""
-ALL_INTERFACES = ("0.0.0.0", "::", "")
+"""Commands taken per loop pass (then merged); a flood of slider events cannot starve the
+mission."""
+
+
+class ServeError(ValueError):
+    """A server that cannot start as asked (host, seed, origins, scenarios): one clear line."""
 
 
 def default_mission_factory(scenario: Scenario, seed: int | None) -> Any:
@@ -82,6 +94,10 @@ class ViserApp:
         load_scenario, list_scenarios: default to `sar_viz.scenario`'s.
         steps_per_s: Initial play speed.
         autoplay: Start playing right away.
+        extra_scenarios: Scenario files the dropdown offers besides the listed (bundled) ones
+            and the one served; nothing else can be loaded from the GUI.
+        allow_origins: Origins (`http://host:port`) accepted besides the server's own.
+        token: When set, every request must carry it (the printed URL does).
     """
 
     def __init__(self, scenario: Scenario | str, seed: int | None = None, *,
@@ -89,7 +105,9 @@ class ViserApp:
                  mission_factory: MissionFactory | None = None,
                  load_scenario: Callable[[str], Scenario] | None = None,
                  list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
-                 steps_per_s: float = 5.0, autoplay: bool = False) -> None:
+                 steps_per_s: float = 5.0, autoplay: bool = False,
+                 extra_scenarios: Sequence[str] = (), allow_origins: Sequence[str] = (),
+                 token: str | None = None) -> None:
         self._factory = mission_factory or default_mission_factory
         self._load = load_scenario or _default_load
         self._list = list_scenarios or _default_list
@@ -100,6 +118,17 @@ class ViserApp:
             self.scenario_label = scenario.name
             self.scenario = scenario
         self.seed = int(self.scenario.seed if seed is None else seed)
+        if not gui_mod.SEED_RANGE[0] <= self.seed <= gui_mod.SEED_RANGE[1]:
+            raise ServeError(f"seed {self.seed} is outside {gui_mod.SEED_RANGE[0]}.."
+                             f"{gui_mod.SEED_RANGE[1]}")
+        self._extra_scenarios = tuple(extra_scenarios)
+        self.scenario_choices: dict[str, str] = {}
+        """Dropdown label -> what `load_scenario` is given: the only scenarios the GUI loads."""
+        try:
+            self.policy = guard.OriginPolicy(host, tuple(allow_origins), token)
+        except ValueError as exc:
+            raise ServeError(str(exc)) from None
+        self.guard: guard.Guard | None = None
         self.host, self._requested_port = host, port
         self.steps_per_s = gui_mod.clamp(steps_per_s, *gui_mod.SPEED_RANGE, 5.0)
         self.playing = bool(autoplay)
@@ -123,6 +152,7 @@ class ViserApp:
         self._last_status_s = -1e9
         self._last_plot_s = -1e9
         self._status_dirty = True
+        self._plots_dirty = True
         self.idle = threading.Event()
         """Set whenever the tick thread has drained the queue and is waiting (for tests)."""
 
@@ -135,18 +165,24 @@ class ViserApp:
 
     @property
     def url(self) -> str:
-        host = "127.0.0.1" if self.host in ALL_INTERFACES else self.host
-        if ":" in host:
-            host = f"[{host}]"
-        return f"http://{host}:{self.port}"
+        """The URL to open (an all-interfaces bind shows the loopback address; with a token)."""
+        return guard.browse_url(self.host, self.port, self.policy.token)
 
     def start(self) -> ViserApp:
+        try:
+            guard.resolve_listen_host(self.host)
+        except ValueError as exc:
+            raise ServeError(str(exc)) from None
+        self.scenario_choices = self._choices()
         mission = self._factory(self.scenario, self.seed)
         record = mission.initial_record  # the factory reset it: no second world / GP build
-        server = viser.ViserServer(host=self.host, port=self._requested_port, verbose=False,
-                                   label="sar_viz")
+        server, self.guard = guard.start_guarded_server(self.host, self._requested_port,
+                                                        self.policy, label="sar_viz")
         self.server = server
         try:
+            # viser's Share button asks share.viser.studio for a public tunnel to this server;
+            # the guard drops that request, and the button is not shown.
+            server.gui.configure_theme(show_share_button=False)
             server.scene.set_up_direction("+z")
             # Shadows cost more than they show on a 20 m map (and software-rendered browsers,
             # e.g. CI's or a laptop without GPU, crawl with them).
@@ -162,10 +198,9 @@ class ViserApp:
             # Only a flag: the status line shows the count at its next refresh.
             server.on_client_connect(lambda _: self._mark_status_dirty())
             server.on_client_disconnect(lambda _: self._mark_status_dirty())
-            labels = [name for name, _ in self._safe_list()]
             self.panels = gui_mod.Panels(server, self.commands.put, self.scenario,
-                                         self.scenario_label, labels, self.seed,
-                                         self.steps_per_s)
+                                         self.scenario_label, list(self.scenario_choices),
+                                         self.seed, self.steps_per_s)
             self._install(mission, record)
         except BaseException:
             server.stop()
@@ -222,7 +257,7 @@ class ViserApp:
                 pass
             if self._stop.is_set():
                 break
-            for command in batch:
+            for command in merge_batch(batch):
                 self._guarded(self._handle, command)
             now = time.monotonic()
             if self._step_requested or (self.playing and now >= next_step_s):
@@ -311,6 +346,7 @@ class ViserApp:
             self._events.append(f"step {event.step}: {event.message}")
         assert self.panels is not None and self.scene is not None
         self.panels.record_history(record)
+        self._plots_dirty = True
         with self._atomic():
             self.scene.update(record, self.mission)
         self._status_dirty = True
@@ -328,14 +364,16 @@ class ViserApp:
                 last_fallback_step=self._last_fallback_step, done=done,
                 recent_events=list(self._events),
                 n_clients=len(self.server.get_clients()) if self.server is not None else 0))
-        if now - self._last_plot_s >= 1.0 / PLOT_HZ:
+        # Only when a step added to the history: a paused server sends idle clients nothing.
+        if self._plots_dirty and now - self._last_plot_s >= 1.0 / PLOT_HZ:
             self._last_plot_s = now
+            self._plots_dirty = False
             self.panels.refresh_plots()
 
     def _mark_status_dirty(self) -> None:
         self._status_dirty = True
 
-    def _atomic(self):
+    def _atomic(self) -> contextlib.AbstractContextManager[None]:
         assert self.server is not None
         return self.server.atomic()
 
@@ -378,16 +416,30 @@ class ViserApp:
         assert self.panels is not None
         if name == self.scenario_label:
             return
+        source = self.scenario_choices.get(name)
+        if source is None:
+            # Never reaches the filesystem: only what was listed at start can be loaded.
+            self.panels.revert_scenario_choice(self.scenario_label)
+            self._set_error(f"{name[:80]!r} is not one of the listed scenarios "
+                            f"(still running {self.scenario_label!r})")
+            return
         old = (self.scenario, self.scenario_label, self.mission, self.seed)
         try:
-            scenario = self._load(name)
+            scenario = self._load(source)
             seed = int(scenario.seed if seed is None else seed)
+            if not gui_mod.SEED_RANGE[0] <= seed <= gui_mod.SEED_RANGE[1]:
+                raise ServeError(f"seed {seed} is outside {gui_mod.SEED_RANGE}")
             mission = self._factory(scenario, seed)
             record = mission.initial_record
         except Exception as exc:  # noqa: BLE001 - any failure keeps the running mission
             self.panels.revert_scenario_choice(self.scenario_label)
-            self._set_error(f"could not load scenario {name!r}: {exc} "
-                            f"(still running {self.scenario_label!r})")
+            # The full message (which may quote the file) only on the server's console; every
+            # browser sees a short one.
+            print(f"sar_viz: could not load scenario {name!r}: {exc}", file=sys.stderr,
+                  flush=True)
+            self._set_error(f"could not load scenario {name!r} ({type(exc).__name__}; the "
+                            f"server's console has the details). Still running "
+                            f"{self.scenario_label!r}.")
             return
         self.playing = False
         try:
@@ -403,6 +455,13 @@ class ViserApp:
             self.panels.seed.value = seed
         self._set_error(None)
 
+    def _choices(self) -> dict[str, str]:
+        """Dropdown label -> source: the current scenario, the listed ones, the extra files."""
+        choices = {self.scenario_label: self.scenario_label}
+        choices |= {name: name for name, _ in self._safe_list()}
+        choices |= {path: path for path in self._extra_scenarios}
+        return choices
+
     def _safe_list(self) -> list[tuple[str, str]]:
         try:
             return list(self._list())
@@ -414,44 +473,119 @@ class ViserApp:
 # ---------------------------------------------------------------------------------------------
 
 
-def _block_until_interrupted() -> None:
-    while True:
-        time.sleep(0.5)
+def _wait_for_stop(stop: threading.Event) -> None:
+    """Block until `stop` is set (SIGTERM / SIGHUP) or Ctrl-C (KeyboardInterrupt)."""
+    while not stop.wait(0.5):
+        pass
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGTERM and SIGHUP set `stop` while inside (a service manager's or a closed terminal's
+    way of ending the server); the previous handlers come back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in signals}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def scenario_files(scenarios: Sequence[str] = (), scenarios_dir: str | None = None
+                   ) -> list[str]:
+    """The scenario files the dropdown may load: those named with `--scenario` (paths, not
+    bundled names) and every `*.toml` in `--scenarios-dir` at start (listed, not read)."""
+    files = [s for s in scenarios if "/" in s or s.endswith(".toml")]
+    if scenarios_dir is not None:
+        folder = Path(scenarios_dir)
+        if not folder.is_dir():
+            raise ServeError(f"--scenarios-dir {scenarios_dir!r}: not a directory")
+        files += [str(p) for p in sorted(folder.glob("*.toml")) if p.is_file()]
+    return list(dict.fromkeys(files))
 
 
 def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: str = "127.0.0.1",
           port: int = 8080, mission_factory: MissionFactory | None = None, *,
           load_scenario: Callable[[str], Scenario] | None = None,
           list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
-          steps_per_s: float = 5.0, autoplay: bool = False) -> None:
-    """Run the interactive server until Ctrl-C (what `sar-viz serve` calls)."""
-    if host in ALL_INTERFACES:
+          steps_per_s: float = 5.0, autoplay: bool = False,
+          extra_scenarios: Sequence[str] = (), allow_origins: Sequence[str] = (),
+          token: bool | str = False) -> None:
+    """Run the interactive server until Ctrl-C, SIGTERM or SIGHUP (what `sar-viz serve` calls).
+
+    Each of them stops the tick thread and the server and returns normally (the command then
+    exits 0: stopping is how a server ends, nothing is lost). `token=True` makes a random token.
+    """
+    token_value = guard.new_token() if token is True else (token or None)
+    if guard.is_all_interfaces(host):
+        hint = "" if token_value else " (add --token to require the printed URL's token)"
         print(f"warning: listening on all interfaces ({host or '*'}): anyone who can reach "
-              "this machine can open and drive the planner", file=sys.stderr, flush=True)
-    app = ViserApp(scenario_name_or_path, seed, host=host, port=port,
-                   mission_factory=mission_factory, load_scenario=load_scenario,
-                   list_scenarios=list_scenarios, steps_per_s=steps_per_s, autoplay=autoplay)
-    app.start()
-    print(f"sar_viz: serving {app.scenario_label!r} (seed {app.seed}) at {app.url}", flush=True)
-    print("open that URL in a browser; Ctrl-C stops the server", flush=True)
-    try:
-        _block_until_interrupted()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
+              f"this machine can open and drive the planner{hint}", file=sys.stderr, flush=True)
+    stop = threading.Event()
+    with _stop_on_signals(stop):
+        app = ViserApp(scenario_name_or_path, seed, host=host, port=port,
+                       mission_factory=mission_factory, load_scenario=load_scenario,
+                       list_scenarios=list_scenarios, steps_per_s=steps_per_s,
+                       autoplay=autoplay, extra_scenarios=extra_scenarios,
+                       allow_origins=allow_origins, token=token_value)
+        app.start()
+        try:
+            print(f"sar_viz: serving {app.scenario_label!r} (seed {app.seed}) at {app.url}",
+                  flush=True)
+            print("open that URL in a browser; Ctrl-C stops the server", flush=True)
+            try:
+                _wait_for_stop(stop)
+            except KeyboardInterrupt:
+                pass
+        finally:
+            app.stop()
+    print("sar_viz: server stopped", flush=True)
 
 
 def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default="paper_default",
-                        help="bundled scenario name or path to a .toml file (paper_default)")
-    parser.add_argument("--seed", type=int, default=None, help="mission seed (scenario's)")
+    parser.add_argument("--scenario", action="append", default=None,
+                        help="bundled scenario name or path to a .toml file (paper_default); "
+                             "repeat it to offer more files in the dropdown (the first is "
+                             "served)")
+    parser.add_argument("--scenarios-dir", default=None, metavar="DIR",
+                        help="also offer every *.toml in DIR (listed at start)")
+    parser.add_argument("--seed", type=seed_arg, default=None, help="mission seed (scenario's)")
     parser.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
     parser.add_argument("--port", type=int, default=8080, help="port (8080; 0 = any free one)")
+    parser.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                        help="also accept pages from this origin, e.g. http://localhost:9000 "
+                             "for an SSH tunnel (repeatable)")
+    parser.add_argument("--token", action="store_true",
+                        help="require a random token, carried by the printed URL")
+
+
+def seed_arg(text: str) -> int:
+    """argparse type of `--seed`: an integer every layer can carry."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    lo, hi = gui_mod.SEED_RANGE
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"seed must be in {lo}..{hi}, got {value}")
+    return value
 
 
 def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None = None,
               **kwargs: Any) -> int:
-    serve(args.scenario, seed=args.seed, host=args.host, port=args.port,
-          mission_factory=mission_factory, **kwargs)
+    scenarios = args.scenario if isinstance(args.scenario, list) else [args.scenario]
+    scenarios = [s for s in scenarios if s] or ["paper_default"]
+    files = scenario_files(scenarios, getattr(args, "scenarios_dir", None))
+    serve(scenarios[0], seed=args.seed, host=args.host, port=args.port,
+          mission_factory=mission_factory, extra_scenarios=files,
+          allow_origins=getattr(args, "allow_origin", ()), token=getattr(args, "token", False),
+          **kwargs)
     return 0
