@@ -118,7 +118,9 @@ def test_mission_exception_pauses_and_is_shown(app: ViserApp) -> None:
     assert wait_until(lambda: app.error is not None)
     assert wait_until(lambda: not app.playing)
     assert "fake MPC exploded" in app.error
-    assert app.panels.error.visible and "fake MPC exploded" in app.panels.error.content
+    # app.error is set just before the panel is (the tick thread may be between the two)
+    assert wait_until(lambda: app.panels.error.visible)
+    assert "fake MPC exploded" in app.panels.error.content
     # The loop survived: Play resumes.
     app.panels.play.value = True
     assert wait_until(lambda: app.ticks >= 3)
@@ -225,12 +227,15 @@ def test_reset_keeps_gui_settings_in_effect(app: ViserApp) -> None:
     assert len(node_handles(app)) == n_before
 
 
-def test_scenario_switch_and_failed_load_keep_running(app: ViserApp) -> None:
+def test_scenario_switch_and_failed_load_keep_running(app: ViserApp, capfd) -> None:
     old_mission = app.mission
     app.panels.scenario_dropdown.value = "fake_broken"
     assert app.wait_idle()
     assert app.mission is old_mission and app.scenario_label == "fake_tiny"
-    assert "fake_broken" in app.error and "[robots]" in app.error
+    # Browsers get a short message; the loader's own text (which may quote the file) goes only
+    # to the server's console.
+    assert "fake_broken" in app.error and "[robots]" not in app.error
+    assert "[robots] expected at least one robot" in capfd.readouterr().err
     assert app.panels.error.visible
     assert app.panels.scenario_dropdown.value == "fake_tiny"
 
@@ -319,23 +324,59 @@ def test_status_markdown_lists_automata_tasks_and_timings() -> None:
     assert "sense 0.1" in text and "fallbacks so far: 2, last at step 7" in text
 
 
-def test_serve_warns_when_listening_on_all_interfaces(monkeypatch, capsys) -> None:
+@pytest.mark.parametrize("host", ["0.0.0.0", "0", "::", "::0", "", "0:0::0"])
+def test_serve_warns_for_every_spelling_of_all_interfaces(monkeypatch, capsys, host) -> None:
+    # Nothing binds: the app is a stand-in (tests listen on 127.0.0.1 only).
+    class StandIn:
+        def __init__(self, *args, host: str, **kwargs) -> None:
+            self.host, self.scenario_label, self.seed, self.port = host, "x", 0, 4321
+
+        def start(self) -> None:
+            pass
+
+        def stop(self) -> None:
+            seen["stopped"] = True
+
+        @property
+        def url(self) -> str:
+            from sar_viz.app.guard import browse_url
+
+            return browse_url(self.host, self.port)
+
+    seen: dict[str, object] = {}
+    monkeypatch.setattr("sar_viz.app.server.ViserApp", StandIn)
+    monkeypatch.setattr("sar_viz.app.server._wait_for_stop", lambda stop: None)
+    serve(fm.fake_scenario(), seed=0, host=host, port=0)
+    out, err = capsys.readouterr()
+    assert "warning: listening on all interfaces" in err
+    url = out.split(" at ")[1].split()[0]
+    assert url in ("http://127.0.0.1:4321", "http://[::1]:4321"), url
+    assert seen["stopped"]
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "localhost", "::1"])
+def test_no_warning_for_loopback(host) -> None:
+    from sar_viz.app.guard import browse_url, is_all_interfaces
+
+    assert not is_all_interfaces(host)
+    assert browse_url(host, 80) in ("http://127.0.0.1:80", "http://localhost:80",
+                                    "http://[::1]:80")
+
+
+def test_ctrl_c_stops_the_server(monkeypatch, capsys) -> None:
     seen: dict[str, object] = {}
 
-    def interrupt() -> None:
+    def interrupt(stop) -> None:
         captured = capsys.readouterr()
-        seen["err"] = captured.err
         seen["port"] = int(captured.out.split("http://127.0.0.1:")[1].split()[0])
         with socket.create_connection(("127.0.0.1", seen["port"]), timeout=5):
             pass
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("sar_viz.app.server._block_until_interrupted", interrupt)
-    serve(fm.fake_scenario(), seed=0, host="0.0.0.0", port=free_port(),
+    monkeypatch.setattr("sar_viz.app.server._wait_for_stop", interrupt)
+    serve(fm.fake_scenario(), seed=0, host="127.0.0.1", port=free_port(),
           mission_factory=fm.make_mission, load_scenario=fm.load_scenario,
           list_scenarios=fm.list_scenarios)
-    assert "warning: listening on all interfaces" in str(seen["err"])
-    # Ctrl-C stopped the server.
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", seen["port"]), timeout=2).close()
 

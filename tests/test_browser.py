@@ -57,9 +57,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def server_command(port: int) -> tuple[list[str], dict[str, str]]:
+def server_command(port: int, backend: str | None = None) -> tuple[list[str], dict[str, str]]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    if os.environ.get("SAR_VIZ_BROWSER_BACKEND") == "fake":
+    if (backend or os.environ.get("SAR_VIZ_BROWSER_BACKEND")) == "fake":
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "tests"), env.get("PYTHONPATH", "")])
         return ([sys.executable, "-m", "sar_viz.app", "--backend", "fake_mission",
                  "--scenario", "fake_tiny", "--host", "127.0.0.1", "--port", str(port)], env)
@@ -68,9 +68,10 @@ def server_command(port: int) -> tuple[list[str], dict[str, str]]:
 
 
 class ServerProcess:
-    def __init__(self) -> None:
+    def __init__(self, extra_args: tuple[str, ...] = (), backend: str | None = None) -> None:
         self.port = free_port()
-        cmd, env = server_command(self.port)
+        cmd, env = server_command(self.port, backend)
+        cmd += list(extra_args)
         self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.output: list[str] = []
@@ -234,3 +235,65 @@ def test_second_browser_sees_the_same_mission(server: ServerProcess, browser, pa
         assert node_position(other, "/robots/quad_1") is not None
     finally:
         other.close()
+
+
+def test_a_page_from_another_origin_cannot_connect(server: ServerProcess, browser) -> None:
+    # A page from another local origin opens a websocket to our server, as a malicious page
+    # (or one of the researcher's other local tools) would. It is served from loopback: Chromium
+    # itself keeps public pages from reaching loopback, so only a local page tests our check.
+    import http.server
+
+    import viser
+
+    class EvilPage(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            body = b"<html><body>another origin</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    evil_server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), EvilPage)
+    threading.Thread(target=evil_server.serve_forever, daemon=True).start()
+    evil = f"http://localhost:{evil_server.server_address[1]}"
+    ws_url = server.wait_ready().replace("http://", "ws://")
+    page = browser.new_page()
+    try:
+        page.goto(f"{evil}/")
+        outcome = page.evaluate(
+            """([wsUrl, protocol]) => new Promise((resolve) => {
+                 const ws = new WebSocket(wsUrl, [protocol]);
+                 ws.onopen = () => { ws.close(); resolve("open"); };
+                 ws.onerror = () => resolve("refused");
+                 setTimeout(() => resolve("timeout"), 10000);
+               })""", [ws_url, f"viser-v{viser.__version__}"])
+        assert outcome == "refused"
+    finally:
+        page.close()
+        evil_server.shutdown()
+    # ...refused by the server (403), not by the browser.
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and f"Origin '{evil}'" not in server.log():
+        time.sleep(0.1)
+    assert re.search(f"refused a request .*Origin '{evil}'", server.log()), server.log()
+
+
+def test_token_url_works_and_is_needed(browser) -> None:
+    proc = ServerProcess(("--token",), backend="fake")
+    try:
+        url = proc.wait_ready()
+        assert "?token=" in url
+        page = open_page(browser, url)  # the page, then its websocket via the cookie
+        page.close()
+        stranger = browser.new_context()  # no cookie, no token
+        try:
+            response = stranger.new_page().goto(url.split("?")[0])
+            assert response is not None and response.status == 403
+        finally:
+            stranger.close()
+    finally:
+        proc.kill()
