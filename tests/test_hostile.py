@@ -550,9 +550,16 @@ def test_two_hundred_resets_cost_a_few(app, capfd) -> None:
         assert wait_until(lambda: app.ticks == 1)
         for _ in range(200):
             probe.click("Reset")
-        probe.click("Step")
-        assert wait_until(lambda: app.ticks == 1 and app.record.step == 1 and resets, 20.0)
         settle(app, probe)
+        # viser runs callbacks on a thread pool: wait until no Reset is still on its way.
+        seen = -1
+        while seen != len(resets):
+            seen = len(resets)
+            time.sleep(0.3)
+            assert app.wait_idle()
+        assert app.record.step == 0
+        probe.click("Step")
+        assert wait_until(lambda: app.ticks == 1 and app.record.step == 1)
     assert 1 <= len(resets) <= 20, len(resets)
     assert app.record.step == 1
     assert_no_traceback(capfd.readouterr().err)
