@@ -101,6 +101,7 @@ def settle(app: ViserApp, *probes: ViserProbe) -> None:
     """Let every frame sent so far be handled and its answers arrive: the first probe sets a
     marker; once the server has it, a helper client sets a second one, which reaches each
     probe after everything the server queued before it."""
+    assert app.wait_idle()  # the tick thread may still be setting widgets (a scenario load)
     current = app.panels.alpha_t.value
     marker = 7.3 if abs(current - 7.3) > 0.05 and abs(current - 7.4) > 0.05 else 6.3
     probes[0].set_value("alpha_t", marker)
@@ -183,7 +184,8 @@ def test_every_bad_value_into_every_widget_leaves_a_working_consistent_gui(app, 
     assert wait_until(lambda: app.ticks > ticks + 3)
     late.click("Pause")
     assert not (bystander.closed or attacker.closed or late.closed)
-    assert attacker.notifications, "a refused input shows a message to its sender"
+    assert attacker.read_until(lambda: bool(attacker.notifications), 5.0), \
+        "a refused input shows a message to its sender"
     assert not bystander.notifications, "...and only to its sender"
     assert_no_traceback(capfd.readouterr().err)
     for p in (late, attacker, bystander):
@@ -221,7 +223,9 @@ def test_probe_cases_show_the_value_in_effect(app, capfd, label, sent, shown) ->
             assert same_value(value, expected), (client, value)
         assert server_value(app, sender.widget(label).uuid) == expected
         if not same_value(sent, expected):
-            assert sender.notifications and label in sender.notifications[-1]["title"]
+            # (a notification travels in the sender's own buffer, not ordered with the rest)
+            assert sender.read_until(lambda: bool(sender.notifications), 5.0)
+            assert label in sender.notifications[-1]["title"]
         else:
             assert not sender.notifications
         if shown == "unchanged":
