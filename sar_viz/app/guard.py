@@ -28,9 +28,11 @@ otherwise (fail closed), so a viser release that moves these internals is caught
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import hmac
 import http
+import io
 import ipaddress
 import logging
 import math
@@ -661,7 +663,10 @@ def start_guarded_server(host: str, port: int, policy: OriginPolicy, *,
     with _INSTALL_LOCK:
         ws_server.serve = serve  # type: ignore[misc,assignment]
         try:
-            server = viser.ViserServer(host=host, port=port, verbose=False, label=label)
+            # viser prints its own banner whatever `verbose` says, with the URL as bound
+            # (http://0:PORT for --host 0, no token): the app prints the URL to open instead.
+            with contextlib.redirect_stdout(io.StringIO()):
+                server = viser.ViserServer(host=host, port=port, verbose=False, label=label)
         finally:
             ws_server.serve = original_serve  # type: ignore[misc]
     guard.install_gui_guard(server)
