@@ -61,9 +61,6 @@ MAX_TEXT_CHARS = 1000
 JS_SAFE_INT = 2**53 - 1
 """Integers beyond this lose precision in the browser (JavaScript numbers are doubles); an
 integer widget without its own bounds is held to +-JS_SAFE_INT."""
-ACCEPTED_MESSAGES = ("ViewerCameraMessage", "GuiUpdateMessage")
-"""Client messages that reach viser. Add a type here when the app starts using it (e.g.
-`SceneNodeClickMessage` for clickable nodes)."""
 NOTIFY_INTERVAL_S = 1.0
 """At most one "input not accepted" notification per client per second."""
 ECHO_WINDOW_S = 2.0
@@ -311,7 +308,10 @@ _GUI_UPDATE_FIELDS: Mapping[str, Callable[[object], bool]] = {
     "updates": lambda x: isinstance(x, dict) and 0 < len(x) <= 8
     and all(isinstance(k, str) for k in x),
 }
-_FIELDS = {"ViewerCameraMessage": _CAMERA_FIELDS, "GuiUpdateMessage": _GUI_UPDATE_FIELDS}
+ACCEPTED_MESSAGES: Mapping[str, Mapping[str, Callable[[object], bool]]] = {
+    "ViewerCameraMessage": _CAMERA_FIELDS, "GuiUpdateMessage": _GUI_UPDATE_FIELDS}
+"""The client messages that reach viser, with a check of each field. Add a type here when the
+app starts using it (e.g. `SceneNodeClickMessage` for clickable nodes)."""
 
 
 def frame_problem(raw: object) -> str | None:
@@ -326,7 +326,7 @@ def frame_problem(raw: object) -> str | None:
     if not isinstance(mapping, dict) or not isinstance(mapping.get("type"), str):
         return "not a message"
     kind = mapping["type"]
-    fields = _FIELDS.get(kind)
+    fields = ACCEPTED_MESSAGES.get(kind)
     if fields is None:
         return f"a {_short(kind, 40)} message (not accepted)"
     if set(mapping) - {"type"} != set(fields):
@@ -476,7 +476,7 @@ class _GuardedConnection:
 
 
 class Guard:
-    """The guards of one server: counts of what they refused, for tests and the status line."""
+    """The guards of one server, with counts of what they refused (tests, diagnostics)."""
 
     def __init__(self, policy: OriginPolicy) -> None:
         self.policy = policy
@@ -592,9 +592,10 @@ class Guard:
                     self._corrected = {k: t for k, t in self._corrected.items()
                                        if now - t < ECHO_WINDOW_S}
         if verdict.note is not None:
-            self._notify(client_id, label, verdict.note)
+            self._notify(client_id, label, verdict.note, adjusted=verdict.accepted)
 
-    def _notify(self, client_id: Any, label: str, note: str) -> None:
+    def _notify(self, client_id: Any, label: str, note: str, *, adjusted: bool) -> None:
+        """Tell the sender (only) why its input was refused or changed."""
         assert self.server is not None
         now = time.monotonic()
         if now - self._last_notified.get(client_id, -1e9) < NOTIFY_INTERVAL_S:
@@ -602,9 +603,9 @@ class Guard:
         self._last_notified[client_id] = now
         client = self.server.get_clients().get(client_id)
         if client is not None:
-            client.add_notification(f"{label}: input not accepted" if "using" not in note
-                                    else f"{label}: adjusted", note, auto_close_seconds=4.0,
-                                    color="red" if "using" not in note else "yellow")
+            title = f"{label}: adjusted" if adjusted else f"{label}: input not accepted"
+            client.add_notification(title, note, auto_close_seconds=4.0,
+                                    color="yellow" if adjusted else "red")
 
 
 def _same(a: object, b: object) -> bool:
