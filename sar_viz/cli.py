@@ -59,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="replace the run an --out directory already holds")
     _ablation_args(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--no-record", action="store_true",
+                   help="do not write the state log (statelog.bin) a replay reads")
     r.set_defaults(func=_cmd_run)
 
     b = sub.add_parser("bench", help="print speed figures of the tick and its components")
@@ -158,7 +160,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     seed = sc.seed if args.seed is None else args.seed
     out = args.out or fresh_run_dir(Path("runs") / f"{sc.name}-s{seed}")
     summary = run_mission(sc, seed, _options(args), out, steps=args.steps,
-                          progress=not args.quiet, overwrite=args.overwrite)
+                          progress=not args.quiet, overwrite=args.overwrite,
+                          record=not args.no_record)
     done = "complete" if summary.mission_complete else "not complete"
     state = f" (interrupted by {summary.stop_signal})" if summary.interrupted else ""
     print(f"{summary.steps_run} steps, mission {done}{state}; wrote {out}")

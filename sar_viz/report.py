@@ -60,7 +60,8 @@ class RunDirError(OSError):
     """A run directory that cannot be used now; the message is one line naming it and why."""
 
 
-RUN_FILES = ("metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "plots")
+RUN_FILES = ("metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "plots",
+             "statelog.bin")
 """What a run writes into its directory (and what `--overwrite` replaces; nothing else is
 touched)."""
 LOCK_NAME = ".sar_viz-run.lock"

@@ -25,6 +25,7 @@ from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.record import MissionView, StepRecord
 from sar_viz.report import RunSummary, RunWriter
 from sar_viz.scenario import scenario_to_toml
+from sar_viz.statelog import StateRecorder
 from sar_viz.timing import p50_p99_dict
 
 
@@ -106,21 +107,28 @@ def _interrupt_flag() -> Iterator[Interrupt]:
 
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
                 steps: int | None = None, progress: bool = True,
-                plots: bool = True, overwrite: bool = False) -> RunSummary:
+                plots: bool = True, overwrite: bool = False, record: bool = True) -> RunSummary:
     """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
-    rows are written as the run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after
-    the current step with the summary saying so. `out` must not hold an earlier run unless
-    `overwrite` (report.RunDirError)."""
+    rows (and, with `record`, the state log `statelog.bin` a replay reads) are written as the
+    run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after the current step with
+    the summary saying so. `out` must not hold an earlier run unless `overwrite`
+    (report.RunDirError)."""
     with _interrupt_flag() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
                            overwrite=overwrite, plots=plots)
         observers: list[Observer] = [_WriteRows(writer)]
+        recorder: StateRecorder | None = None
         try:
+            if record:
+                recorder = StateRecorder(out, seed, options.as_dict())
+                observers.append(recorder)
             mission = Mission(scenario, seed=seed, options=options)
             rule = StopRule.of(mission, steps)
             observers.append(Progress(rule.max_steps, enabled=progress and sys.stderr.isatty()))
             drive(mission, rule, observers, interrupted)
         finally:
+            if recorder is not None:  # already closed by the loop, unless the mission failed
+                recorder.close(interrupted=True)
             summary = writer.close(interrupted=interrupted.is_set(),
                                    stop_signal=interrupted.signal_name)
     return summary

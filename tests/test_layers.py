@@ -58,7 +58,7 @@ def test_only_models_and_mpc_import_casadi(path: Path):
 
 @pytest.mark.parametrize("path", MODULES, ids=_rel)
 def test_only_scenario_and_report_touch_files(path: Path):
-    if _rel(path) not in ("scenario.py", "report.py"):
+    if _rel(path) not in ("scenario.py", "report.py", "statelog.py"):
         assert not _file_calls(path), f"{_rel(path)} does file I/O: {_file_calls(path)}"
 
 

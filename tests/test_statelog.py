@@ -1,0 +1,506 @@
+"""The state log: a recorded run reads back as it was lived, and damaged logs fail clearly.
+
+The references are the live mission's own records, grids and scores, captured by an observer
+that runs beside the recorder, and the recorder's byte count after each frame (where a cut
+file must stop reading).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+import zlib
+from pathlib import Path
+from typing import Any
+
+import fake_mission as fm
+import msgspec
+import numpy as np
+import pytest
+
+from sar_viz.cli import main as cli_main
+from sar_viz.loop import Observer, StopRule, drive
+from sar_viz.mission import Mission
+from sar_viz.record import Event, GridView, MissionView, StepRecord
+from sar_viz.replay import ReplayMission
+from sar_viz.scenario import load_scenario
+from sar_viz.statelog import (
+    EVENT_KINDS,
+    FORMAT_VERSION,
+    MAGIC,
+    STATE_LOG_NAME,
+    StateLogError,
+    StateRecorder,
+    read_state_log,
+)
+
+TINY_STEPS = 90
+KEYFRAME_EVERY = 5
+"""Small, so the tiny run holds many keyframes and delta chains of every length."""
+
+
+@dataclasses.dataclass
+class Live:
+    """What the live mission offered at each step, captured beside the recorder."""
+
+    records: list[StepRecord] = dataclasses.field(default_factory=list)
+    grids: list[dict[str, GridView]] = dataclasses.field(default_factory=list)
+    scores: list[dict[str, np.ndarray]] = dataclasses.field(default_factory=list)
+    flags: list[tuple[bool, bool]] = dataclasses.field(default_factory=list)
+    frame_end: list[int] = dataclasses.field(default_factory=list)
+    """File size after each step's frame (the recorder writes before this observer runs)."""
+
+
+class Capture(Observer):
+    def __init__(self, recorder: StateRecorder | None = None) -> None:
+        self.live = Live()
+        self.recorder = recorder
+
+    def on_start(self, mission: MissionView, record: StepRecord) -> None:
+        self.on_step(mission, record)
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        live = self.live
+        live.records.append(record)
+        live.grids.append({name: _copy_grid(g) for name, g in
+                           (("terrain", mission.terrain_grid()),
+                            ("belief", mission.belief_grid()))})
+        live.scores.append({k: np.array(v) for k, v in mission.candidate_scores().items()})
+        live.flags.append((mission.done, mission.complete))
+        if self.recorder is not None:
+            live.frame_end.append(self.recorder.bytes_written)
+
+
+def _copy_grid(g: GridView) -> GridView:
+    return GridView(np.array(g.xs), np.array(g.ys), {k: np.array(v) for k, v in g.layers.items()},
+                    g.version)
+
+
+TinyRun = tuple[Path, Live, Mission]
+FakeLog = tuple[Path, Live]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> TinyRun:
+    out = tmp_path_factory.mktemp("tiny_run")
+    mission = Mission(load_scenario("tiny"), seed=0)
+    recorder = StateRecorder(out, mission.seed, mission.options.as_dict(),
+                             keyframe_every=KEYFRAME_EVERY)
+    capture = Capture(recorder)
+    drive(mission, StopRule.fixed(TINY_STEPS), [recorder, capture])
+    return out, capture.live, mission
+
+
+@pytest.fixture()
+def fake_log(tmp_path: Path) -> FakeLog:
+    """A fast recorded run of the app tests' fake mission (no GP, no MPC)."""
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    recorder = StateRecorder(tmp_path, 0, {"wind_mid": False}, keyframe_every=4)
+    capture = Capture(recorder)
+    drive(mission, StopRule.fixed(30), [recorder, capture])
+    return tmp_path / STATE_LOG_NAME, capture.live
+
+
+# -- a generic, field-by-field comparison (new dataclass fields are compared too) --------------
+
+
+def assert_same(a: Any, b: Any, where: str = "record") -> None:
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, where
+        assert np.array_equal(a, b, equal_nan=True), where
+    elif isinstance(a, tuple | list):
+        assert isinstance(b, tuple | list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, float):
+        # bit for bit: the same float64 (NaN included)
+        assert isinstance(b, float) and struct.pack("<d", a) == struct.pack("<d", b), (
+            f"{where}: {a!r} != {b!r}")
+    else:
+        assert a == b and type(a) is not float, f"{where}: {a!r} != {b!r}"
+
+
+# -- read back ---------------------------------------------------------------------------------
+
+
+def test_every_record_reads_back_bit_for_bit(tiny_run: TinyRun) -> None:
+    out, live, _ = tiny_run
+    log = read_state_log(out)
+    assert (log.first_step, log.last_step) == (0, TINY_STEPS)
+    assert not log.truncated and log.interrupted is False
+    # in a scrambled order too: random access must not depend on what was read before
+    order = np.random.default_rng(1).permutation(TINY_STEPS + 1)
+    for k in [*range(TINY_STEPS + 1), *order]:
+        assert_same(live.records[k], log.record(int(k)), f"step {k}")
+    plans = [r.plan_m for r in live.records[-1].robots]
+    assert all(p.shape == (load_scenario("tiny").mpc.horizon + 1, 3) for p in plans)
+    assert any(e for r in live.records for e in r.events)  # the run had events to compare
+
+
+def test_grids_read_back_within_the_quantization_bound(tiny_run: TinyRun) -> None:
+    out, live, _ = tiny_run
+    log = read_state_log(out)
+    order = np.random.default_rng(2).permutation(TINY_STEPS + 1)
+    worst = 0.0
+    for k in [*order, *range(TINY_STEPS + 1)]:
+        for name in ("terrain", "belief"):
+            want, got = live.grids[k][name], log.grid(name, int(k))
+            assert got.version == want.version
+            assert np.array_equal(got.xs, want.xs) and np.array_equal(got.ys, want.ys)
+            assert list(got.layers) == list(want.layers)
+            for layer, values in want.layers.items():
+                q = log.quantum(name, layer)
+                err = np.max(np.abs(got.layers[layer] - values))
+                assert got.layers[layer].shape == values.shape
+                assert err <= q / 2 * (1 + 1e-9) + 1e-12 * np.max(np.abs(values)), (
+                    f"{name}/{layer} at step {k}: error {err} > {q / 2}")
+                worst = max(worst, err / q)
+    assert worst > 0.25  # the layers were really quantized (the bound is what is tested)
+    # the versions changed along the run, and the log holds an update for each change
+    versions = [g["terrain"].version for g in live.grids]
+    changes = [0] + [k for k in range(1, len(versions)) if versions[k] != versions[k - 1]]
+    assert list(log.grid_update_steps("terrain")) == changes and len(changes) > 2 * KEYFRAME_EVERY
+
+
+def test_candidate_scores_read_back(tiny_run: TinyRun) -> None:
+    out, live, _ = tiny_run
+    log = read_state_log(out)
+    changed = 0
+    for k in range(TINY_STEPS + 1):
+        got = log.candidate_scores(k)
+        assert list(got) == list(live.scores[k])
+        for rid, values in live.scores[k].items():
+            # stored as float32: exactly the float32 rounding of the live scores
+            assert np.array_equal(got[rid], values.astype(np.float32).astype(np.float64))
+            np.testing.assert_allclose(got[rid], values, rtol=2.0**-24, atol=0)
+        before = live.scores[k - 1] if k > 0 else {}
+        changed += any(r not in before or not np.array_equal(live.scores[k][r], before[r])
+                       for r in live.scores[k])
+    assert changed > 3
+
+
+def test_events_and_event_steps(tiny_run: TinyRun) -> None:
+    out, live, _ = tiny_run
+    log = read_state_log(out)
+    every = [e for r in live.records for e in r.events]
+    assert list(log.events_between(0, TINY_STEPS)) == every
+    for a, b in ((0, 0), (3, 17), (40, 90), (5, 4)):
+        assert list(log.events_between(a, b)) == [e for e in every if a <= e.step <= b]
+    for kinds in (EVENT_KINDS, ("found",), ("task_change", "delivered")):
+        want = sorted({r.step for r in live.records for e in r.events if e.kind in kinds})
+        assert list(log.event_steps(kinds)) == want
+    assert log.event_steps(("found",))  # tiny's subjects are found within the run
+
+
+def test_static_things_and_header(tiny_run: TinyRun) -> None:
+    out, _, mission = tiny_run
+    log = read_state_log(out)
+    assert dataclasses.replace(log.scenario, source=mission.scenario.source) == mission.scenario
+    assert log.scenario.source == mission.scenario.source
+    assert log.seed == mission.seed and log.options == mission.options.as_dict()
+    truth = mission.truth_grid()
+    assert_same(truth, log.truth_grid(), "truth")
+    assert np.array_equal(log.candidates(), mission.candidates())
+    assert log.automata() == mission.automata()
+
+
+def test_recording_does_not_change_the_mission(tiny_run: TinyRun) -> None:
+    """The recorder asks for the display grids, which the headless mission never computes; the
+    mission must make the same decisions all the same."""
+    _, live, _ = tiny_run
+    mission = Mission(load_scenario("tiny"), seed=0)
+    records = [mission.initial_record]
+    for _ in range(TINY_STEPS):
+        records.append(mission.step())
+    for k, (a, b) in enumerate(zip(records, live.records, strict=True)):
+        assert_same(dataclasses.replace(a, stage_ms={}), dataclasses.replace(b, stage_ms={}),
+                    f"step {k}")
+
+
+def test_seek_is_independent_of_the_path_taken(tiny_run: TinyRun) -> None:
+    """Forward play (cached delta sums), backwards, and jumps give the same arrays."""
+    out, _, _ = tiny_run
+    forward = read_state_log(out)
+    jumper = read_state_log(out)
+    fwd = {k: forward.terrain_grid(k).layers["std"] for k in range(TINY_STEPS + 1)}
+    for k in reversed(range(TINY_STEPS + 1)):
+        assert np.array_equal(jumper.terrain_grid(k).layers["std"], fwd[k])
+
+
+# -- the MissionView -------------------------------------------------------------------------
+
+
+def _what_a_viewer_reads(view: MissionView) -> tuple[int, int, int]:
+    """Typed against the protocol: mypy checks that a ReplayMission may be passed here."""
+    return (view.step_index, view.terrain_grid().version, len(view.candidates()))
+
+
+def test_replay_mission_is_a_mission_view(tiny_run: TinyRun) -> None:
+    out, live, mission = tiny_run
+    replay = ReplayMission(out)
+    assert isinstance(replay, MissionView)
+    assert_same(live.records[0], replay.initial_record)
+    for k in (0, 1, 37, TINY_STEPS, 12):
+        record = replay.seek(k)
+        assert_same(live.records[k], record)
+        assert replay.record is record and replay.step_index == k
+        assert (replay.done, replay.complete) == live.flags[k]
+        assert _what_a_viewer_reads(replay) == (k, live.grids[k]["terrain"].version,
+                                                len(mission.candidates()))
+        assert replay.belief_grid().version == live.grids[k]["belief"].version
+        assert list(replay.candidate_scores()) == list(live.scores[k])
+        assert replay.automata() == mission.automata()
+        assert replay.truth_grid().version == mission.truth_grid().version
+    assert replay.seek(10_000).step == TINY_STEPS and replay.seek(-5).step == 0
+    found = [k for k in replay.log.event_steps() if k > 0]
+    replay.seek(0)
+    assert replay.next_event_step() == found[0]
+    replay.seek(TINY_STEPS)
+    assert replay.previous_event_step() == found[-1]
+
+
+def test_replay_does_not_import_the_mission() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, sar_viz.replay, sar_viz.statelog; "
+            "print('sar_viz.mission' in sys.modules, 'casadi' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "False"]
+
+
+def test_the_scene_draws_a_replay(tiny_run: TinyRun) -> None:
+    """The app's scene code, unchanged, driven by a ReplayMission: robots where they were."""
+    import socket
+
+    import viser
+
+    from sar_viz.app import scene as scene_mod
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out, live, _ = tiny_run
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    try:
+        replay = ReplayMission(out)
+        scene = scene_mod.MissionScene(server, replay)
+        for k in (5, 60, 20):
+            scene.update(replay.seek(k), replay, now_s=1000.0 + k)
+            for robot in live.records[k].robots:
+                assert np.allclose(scene.robot_frames[robot.id].position, robot.position_m)
+    finally:
+        server.stop()
+
+
+# -- generic serialization -------------------------------------------------------------------
+
+
+def test_records_round_trip_extra_and_fields_an_old_log_lacks(tmp_path: Path) -> None:
+    from sar_viz.statelog import _ENCODER, _RECORD_DECODER
+
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    record = dataclasses.replace(mission.step(),
+                                 extra={"note": "x", "n": 3, "plan": np.arange(6.0).reshape(2, 3)})
+    back = _RECORD_DECODER.decode(_ENCODER.encode(record))
+    assert_same(dataclasses.replace(record, extra={}), dataclasses.replace(back, extra={}))
+    assert back.extra["note"] == "x" and back.extra["n"] == 3
+    assert np.array_equal(back.extra["plan"], record.extra["plan"])  # type: ignore[arg-type]
+    # A log written before a field with a default existed reads back with the default.
+    raw = msgspec.msgpack.decode(_ENCODER.encode(record),
+                                 ext_hook=lambda c, d: msgspec.msgpack.Ext(c, bytes(d)))
+    del raw["terrain_changed"]
+    for robot in raw["robots"]:
+        del robot["lateral_slope"], robot["carrying"]
+    old = _RECORD_DECODER.decode(msgspec.msgpack.encode(raw))
+    assert old.terrain_changed is True and all(r.lateral_slope == 0.0 and r.carrying is None
+                                               for r in old.robots)
+
+
+def test_a_non_finite_layer_is_stored_exactly(tmp_path: Path) -> None:
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    original = mission.terrain_grid
+
+    def terrain_grid() -> GridView:
+        g = original()
+        mean = g.layers["mean"].copy()
+        mean[3, 4] = np.nan
+        return GridView(g.xs, g.ys, {**g.layers, "mean": mean, "big": np.full_like(mean, 1e300)},
+                        g.version)
+
+    mission.terrain_grid = terrain_grid  # type: ignore[method-assign]
+    recorder = StateRecorder(tmp_path, 0, {}, keyframe_every=3)
+    capture = Capture(recorder)
+    drive(mission, StopRule.fixed(8), [recorder, capture])
+    log = read_state_log(tmp_path)
+    for k in range(9):
+        want, got = capture.live.grids[k]["terrain"], log.terrain_grid(k)
+        assert np.array_equal(got.layers["mean"], want.layers["mean"], equal_nan=True)
+        assert np.array_equal(got.layers["big"], want.layers["big"])
+        assert np.max(np.abs(got.layers["std"] - want.layers["std"])) <= log.quantum(
+            "terrain", "std") / 2 + 1e-12
+
+
+# -- damaged, foreign and missing logs -------------------------------------------------------
+
+
+def _one_line(exc: pytest.ExceptionInfo[StateLogError], path: Path, *words: str) -> None:
+    msg = str(exc.value)
+    assert "\n" not in msg and str(path) in msg, msg
+    for w in words:
+        assert w in msg, msg
+
+
+def test_missing_log(tmp_path: Path) -> None:
+    with pytest.raises(StateLogError) as exc:
+        read_state_log(tmp_path)
+    _one_line(exc, tmp_path / STATE_LOG_NAME, "no state log")
+    with pytest.raises(StateLogError) as exc:
+        read_state_log(tmp_path / "nowhere" / "statelog.bin")
+    _one_line(exc, tmp_path / "nowhere", "no state log")
+
+
+def test_foreign_files(tmp_path: Path) -> None:
+    cases = {"empty.bin": b"", "text.bin": b"step,t_s\n0,0.0\n",
+             "short.bin": MAGIC[:7], "random.bin": np.random.default_rng(0).bytes(5000)}
+    for name, data in cases.items():
+        path = tmp_path / name
+        path.write_bytes(data)
+        with pytest.raises(StateLogError) as exc:
+            read_state_log(path)
+        _one_line(exc, path)
+        assert "not a" in str(exc.value) or "empty" in str(exc.value)
+
+
+def test_another_format_version(fake_log: FakeLog) -> None:
+    path, _ = fake_log
+    data = bytearray(path.read_bytes())
+    data[len(MAGIC)] = FORMAT_VERSION + 1
+    path.write_bytes(bytes(data))
+    with pytest.raises(StateLogError) as exc:
+        read_state_log(path)
+    _one_line(exc, path, f"version {FORMAT_VERSION + 1}", f"reads version {FORMAT_VERSION}")
+
+
+def test_a_flipped_byte_is_a_checksum_error(fake_log: FakeLog) -> None:
+    path, live = fake_log
+    data = bytearray(path.read_bytes())
+    for at in np.random.default_rng(3).integers(live.frame_end[0], len(data) - 20, size=5):
+        damaged = bytearray(data)
+        damaged[int(at)] ^= 0x5A
+        path.write_bytes(bytes(damaged))
+        with pytest.raises(StateLogError) as exc:
+            read_state_log(path)
+        _one_line(exc, path, "corrupt frame at byte")
+
+
+def test_a_cut_log_reads_up_to_its_last_complete_step(fake_log: FakeLog) -> None:
+    path, live = fake_log
+    data = path.read_bytes()
+    full = read_state_log(path)
+    assert full.interrupted is False and not full.truncated
+    cuts = np.random.default_rng(4).integers(1, len(data), size=25)
+    for cut in [*cuts, live.frame_end[0] - 1, live.frame_end[0], live.frame_end[-1] + 3]:
+        cut = int(cut)
+        path.write_bytes(data[:cut])
+        complete = [k for k, end in enumerate(live.frame_end) if end <= cut]
+        if not complete:
+            with pytest.raises(StateLogError) as exc:
+                read_state_log(path)
+            _one_line(exc, path)
+            continue
+        log = read_state_log(path)
+        assert log.last_step == complete[-1] and log.interrupted is None
+        assert log.truncated == (cut not in live.frame_end)
+        k = log.last_step
+        assert_same(live.records[k], log.record(k))
+        for name in ("terrain", "belief"):
+            assert log.grid(name, k).version == live.grids[k][name].version
+            assert np.max(np.abs(log.grid(name, k).layers["mean"]
+                                 - live.grids[k][name].layers["mean"])) <= 2.5e-4 + 1e-12
+        with pytest.raises(IndexError):
+            log.record(k + 1)
+
+
+def _frame(meta: Any, body: bytes = b"") -> bytes:
+    head = msgspec.msgpack.encode(meta)
+    crc = zlib.crc32(body, zlib.crc32(head))
+    return struct.pack("<III", len(head), len(body), crc) + head + body
+
+
+def test_well_formed_frames_with_wrong_contents(fake_log: FakeLog, tmp_path: Path) -> None:
+    path, live = fake_log
+    data = path.read_bytes()
+    start = MAGIC + bytes([FORMAT_VERSION])
+    cases = {
+        "list.bin": start + _frame([1, 2, 3]),
+        "nohead.bin": start + _frame({"type": "step", "step": 0, "events": b"", "record": [0, 0]}),
+        "badheader.bin": start + _frame({"type": "header"}) + data[live.frame_end[0]:],
+    }
+    for name, content in cases.items():
+        p = tmp_path / name
+        p.write_bytes(content)
+        with pytest.raises(StateLogError) as exc:
+            read_state_log(p)
+        _one_line(exc, p, "corrupt")
+
+
+# -- the run command ---------------------------------------------------------------------------
+
+
+def test_run_records_by_default_and_no_record_turns_it_off(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert cli_main(["run", "--scenario", "tiny", "--steps", "4", "--out", str(out),
+                     "--quiet"]) == 0
+    log = read_state_log(out)
+    assert log.last_step == 4 and log.interrupted is False
+    assert log.scenario.name == "tiny"
+    assert list(log.events_between(0, 4)) == _events_jsonl(out)
+    # --overwrite replaces the whole run, the log included; --no-record writes none
+    assert cli_main(["run", "--scenario", "tiny", "--steps", "2", "--out", str(out),
+                     "--quiet", "--overwrite", "--no-record"]) == 0
+    assert not (out / STATE_LOG_NAME).exists()
+    assert (out / "summary.json").exists()
+
+
+def _events_jsonl(out: Path) -> list[Event]:
+    import json
+
+    return [Event(**{"robot_id": None, "subject_id": None, **json.loads(line)})
+            for line in (out / "events.jsonl").read_text().splitlines()]
+
+
+def test_a_failing_mission_leaves_a_readable_interrupted_log(tmp_path: Path) -> None:
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    recorder = StateRecorder(tmp_path, 0, {})
+
+    class FailAt(Observer):
+        def on_step(self, m: MissionView, record: StepRecord) -> None:
+            if record.step == 6:
+                m.fail_next_step = True  # type: ignore[attr-defined]
+
+    with pytest.raises(RuntimeError):
+        drive(mission, StopRule.fixed(20), [recorder, FailAt()])
+    log = read_state_log(tmp_path)
+    assert log.last_step == 6 and log.interrupted is True and not log.truncated
+
+
+def test_size_per_step_of_a_paper_default_run(tmp_path: Path) -> None:
+    """The early steps change the maps most; the budget is 20 MB per 1000 steps."""
+    mission = Mission(load_scenario("paper_default"), seed=0)
+    recorder = StateRecorder(tmp_path, 0, mission.options.as_dict())
+    drive(mission, StopRule.fixed(40), [recorder])
+    log = read_state_log(tmp_path)
+    per_step = log.size_bytes / len(log.steps)
+    assert per_step * 1000 <= 20e6, f"{per_step:.0f} bytes a step"
+    parts = log.size_breakdown()
+    assert sum(parts.values()) == log.size_bytes  # every byte accounted for
