@@ -294,12 +294,19 @@ class StateRecorder(Observer):
 
     def __init__(self, out_dir: Path, seed: int, options: Mapping[str, Any],
                  keyframe_every: int = KEYFRAME_EVERY, quanta: Mapping[str, float] | None = None,
-                 score_dtype: str = SCORE_DTYPE) -> None:
+                 score_dtype: str = SCORE_DTYPE, grid_every: int = 1) -> None:
         """Creates (replaces) `out_dir/statelog.bin`; the caller has claimed the directory
         (`report.RunWriter` does, and removes an earlier run's log under `--overwrite`).
-        `seed` and `options` (the MissionOptions as a dict) are kept in the header."""
+        `seed` and `options` (the MissionOptions as a dict) are kept in the header.
+
+        `grid_every`: the grids are asked for (and recorded when their version changed) only at
+        steps that are multiples of it. Asking is what costs the mission (its display-grid
+        products, and tracking the display grid's variance through every GP update from then
+        on); 1 records every version, as the issue asks; the live server refreshes at 2 Hz."""
         if keyframe_every < 1:
             raise ValueError(f"keyframe_every must be >= 1, got {keyframe_every}")
+        if grid_every < 1:
+            raise ValueError(f"grid_every must be >= 1, got {grid_every}")
         if np.dtype(score_dtype).kind != "f":
             raise ValueError(f"score_dtype must be a float type, got {score_dtype!r}")
         bad = {k: v for k, v in (quanta or {}).items() if not (v > 0.0 and np.isfinite(v))}
@@ -307,13 +314,15 @@ class StateRecorder(Observer):
             raise ValueError(f"quanta must be finite and > 0, got {bad}")
         self.path = Path(out_dir) / STATE_LOG_NAME
         self.seed, self.options = int(seed), dict(options)
-        self.keyframe_every = keyframe_every
+        self.keyframe_every, self.grid_every = keyframe_every, grid_every
         self.quanta = dict(QUANTA if quanta is None else quanta)
         self.score_dtype = np.dtype(score_dtype)
         self._zstd = _Zstd()
         self._grids = {name: _GridEncoder(name, keyframe_every, self.quanta) for name in GRIDS}
         self._scores: dict[str, NDArray[Any]] = {}
         self.bytes_written = 0
+        self._started = False
+        self._grids_written = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed by on_end / close)
         self._write_raw(MAGIC + bytes([FORMAT_VERSION]))
@@ -329,7 +338,8 @@ class StateRecorder(Observer):
             "type": "header", "format": FORMAT_VERSION, "writer": _writer_version(),
             "scenario_name": sc.name, "scenario_source": sc.source,
             "scenario_toml": scenario_to_toml(sc), "seed": self.seed, "options": self.options,
-            "keyframe_every": self.keyframe_every, "default_quantum": DEFAULT_QUANTUM,
+            "keyframe_every": self.keyframe_every, "grid_every": self.grid_every,
+            "default_quantum": DEFAULT_QUANTUM,
             "quanta": self.quanta, "score_dtype": self.score_dtype.str,
             "truth": {"version": int(truth.version), "xs": body.add_array(truth.xs),
                       "ys": body.add_array(truth.ys), "shape": [len(truth.ys), len(truth.xs)],
@@ -338,6 +348,7 @@ class StateRecorder(Observer):
             "automata": body.add(_ENCODER.encode(list(mission.automata().values()))),
         }
         self._write_frame(meta, body)
+        self._started = True
         self.on_step(mission, record)
 
     def on_step(self, mission: MissionView, record: StepRecord) -> None:
@@ -351,13 +362,16 @@ class StateRecorder(Observer):
         scores = self._changed_scores(mission.candidate_scores(), body)
         if scores:
             meta["scores"] = scores
-        grids = {}
-        for name, grid in (("terrain", mission.terrain_grid()), ("belief", mission.belief_grid())):
-            entry = self._grids[name].encode(grid, body)
-            if entry is not None:
-                grids[name] = entry
-        if grids:
-            meta["grids"] = grids
+        if record.step % self.grid_every == 0 or not self._grids_written:
+            self._grids_written = True
+            grids = {}
+            for name, grid in (("terrain", mission.terrain_grid()),
+                               ("belief", mission.belief_grid())):
+                entry = self._grids[name].encode(grid, body)
+                if entry is not None:
+                    grids[name] = entry
+            if grids:
+                meta["grids"] = grids
         self._write_frame(meta, body)
 
     def on_end(self, mission: MissionView, interrupted: bool) -> None:
@@ -368,8 +382,9 @@ class StateRecorder(Observer):
         if self._file.closed:
             return
         try:
-            self._write_frame({"type": "end", "interrupted": bool(interrupted)},
-                              _Body(self._zstd))
+            if self._started:  # a log without its header stays one a reader calls empty
+                self._write_frame({"type": "end", "interrupted": bool(interrupted)},
+                                  _Body(self._zstd))
         finally:
             self._file.close()
 
@@ -525,9 +540,11 @@ class StateLog:
         """Reads every frame's head and checks its checksum; a log cut short (a killed run)
         reads up to its last complete frame (`truncated`). StateLogError for anything else."""
         self.path = Path(path)
-        self._data = _map_file(self.path)
+        self._mmap, self._data = _map_file(self.path)
+        self._size = len(self._data)
         self.zstd = _Zstd()
         self._lock = threading.RLock()
+        self._closed = False
         self.truncated = False
         """The file ends inside a frame (the run was killed while writing it)."""
         self.interrupted: bool | None = None
@@ -660,6 +677,7 @@ class StateLog:
 
     # -- decoding helpers -------------------------------------------------------------------
     def floats(self, blob: memoryview, dtype: Any = np.float64) -> NDArray[Any]:
+        """Decode an array blob (under the log's lock: the zstd context is not shared)."""
         return _unshuffle(self.zstd.decompress(blob), np.dtype(dtype))
 
     def quantum(self, grid: str, layer: str) -> float:
@@ -667,7 +685,33 @@ class StateLog:
         ones (a layer that was not finite is exact)."""
         return self._quanta.get(f"{grid}/{layer}", self._default_quantum)
 
+    def close(self) -> None:
+        """Release the file; arrays and records returned so far stay valid, later reads raise
+        StateLogError."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            for frame in self._frames:
+                frame.body.release()
+            self._frames, self._step_frames = [], []
+            self._grids = {}
+            self._scores = {}
+            self._data.release()
+            try:
+                self._mmap.close()
+            except BufferError:  # a view of it is still alive somewhere: the GC closes it
+                pass
+
+    def __enter__(self) -> StateLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def _frame(self, step: int) -> _Frame:
+        if self._closed:
+            raise StateLogError(f"{self.path}: the state log was closed")
         if not self._steps or not self.first_step <= step <= self.last_step:
             raise IndexError(f"{self.path}: step {step} is not in the log "
                              f"({self.first_step}..{self.last_step})")
@@ -689,16 +733,16 @@ class StateLog:
 
     @property
     def size_bytes(self) -> int:
-        return len(self._data)
+        return self._size
 
     def record(self, step: int) -> StepRecord:
         """The StepRecord of `step`, equal to the live one (floats bit for bit)."""
         with self._lock:
+            frame = self._frame(step)
             cached = self._records.get(step)
             if cached is not None:
                 self._records.move_to_end(step)
                 return cached
-            frame = self._frame(step)
             with self._decoding(f"record of step {step}"):
                 rec = _RECORD_DECODER.decode(
                     self.zstd.decompress(_blob(frame.body, frame.meta["record"])))
@@ -811,13 +855,14 @@ def _blob(body: memoryview, ref: Any) -> memoryview:
     return body[off:off + length]
 
 
-def _map_file(path: Path) -> memoryview:
+def _map_file(path: Path) -> tuple[mmap.mmap, memoryview]:
     try:
         with open(path, "rb") as f:
             if f.seek(0, 2) == 0:
                 raise StateLogError(f"{path}: empty file, not a state log")
-            # The map outlives the file object; the log's memoryviews keep it alive.
-            return memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
+            # The map outlives the file object (closed by StateLog.close or the GC).
+            mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            return mapped, memoryview(mapped)
     except FileNotFoundError:
         raise StateLogError(f"{path}: no state log here (was the run recorded with "
                             "--no-record?)") from None

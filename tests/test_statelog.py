@@ -225,6 +225,19 @@ def test_recording_does_not_change_the_mission(tiny_run: TinyRun) -> None:
                     f"step {k}")
 
 
+def test_close_releases_the_file(fake_log: FakeLog) -> None:
+    path, live = fake_log
+    with read_state_log(path) as log:
+        record, grid = log.record(7), log.terrain_grid(7)
+    assert_same(live.records[7], record)  # what was read stays valid
+    assert grid.layers["mean"].shape == live.grids[7]["terrain"].layers["mean"].shape
+    with pytest.raises(StateLogError) as exc:
+        log.record(8)
+    _one_line(exc, path, "closed")
+    with pytest.raises(StateLogError):
+        log.terrain_grid(7)
+
+
 def test_seek_is_independent_of_the_path_taken(tiny_run: TinyRun) -> None:
     """Forward play (cached delta sums), backwards, and jumps give the same arrays."""
     out, _, _ = tiny_run

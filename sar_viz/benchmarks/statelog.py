@@ -16,7 +16,6 @@ import json
 import tempfile
 import time
 import tomllib
-from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +29,10 @@ def large_area_scenario(display_grid: int = 200, max_steps: int = 2000) -> Scena
     """A 100 x 100 m mission built from `large_team`: 6 bipeds + 6 quadrotors, T = 2500
     candidates, initial data and hills scaled with the area, a `display_grid`-point terrain
     grid (the size test's stand-in until a `large_area` scenario is bundled)."""
-    from sar_viz.scenario import scenario_from_dict
+    from sar_viz.scenario import load_scenario, scenario_from_dict, scenario_to_toml
 
-    text = files("sar_viz.static_scenarios").joinpath("large_team.toml").read_text()
-    d: dict[str, Any] = tomllib.loads(text)
+    d: dict[str, Any] = tomllib.loads(scenario_to_toml(load_scenario("large_team")))
+    d["name"] = "large_area"
     d["description"] = "100x100 m, 6 bipeds + 6 quadrotors, 2500 candidates (size test)"
     d["map"] = {"size_m": [100.0, 100.0], "rescue_xy_m": [98.0, 98.0]}
     d["terrain"].update(n_random_hills=150, n_random_ridges=12,
@@ -50,18 +49,56 @@ def large_area_scenario(display_grid: int = 200, max_steps: int = 2000) -> Scena
                               default_name="large_area")
 
 
-def record_run(scenario: Scenario, steps: int, out: Path,
-               seed: int | None = None) -> dict[str, Any]:
-    """Run `steps` steps with a StateRecorder into `out`; wall time with it."""
-    from sar_viz.loop import StopRule, drive
+def record_run(scenario: Scenario, steps: int, out: Path, seed: int | None = None,
+               grid_every: int = 1) -> dict[str, Any]:
+    """Run `steps` steps with a StateRecorder into `out`: the recorder's own time per step
+    (wall and CPU; it includes the display grids the mission computes for it) against the
+    tick's."""
+    from sar_viz.loop import Observer, StopRule, drive
     from sar_viz.mission import Mission
+    from sar_viz.record import MissionView, StepRecord
     from sar_viz.statelog import StateRecorder
 
     mission = Mission(scenario, seed=seed)
-    recorder = StateRecorder(out, mission.seed, mission.options.as_dict())
-    t0 = time.perf_counter()
-    drive(mission, StopRule.fixed(steps), [recorder])
-    return {"run_s": time.perf_counter() - t0, "bytes": recorder.bytes_written}
+    recorder = StateRecorder(out, mission.seed, mission.options.as_dict(),
+                             grid_every=grid_every)
+    grid_cpu: list[float] = []
+    rec_cpu: list[float] = []
+    ticks: list[float] = []
+
+    class Timed(Observer):
+        """Asks for the grids first (the mission caches them per version, so the recorder's
+        own request is then free): the mission's display-grid cost and the recorder's own cost
+        (encode + compress + write) are timed apart, in thread CPU time (on a shared machine
+        wall time mostly measures the other processes)."""
+
+        def on_start(self, m: MissionView, record: StepRecord) -> None:
+            recorder.on_start(m, record)
+
+        def on_step(self, m: MissionView, record: StepRecord) -> None:
+            c = time.thread_time()
+            if record.step % grid_every == 0:
+                m.terrain_grid()
+                m.belief_grid()
+            c1 = time.thread_time()
+            recorder.on_step(m, record)
+            grid_cpu.append(1e3 * (c1 - c))
+            rec_cpu.append(1e3 * (time.thread_time() - c1))
+            ticks.append(record.stage_ms["tick"])
+
+        def on_end(self, m: MissionView, interrupted: bool) -> None:
+            recorder.on_end(m, interrupted)
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    drive(mission, StopRule.fixed(steps), [Timed()])
+    run_cpu_s = time.process_time() - c0
+    return {"run_s": time.perf_counter() - t0, "run_cpu_s": run_cpu_s,
+            "cpu_ms_per_step": 1e3 * run_cpu_s / steps, "bytes": recorder.bytes_written,
+            "display_grids_cpu": p50_p99_dict(grid_cpu),
+            "recorder_cpu": p50_p99_dict(rec_cpu),
+            "display_grids_cpu_ms_per_step": float(np.mean(grid_cpu)),
+            "recorder_cpu_ms_per_step": float(np.mean(rec_cpu)),
+            "tick_wall": p50_p99_dict(ticks)}
 
 
 def seek_figures(out: Path, n: int, rng: np.random.Generator) -> dict[str, Any]:
@@ -119,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--display-grid", type=int, default=200, help="--large: terrain grid points")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--seeks", type=int, default=300)
+    p.add_argument("--grid-every", type=int, default=1, help="StateRecorder(grid_every=)")
     p.add_argument("--keep", type=Path, default=None, help="record into this directory")
     p.add_argument("--reuse", action="store_true", help="--keep's log exists: only seek")
     args = p.parse_args(argv)
@@ -130,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         out = args.keep or Path(tmp)
         result: dict[str, Any] = {"scenario": scenario.name, "steps_asked": args.steps}
         if not args.reuse:
-            result["record"] = record_run(scenario, args.steps, out)
+            result["record"] = record_run(scenario, args.steps, out,
+                                          grid_every=args.grid_every)
         result.update(seek_figures(out, args.seeks, np.random.default_rng(0)))
     print(json.dumps(result, indent=1))
     return 0
