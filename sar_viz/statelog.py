@@ -195,12 +195,15 @@ def _pack_ints(p: NDArray[np.int64]) -> tuple[bytes, int]:
     return _shuffle(u.astype(width)), width.itemsize
 
 
-def _unpack_ints(blob: memoryview, width: int, shape: tuple[int, int],
+def _unpack_ints(blob: memoryview, width: int, shape: tuple[int, int] | None,
                  z: _Zstd) -> NDArray[np.int64]:
+    """Inverse of `_pack_ints`, to `shape` (None: one row of whatever the blob holds)."""
     dtype = next((w for w in _WIDTHS if w.itemsize == width), None)
     if dtype is None:
         raise ValueError(f"integer width {width}")
-    u = _unshuffle(z.decompress(blob), dtype, shape[0] * shape[1]).astype(np.uint64)
+    raw = z.decompress(blob)
+    shape = (1, len(raw) // width) if shape is None else shape
+    u = _unshuffle(raw, dtype, shape[0] * shape[1]).astype(np.uint64)
     return ((u >> np.uint64(1)).view(np.int64) ^ -(u & np.uint64(1)).view(np.int64)).reshape(
         shape)
 
@@ -294,10 +297,15 @@ class StateRecorder(Observer):
 
     def __init__(self, out_dir: Path, seed: int, options: Mapping[str, Any],
                  keyframe_every: int = KEYFRAME_EVERY, quanta: Mapping[str, float] | None = None,
-                 score_dtype: str = SCORE_DTYPE, grid_every: int = 1) -> None:
+                 score_dtype: str = SCORE_DTYPE, score_quantum: float | None = None,
+                 grid_every: int = 1) -> None:
         """Creates (replaces) `out_dir/statelog.bin`; the caller has claimed the directory
         (`report.RunWriter` does, and removes an earlier run's log under `--overwrite`).
         `seed` and `options` (the MissionOptions as a dict) are kept in the header.
+
+        Candidate scores are stored as `score_dtype`, or with `score_quantum` quantized to that
+        step like the grid layers (error <= score_quantum / 2; differences along the candidate
+        order, half the bytes of float32 on a 2500-candidate team: for a log near its budget).
 
         `grid_every`: the grids are asked for (and recorded when their version changed) only at
         steps that are multiples of it. Asking is what costs the mission (its display-grid
@@ -309,6 +317,8 @@ class StateRecorder(Observer):
             raise ValueError(f"grid_every must be >= 1, got {grid_every}")
         if np.dtype(score_dtype).kind != "f":
             raise ValueError(f"score_dtype must be a float type, got {score_dtype!r}")
+        if score_quantum is not None and not (score_quantum > 0.0 and np.isfinite(score_quantum)):
+            raise ValueError(f"score_quantum must be finite and > 0, got {score_quantum}")
         bad = {k: v for k, v in (quanta or {}).items() if not (v > 0.0 and np.isfinite(v))}
         if bad:
             raise ValueError(f"quanta must be finite and > 0, got {bad}")
@@ -317,6 +327,7 @@ class StateRecorder(Observer):
         self.keyframe_every, self.grid_every = keyframe_every, grid_every
         self.quanta = dict(QUANTA if quanta is None else quanta)
         self.score_dtype = np.dtype(score_dtype)
+        self.score_quantum = None if score_quantum is None else float(score_quantum)
         self._zstd = _Zstd()
         self._grids = {name: _GridEncoder(name, keyframe_every, self.quanta) for name in GRIDS}
         self._scores: dict[str, NDArray[Any]] = {}
@@ -341,6 +352,7 @@ class StateRecorder(Observer):
             "keyframe_every": self.keyframe_every, "grid_every": self.grid_every,
             "default_quantum": DEFAULT_QUANTUM,
             "quanta": self.quanta, "score_dtype": self.score_dtype.str,
+            "score_quantum": self.score_quantum,
             "truth": {"version": int(truth.version), "xs": body.add_array(truth.xs),
                       "ys": body.add_array(truth.ys), "shape": [len(truth.ys), len(truth.xs)],
                       "layers": {name: body.add_array(v) for name, v in truth.layers.items()}},
@@ -396,13 +408,26 @@ class StateRecorder(Observer):
             del self._scores[rid]
             out[rid] = None  # no longer offered
         for rid, values in scores.items():
-            a = np.asarray(values, dtype=self.score_dtype).ravel()
+            a = self._score_values(values)
             old = self._scores.get(rid)
-            if old is not None and np.array_equal(old, a, equal_nan=True):
-                continue
+            if old is not None and old.dtype == a.dtype and np.array_equal(old, a, equal_nan=True):
+                continue  # unchanged as stored
             self._scores[rid] = a
-            out[rid] = body.add_array(a, self.score_dtype)
+            if a.dtype.kind == "i":
+                packed, width = _pack_ints(_lorenzo(a.reshape(1, -1)))
+                out[rid] = [*body.add(packed), width]
+            else:
+                out[rid] = body.add_array(a, self.score_dtype)
         return out
+
+    def _score_values(self, values: NDArray[Any]) -> NDArray[Any]:
+        """Scores as stored: quantized integers, or `score_dtype` (also when not quantizable)."""
+        a = np.asarray(values, dtype=np.float64).ravel()
+        if self.score_quantum is not None:
+            scaled = a / self.score_quantum
+            if np.all(np.isfinite(scaled)) and np.max(np.abs(scaled), initial=0.0) < _QUANT_LIMIT:
+                return np.rint(scaled).astype(np.int64)
+        return a.astype(self.score_dtype)
 
     def _write_frame(self, meta: Mapping[str, Any], body: _Body) -> None:
         head = _ENCODER.encode(meta)
@@ -449,8 +474,9 @@ class _GridUpdate:
     """Where this update's xs and ys are (the last update that stored them)."""
     layers: dict[str, list[Any]]
     """layer -> [encoding, offset, length(, integer width)]."""
-    key: int
-    """Index of this update's keyframe."""
+    starts: dict[str, int]
+    """layer -> index of the update its delta chain starts from (its last key or f8: a layer
+    that was stored exactly is keyed again at its next update, inside a grid delta)."""
     frame: _Frame
 
 
@@ -482,8 +508,19 @@ class _GridChain:
                         or set(layers) != set(self.updates[-1].layers)):
             raise ValueError(f"{self.name} grid delta at step {step} does not match its keyframe")
         index = len(self.updates)
+        starts = {}
+        for layer, (enc, *_) in layers.items():
+            if enc == "delta":
+                previous = self.updates[-1]
+                if previous.layers[layer][0] == "f8":
+                    raise ValueError(f"{self.name}/{layer}: a delta after an exact layer")
+                starts[layer] = previous.starts[layer]
+            elif enc in ("key", "f8"):
+                starts[layer] = index
+            else:
+                raise ValueError(f"{self.name}/{layer}: unknown encoding {enc!r}")
         self.updates.append(_GridUpdate(step, int(entry["version"]), shape, axes, layers,
-                                        index if key else self.updates[-1].key, frame))
+                                        starts, frame))
         self.steps.append(step)
 
     def at_step(self, step: int) -> GridView:
@@ -508,14 +545,12 @@ class _GridChain:
         enc, *ref = upd.layers[layer]
         if enc == "f8":
             return self.log.floats(_blob(upd.frame.body, ref[:2])).reshape(upd.shape)
-        if enc == "key":
-            first, total = u + 1, self._residual(layer, u, "key")
+        start = upd.starts[layer]
+        cached = self._sums.get(layer)
+        if cached is not None and start <= cached[0] <= u:
+            first, total = cached[0] + 1, cached[1]
         else:
-            cached = self._sums.get(layer)
-            if cached is not None and upd.key <= cached[0] <= u:
-                first, total = cached[0] + 1, cached[1]
-            else:
-                first, total = upd.key + 1, self._residual(layer, upd.key, "key")
+            first, total = start + 1, self._residual(layer, start, "key")
         for j in range(first, u + 1):
             total = total + self._residual(layer, j, "delta")
         self._sums[layer] = (u, total)
@@ -657,6 +692,9 @@ class StateLog:
         self._score_dtype = np.dtype(str(meta["score_dtype"]))
         if self._score_dtype.kind != "f":
             raise ValueError(f"score dtype {self._score_dtype}")
+        quantum = meta.get("score_quantum")
+        self.score_quantum: float | None = None if quantum is None else float(quantum)
+        """Quantization step of the candidate scores (None: stored as floats)."""
         try:
             sc = scenario_from_dict(tomllib.loads(self.scenario_toml),
                                     source=str(meta["scenario_source"]),
@@ -791,8 +829,8 @@ class StateLog:
         return dict(self._automata)
 
     def candidate_scores(self, step: int) -> dict[str, NDArray[np.float64]]:
-        """Each robot's candidate scores as the mission offered them at `step` (stored as
-        `score_dtype`, returned as float64)."""
+        """Each robot's candidate scores as the mission offered them at `step`, as float64
+        (stored as `score_dtype`, or within `score_quantum / 2`)."""
         with self._lock:
             self._frame(step)
             out: dict[str, NDArray[np.float64]] = {}
@@ -809,8 +847,15 @@ class StateLog:
         if cached is None:
             frame, ref = entry
             with self._decoding(f"candidate scores of {rid} at step {step}"):
-                cached = self.floats(_blob(frame.body, ref), self._score_dtype).astype(
-                    np.float64)
+                if len(ref) == 3:  # quantized
+                    if self.score_quantum is None:
+                        raise ValueError("quantized scores without a quantum")
+                    q = _prefix2d(_unpack_ints(_blob(frame.body, ref), int(ref[2]), None,
+                                               self.zstd))
+                    cached = q.ravel().astype(np.float64) * self.score_quantum
+                else:
+                    cached = self.floats(_blob(frame.body, ref), self._score_dtype).astype(
+                        np.float64)
             self._score_cache[key] = cached
             while len(self._score_cache) > 256:
                 self._score_cache.popitem(last=False)

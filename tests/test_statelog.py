@@ -187,6 +187,24 @@ def test_candidate_scores_read_back(tiny_run: TinyRun) -> None:
     assert changed > 3
 
 
+def test_quantized_candidate_scores(tmp_path: Path) -> None:
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    recorder = StateRecorder(tmp_path, 0, {}, score_quantum=1e-3)
+    capture = Capture(recorder)
+    drive(mission, StopRule.fixed(25), [recorder, capture])
+    log = read_state_log(tmp_path)
+    assert log.score_quantum == 1e-3
+    seen = 0
+    for k in [*range(26), 20, 3, 11]:
+        got = log.candidate_scores(k)
+        assert list(got) == list(capture.live.scores[k])
+        for rid, values in capture.live.scores[k].items():
+            assert got[rid].shape == values.shape
+            assert np.max(np.abs(got[rid] - values)) <= 5e-4 + 1e-12
+            seen += 1
+    assert seen > 20
+
+
 def test_events_and_event_steps(tiny_run: TinyRun) -> None:
     out, live, _ = tiny_run
     log = read_state_log(out)
@@ -340,27 +358,31 @@ def test_records_round_trip_extra_and_fields_an_old_log_lacks(tmp_path: Path) ->
 
 
 def test_a_non_finite_layer_is_stored_exactly(tmp_path: Path) -> None:
+    """NaN at some steps only: the layer goes exact, then is keyed again inside grid deltas."""
     mission = fm.make_mission(fm.fake_scenario(), 0)
     original = mission.terrain_grid
 
     def terrain_grid() -> GridView:
         g = original()
         mean = g.layers["mean"].copy()
-        mean[3, 4] = np.nan
+        if mission.step_index in (3, 4, 9):
+            mean[3, 4] = np.nan
         return GridView(g.xs, g.ys, {**g.layers, "mean": mean, "big": np.full_like(mean, 1e300)},
                         g.version)
 
     mission.terrain_grid = terrain_grid  # type: ignore[method-assign]
-    recorder = StateRecorder(tmp_path, 0, {}, keyframe_every=3)
+    recorder = StateRecorder(tmp_path, 0, {}, keyframe_every=6)
     capture = Capture(recorder)
-    drive(mission, StopRule.fixed(8), [recorder, capture])
+    drive(mission, StopRule.fixed(14), [recorder, capture])
     log = read_state_log(tmp_path)
-    for k in range(9):
+    for k in [*range(15), 12, 5, 10, 4, 13, 2]:
         want, got = capture.live.grids[k]["terrain"], log.terrain_grid(k)
-        assert np.array_equal(got.layers["mean"], want.layers["mean"], equal_nan=True)
         assert np.array_equal(got.layers["big"], want.layers["big"])
-        assert np.max(np.abs(got.layers["std"] - want.layers["std"])) <= log.quantum(
-            "terrain", "std") / 2 + 1e-12
+        if k in (3, 4, 9):
+            assert np.array_equal(got.layers["mean"], want.layers["mean"], equal_nan=True)
+        for layer in ("mean", "std"):
+            err = np.nanmax(np.abs(got.layers[layer] - want.layers[layer]))
+            assert err <= log.quantum("terrain", layer) / 2 + 1e-12, (k, layer)
 
 
 # -- damaged, foreign and missing logs -------------------------------------------------------
