@@ -1,0 +1,169 @@
+"""Frames per second of the page in headless Chromium's software renderer (what CI's browser sees).
+
+`python -m sar_viz.app.browser_fps [--scenario paper_default] [--seconds 4] [--repeats 3]`
+
+Starts the app in-process on a free loopback port, opens it in Chromium with the browser tests'
+flags (SwiftShader: WebGL on the CPU), and counts `requestAnimationFrame` callbacks while asking
+viser's viewer to render every frame (it renders on demand, so an idle page would otherwise show
+the 1 Hz heartbeat, not what orbiting the camera costs). Variants: the whole scene paused, the
+scene with one layer hidden at a time (what each layer costs), and the mission playing (scene
+updates arriving over the websocket). Prints a table of median FPS over the repeats; the
+figures are noisy on a shared machine, so compare variants of one run, not runs.
+
+Needs Playwright (the test extra) and a Chromium (`/usr/bin/chromium` or `--chromium`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import socket
+import statistics
+import sys
+import time
+from typing import Any
+
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
+                 "--enable-unsafe-swiftshader", "--disable-background-networking",
+                 "--disable-component-update", "--no-first-run"]
+"""The browser tests' flags (tests/test_browser.py)."""
+
+LAYERS: dict[str, tuple[str, ...]] = {
+    "true terrain wireframe": ("/terrain/truth",),
+    "terrain estimate mesh": ("/terrain/estimate",),
+    "belief layer": ("/belief",),
+    "candidates": ("/candidates",),
+    "robots (meshes, labels)": ("/robots",),
+    "plans, footprints, lines": ("/plans", "/footprints", "/assignments"),
+    "labels": ("label",),
+}
+"""Layer name -> node-name prefixes (or, for `label`, a last path component) it hides."""
+
+_MEASURE_JS = """
+async (seconds) => {
+  const m = window.__viserMutable;
+  const info = window.__viserTestpoints && window.__viserTestpoints.rendererInfo;
+  const frame0 = info ? info.render.frame : 0;
+  const stamps = [];
+  await new Promise((resolve) => {
+    const t0 = performance.now();
+    function tick(t) {
+      stamps.push(t);
+      if (m && m.requestRender) m.requestRender();
+      if (t - t0 < seconds * 1000) requestAnimationFrame(tick); else resolve();
+    }
+    requestAnimationFrame(tick);
+  });
+  const gaps = [];
+  for (let i = 1; i < stamps.length; i++) gaps.push(stamps[i] - stamps[i - 1]);
+  gaps.sort((a, b) => a - b);
+  const span = (stamps[stamps.length - 1] - stamps[0]) / 1000;
+  return {
+    fps: (stamps.length - 1) / span,
+    p50_ms: gaps[Math.floor(0.5 * (gaps.length - 1))],
+    p99_ms: gaps[Math.floor(0.99 * (gaps.length - 1))],
+    rendered: info ? info.render.frame - frame0 : null,
+    triangles: info ? info.render.triangles : null,
+    calls: info ? info.render.calls : null,
+  };
+}
+"""
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def _chromium(path: str | None) -> str:
+    for candidate in (path, "/usr/bin/chromium", shutil.which("chromium"),
+                      shutil.which("chromium-browser")):
+        if candidate and os.path.exists(candidate):
+            return candidate
+    raise SystemExit("error: no chromium found (pass --chromium PATH)")
+
+
+def _set_layer(app: Any, prefixes: tuple[str, ...], visible: bool) -> None:
+    for handle in list(app.scene._handles):
+        name: str = handle.name
+        if any(name.startswith(p) or name.rsplit("/", 1)[-1] == p for p in prefixes):
+            handle.visible = visible
+
+
+def run(scenario: str = "paper_default", seconds: float = 4.0, repeats: int = 3,
+        chromium: str | None = None, width: int = 960, height: int = 640) -> dict[str, Any]:
+    """Median FPS (and frame-gap p50 / p99 in ms) per variant; see the module docstring."""
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise SystemExit("error: the browser benchmark needs Playwright "
+                         "(pip install -e '.[test]')") from exc
+
+    from sar_viz.app.commands import Pause, Play
+    from sar_viz.app.server import ViserApp
+
+    app = ViserApp(scenario, host="127.0.0.1", port=_free_port(), steps_per_s=5.0)
+    app.start()
+    results: dict[str, list[dict[str, float]]] = {}
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=_chromium(chromium), args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": width, "height": height})
+            page.goto(app.url)
+            page.get_by_text("Play", exact=True).wait_for(timeout=120_000)
+            page.wait_for_function("() => window.__viserMutable && window.__viserSceneTree",
+                                   timeout=120_000)
+            time.sleep(3.0)  # meshes parsed, first frames drawn
+            page.evaluate(_MEASURE_JS, 1.0)  # warm-up (shader compilation)
+            for _ in range(repeats):
+                results.setdefault("whole scene, paused", []).append(
+                    page.evaluate(_MEASURE_JS, seconds))
+                for layer, prefixes in LAYERS.items():
+                    _set_layer(app, prefixes, False)
+                    time.sleep(0.3)
+                    results.setdefault(f"without {layer}", []).append(
+                        page.evaluate(_MEASURE_JS, seconds))
+                    _set_layer(app, prefixes, True)
+                    time.sleep(0.3)
+                app.enqueue(Play())
+                time.sleep(0.5)
+                results.setdefault("whole scene, playing at 5 steps/s", []).append(
+                    page.evaluate(_MEASURE_JS, seconds))
+                app.enqueue(Pause())
+                app.wait_idle()
+            browser.close()
+    finally:
+        app.stop()
+    return {
+        name: {key: statistics.median(float(r[key]) for r in runs)
+               for key in ("fps", "p50_ms", "p99_ms") }
+        | {"triangles": runs[-1].get("triangles"), "calls": runs[-1].get("calls")}
+        for name, runs in results.items()
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sar_viz.app.browser_fps",
+                                     description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default="paper_default")
+    parser.add_argument("--seconds", type=float, default=4.0, help="per measurement (4)")
+    parser.add_argument("--repeats", type=int, default=3, help="medians over this many (3)")
+    parser.add_argument("--chromium", default=None, help="path of the chromium executable")
+    args = parser.parse_args(argv)
+    figures = run(args.scenario, args.seconds, args.repeats, args.chromium)
+    print(f"{'variant':40s} {'FPS':>6s} {'gap p50':>8s} {'gap p99':>8s} {'tris':>8s} "
+          f"{'calls':>6s}")
+    for name, f in figures.items():
+        print(f"{name:40s} {f['fps']:6.1f} {f['p50_ms']:7.1f}ms {f['p99_ms']:7.1f}ms "
+              f"{f['triangles'] if f['triangles'] is not None else '-':>8} "
+              f"{f['calls'] if f['calls'] is not None else '-':>6}")
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
