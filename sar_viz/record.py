@@ -6,6 +6,7 @@ Arrays are numpy; positions are world-frame metres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -35,6 +36,11 @@ class RobotState:
     """Subject id being carried, if any."""
     lateral_slope: float = 0.0
     """|lateral slope| of the true terrain under a biped in its heading frame (0 for quadrotors)."""
+    plan_cost: float = math.nan
+    """This robot's share of the team MPC objective at the solution of this step (NaN: not
+    reported, e.g. on a solver fallback or by a mission that does not fill it)."""
+    plan_cost_terms: dict[str, float] = field(default_factory=dict)
+    """The same split by cost term (`target`, `input`, `slope`, ...), as weighted in the cost."""
 
 
 @dataclass(frozen=True)

@@ -97,8 +97,8 @@ def test_step_button_steps_exactly_once(app: ViserApp) -> None:
 def test_ticks_reuse_nodes(app: ViserApp) -> None:
     before = node_handles(app)
     assert {"/robots/biped_0", "/robots/quad_0", "/plans/biped_0", "/terrain/estimate",
-            "/terrain/truth", "/belief/heatmap", "/candidates/scores", "/subjects/S1",
-            "/footprints/quad_1", "/assignments"} <= set(before)
+            "/terrain/truth", "/candidates/scores", "/candidates/chosen/quad_0",
+            "/subjects/S1", "/footprints/quad_1", "/assignments", "/selection/ring"} <= set(before)
     glb_before = app.scene.terrain_mesh.glb_data
     app.panels.play.value = True
     assert wait_until(lambda: app.ticks >= 20)
@@ -244,12 +244,36 @@ def test_scenario_switch_and_failed_load_keep_running(app: ViserApp) -> None:
     assert wait_until(lambda: app.ticks >= 3)
 
 
+def _vertex_rgb(glb: bytes) -> np.ndarray:
+    import io
+
+    import trimesh
+
+    mesh = trimesh.load(io.BytesIO(glb), file_type="glb", force="mesh", process=False)
+    return np.asarray(mesh.visual.vertex_colors)[:, :3]
+
+
 def test_display_settings_recolour_terrain(app: ViserApp) -> None:
-    glb_std = app.scene.terrain_mesh.glb_data
+    from sar_viz.app import colors
+
+    # Colour by belief (the default): the mesh's vertex colours are the heat ramp of the
+    # belief grid over [0, 1].
+    belief = app.mission.belief_grid().layers["mean"]
+    np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
+                                  colors.ramp(belief, colors.HEAT, 0.0, 1.0).reshape(-1, 3))
+    app.panels.show_belief.value = False
+    assert app.wait_idle()
+    std = app.mission.terrain_grid().layers["std"]
+    sigma_f = app.scenario.terrain_gp.signal_std_m
+    np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
+                                  colors.ramp(std, colors.VIRIDIS, 0.0, sigma_f).reshape(-1, 3))
     app.panels.terrain_colour.value = "slope"
     assert app.wait_idle()
     assert app.settings.terrain_colour == "slope"
-    assert app.scene.terrain_mesh.glb_data != glb_std
+    slope = app.mission.terrain_grid().layers["slope"]
+    limit = app.scenario.environment.slope_limit
+    np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
+                                  colors.ramp(slope, colors.VIRIDIS, 0.0, limit).reshape(-1, 3))
     app.panels.show_truth.value = False
     assert app.wait_idle()
     assert app.scene.truth_mesh.visible is False
@@ -287,11 +311,16 @@ def test_sample_grid_matches_scipy() -> None:
                                atol=1e-12)
 
 
-def test_yaw_quaternion_matches_scipy() -> None:
-    for heading in (-2.0, 0.0, 0.7, math.pi):
-        w, x, y, z = scene_mod.yaw_wxyz(heading)
-        reference = Rotation.from_euler("z", heading).as_quat()  # (x, y, z, w)
-        np.testing.assert_allclose([x, y, z, w], reference, atol=1e-12)
+def test_robot_frames_turn_to_their_heading(app: ViserApp) -> None:
+    app.panels.step.value = True
+    assert wait_until(lambda: app.ticks == 1)
+    assert app.wait_idle()
+    for robot in app.record.robots:
+        w, x, y, z = app.scene.robot_frames[robot.id].wxyz
+        reference = Rotation.from_euler("z", robot.heading_rad).as_quat()  # (x, y, z, w)
+        # q and -q are the same rotation
+        sign = 1.0 if w * reference[3] >= 0 else -1.0
+        np.testing.assert_allclose(sign * np.array([x, y, z, w]), reference, atol=1e-6)
 
 
 def test_robot_meshes_have_their_parts() -> None:
@@ -393,3 +422,344 @@ def test_the_mission_and_its_fake_offer_what_viewers_use():
             assert view.initial in view.states and set(view.accepting) <= set(view.states)
             # a complete DFA: every state has outgoing edges whose guards cover every letter
             assert {src for src, _, _ in view.edges} == set(view.states)
+
+
+# -- the scene a person reads at a glance (issue 17) ------------------------------------------
+
+
+def _views():
+    """Real automata: tiny's S1 / S2 and one with a rejecting sink."""
+    from sar_viz.mission import automaton_view
+    from sar_viz.scenario import load_scenario
+    from sar_viz.scltl import compile_scltl
+
+    sc = load_scenario("tiny")
+    views = [automaton_view(sid, compile_scltl(sc.formulas[sid])) for sid in ("S1", "S2")]
+    formula = "!wind U (found & X rescued_quad)"
+    return views + [automaton_view("S3", compile_scltl(formula))], compile_scltl
+
+
+def _guard_holds(text: str, letter: frozenset[str]) -> bool:
+    """Evaluate a drawn guard (¬ ∧ ∨ or ! & |) under a letter, by Python's own evaluator."""
+    import re
+
+    expr = (text.replace("¬", " not ").replace("!", " not ").replace("∧", " and ")
+            .replace("&", " and ").replace("∨", " or ").replace("|", " or "))
+    expr = re.sub(r"\b(?!not\b|and\b|or\b|true\b|false\b)([A-Za-z_]\w*)\b",
+                  lambda m: str(m.group(1) in letter), expr)
+    return bool(eval(expr.replace("true", "True").replace("false", "False")))  # noqa: S307
+
+
+def test_automaton_svg_has_one_node_per_state_and_marks_the_current_one() -> None:
+    import xml.etree.ElementTree as ET
+
+    from sar_viz.app import automaton_svg
+
+    views, _ = _views()
+    for view in views:
+        for current in view.states:
+            svg = automaton_svg.automaton_svg(view, current)
+            root = ET.fromstring(svg)
+            groups = list(root.iter("{http://www.w3.org/2000/svg}g"))
+            states = [g for g in groups if "state" in g.get("class", "").split()]
+            assert sorted(int(g.get("data-state")) for g in states) == sorted(view.states)
+            marked = [g for g in states if "current" in g.get("class", "").split()]
+            assert [int(g.get("data-state")) for g in marked] == [current]
+            for g in states:
+                n_circles = len(list(g.iter("{http://www.w3.org/2000/svg}circle")))
+                accepting = int(g.get("data-state")) in view.accepting
+                assert n_circles == (2 if accepting else 1)
+            edges = [g for g in groups if "edge" in g.get("class", "").split()]
+            assert sorted((int(g.get("data-src")), int(g.get("data-dst"))) for g in edges) == \
+                sorted((s, d) for s, d, _ in view.edges)
+            assert root.get("data-subject") == view.subject_id
+
+
+def test_automaton_drawing_guards_agree_with_the_automaton() -> None:
+    """Every drawn guard (on its edge or in the list under the drawing) is true exactly for the
+    letters on which the automaton takes that edge (checked against `Automaton.step`)."""
+    import itertools
+    import re
+
+    from sar_viz.app import automaton_svg
+
+    views, compile_scltl = _views()
+    formulas = {"S1": None, "S2": None, "S3": "!wind U (found & X rescued_quad)"}
+    for view in views:
+        from sar_viz.scenario import load_scenario
+
+        text = formulas[view.subject_id] or load_scenario("tiny").formulas[view.subject_id]
+        automaton = compile_scltl(text)
+        lay = automaton_svg.layout(view)
+        tags = automaton_svg.edge_tags(lay)
+        page = automaton_svg.automaton_html(view, view.initial)
+        listed = dict(re.findall(r"<b>(\w+)</b> q\d+→q\d+: ([^<]+)</div>", page))
+        for src, dst, guard in view.edges:
+            tag = tags.get((src, dst))
+            drawn = automaton_svg.pretty_guard(guard) if tag is None else listed[tag]
+            import html as html_mod
+
+            drawn = html_mod.unescape(drawn)
+            for bits in itertools.product((False, True), repeat=len(view.atoms)):
+                letter = frozenset(a for a, b in zip(view.atoms, bits, strict=True) if b)
+                assert _guard_holds(drawn, letter) == (automaton.step(src, letter) == dst), (
+                    view.subject_id, src, dst, drawn, letter)
+
+
+def test_automaton_layout_routes_edges_apart() -> None:
+    from sar_viz.app import automaton_svg
+
+    views, _ = _views()
+    for view in views:
+        lay = automaton_svg.layout(view)
+        xy = {n.state: (n.x, n.y) for n in lay.nodes}
+        row_y = xy[view.initial][1]
+        for e in lay.edges:
+            # quadratic control point: forward arcs above the row, back arcs below
+            if e.kind in ("forward", "back"):
+                cy = float(e.path.split("Q")[1].split(",")[1].split()[0])
+                assert (cy < row_y) if e.kind == "forward" else (cy > row_y)
+                assert (xy[e.dst][0] > xy[e.src][0]) == (e.kind == "forward")
+            if e.kind == "self":
+                assert e.src == e.dst
+        if view.sink is not None:
+            assert xy[view.sink][1] > row_y  # the trap state sits in its own row
+        # nodes never overlap
+        pts = np.array(list(xy.values()))
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(len(pts)) * 1e9
+        assert d.min() > 2 * automaton_svg.NODE_RADIUS
+
+
+def test_automaton_drawing_says_rejected_unsatisfiable_and_accepted() -> None:
+    from sar_viz.app import automaton_svg
+
+    views, _ = _views()
+    s1, _, s3 = views
+    assert "rejected" in automaton_svg.automaton_html(s3, s3.sink, status="found")
+    unsat = automaton_svg.automaton_html(s1, 0, status="unsatisfiable")
+    assert "unsatisfiable" in automaton_svg.automaton_svg(s1, 0, status="unsatisfiable")
+    assert "no robot observation" in unsat
+    assert "accepted" in automaton_svg.automaton_html(s1, s1.accepting[0], status="rescued")
+    plain = automaton_svg.automaton_html(s1, 1, status="found", waiting_for="rescued_quad")
+    assert "rejected" not in plain and "unsatisfiable" not in plain
+    # the last transition taken is highlighted, and only that one
+    import re
+
+    svg = automaton_svg.automaton_svg(s1, 1, previous=0)
+    taken = re.findall(r'<g class="edge [^"]*\btaken\b[^"]*" data-src="(\d+)" data-dst="(\d+)"',
+                       svg)
+    assert taken == [("0", "1")]
+
+
+def test_legend_colour_bar_is_the_scene_colour_map() -> None:
+    import re
+
+    from sar_viz.app import colors, legend
+
+    bar = legend.ColourBar("terrain_std", "Terrain std", "m", colors.VIRIDIS, 0.0, 0.45,
+                           0.1, 0.3)
+    text = legend.colour_bar_html(bar)
+    assert "Terrain std" in text and "[m]" in text and "now 0.1 – 0.3 m" in text
+    stops = re.findall(r"rgb\((\d+),(\d+),(\d+)\) ([\d.]+)%", text)
+    assert len(stops) == len(colors.VIRIDIS)
+    for r, g, b, pct in stops:
+        value = 0.45 * float(pct) / 100.0
+        expected = colors.ramp(np.array([value]), colors.VIRIDIS, 0.0, 0.45)[0]
+        assert np.abs(np.array([int(r), int(g), int(b)]) - expected).max() <= 1
+    # the bracket over the bar covers [0.1, 0.3] of [0, 0.45]
+    left, width = map(float, re.search(r"left:([\d.]+)%;width:([\d.]+)%", text).groups())
+    assert left == pytest.approx(100 * 0.1 / 0.45, abs=0.1)
+    assert width == pytest.approx(100 * 0.2 / 0.45, abs=0.1)
+
+
+def _gl_ndc(points: np.ndarray, eye: np.ndarray, target: np.ndarray, fov_rad: float,
+            aspect: float) -> np.ndarray:
+    """OpenGL gluLookAt + gluPerspective, 4 x 4 matrices: the reference projection."""
+    f = (target - eye) / np.linalg.norm(target - eye)
+    s = np.cross(f, [0.0, 0.0, 1.0])
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
+    view[:3, 3] = -view[:3, :3] @ eye
+    t = 1.0 / math.tan(fov_rad / 2.0)
+    near, far = 0.1, 1e4
+    proj = np.array([[t / aspect, 0, 0, 0], [0, t, 0, 0],
+                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+                     [0, 0, -1, 0]])
+    h = np.concatenate([points, np.ones((len(points), 1))], 1) @ (proj @ view).T
+    return h[:, :3] / h[:, 3:4]
+
+
+@pytest.mark.parametrize("size", [(10.0, 10.0), (20.0, 20.0), (100.0, 100.0), (60.0, 20.0)])
+def test_opening_camera_frames_the_whole_map_left_of_the_panel(size) -> None:
+    fov = math.radians(75.0)
+    width, height = scene_mod.NOMINAL_VIEWPORT_PX
+    panel = scene_mod.GUI_PANEL_PX
+    position, look_at = scene_mod.framing_camera(size, fov_rad=fov, z_range_m=(-0.5, 0.8))
+    corners = np.array([[x, y, z] for x in (0, size[0]) for y in (0, size[1])
+                        for z in (-0.5, 0.8)], dtype=float)
+    ndc = _gl_ndc(corners, position, look_at, fov, width / height)
+    px = (ndc[:, 0] + 1) / 2 * width
+    py = (1 - ndc[:, 1]) / 2 * height
+    assert (px >= 0).all() and (px <= width - panel).all(), px
+    assert (py >= 0).all() and (py <= height).all(), py
+    # readable: the map fills most of the free region in at least one direction
+    fill = max((px.max() - px.min()) / (width - panel), (py.max() - py.min()) / height)
+    assert fill > 0.75, fill
+    # seen from well above the horizon (about the chosen elevation)
+    d = look_at - position
+    elevation = math.degrees(math.atan2(-d[2], math.hypot(d[0], d[1])))
+    assert elevation == pytest.approx(scene_mod.CAMERA_ELEVATION_DEG, abs=0.5)
+    # the scene's own projection helper agrees with the GL reference
+    mine = scene_mod.project_to_ndc(corners, position, look_at, fov, width / height)
+    np.testing.assert_allclose(mine[:, :2], ndc[:, :2], atol=1e-9)
+
+
+def test_cluster_labels_are_the_close_pairs_connected_components() -> None:
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        pts = rng.uniform(0, 10, size=(rng.integers(1, 12), 2))
+        radius = float(rng.uniform(0.5, 3.0))
+        leader = scene_mod.cluster_labels(pts, radius)
+        dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+        _, comp = connected_components(dist <= radius, directed=False)
+        for i in range(len(pts)):
+            members = np.flatnonzero(comp == comp[i])
+            assert leader[i] == members.min()  # the earliest of its component leads
+        leaders = sorted(set(leader))
+        for a in leaders:  # no two shown labels within the radius
+            for b in leaders:
+                if a < b:
+                    assert dist[a, b] > radius
+
+
+def test_labels_merge_near_the_start_and_split_when_apart(app: ViserApp) -> None:
+    scene = app.scene
+    # step 0: the four robots stand within 1.5 m of each other: one label names them all
+    visible = [h for h in scene.robot_labels.values() if h.visible]
+    assert len(visible) == 1
+    assert all(r.id in visible[0].text for r in app.scenario.robots)
+    app.panels.play.value = True
+    assert wait_until(lambda: app.ticks >= 30, 20.0)
+    app.panels.pause.value = True
+    assert app.wait_idle()
+    pos = {r.id: np.array(r.position_m[:2]) for r in app.record.robots}
+    radius = scene_mod.LABEL_CLUSTER_FRACTION * max(app.scenario.map.size_m)
+    for rid, handle in scene.robot_labels.items():
+        alone = all(np.linalg.norm(pos[rid] - p) > radius for o, p in pos.items() if o != rid)
+        near_static = any(np.linalg.norm(pos[rid] - np.array(xy)) <= radius
+                          for xy in [scene._rescue_xy])
+        near_subject = any(np.linalg.norm(pos[rid] - np.array(s.position_m)) <= radius
+                           for s in app.record.subjects)
+        if alone and not near_static and not near_subject:
+            assert handle.visible and handle.text == rid
+
+
+def test_candidates_grow_with_score_and_rings_mark_targets(app: ViserApp) -> None:
+    app.panels.step.value = True
+    assert wait_until(lambda: app.ticks == 1)
+    assert app.wait_idle()
+    scene = app.scene
+    rid = scene._scores_shown[0]
+    score = app.mission.candidate_scores()[rid]
+    radii = np.asarray(scene.candidate_marks.batched_scales)[:, 0]
+    lo, hi = scene_mod.score_range(score)
+    order = np.argsort(score)
+    # radius is a non-decreasing function of the score, flat below the low percentile
+    assert (np.diff(radii[order]) >= -1e-6).all()
+    assert radii[np.argmax(score)] == pytest.approx(scene._puck_radius_m, rel=1e-3)
+    assert np.allclose(radii[score <= lo], 0.3 * scene._puck_radius_m, rtol=1e-3)
+    for robot in app.record.robots:
+        ring = np.asarray(scene.target_rings[robot.id].position)
+        np.testing.assert_allclose(ring[:2], robot.target_m, atol=1e-5)
+    # auto: the first robot that is searching
+    searching = [r.id for r in app.record.robots if r.task == "SEARCH"]
+    assert rid == next(r for r in [x.id for x in app.scenario.robots] if r in searching)
+
+
+def test_legend_follows_the_display_mode(app: ViserApp) -> None:
+    legend = app.scene_panels.legend
+    assert 'data-layer="belief"' in legend.content and "[-]" in legend.content
+    app.panels.show_belief.value = False
+    assert app.wait_idle()
+    assert 'data-layer="terrain_std"' in legend.content and "[m]" in legend.content
+    sigma_f = app.scenario.terrain_gp.signal_std_m
+    assert f'data-hi="{sigma_f:.6g}"' in legend.content
+    app.panels.terrain_colour.value = "slope"
+    assert app.wait_idle()
+    assert 'data-layer="terrain_slope"' in legend.content and "[m/m]" in legend.content
+    assert 'data-layer="candidate_scores"' in legend.content
+
+
+def test_clicks_select_and_the_panel_shows_the_details(app: ViserApp) -> None:
+    from sar_viz.app.commands import SetDisplay
+
+    scene = app.scene
+    # the click callbacks only enqueue
+    body = scene.robot_bodies["quad_0"]
+    assert body._impl.click_cb, "robot bodies are clickable"
+    before = app.commands.qsize()
+    body._impl.click_cb[0].callback(None)
+    assert app.wait_idle()
+    assert before == 0 and app.settings.selected == "robot:quad_0"
+    content = app.scene_panels.selected.content
+    robot = next(r for r in app.record.robots if r.id == "quad_0")
+    assert app.scene_panels.selected_folder.visible
+    assert robot.task in content and f"({robot.target_m[0]:.1f}, {robot.target_m[1]:.1f})" in \
+        content and f"{robot.plan_cost:.3f}" in content
+    ring = np.asarray(scene.selection_ring.position)
+    np.testing.assert_allclose(ring[:2], robot.position_m[:2], atol=1e-5)
+    assert scene.selection_ring.visible
+
+    scene.subjects["S1"]._impl.click_cb[0].callback(None)
+    assert app.wait_idle()
+    content = app.scene_panels.selected.content
+    assert 'data-kind="subject"' in content and 'class="automaton"' in content
+    assert "unknown" in content and "q0" in content
+
+    app.enqueue(SetDisplay("selected", None))
+    assert app.wait_idle()
+    assert not app.scene_panels.selected_folder.visible and not scene.selection_ring.visible
+
+
+def test_automata_panel_steps_with_the_automaton(app: ViserApp) -> None:
+    """Wind on, S1 found: q0 -> q2 (rescue by bipeds); wind off before the pick-up: q2 -> q1."""
+    import re
+
+    def current(sid: str) -> int:
+        m = re.search(rf'data-subject="{sid}" data-current="(\d+)"',
+                      app.scene_panels.automata.content)
+        assert m is not None
+        return int(m.group(1))
+
+    view = app.mission.automata()["S1"]
+    assert current("S1") == view.initial
+    app.panels.wind.value = True
+    app.panels.play.value = True
+    assert wait_until(lambda: next(s for s in app.record.subjects if s.id == "S1").status
+                      != "unknown", 20.0)
+    app.panels.pause.value = True
+    assert app.wait_idle()
+    s1 = next(s for s in app.record.subjects if s.id == "S1")
+    assert s1.status == "found" and current("S1") == s1.automaton_state == 2
+    app.panels.wind.value = False
+    app.panels.step.value = True
+    assert wait_until(lambda: current("S1") == 1, 10.0)
+    assert 'class="edge back taken' in app.scene_panels.automata.content
+
+
+def test_fake_large_map_opens_framed(app: ViserApp) -> None:
+    app.panels.scenario_dropdown.value = "fake_large"
+    assert app.wait_idle()
+    assert app.scenario.map.size_m == (100.0, 100.0)
+    position = np.asarray(app.server.initial_camera.position)
+    look_at = np.asarray(app.server.initial_camera.look_at)
+    expected = scene_mod.framing_camera((100.0, 100.0), z_range_m=(
+        float(app.mission.truth_grid().layers["elevation"].min()),
+        float(app.mission.truth_grid().layers["elevation"].max())))
+    np.testing.assert_allclose(position, expected[0], atol=1e-6)
+    np.testing.assert_allclose(look_at, expected[1], atol=1e-6)
+    assert app.server.initial_camera.far > np.linalg.norm(position - look_at) * 2

@@ -38,6 +38,8 @@ SPEED_RANGE = (0.5, 30.0)
 SEED_RANGE = (0, 2**31 - 1)
 PLOT_HISTORY = 2000
 """Points kept per live plot (older ones scroll out)."""
+AUTO_SCORE_ROBOT = "auto"
+"""`Candidate scores of` choice: the first robot that has scores (one searching)."""
 
 
 def clamp(value: object, lo: float, hi: float, default: float) -> float:
@@ -54,12 +56,14 @@ def clamp(value: object, lo: float, hi: float, default: float) -> float:
 @dataclass
 class _History:
     steps: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
+    t_s: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
     belief: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
     terrain_std: deque[float] = field(default_factory=lambda: deque(maxlen=PLOT_HISTORY))
     slopes: dict[str, deque[float]] = field(default_factory=dict)
 
     def clear(self) -> None:
         self.steps.clear()
+        self.t_s.clear()
         self.belief.clear()
         self.terrain_std.clear()
         for d in self.slopes.values():
@@ -95,12 +99,7 @@ class Panels:
         with gui.add_folder("Status"):
             self.status = gui.add_markdown("*starting...*")
         with gui.add_folder("Plots") as self.plots_folder:
-            self.plot_metrics = gui.add_uplot(
-                (np.zeros(1), np.zeros(1), np.zeros(1)),
-                (viser.uplot.Series(label="step"),
-                 viser.uplot.Series(label="avg belief", stroke="#d6336c", width=2),
-                 viser.uplot.Series(label="avg terrain std [m]", stroke="#1c7ed6", width=2)),
-                title="Belief and terrain std", aspect=1.6)
+            self.plot_metrics = self._build_metrics_plot()
             self.plot_slopes: viser.GuiUplotHandle | None = None
         with gui.add_folder("Weights", expand_by_default=False):
             self.weights: dict[str, dict[str, viser.GuiSliderHandle]] = {}
@@ -127,12 +126,18 @@ class Panels:
             self.conflict = gui.add_checkbox("Conflict resolution", a.conflict_resolution)
             self.traversability = gui.add_checkbox("Traversability score", a.traversability)
             self.slope_cost = gui.add_checkbox("Slope cost (MPC)", scenario.mpc.slope_cost)
-        with gui.add_folder("View", expand_by_default=False):
+        with gui.add_folder("View") as self.view_folder:
             self.terrain_colour = gui.add_dropdown("Terrain colour", ("std", "slope"))
             self.show_truth = gui.add_checkbox("Show true terrain", True)
-            self.show_belief = gui.add_checkbox("Show belief", True)
-            ids = [r.id for r in scenario.robots] or ["-"]
-            self.score_robot = gui.add_dropdown("Candidate scores of", ids)
+            self.show_belief = gui.add_checkbox(
+                "Colour by belief", True,
+                hint="Checked: the terrain estimate is coloured by the belief map. Unchecked: "
+                     "by the terrain colour above (std or slope).")
+            ids = [AUTO_SCORE_ROBOT, *(r.id for r in scenario.robots)]
+            self.score_robot = gui.add_dropdown(
+                "Candidate scores of", ids,
+                hint="Whose scores size and colour the candidate targets (auto: the first "
+                     "robot that is searching)")
 
         self._wire()
         self._build_slope_plot(scenario)
@@ -231,7 +236,7 @@ class Panels:
             self.conflict.value = a.conflict_resolution
             self.traversability.value = a.traversability
             self.slope_cost.value = scenario.mpc.slope_cost
-            ids = [r.id for r in scenario.robots] or ["-"]
+            ids = [AUTO_SCORE_ROBOT, *(r.id for r in scenario.robots)]
             self.score_robot.options = ids
             self.score_robot.value = ids[0]
         self.history = _History()
@@ -248,6 +253,21 @@ class Panels:
         else:
             self.error.visible = False
 
+    def _build_metrics_plot(self) -> viser.GuiUplotHandle:
+        # Two y scales with their own titled axes (belief is dimensionless, the std in metres).
+        return self.server.gui.add_uplot(
+            (np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1)),
+            (viser.uplot.Series(label="step"), _time_series(),
+             viser.uplot.Series(label="avg belief [-]", stroke="#d6336c", width=2,
+                                scale="belief"),
+             viser.uplot.Series(label="avg terrain std [m]", stroke="#1c7ed6", width=2,
+                                scale="m")),
+            title="Belief and terrain std", aspect=1.4, scales=_step_scales("belief", "m"),
+            axes=(_step_axis(),
+                  viser.uplot.Axis(scale="belief", label="belief [-]", stroke="#d6336c"),
+                  viser.uplot.Axis(scale="m", label="terrain std [m]", side=1,
+                                   stroke="#1c7ed6", grid={"show": False})))
+
     def _build_slope_plot(self, scenario: Scenario) -> None:
         if self.plot_slopes is not None:
             self.plot_slopes.remove()
@@ -259,18 +279,21 @@ class Panels:
         palette = ("#e8590c", "#ae3ec9", "#2f9e44", "#1098ad")
         with self.plots_folder:
             self.plot_slopes = self.server.gui.add_uplot(
-                (np.zeros(1), *(np.zeros(1) for _ in bipeds)),
-                (viser.uplot.Series(label="step"),
-                 *(viser.uplot.Series(label=f"|lateral slope| {rid}",
-                                      stroke=palette[i % len(palette)], width=2)
+                (np.zeros(1), np.zeros(1), *(np.zeros(1) for _ in bipeds)),
+                (viser.uplot.Series(label="step"), _time_series(),
+                 *(viser.uplot.Series(label=f"{rid} [m/m]", stroke=palette[i % len(palette)],
+                                      width=2, scale="slope")
                    for i, rid in enumerate(bipeds))),
-                title="Bipeds' lateral slopes", aspect=1.6)
+                title="Bipeds' |lateral slope|", aspect=1.4, scales=_step_scales("slope"),
+                axes=(_step_axis(),
+                      viser.uplot.Axis(scale="slope", label="|lateral slope| [m/m]")))
 
     def record_history(self, record: StepRecord) -> None:
         h = self.history
         if h.steps and record.step <= h.steps[-1]:
             h.clear()  # a reset: start the plots over
         h.steps.append(float(record.step))
+        h.t_s.append(float(record.t_s))
         h.belief.append(float(record.metrics.avg_belief))
         h.terrain_std.append(float(record.metrics.avg_terrain_std))
         slopes = {r.id: r.lateral_slope for r in record.robots}
@@ -281,13 +304,31 @@ class Panels:
         h = self.history
         if not h.steps:
             return
-        steps = np.asarray(h.steps)
-        self.plot_metrics.data = (steps, np.asarray(h.belief), np.asarray(h.terrain_std))
+        steps, t_s = np.asarray(h.steps), np.asarray(h.t_s)
+        self.plot_metrics.data = (steps, t_s, np.asarray(h.belief), np.asarray(h.terrain_std))
         if self.plot_slopes is not None and h.slopes:
-            self.plot_slopes.data = (steps, *(np.asarray(d) for d in h.slopes.values()))
+            self.plot_slopes.data = (steps, t_s, *(np.asarray(d) for d in h.slopes.values()))
 
     def refresh_status(self, text: str) -> None:
         self.status.content = text
+
+
+def _step_scales(*y_scales: str) -> dict[str, viser.uplot.Scale]:
+    """x is the mission step, not a UNIX time (uPlot's default would print dates)."""
+    scales: dict[str, viser.uplot.Scale] = {"x": {"time": False}, "t": {"time": False}}
+    for name in y_scales:
+        scales[name] = {"auto": True}
+    return scales
+
+
+def _step_axis() -> viser.uplot.Axis:
+    return viser.uplot.Axis(scale="x", label="step")
+
+
+def _time_series() -> viser.uplot.Series:
+    """Mission time: no line and no axis of its own, only its value in the hover legend."""
+    return viser.uplot.Series(label="t [s]", scale="t", stroke="rgba(0,0,0,0)", width=0,
+                              points={"show": False})
 
 
 def _escape(text: str) -> str:

@@ -2,49 +2,70 @@
 
 Every node is created once in `MissionScene.__init__` under a fixed name (`/robots/<id>`,
 `/plans/<id>`, `/terrain/estimate`, ...); a tick only assigns properties of the existing handles
-(`.position`, `.wxyz`, `.points`, `.colors`, `.glb_data`, ...). The caller wraps `update` in
-`server.atomic()` so one tick's changes reach each browser together.
+(`.position`, `.wxyz`, `.points`, `.glb_data`, `.batched_scales`, ...). The caller wraps `update`
+in `server.atomic()` so one tick's changes reach each browser together.
 
-The terrain and belief grids are the expensive part (a GLB mesh and a few thousand points): they
-are refreshed only when the grid's `version` changed, and at most `grid_refresh_hz` times a
-second, so a fast-running mission never floods the websocket with meshes.
+The scene draws only from the `StepRecord` and the `MissionView` protocol (grids, candidates,
+scores), so a replayed log implementing `MissionView` drives the very same code.
+
+What it shows, and why so:
+- The terrain estimate (GP mean) is one vertex-coloured mesh, coloured by the belief (the draped
+  belief map) or by the terrain GP's std or slope: one layer over the terrain instead of a grid
+  of dots, so both the terrain's shape and the colour stay readable.
+- Candidate targets are small pucks whose radius and colour grow with the selected robot's score;
+  each robot's current target gets a ring in the robot's colour and a line from the robot.
+- Labels that would overlap (closer than `LABEL_CLUSTER_FRACTION` of the map, transitively)
+  merge into one ("biped_0 · biped_1 · S2 carried"), so no label is drawn over another.
+- Clicking a robot or a subject calls `on_select("robot:<id>" | "subject:<id>")` (the app only
+  enqueues it); the selected object gets a ring.
+- The camera opens framing the whole map (`framing_camera`) and may follow a robot.
+
+The terrain mesh is the expensive part (a GLB): it is re-sent only when what colours it changed
+(the terrain grid's or, in belief colour, the belief grid's `version`), and at most
+`grid_refresh_hz` times a second, so a fast-running mission never floods the websocket.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import trimesh
 import viser
+import viser.transforms as vtf
 
 from sar_viz.app import colors
+from sar_viz.app.legend import ColourBar
 from sar_viz.app.meshes import mesh_for
 from sar_viz.config import Scenario
-from sar_viz.record import GridView, StepRecord
+from sar_viz.record import GridView, MissionView, StepRecord
 
 MAX_MESH_CELLS = 80
 """The terrain mesh is subsampled to at most this many vertices per axis (bounds GLB size)."""
-MAX_BELIEF_POINTS_PER_AXIS = 50
-"""The belief heatmap is subsampled to at most this many points per axis."""
-DRAPE_OFFSET_M = 0.06
-"""Height of the belief heatmap above the terrain estimate, so it is not z-fighting [m]."""
+CANDIDATE_LIFT_M = 0.05
+"""Candidate pucks sit this far above the terrain estimate (no z-fighting with the mesh)."""
 CIRCLE_SEGMENTS = 48
+LABEL_CLUSTER_FRACTION = 0.07
+"""Labels closer than this fraction of the map's larger side merge into one."""
+CAMERA_ELEVATION_DEG = 52.0
+"""Angle of the opening view above the horizon: the terrain's relief shows, labels do not pile."""
+CAMERA_AZIMUTH_DEG = -18.0
+"""Opening view from the south, turned slightly west (0: looking due north)."""
+NOMINAL_VIEWPORT_PX = (1280.0, 800.0)
+"""Browser viewport the opening view is fitted to."""
+GUI_PANEL_PX = 330.0
+"""Width of viser's control panel over the right of the canvas; the map is framed left of it."""
 
+SCORE_LOW_PERCENTILE = 10.0
+"""Candidate colours and sizes span this percentile of the scores to their maximum: a few
+heavily penalised candidates (untraversable, far) would otherwise squash all others together."""
 
-class MissionLike(Protocol):
-    """What the scene needs from a mission (the lead's `sar_viz.mission.Mission` has it all)."""
-
-    scenario: Scenario
-
-    def terrain_grid(self) -> GridView: ...
-    def belief_grid(self) -> GridView: ...
-    def truth_grid(self) -> GridView: ...
-    def candidates(self) -> np.ndarray: ...
-    def candidate_scores(self) -> dict[str, np.ndarray]: ...
+LAYER_UNITS = {"std": "m", "slope": "m/m", "belief": "-", "scores": "-"}
 
 
 @dataclass
@@ -52,25 +73,31 @@ class SceneSettings:
     """Display choices set from the GUI (read by the tick thread only)."""
 
     terrain_colour: str = "std"
-    """Colour the terrain estimate by `std` or `slope`."""
+    """Terrain colour when not coloured by belief: the terrain GP's `std` or `slope`."""
     show_truth: bool = True
     """Show the true terrain as a faint wireframe."""
     show_belief: bool = True
-    """Show the belief heatmap."""
+    """Colour the terrain estimate by the belief map (else by `terrain_colour`)."""
     score_robot: str | None = None
-    """Whose candidate scores colour the candidate targets (None: the first robot)."""
+    """Whose candidate scores size and colour the candidates (None or unknown: the first robot
+    that has scores)."""
     grid_refresh_hz: float = 2.0
     """Upper bound on terrain / belief refreshes per second."""
+    follow: str | None = None
+    """Robot id the cameras follow (None: free camera)."""
+    selected: str | None = None
+    """`robot:<id>` or `subject:<id>` clicked in the scene (None: nothing)."""
+
+    @property
+    def colour_mode(self) -> str:
+        """What colours the terrain estimate: `belief`, `std` or `slope`."""
+        if self.show_belief:
+            return "belief"
+        return self.terrain_colour if self.terrain_colour in ("std", "slope") else "std"
 
 
 # ---------------------------------------------------------------------------------------------
-# Small geometry helpers (pure numpy, unit-tested through the scene).
-
-
-def yaw_wxyz(heading_rad: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by `heading_rad` about +z."""
-    half = 0.5 * float(heading_rad)
-    return np.array([np.cos(half), 0.0, 0.0, np.sin(half)])
+# Small geometry helpers (pure numpy, unit-tested).
 
 
 def circle_segments(radius_m: float, n: int = CIRCLE_SEGMENTS) -> np.ndarray:
@@ -102,7 +129,8 @@ def sample_grid(xs: np.ndarray, ys: np.ndarray, values: np.ndarray, xy: np.ndarr
     v = np.asarray(values, dtype=np.float64)
     top = v[y0, x0] * (1 - tx) + v[y0, x1] * tx
     bottom = v[y1, x0] * (1 - tx) + v[y1, x1] * tx
-    return top * (1 - ty) + bottom * ty
+    out: np.ndarray = top * (1 - ty) + bottom * ty
+    return out
 
 
 def _stride(n: int, cap: int) -> int:
@@ -124,38 +152,172 @@ def coloured_glb(vertices: np.ndarray, faces: np.ndarray, rgb: np.ndarray) -> by
     """A vertex-coloured mesh as GLB bytes (viser's simple meshes have one colour only)."""
     rgba = np.concatenate([rgb.reshape(-1, 3), np.full((len(vertices), 1), 255, np.uint8)], 1)
     mesh = trimesh.Trimesh(vertices, faces, vertex_colors=rgba, process=False)
-    with io.BytesIO() as buf:
-        mesh.export(buf, file_type="glb")
-        return buf.getvalue()
+    return _glb(mesh)
 
 
 def _glb(mesh: trimesh.Trimesh) -> bytes:
     with io.BytesIO() as buf:
         mesh.export(buf, file_type="glb")
-        return buf.getvalue()
+        data: bytes = buf.getvalue()
+        return data
+
+
+def cluster_labels(xy: np.ndarray, radius_m: float) -> list[int]:
+    """Labels that would overlap, grouped: items closer than `radius_m` (xy distance) are in
+    one cluster, and so, transitively, are their neighbours' neighbours (single linkage: no
+    two visible labels end up within `radius_m` of each other). Returns each item's leader,
+    the earliest item of its cluster (the order of the items is their priority)."""
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    parent = list(range(len(pts)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    close = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)) <= radius_m
+    for i, j in zip(*np.nonzero(np.triu(close, 1)), strict=True):
+        a, b = root(int(i)), root(int(j))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    return [root(i) for i in range(len(pts))]
+
+
+def score_range(score: np.ndarray) -> tuple[float, float]:
+    """(low, high) of the candidate colour / size scale: the `SCORE_LOW_PERCENTILE`-th
+    percentile of the finite scores to their maximum ((0, 1) when there are none)."""
+    finite = np.asarray(score, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    if not finite.size:
+        return 0.0, 1.0
+    return float(np.percentile(finite, SCORE_LOW_PERCENTILE)), float(finite.max())
+
+
+def _look_at_frame(position: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(forward, right, up) unit vectors of a camera at `position` looking at `target`, +z up."""
+    forward = target - position
+    forward = forward / np.linalg.norm(forward)
+    right = np.cross(forward, np.array([0.0, 0.0, 1.0]))
+    right = right / np.linalg.norm(right)
+    up = np.cross(right, forward)
+    return forward, right, up
+
+
+def framing_camera(size_m: tuple[float, float], *, fov_rad: float = math.radians(75.0),
+                   z_range_m: tuple[float, float] = (0.0, 0.0),
+                   viewport_px: tuple[float, float] = NOMINAL_VIEWPORT_PX,
+                   panel_px: float = GUI_PANEL_PX,
+                   elevation_deg: float = CAMERA_ELEVATION_DEG,
+                   azimuth_deg: float = CAMERA_AZIMUTH_DEG,
+                   fill: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
+    """Camera (position, look_at) that shows the whole map [0, sx] x [0, sy] (heights in
+    `z_range_m`) in the part of a `viewport_px` canvas left of the GUI panel, seen from
+    `elevation_deg` above the horizon, as large as fits, for any map size.
+
+    With the viewing direction fixed, the camera is the map's centre C plus a * right + b * up
+    minus D * forward. A corner r (relative to C) projects to x = (r.right - a) / (tan_x depth),
+    y = (r.up - b) / (tan_y depth), depth = r.forward + D: keeping x in [x_min, x_max] is linear
+    in (a, D), y in [y_min, y_max] linear in (b, D). The smallest D for which some a and some b
+    exist is closed-form (pairs of corners); a and b are then the middles of their intervals.
+    """
+    sx, sy = float(size_m[0]), float(size_m[1])
+    z_lo, z_hi = float(z_range_m[0]), float(z_range_m[1])
+    width, height = viewport_px
+    visible = max(width - panel_px, 0.25 * width)
+    # The free region in normalised device coordinates: x in [-1, x_hi], y in [-1, 1].
+    x_hi = 2.0 * visible / width - 1.0
+    cx, half_w = 0.5 * (x_hi - 1.0), 0.5 * (x_hi + 1.0)
+    x_bounds = (cx - fill * half_w, cx + fill * half_w)
+    y_bounds = (-fill, fill)
+    tan_y = math.tan(0.5 * fov_rad)
+    tan_x = tan_y * width / height
+    el, az = math.radians(elevation_deg), math.radians(azimuth_deg)
+    look_dir = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el),
+                         -math.sin(el)])
+    centre = np.array([0.5 * sx, 0.5 * sy, 0.5 * (z_lo + z_hi)])
+    corners = np.array([[x, y, z] for x in (0.0, sx) for y in (0.0, sy) for z in (z_lo, z_hi)])
+    forward, right, up = _look_at_frame(centre - look_dir, centre)
+    rel = corners - centre
+    depth0 = rel @ forward
+
+    def solve(side: np.ndarray, tan: float, lo: float, hi: float) -> tuple[float, Any]:
+        # a >= side_k - hi tan (depth0_k + D) and a <= side_j - lo tan (depth0_j + D) for all
+        # k, j: feasible iff D >= (side_k - side_j - tan (hi depth0_k - lo depth0_j)) /
+        # (tan (hi - lo)).
+        need = ((side[:, None] - side[None, :]
+                 - tan * (hi * depth0[:, None] - lo * depth0[None, :])) / (tan * (hi - lo)))
+        d_min = float(need.max())
+
+        def middle(d: float) -> float:
+            a_lo = float(np.max(side - hi * tan * (depth0 + d)))
+            a_hi = float(np.min(side - lo * tan * (depth0 + d)))
+            return 0.5 * (a_lo + a_hi)
+
+        return d_min, middle
+
+    d_x, a_of = solve(rel @ right, tan_x, *x_bounds)
+    d_y, b_of = solve(rel @ up, tan_y, *y_bounds)
+    # In front of the camera with room to spare, and never closer than 1 m.
+    distance = max(d_x, d_y, float(-depth0.min()) + 0.5, 1.0)
+    look_at = centre + a_of(distance) * right + b_of(distance) * up
+    return look_at - distance * forward, look_at
+
+
+def project_to_ndc(points: np.ndarray, position: np.ndarray, look_at: np.ndarray,
+                   fov_rad: float, aspect: float) -> np.ndarray:
+    """Normalised device coordinates (x, y in [-1, 1] when visible) and depth of points seen by
+    a +z-up pinhole camera: (M, 3) -> (M, 3). The reference the camera tests check against."""
+    forward, right, up = _look_at_frame(np.asarray(position, float), np.asarray(look_at, float))
+    rel = np.asarray(points, dtype=np.float64).reshape(-1, 3) - position
+    depth = rel @ forward
+    tan_v = math.tan(0.5 * fov_rad)
+    return np.stack([(rel @ right) / (depth * tan_v * aspect), (rel @ up) / (depth * tan_v),
+                     depth], 1)
+
+
+def _puck_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A unit-radius, unit-height cylinder standing on z = 0 (scaled per candidate)."""
+    puck = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=14)
+    puck.apply_translation((0.0, 0.0, 0.5))
+    return np.asarray(puck.vertices), np.asarray(puck.faces)
 
 
 # ---------------------------------------------------------------------------------------------
 
 
 class MissionScene:
-    """All scene nodes of one mission; `update(record)` moves them, never creates new ones."""
+    """All scene nodes of one mission; `update(record)` moves them, never creates new ones.
 
-    def __init__(self, server: viser.ViserServer, mission: MissionLike,
-                 settings: SceneSettings | None = None) -> None:
+    Args:
+        server: The viser server.
+        mission: What the scene reads besides the records (a `MissionView`).
+        settings: Display choices (shared with the app, which changes them between ticks).
+        on_select: Called (on viser's threads) with `robot:<id>` / `subject:<id>` when an
+            object is clicked; it must only enqueue (the tick thread redraws).
+    """
+
+    def __init__(self, server: viser.ViserServer, mission: MissionView,
+                 settings: SceneSettings | None = None,
+                 on_select: Callable[[str], None] | None = None) -> None:
         self.server = server
         self.settings = settings or SceneSettings()
         self.scenario: Scenario = mission.scenario
+        self._on_select = on_select
         self._handles: list[Any] = []
         self._terrain_version = -1
         self._belief_version = -1
-        self._terrain_colour_shown = ""
+        self._mode_shown = ""
         self._last_grid_refresh_s = -np.inf
         self._terrain: GridView | None = None
         self._truth: GridView | None = None
-        self._targets: dict[str, tuple[float, float]] = {}
+        self._belief: GridView | None = None
         self._candidates = np.zeros((0, 2))
-        self._candidate_z = np.zeros(0)
+        self._scores_shown: tuple[str | None, np.ndarray | None] = (None, None)
+        self._label_state: dict[str, tuple[str, bool]] = {}
+        self._follow_last: np.ndarray | None = None
+        self.record: StepRecord | None = None
+        """The record drawn last."""
         self._build(mission)
 
     # -- construction ------------------------------------------------------------------------
@@ -164,53 +326,59 @@ class MissionScene:
         self._handles.append(handle)
         return handle
 
-    def _build(self, mission: MissionLike) -> None:
-        sc = self.scene_api = self.server.scene
+    def _select(self, what: str) -> None:
+        if self._on_select is not None:
+            self._on_select(what)
+
+    def _build(self, mission: MissionView) -> None:
+        sc = self.server.scene
         scenario = self.scenario
         size_x, size_y = scenario.map.size_m
+        self._map_scale_m = max(size_x, size_y)
 
         self._truth = mission.truth_grid()
         self._terrain = mission.terrain_grid()
+        self._belief = mission.belief_grid()
         tx, ty, tz = self._truth_subsampled()
         verts, faces = grid_mesh(tx, ty, tz)
         self.truth_mesh = self._add(sc.add_mesh_simple(
             "/terrain/truth", verts, faces, color=(200, 200, 210), wireframe=True,
             opacity=0.25, visible=self.settings.show_truth))
         self.terrain_mesh = self._add(sc.add_glb(
-            "/terrain/estimate", glb_data=self._terrain_glb(self._terrain),
-            cast_shadow=False, receive_shadow=False))
+            "/terrain/estimate", glb_data=self._terrain_glb(), cast_shadow=False,
+            receive_shadow=False))
         self._terrain_version = self._terrain.version
-        self._terrain_colour_shown = self.settings.terrain_colour
+        self._belief_version = self._belief.version
+        self._mode_shown = self.settings.colour_mode
 
         boundary = np.array([[0, 0, 0], [size_x, 0, 0], [size_x, size_y, 0], [0, size_y, 0],
                              [0, 0, 0]], dtype=np.float64)
         self._add(sc.add_line_segments("/map/boundary", polyline_segments(boundary),
                                        (120, 120, 120), thickness=0.04))
 
-        belief = mission.belief_grid()
-        bxy, bstride = self._belief_xy(belief)
-        self._belief_stride = bstride
-        self.belief_cloud = self._add(sc.add_point_cloud(
-            "/belief/heatmap", self._drape(bxy), self._belief_rgb(belief),
-            # Dots smaller than the grid spacing: the terrain's colouring shows between them.
-            point_size=0.3 * self._belief_spacing_m(belief),
-            point_shape="circle", point_shading="flat", visible=self.settings.show_belief))
-        self._belief_version = belief.version
-
+        # Candidates: pucks sized and coloured by score (one batched mesh: one draw call).
         self._candidates = np.asarray(mission.candidates(), dtype=np.float64).reshape(-1, 2)
-        self._candidate_z = self._drape(self._candidates)[:, 2] + 0.1
-        self.candidate_cloud = self._add(sc.add_point_cloud(
-            "/candidates/scores", self._candidate_points(),
-            np.full((len(self._candidates), 3), 160, np.uint8),
-            point_size=0.0125 * min(size_x, size_y),
-            point_shape="square", point_shading="flat"))
+        n_cand = len(self._candidates)
+        spacing = math.sqrt(size_x * size_y / max(n_cand, 1))
+        self._puck_radius_m = 0.2 * spacing
+        self._puck_height_m = 0.04 * self._map_scale_m / 20.0 + 0.04
+        pv, pf = _puck_mesh()
+        self.candidate_marks = self._add(sc.add_batched_meshes_simple(
+            "/candidates/scores", pv, pf,
+            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (max(n_cand, 1), 1)),
+            batched_positions=self._candidate_positions() if n_cand else np.zeros((1, 3)),
+            batched_scales=self._candidate_scales(None) if n_cand else np.zeros((1, 3)),
+            batched_colors=np.full((max(n_cand, 1), 3), 150, np.uint8),
+            cast_shadow=False, receive_shadow=False, lod="off", visible=n_cand > 0))
 
-        n_robots = len(scenario.robots)
         self.robot_frames: dict[str, Any] = {}
+        self.robot_bodies: dict[str, Any] = {}
         self.footprints: dict[str, Any] = {}
         self.plans: dict[str, Any] = {}
         self.robot_labels: dict[str, Any] = {}
+        self.target_rings: dict[str, Any] = {}
         self.robot_rgb: dict[str, tuple[int, int, int]] = {}
+        ring_r = max(0.42 * spacing, 0.4)
         for i, robot in enumerate(scenario.robots):
             rgb = colors.robot_rgb(i)
             self.robot_rgb[robot.id] = rgb
@@ -218,15 +386,19 @@ class MissionScene:
             ground = float(self.ground_height(np.array([[x, y]]))[0])
             z0 = ground + (scenario.biped.com_height_m if robot.kind == "biped"
                            else scenario.quadrotor.cruise_altitude_m)
-            frame = self._add(sc.add_frame(f"/robots/{robot.id}", show_axes=False,
-                                           position=(x, y, z0), wxyz=yaw_wxyz(heading)))
+            frame = self._add(sc.add_frame(
+                f"/robots/{robot.id}", show_axes=False, position=(x, y, z0),
+                wxyz=vtf.SO3.from_z_radians(float(heading)).wxyz))
             mesh = mesh_for(robot.kind, scenario.biped.com_height_m)
-            self._add(sc.add_glb(f"/robots/{robot.id}/body", glb_data=_glb(mesh),
-                                  cast_shadow=False, receive_shadow=False))
+            body = self._add(sc.add_glb(f"/robots/{robot.id}/body", glb_data=_glb(mesh),
+                                        cast_shadow=False, receive_shadow=False))
+            if self._on_select is not None:
+                body.on_click(lambda _e, rid=robot.id: self._select(f"robot:{rid}"))
+            self.robot_bodies[robot.id] = body
             self.robot_labels[robot.id] = self._add(sc.add_label(
                 f"/robots/{robot.id}/label", robot.id,
-                position=(0.0, 0.0, 0.9 if robot.kind == "biped" else 0.35),
-                anchor="bottom-center"))
+                position=(0.0, 0.0, 0.95 if robot.kind == "biped" else 0.4),
+                anchor="bottom-center", font_screen_scale=0.85))
             self.robot_frames[robot.id] = frame
             radius = (scenario.sensing.biped_terrain_radius_m if robot.kind == "biped"
                       else scenario.sensing.quad_terrain_radius_m)
@@ -237,46 +409,105 @@ class MissionScene:
             self.plans[robot.id] = self._add(sc.add_line_segments(
                 f"/plans/{robot.id}", polyline_segments(np.tile([[x, y, z0]], (n_plan, 1))),
                 rgb, thickness=0.06))
-            self._targets[robot.id] = (x, y)
+            # The robot's current target: a ring in its colour (the chosen candidate when
+            # searching), joined to the robot by its assignment line.
+            self.target_rings[robot.id] = self._add(sc.add_line_segments(
+                f"/candidates/chosen/{robot.id}", circle_segments(ring_r, 32), rgb,
+                thickness=0.1, position=(x, y, ground + 0.1)))
 
         start_pts = np.array([[r.start[0], r.start[1], 0.0] for r in scenario.robots])
         self.assignment_lines = self._add(sc.add_line_segments(
             "/assignments", np.stack([start_pts, start_pts], 1),
             self._robot_segment_rgb(), thickness=0.03))
-        self.chosen_targets = self._add(sc.add_point_cloud(
-            "/candidates/chosen", start_pts + np.array([0.0, 0.0, 0.3]),
-            np.array([self.robot_rgb[r.id] for r in scenario.robots], np.uint8).reshape(-1, 3),
-            point_size=0.03 * min(size_x, size_y), point_shape="diamond",
-            point_shading="flat"))
-        assert n_robots == len(self.robot_frames)
 
         self.subjects: dict[str, Any] = {}
         self.subject_labels: dict[str, Any] = {}
         for subject in scenario.subjects:
             xy = subject.position_m or (size_x / 2.0, size_y / 2.0)
-            self.subjects[subject.id] = self._add(sc.add_icosphere(
+            handle = self._add(sc.add_icosphere(
                 f"/subjects/{subject.id}", radius=0.3, color=colors.STATUS_RGB["unknown"],
                 position=(xy[0], xy[1], 0.3)))
+            if self._on_select is not None:
+                handle.on_click(lambda _e, sid=subject.id: self._select(f"subject:{sid}"))
+            self.subjects[subject.id] = handle
             self.subject_labels[subject.id] = self._add(sc.add_label(
-                f"/subjects/{subject.id}/label", f"{subject.id}: unknown",
-                position=(0.0, 0.0, 0.45), anchor="bottom-center"))
+                f"/subjects/{subject.id}/label", f"{subject.id} unknown",
+                position=(0.0, 0.0, 0.45), anchor="bottom-center", font_screen_scale=0.85))
 
         rx, ry = scenario.map.rescue_xy_m
         rz = float(self.ground_height(np.array([[rx, ry]]))[0])
+        self._rescue_xy = (rx, ry)
         self._add(sc.add_line_segments("/rescue/ring", circle_segments(1.0), (40, 200, 80),
                                        thickness=0.08, position=(rx, ry, rz + 0.05)))
         self._add(sc.add_line_segments("/rescue/pole", np.array([[[0, 0, 0], [0, 0, 2.0]]]),
                                        (40, 200, 80), thickness=0.06, position=(rx, ry, rz)))
-        self._add(sc.add_label("/rescue/label", "R (safe)", position=(rx, ry, rz + 2.1),
-                               anchor="bottom-center"))
+        self.rescue_label = self._add(sc.add_label(
+            "/rescue/label", "R (safe)", position=(rx, ry, rz + 2.1), anchor="bottom-center",
+            font_screen_scale=0.85))
+        self.wind_labels: list[tuple[tuple[float, float], Any]] = []
         for k, zone in enumerate(scenario.environment.wind_zones):
             cx, cy = zone.center_m
             cz = float(self.ground_height(np.array([[cx, cy]]))[0])
             self._add(sc.add_line_segments(f"/wind/zone_{k}", circle_segments(zone.radius_m),
                                            (90, 170, 255), thickness=0.06,
                                            position=(cx, cy, cz + 0.1)))
-            self._add(sc.add_label(f"/wind/zone_{k}/label", "wind (O_E1)",
-                                   position=(0.0, 0.0, 0.5), anchor="bottom-center"))
+            self.wind_labels.append(((cx, cy), self._add(sc.add_label(
+                f"/wind/zone_{k}/label", "wind (O_E1)", position=(0.0, 0.0, 0.5),
+                anchor="bottom-center", font_screen_scale=0.8))))
+
+        self.selection_ring = self._add(sc.add_line_segments(
+            "/selection/ring", circle_segments(0.75), (255, 212, 59), thickness=0.12,
+            visible=False))
+        self.apply_initial_camera()
+
+    # -- camera ------------------------------------------------------------------------------
+
+    def opening_camera(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, look_at) of the opening view of this map (see `framing_camera`)."""
+        assert self._truth is not None
+        z = self._truth.layers["elevation"]
+        z_range = (float(np.nanmin(z)), float(np.nanmax(z))) if z.size else (0.0, 0.0)
+        return framing_camera(self.scenario.map.size_m,
+                              fov_rad=float(self.server.initial_camera.fov), z_range_m=z_range)
+
+    def apply_initial_camera(self) -> None:
+        """What new browsers (and viser's "Reset view") start from: the whole map."""
+        position, look_at = self.opening_camera()
+        cam = self.server.initial_camera
+        cam.position = tuple(position)
+        cam.look_at = tuple(look_at)
+        distance = float(np.linalg.norm(position - look_at))
+        cam.near = max(0.01, 0.002 * distance)
+        cam.far = max(1000.0, 20.0 * distance)
+
+    def frame_clients(self) -> None:
+        """Move every connected browser's camera to the opening view (another map loaded)."""
+        position, look_at = self.opening_camera()
+        for client in self.server.get_clients().values():
+            try:
+                client.camera.position = position
+                client.camera.look_at = look_at
+            except (AssertionError, ValueError):  # the browser has not reported a camera yet
+                continue
+
+    def _follow(self, record: StepRecord) -> None:
+        rid = self.settings.follow
+        robot = next((r for r in record.robots if r.id == rid), None)
+        if robot is None:
+            self._follow_last = None
+            return
+        target = np.asarray(robot.position_m, dtype=np.float64)
+        for client in self.server.get_clients().values():
+            try:
+                cam = client.camera
+                offset = target - np.asarray(cam.look_at, dtype=np.float64)
+                if float(np.linalg.norm(offset)) > 1e-3:
+                    # Translating the position moves look_at with it: the user's angle and
+                    # zoom stay, the robot comes to the centre.
+                    cam.position = np.asarray(cam.position, dtype=np.float64) + offset
+            except (AssertionError, ValueError):
+                continue
+        self._follow_last = target
 
     # -- grid products -----------------------------------------------------------------------
 
@@ -299,99 +530,190 @@ class MissionScene:
         g = self._terrain
         return sample_grid(g.xs, g.ys, g.layers["mean"], xy)
 
-    def _terrain_glb(self, grid: GridView) -> bytes:
+    def colour_range(self, mode: str) -> tuple[float, float]:
+        """The fixed colour scale of a terrain colouring: comparable from tick to tick."""
+        if mode == "slope":
+            # At the O_E2 slope limit the colour saturates (paper Sec. IV, O_E2).
+            return 0.0, float(self.scenario.environment.slope_limit)
+        if mode == "belief":
+            return 0.0, 1.0
+        # [0, sigma_f]: the prior std is the brightest colour (the paper's Fig. 5 shows it
+        # shrinking).
+        return 0.0, float(self.scenario.terrain_gp.signal_std_m)
+
+    def _colour_values(self, mode: str, xs: np.ndarray, ys: np.ndarray, s: int) -> np.ndarray:
+        """The layer that colours the terrain mesh, at the mesh's vertices (ny, nx)."""
+        assert self._terrain is not None
+        t = self._terrain
+        if mode == "belief" and self._belief is not None:
+            b = self._belief
+            if b.layers["mean"].shape == t.layers["mean"].shape and np.array_equal(
+                    b.xs, t.xs) and np.array_equal(b.ys, t.ys):
+                values: np.ndarray = b.layers["mean"][::s, ::s]
+                return values
+            gx, gy = np.meshgrid(xs, ys)
+            pts = np.stack([gx.ravel(), gy.ravel()], 1)
+            return sample_grid(b.xs, b.ys, b.layers["mean"], pts).reshape(gx.shape)
+        layer = "slope" if mode == "slope" and "slope" in t.layers else "std"
+        values = t.layers[layer][::s, ::s]
+        return values
+
+    def _terrain_glb(self) -> bytes:
+        assert self._terrain is not None
+        grid = self._terrain
         s = max(_stride(len(grid.xs), MAX_MESH_CELLS), _stride(len(grid.ys), MAX_MESH_CELLS))
         xs, ys = grid.xs[::s], grid.ys[::s]
-        mean = grid.layers["mean"][::s, ::s]
-        if self.settings.terrain_colour == "slope" and "slope" in grid.layers:
-            # Fixed range: at the O_E2 slope limit the colour saturates (paper Sec. IV, O_E2).
-            rgb = colors.viridis(grid.layers["slope"][::s, ::s], 0.0,
-                                 self.scenario.environment.slope_limit)
-        else:
-            # Fixed range [0, sigma_f]: the prior std is the brightest colour, so colours are
-            # comparable across ticks (the paper's Fig. 5 shows the std shrinking).
-            rgb = colors.viridis(grid.layers["std"][::s, ::s], 0.0,
-                                 self.scenario.terrain_gp.signal_std_m)
-        verts, faces = grid_mesh(xs, ys, mean)
+        mode = self.settings.colour_mode
+        lo, hi = self.colour_range(mode)
+        values = self._colour_values(mode, xs, ys, s)
+        table = colors.HEAT if mode == "belief" else colors.VIRIDIS
+        rgb = colors.ramp(values, table, lo, hi)
+        verts, faces = grid_mesh(xs, ys, grid.layers["mean"][::s, ::s])
         return coloured_glb(verts, faces, rgb)
 
-    def _belief_xy(self, grid: GridView) -> tuple[np.ndarray, int]:
-        s = max(_stride(len(grid.xs), MAX_BELIEF_POINTS_PER_AXIS),
-                _stride(len(grid.ys), MAX_BELIEF_POINTS_PER_AXIS))
-        gx, gy = np.meshgrid(grid.xs[::s], grid.ys[::s])
-        return np.stack([gx.ravel(), gy.ravel()], 1), s
+    def _candidate_positions(self) -> np.ndarray:
+        z = self.estimate_height(self._candidates) + CANDIDATE_LIFT_M
+        return np.concatenate([self._candidates, z[:, None]], 1)
 
-    def _belief_spacing_m(self, grid: GridView) -> float:
-        s = self._belief_stride
-        dx = float(grid.xs[s] - grid.xs[0]) if len(grid.xs) > s else 1.0
-        dy = float(grid.ys[s] - grid.ys[0]) if len(grid.ys) > s else 1.0
-        return max(min(abs(dx), abs(dy)), 0.05)
-
-    def _belief_rgb(self, grid: GridView) -> np.ndarray:
-        s = self._belief_stride
-        return colors.heat(grid.layers["mean"][::s, ::s].ravel(), 0.0, 1.0)
-
-    def _drape(self, xy: np.ndarray) -> np.ndarray:
-        z = self.estimate_height(xy) + DRAPE_OFFSET_M
-        return np.concatenate([np.asarray(xy, dtype=np.float64).reshape(-1, 2), z[:, None]], 1)
-
-    def _candidate_points(self) -> np.ndarray:
-        return np.concatenate([self._candidates, self._candidate_z[:, None]], 1)
+    def _candidate_scales(self, score: np.ndarray | None) -> np.ndarray:
+        n = len(self._candidates)
+        if score is None or len(score) != n:
+            t = np.zeros(n)
+        else:
+            lo, hi = score_range(score)
+            t = np.clip((np.asarray(score, float) - lo) / (hi - lo if hi - lo > 1e-12 else 1.0),
+                        0.0, 1.0)
+            t = np.where(np.isfinite(t), t, 0.0)
+        r = self._puck_radius_m * (0.3 + 0.7 * t ** 1.5)
+        return np.stack([r, r, np.full(n, self._puck_height_m)], 1)
 
     def _robot_segment_rgb(self) -> np.ndarray:
         rgb = np.array([self.robot_rgb[r.id] for r in self.scenario.robots], np.uint8)
         return np.repeat(rgb.reshape(-1, 1, 3), 2, axis=1)
 
-    def refresh_grids(self, mission: MissionLike, record: StepRecord | None,
+    def refresh_grids(self, mission: MissionView, record: StepRecord | None,
                       now_s: float | None = None, force: bool = False) -> bool:
-        """Re-send terrain / belief when their version changed, at most `grid_refresh_hz`.
-
-        Returns True when anything was re-sent.
-        """
+        """Re-send the terrain mesh when what it shows changed, at most `grid_refresh_hz`
+        (a change of colouring, made in the GUI, goes out at once). Returns True when sent."""
         now_s = time.monotonic() if now_s is None else now_s
+        mode = self.settings.colour_mode
+        mode_changed = mode != self._mode_shown
         period_s = 1.0 / max(self.settings.grid_refresh_hz, 1e-3)
-        if not force and now_s - self._last_grid_refresh_s < period_s:
+        if not (force or mode_changed) and now_s - self._last_grid_refresh_s < period_s:
             return False
-        sent = False
-        colour_changed = self._terrain_colour_shown != self.settings.terrain_colour
-        terrain_may_change = force or colour_changed or record is None or record.terrain_changed
-        if terrain_may_change or self._terrain_version < 0:
+        terrain_may_change = force or record is None or record.terrain_changed
+        terrain_changed = belief_changed = False
+        if terrain_may_change:
             terrain = mission.terrain_grid()
-            if force or colour_changed or terrain.version != self._terrain_version:
-                self._terrain = terrain
-                self.terrain_mesh.glb_data = self._terrain_glb(terrain)
-                self._terrain_version = terrain.version
-                self._terrain_colour_shown = self.settings.terrain_colour
-                # Things draped over the estimate follow it.
-                self._candidate_z = self._drape(self._candidates)[:, 2] + 0.1
-                self.candidate_cloud.points = self._candidate_points()
-                sent = True
-        if self.settings.show_belief:
+            terrain_changed = terrain.version != self._terrain_version
+            self._terrain = terrain
+        if mode == "belief" or force:
             belief = mission.belief_grid()
-            if force or sent or belief.version != self._belief_version:
-                bxy, _ = self._belief_xy(belief)
-                self.belief_cloud.points = self._drape(bxy)
-                self.belief_cloud.colors = self._belief_rgb(belief)
-                self._belief_version = belief.version
-                sent = True
-        if sent:
-            self._last_grid_refresh_s = now_s
-        return sent
+            belief_changed = belief.version != self._belief_version
+            self._belief = belief
+        if not (force or mode_changed or terrain_changed or (mode == "belief"
+                                                             and belief_changed)):
+            return False
+        assert self._terrain is not None
+        self.terrain_mesh.glb_data = self._terrain_glb()
+        self._terrain_version = self._terrain.version
+        if self._belief is not None:
+            self._belief_version = self._belief.version
+        self._mode_shown = mode
+        if terrain_changed or force:
+            # The candidates stand on the estimate.
+            self.candidate_marks.batched_positions = self._candidate_positions()
+        self._last_grid_refresh_s = now_s
+        return True
 
     # -- per tick ----------------------------------------------------------------------------
 
-    def update(self, record: StepRecord, mission: MissionLike, now_s: float | None = None) -> None:
+    def _score_robot(self, record: StepRecord, scores: dict[str, np.ndarray]) -> str | None:
+        """The chosen robot, or (auto) the first searching robot that has scores."""
+        order = [r.id for r in self.scenario.robots]
+        wanted = self.settings.score_robot
+        if wanted in order:
+            return wanted
+        searching = {r.id for r in record.robots if r.task == "SEARCH"}
+        return next((rid for rid in order if rid in scores and rid in searching),
+                    next((rid for rid in order if rid in scores), order[0] if order else None))
+
+    def _update_candidates(self, record: StepRecord, mission: MissionView) -> None:
+        if not len(self._candidates):
+            return
+        scores = mission.candidate_scores()
+        rid = self._score_robot(record, scores)
+        score = scores.get(rid) if rid is not None else None
+        if score is not None and len(score) != len(self._candidates):
+            score = None
+        shown_rid, shown = self._scores_shown
+        if shown_rid == rid and ((shown is None and score is None) or (
+                shown is not None and score is not None and np.array_equal(shown, score))):
+            return
+        self._scores_shown = (rid, None if score is None else np.array(score, dtype=float))
+        self.candidate_marks.batched_scales = self._candidate_scales(score)
+        if score is None:
+            self.candidate_marks.batched_colors = np.full((len(self._candidates), 3), 150,
+                                                          np.uint8)
+        else:
+            self.candidate_marks.batched_colors = colors.ramp(np.asarray(score, float),
+                                                              colors.ICE, *score_range(score))
+
+    def _update_labels(self, record: StepRecord) -> None:
+        """Merge labels that would overlap into their first member's label."""
+        items: list[tuple[Any, tuple[float, float], str]] = [
+            (self.rescue_label, self._rescue_xy, "R (safe)")]
+        for (xy, handle) in self.wind_labels:
+            items.append((handle, xy, "wind (O_E1)"))
+        by_id = {r.id: r for r in record.robots}
+        for r in self.scenario.robots:
+            robot = by_id.get(r.id)
+            if robot is not None:
+                items.append((self.robot_labels[r.id],
+                              (robot.position_m[0], robot.position_m[1]), r.id))
+        for s in record.subjects:
+            if s.id in self.subject_labels:
+                items.append((self.subject_labels[s.id], s.position_m, f"{s.id} {s.status}"))
+        leaders = cluster_labels(np.array([xy for _, xy, _ in items], dtype=np.float64),
+                                 LABEL_CLUSTER_FRACTION * self._map_scale_m)
+        for i, (handle, _, _) in enumerate(items):
+            if leaders[i] == i:
+                text = " · ".join(items[j][2] for j in range(len(items)) if leaders[j] == i)
+                state = (text, True)
+            else:
+                state = (self._label_state.get(handle.name, ("", True))[0], False)
+            if self._label_state.get(handle.name) != state:
+                if state[1]:
+                    handle.text = state[0]
+                handle.visible = state[1]
+                self._label_state[handle.name] = state
+
+    def selected_position(self, record: StepRecord) -> tuple[float, float, float] | None:
+        """Ground point under the selected object, or None."""
+        sel = self.settings.selected or ""
+        kind, _, oid = sel.partition(":")
+        xy: tuple[float, float] | None = None
+        if kind == "robot":
+            robot = next((r for r in record.robots if r.id == oid), None)
+            xy = None if robot is None else (robot.position_m[0], robot.position_m[1])
+        elif kind == "subject":
+            subject = next((s for s in record.subjects if s.id == oid), None)
+            xy = None if subject is None else subject.position_m
+        if xy is None:
+            return None
+        z = float(self.ground_height(np.array([xy]))[0])
+        return (float(xy[0]), float(xy[1]), z + 0.08)
+
+    def update(self, record: StepRecord, mission: MissionView,
+               now_s: float | None = None) -> None:
         """Move every node to `record`'s state (call inside `server.atomic()`)."""
+        self.record = record
         self.truth_mesh.visible = self.settings.show_truth
-        self.belief_cloud.visible = self.settings.show_belief
         self.refresh_grids(mission, record, now_s)
 
         order = [r.id for r in self.scenario.robots]
         by_id = {r.id: r for r in record.robots}
-        for choice in record.targets:
-            self._targets[choice.robot_id] = choice.target_m
         assign = np.zeros((len(order), 2, 3))
-        chosen = np.zeros((len(order), 3))
         for i, rid in enumerate(order):
             robot = by_id.get(rid)
             if robot is None:
@@ -399,27 +721,19 @@ class MissionScene:
             pos = np.asarray(robot.position_m, dtype=np.float64)
             frame = self.robot_frames[rid]
             frame.position = pos
-            frame.wxyz = yaw_wxyz(robot.heading_rad)
+            frame.wxyz = vtf.SO3.from_z_radians(float(robot.heading_rad)).wxyz
             ground = float(self.ground_height(pos[None, :2])[0])
             self.footprints[rid].position = (pos[0], pos[1], ground + 0.05)
             plan = np.asarray(robot.plan_m, dtype=np.float64).reshape(-1, 3)
             if len(plan):
                 self.plans[rid].points = polyline_segments(plan)
             target = np.asarray(robot.target_m, dtype=np.float64)
-            tz = float(self.ground_height(target[None, :])[0]) + 0.3
+            tz = float(self.estimate_height(target[None, :])[0]) + 0.1
+            self.target_rings[rid].position = (target[0], target[1], tz)
             assign[i, 0] = pos
             assign[i, 1] = (target[0], target[1], tz)
-            chosen[i] = (target[0], target[1], tz)
-            text = rid if robot.carrying is None else f"{rid} (carrying {robot.carrying})"
-            self.robot_labels[rid].text = text
         self.assignment_lines.points = assign
-        self.chosen_targets.points = chosen
-
-        scores = mission.candidate_scores()
-        rid = self.settings.score_robot or (order[0] if order else None)
-        score = scores.get(rid) if rid is not None else None
-        if score is not None and len(score) == len(self._candidates):
-            self.candidate_cloud.colors = colors.viridis(np.asarray(score, dtype=np.float64))
+        self._update_candidates(record, mission)
 
         for subject in record.subjects:
             handle = self.subjects.get(subject.id)
@@ -430,12 +744,66 @@ class MissionScene:
             lift = 1.2 if subject.status == "carried" else 0.3
             handle.position = (x, y, ground + lift)
             handle.color = colors.STATUS_RGB.get(subject.status, (255, 0, 255))
-            self.subject_labels[subject.id].text = f"{subject.id}: {subject.status}"
+        self._update_labels(record)
+
+        where = self.selected_position(record)
+        self.selection_ring.visible = where is not None
+        if where is not None:
+            self.selection_ring.position = where
+        if self.settings.follow:
+            self._follow(record)
+
+    # -- what the legend shows ---------------------------------------------------------------
+
+    def legend_bars(self, mission: MissionView) -> list[ColourBar]:
+        """A colour bar per coloured layer now drawn, with the data's current range."""
+        mode = self.settings.colour_mode
+        lo, hi = self.colour_range(mode)
+        bars: list[ColourBar] = []
+        if mode == "belief" and self._belief is not None:
+            d_lo, d_hi = colors.data_range(self._belief.layers["mean"])
+            bars.append(ColourBar("belief", "Belief (terrain colour)", LAYER_UNITS["belief"],
+                                  colors.HEAT, lo, hi, d_lo, d_hi,
+                                  "belief GP mean that a subject is there, 0 - 1"))
+        elif self._terrain is not None:
+            layer = "slope" if mode == "slope" and "slope" in self._terrain.layers else "std"
+            d_lo, d_hi = colors.data_range(self._terrain.layers[layer])
+            if layer == "slope":
+                bars.append(ColourBar("terrain_slope", "Terrain slope (terrain colour)",
+                                      LAYER_UNITS["slope"], colors.VIRIDIS, lo, hi, d_lo, d_hi,
+                                      "|grad| of the GP mean; saturates at the O_E2 limit"))
+            else:
+                bars.append(ColourBar("terrain_std", "Terrain std (terrain colour)",
+                                      LAYER_UNITS["std"], colors.VIRIDIS, lo, hi, d_lo, d_hi,
+                                      "terrain GP std; the prior sigma_f is the brightest"))
+        rid, score = self._scores_shown
+        if score is not None and len(score):
+            s_lo, s_hi = score_range(score)
+            d_lo, _ = colors.data_range(score)
+            low = (f"; lowest {d_lo:.3g} (the bottom {SCORE_LOW_PERCENTILE:g} % share the "
+                   "darkest colour)" if d_lo < s_lo else "")
+            bars.append(ColourBar("candidate_scores", f"Candidate scores of {rid}",
+                                  LAYER_UNITS["scores"], colors.ICE, s_lo, s_hi,
+                                  note="colour and size of the candidate pucks; ring: each "
+                                       f"robot's target{low}"))
+        else:
+            bars.append(ColourBar("candidate_scores", "Candidate scores", LAYER_UNITS["scores"],
+                                  colors.ICE, 0.0, 1.0,
+                                  note=f"no scores for {rid or 'any robot'} yet"))
+        return bars
+
+    def legend_keys(self) -> list[tuple[str, Sequence[tuple[str, tuple[int, int, int]]]]]:
+        robots = [(r.id, self.robot_rgb[r.id]) for r in self.scenario.robots]
+        return [("Subjects", list(colors.STATUS_RGB.items())), ("Robots", robots)]
 
     # -- lifecycle ---------------------------------------------------------------------------
 
     def node_names(self) -> list[str]:
         return [h.name for h in self._handles]
+
+    def handles_under(self, prefix: str) -> list[Any]:
+        """Handles whose node name starts with `prefix` (benchmarks hide layers with it)."""
+        return [h for h in self._handles if str(h.name).startswith(prefix)]
 
     def remove(self) -> None:
         """Remove every node (used when another scenario is loaded)."""

@@ -37,6 +37,7 @@ from sar_viz.app.commands import (
     StepOnce,
 )
 from sar_viz.app.scene import MissionScene, SceneSettings
+from sar_viz.app.scene_panels import ScenePanels
 from sar_viz.config import Scenario
 from sar_viz.record import StepRecord
 
@@ -109,6 +110,7 @@ class ViserApp:
         self.mission: Any = None
         self.scene: MissionScene | None = None
         self.panels: gui_mod.Panels | None = None
+        self.scene_panels: ScenePanels | None = None
         self.record: StepRecord | None = None
         self.error: str | None = None
         self.ticks = 0
@@ -155,10 +157,7 @@ class ViserApp:
             # ambient light keeps the meshes as bright as the map would.
             server.scene.configure_environment_map(None)
             server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
-            sx, sy = self.scenario.map.size_m
-            # From the south-west corner, looking at the map's centre from about 40 deg up.
-            server.initial_camera.position = (0.05 * sx, -0.25 * sy, 0.6 * max(sx, sy))
-            server.initial_camera.look_at = (0.5 * sx, 0.45 * sy, 0.0)
+            # The opening camera frames the map: MissionScene sets it for each mission.
             # Only a flag: the status line shows the count at its next refresh.
             server.on_client_connect(lambda _: self._mark_status_dirty())
             server.on_client_disconnect(lambda _: self._mark_status_dirty())
@@ -166,6 +165,9 @@ class ViserApp:
             self.panels = gui_mod.Panels(server, self.commands.put, self.scenario,
                                          self.scenario_label, labels, self.seed,
                                          self.steps_per_s)
+            self.scene_panels = ScenePanels(server, self.commands.put,
+                                            after_order=self.panels.status.order,
+                                            view_folder=self.panels.view_folder)
             self._install(mission, record)
         except BaseException:
             server.stop()
@@ -274,6 +276,8 @@ class ViserApp:
             setattr(self.settings, name, bool(value))
         elif name == "score_robot":
             self.settings.score_robot = str(value)
+        elif name in ("follow", "selected"):
+            setattr(self.settings, name, None if value in (None, "", "none") else str(value))
         else:
             return
         if self.scene is not None and self.record is not None:
@@ -281,6 +285,8 @@ class ViserApp:
                 self.scene.update(self.record, self.mission)
                 if name == "terrain_colour":
                     self.scene.refresh_grids(self.mission, None, force=True)
+                if self.scene_panels is not None:
+                    self.scene_panels.update(self.record, self.scene, self.mission)
 
     def _step_once(self) -> None:
         if self.mission is None:
@@ -313,6 +319,8 @@ class ViserApp:
         self.panels.record_history(record)
         with self._atomic():
             self.scene.update(record, self.mission)
+            if self.scene_panels is not None:
+                self.scene_panels.update(record, self.scene, self.mission)
         self._status_dirty = True
 
     def _refresh_panels(self, now: float) -> None:
@@ -355,7 +363,12 @@ class ViserApp:
             self.scene = None
         self.settings.score_robot = None
         self.mission = mission
-        self.scene = MissionScene(self.server, mission, self.settings)
+        self.settings.selected = None
+        self.scene = MissionScene(
+            self.server, mission, self.settings,
+            on_select=lambda what: self.commands.put(SetDisplay("selected", what)))
+        if self.scene_panels is not None:
+            self.scene_panels.bind(mission.scenario, mission, self.settings.follow)
         self.ticks = 0
         self.fallbacks = 0
         self._last_fallback_step = None
@@ -394,6 +407,8 @@ class ViserApp:
             self.scenario, self.scenario_label, self.seed = scenario, name, seed
             self._install(mission, record)
             self.panels.bind_scenario(scenario, name)
+            if self.scene is not None:
+                self.scene.frame_clients()  # another map: show all of it
         except Exception:
             self.scenario, self.scenario_label, self.mission, self.seed = old
             self.panels.revert_scenario_choice(self.scenario_label)
