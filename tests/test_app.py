@@ -755,11 +755,17 @@ def test_fake_large_map_opens_framed(app: ViserApp) -> None:
     app.panels.scenario_dropdown.value = "fake_large"
     assert app.wait_idle()
     assert app.scenario.map.size_m == (100.0, 100.0)
-    position = np.asarray(app.server.initial_camera.position)
-    look_at = np.asarray(app.server.initial_camera.look_at)
-    expected = scene_mod.framing_camera((100.0, 100.0), z_range_m=(
-        float(app.mission.truth_grid().layers["elevation"].min()),
-        float(app.mission.truth_grid().layers["elevation"].max())))
-    np.testing.assert_allclose(position, expected[0], atol=1e-6)
-    np.testing.assert_allclose(look_at, expected[1], atol=1e-6)
-    assert app.server.initial_camera.far > np.linalg.norm(position - look_at) * 2
+    cam = app.server.initial_camera
+    position, look_at = np.asarray(cam.position), np.asarray(cam.look_at)
+    width, height = scene_mod.NOMINAL_VIEWPORT_PX
+    z = app.mission.truth_grid().layers["elevation"]
+    top = float(z.max()) + app.scenario.quadrotor.cruise_altitude_m
+    corners = np.array([[x, y, h] for x in (0, 100) for y in (0, 100)
+                        for h in (float(z.min()), top)])
+    ndc = _gl_ndc(corners, position, look_at, float(cam.fov), width / height)
+    px = (ndc[:, 0] + 1) / 2 * width
+    py = (1 - ndc[:, 1]) / 2 * height
+    assert (px >= 0).all() and (px <= width - scene_mod.GUI_PANEL_PX).all(), px
+    assert (py >= 0).all() and (py <= height).all(), py
+    assert px.max() - px.min() > 0.75 * (width - scene_mod.GUI_PANEL_PX)
+    assert cam.far > np.linalg.norm(position - look_at) * 2

@@ -67,10 +67,19 @@ def server_command(port: int) -> tuple[list[str], dict[str, str]]:
              "--host", "127.0.0.1", "--port", str(port)], env)
 
 
+def fake_server_command(port: int, scenario: str) -> tuple[list[str], dict[str, str]]:
+    """The app on the fake mission (no GP, no MPC), e.g. for its 100 x 100 m map."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "tests"), env.get("PYTHONPATH", "")])
+    return ([sys.executable, "-m", "sar_viz.app", "--backend", "fake_mission",
+             "--scenario", scenario, "--host", "127.0.0.1", "--port", str(port)], env)
+
+
 class ServerProcess:
-    def __init__(self) -> None:
+    def __init__(self, scenario: str | None = None) -> None:
         self.port = free_port()
-        cmd, env = server_command(self.port)
+        cmd, env = (server_command(self.port) if scenario is None
+                    else fake_server_command(self.port, scenario))
         self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.output: list[str] = []
@@ -183,7 +192,8 @@ def test_gui_and_robot_nodes_render(page) -> None:
     assert {"/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1"} <= robots
     for child in ("body", "label"):
         assert f"/robots/biped_0/{child}" in nodes
-    assert {"/terrain/estimate", "/terrain/truth", "/belief/heatmap", "/subjects/S1"} <= nodes
+    assert {"/terrain/estimate", "/terrain/truth", "/candidates/scores", "/subjects/S1",
+            "/candidates/chosen/quad_0"} <= nodes
     assert node_position(page, "/robots/biped_0") is not None
 
 
@@ -234,3 +244,259 @@ def test_second_browser_sees_the_same_mission(server: ServerProcess, browser, pa
         assert node_position(other, "/robots/quad_1") is not None
     finally:
         other.close()
+
+
+# -- the scene a person reads at a glance (issue 17) ---------------------------------------------
+
+SCREEN_JS = """
+(args) => {
+  // Where a point (viser world coordinates, in the frame of node `args.name`) is drawn.
+  const m = window.__viserMutable;
+  const o = m.nodeRefFromName[args.name];
+  if (!o || !m.camera || !m.canvas) return null;
+  o.updateWorldMatrix(true, false);
+  const v = new o.position.constructor(args.x || 0, args.y || 0, args.z || 0);
+  o.localToWorld(v);
+  v.project(m.camera);
+  const r = m.canvas.getBoundingClientRect();
+  return {px: r.left + (v.x + 1) / 2 * r.width, py: r.top + (1 - v.y) / 2 * r.height,
+          x: v.x, y: v.y, z: v.z, width: r.width, height: r.height};
+}
+"""
+
+
+def screen_point(page, name: str, x: float = 0.0, y: float = 0.0, z: float = 0.0):
+    return page.evaluate(SCREEN_JS, {"name": name, "x": x, "y": y, "z": z})
+
+
+def automaton_marks(page) -> dict[str, dict[str, object]]:
+    """Per subject drawn in the Automata panel: its state nodes and the marked one."""
+    return page.evaluate(
+        "() => Object.fromEntries([...document.querySelectorAll("
+        "'.automaton-block > svg.automaton')].map(svg => [svg.dataset.subject, {"
+        " states: [...svg.querySelectorAll('g.state')].map(g => Number(g.dataset.state)),"
+        " current: [...svg.querySelectorAll('g.state.current')]"
+        ".map(g => Number(g.dataset.state))}]))")
+
+
+def expected_states() -> dict[str, int]:
+    """Number of states of each subject's minimal automaton, compiled here from the formulas."""
+    from sar_viz.config import DEFAULT_FORMULAS
+    from sar_viz.scltl import compile_scltl
+
+    return {sid: len(compile_scltl(DEFAULT_FORMULAS[sid]).states) for sid in ("S1", "S2")}
+
+
+def status_state(page, subject_id: str) -> int | None:
+    row = subject_row(page, subject_id)
+    return int(row[2].lstrip("q")) if row else None
+
+
+def test_plot_axes_count_steps_not_dates(page) -> None:
+    page.wait_for_function(
+        "() => window.__viserTestpoints && window.__viserTestpoints.uplots &&"
+        " Object.keys(window.__viserTestpoints.uplots).length >= 2", timeout=30_000)
+    charts = page.evaluate(
+        "() => Object.values(window.__viserTestpoints.uplots).map(({chart}) => ({"
+        " time: chart.scales.x.time, xlabel: chart.axes[0].label,"
+        " ticks: chart.axes[0]._values || [], n: chart.data[0].length,"
+        " labels: chart.series.map(s => s.label)}))")
+    assert charts
+    for c in charts:
+        assert c["time"] is False and c["xlabel"] == "step", c
+        assert c["ticks"], c
+        for tick in c["ticks"]:
+            assert re.fullmatch(r"-?[\d,.]+", str(tick)), c  # no "1/1/70", no "12:00am"
+        assert "t [s]" in c["labels"], c
+    # Hovering shows the step and the time in seconds in the plot's legend.
+    text = page.evaluate(
+        "() => { const {chart} = Object.values(window.__viserTestpoints.uplots)[0];"
+        " chart.setCursor({left: chart.bbox.width / devicePixelRatio * 0.8, top: 10});"
+        " return chart.root.querySelector('.u-legend').innerText; }")
+    assert re.search(r"step\s*:?\s*\d+", text) and re.search(r"t \[s\]\s*:?\s*[\d.]+", text), text
+    assert not re.search(r"\d+/\d+/\d+|am|pm", text), text
+
+
+def test_legend_shows_colour_bars_with_units(page) -> None:
+    def bars():
+        return page.evaluate(
+            "() => [...document.querySelectorAll('.scene-legend .colour-bar')].map(b => ({"
+            " layer: b.dataset.layer, title: b.querySelector('.title').innerText,"
+            " lo: b.querySelector('.lo').innerText, hi: b.querySelector('.hi').innerText}))")
+
+    page.wait_for_function("() => document.querySelector('.scene-legend .colour-bar')",
+                           timeout=30_000)
+    first = {b["layer"]: b for b in bars()}
+    assert "Belief" in first["belief"]["title"] and "[-]" in first["belief"]["title"], first
+    assert (first["belief"]["lo"], first["belief"]["hi"]) == ("0", "1")
+    assert "Candidate scores" in first["candidate_scores"]["title"]
+    page.get_by_text("Colour by belief", exact=True).click()
+    page.wait_for_function(
+        "() => document.querySelector('.scene-legend .colour-bar[data-layer=terrain_std]')",
+        timeout=30_000)
+    std = {b["layer"]: b for b in bars()}["terrain_std"]
+    assert "Terrain std" in std["title"] and "[m]" in std["title"], std
+    page.get_by_text("Colour by belief", exact=True).click()
+    page.wait_for_function(
+        "() => document.querySelector('.scene-legend .colour-bar[data-layer=belief]')",
+        timeout=30_000)
+
+
+def test_automaton_drawings_follow_the_automata(page) -> None:
+    expected = expected_states()
+    page.get_by_text("Pause", exact=True).click()
+    page.get_by_text("Reset", exact=True).click()
+    page.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)", timeout=60_000)
+    page.wait_for_function(
+        "() => document.querySelectorAll('.automaton-block > svg.automaton').length >= 2",
+        timeout=30_000)
+    marks = automaton_marks(page)
+    for sid, n in expected.items():
+        assert sorted(marks[sid]["states"]) == list(range(n)), marks
+        assert marks[sid]["current"] == [0], marks  # the initial state, after the reset
+
+    # The wind checkbox is still on (previous test; Reset keeps the GUI's settings): a found S1
+    # goes to q2 (bipeds rescue); unchecking the wind before the bipeds pick it up steps it to
+    # q1 (the quadrotor's turn), and the drawing follows each step.
+    page.get_by_text("Play", exact=True).click()
+    page.wait_for_function(
+        "() => { const svg = document.querySelector("
+        "'.automaton-block > svg.automaton[data-subject=S1]');"
+        " return svg && svg.dataset.current !== '0'; }", timeout=120_000, polling=200)
+    marks = automaton_marks(page)
+    assert marks["S1"]["current"] == [2], marks  # found & wind & !untraversable
+    page.get_by_text("Wind (O_E1)", exact=True).click()
+    page.wait_for_function(
+        "() => { const svg = document.querySelector("
+        "'.automaton-block > svg.automaton[data-subject=S1]');"
+        " return svg && svg.dataset.current === '1'; }", timeout=60_000, polling=200)
+    # ...and the edge it took is the highlighted one.
+    taken = page.evaluate(
+        "() => [...document.querySelectorAll("
+        "'.automaton-block > svg.automaton[data-subject=S1] g.edge.taken')]"
+        ".map(g => [g.dataset.src, g.dataset.dst])")
+    assert taken == [["2", "1"]], taken
+    page.get_by_text("Pause", exact=True).click()
+    # Drawing and Status table agree once the table catches up (it refreshes at 4 Hz).
+    page.wait_for_function(
+        "() => { const svg = document.querySelector("
+        "'.automaton-block > svg.automaton[data-subject=S1]');"
+        " const r = [...document.querySelectorAll('table tr')].map(tr => [...tr.cells]"
+        ".map(c => c.innerText.trim())).find(r => r[0] === 'S1');"
+        " return svg && r && r[2] === 'q' + svg.dataset.current; }", timeout=30_000)
+    for sid in expected:
+        assert automaton_marks(page)[sid]["current"] == [status_state(page, sid)]
+
+
+def test_click_robot_and_subject_show_details(page) -> None:
+    page.get_by_text("Pause", exact=True).click()
+    time.sleep(1.0)
+    where = screen_point(page, "/robots/quad_0/body")
+    assert where is not None and abs(where["x"]) < 1 and abs(where["y"]) < 1, where
+    page.mouse.click(where["px"], where["py"])
+    page.wait_for_function(
+        "() => document.querySelector('.selection[data-kind=robot][data-id=quad_0]')",
+        timeout=30_000)
+    text = page.locator(".selection").first.inner_text()
+    for word in ("task", "target", "score of target", "MPC plan cost"):
+        assert word in text, text
+    # A subject being carried hangs between its bipeds, which may hide it: click one that is
+    # not, trying each in turn.
+    for sid in sorted(expected_states(), key=lambda k: subject_row(page, k)[1] == "carried"):
+        where = screen_point(page, f"/subjects/{sid}")
+        page.mouse.click(where["px"], where["py"])
+        try:
+            page.wait_for_function(
+                f"() => document.querySelector('.selection[data-kind=subject][data-id={sid}]"
+                " svg.automaton')", timeout=10_000)
+            break
+        except sync_api.TimeoutError:
+            continue
+    else:
+        page.screenshot(path=str(ARTIFACTS / "browser_click_failed.png"))
+        pytest.fail("clicking a subject did not select it")
+    text = page.locator(".selection").first.inner_text()
+    assert "status" in text and "automaton" in text, text
+    page.get_by_text("Clear selection", exact=True).click()
+    page.wait_for_function("() => !document.querySelector('.selection')", timeout=30_000)
+
+
+def test_follow_keeps_the_robot_in_view(page) -> None:
+    page.get_by_label("Follow").first.click()
+    page.get_by_role("option", name="quad_0", exact=True).click()
+    page.get_by_text("Play", exact=True).click()
+    start = status_step(page)
+    page.wait_for_function(
+        f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+        f" return m && Number(m[1]) >= {start + 4}; }}", timeout=60_000, polling=250)
+    # The camera keeps quad_0 at the middle of the view while it flies.
+    for _ in range(3):
+        time.sleep(0.7)
+        p = screen_point(page, "/robots/quad_0")
+        assert p is not None and abs(p["x"]) < 0.2 and abs(p["y"]) < 0.2, p
+    page.get_by_text("Pause", exact=True).click()
+    page.get_by_label("Follow").first.click()
+    page.get_by_role("option", name="none", exact=True).click()
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "browser_scene_follow.png"))
+
+
+def _map_corners_on_screen(page, size_m: tuple[float, float]) -> list[dict[str, float]]:
+    return [screen_point(page, "/map/boundary", x, y, 0.0)
+            for x in (0.0, size_m[0]) for y in (0.0, size_m[1])]
+
+
+def _assert_framed(page, size_m: tuple[float, float]) -> None:
+    # The left edge of viser's control panel (the scroll area holding the Play button).
+    panel = page.evaluate(
+        "() => { const b = [...document.querySelectorAll('button')]"
+        ".find(b => b.innerText.trim() === 'Play');"
+        " const e = b && b.closest('.mantine-ScrollArea-root');"
+        " return e ? e.getBoundingClientRect().left : window.innerWidth; }")
+    corners = _map_corners_on_screen(page, size_m)
+    assert all(c is not None for c in corners), corners
+    xs = [c["px"] for c in corners]
+    ys = [c["py"] for c in corners]
+    width, height = corners[0]["width"], corners[0]["height"]
+    assert min(xs) >= 0 and max(xs) <= min(width, panel), (xs, panel)
+    assert min(ys) >= 0 and max(ys) <= height, ys
+    # Readable: the map covers a good part of the free view, not a speck in the distance.
+    assert (max(xs) - min(xs)) > 0.5 * panel or (max(ys) - min(ys)) > 0.5 * height, (xs, ys)
+
+
+def test_opening_view_frames_the_whole_map(server: ServerProcess, browser) -> None:
+    other = browser.new_page(viewport={"width": 1280, "height": 800})
+    try:
+        other.goto(server.wait_ready())
+        other.get_by_text("Play", exact=True).wait_for(timeout=60_000)
+        other.wait_for_function("() => window.__viserMutable && window.__viserMutable.camera &&"
+                                " window.__viserMutable.nodeRefFromName['/map/boundary']",
+                                timeout=60_000)
+        time.sleep(1.5)
+        size = (20.0, 20.0) if os.environ.get("SAR_VIZ_BROWSER_BACKEND") == "fake" else (
+            10.0, 10.0)
+        _assert_framed(other, size)
+    finally:
+        other.close()
+
+
+def test_opening_view_frames_a_100_m_map(browser) -> None:
+    big = ServerProcess("fake_large")
+    try:
+        url = big.wait_ready()
+        other = browser.new_page(viewport={"width": 1280, "height": 800})
+        try:
+            other.goto(url)
+            other.get_by_text("Play", exact=True).wait_for(timeout=60_000)
+            other.wait_for_function(
+                "() => window.__viserMutable && window.__viserMutable.camera &&"
+                " window.__viserMutable.nodeRefFromName['/map/boundary']", timeout=60_000)
+            time.sleep(1.5)
+            _assert_framed(other, (100.0, 100.0))
+            ARTIFACTS.mkdir(exist_ok=True)
+            other.screenshot(path=str(ARTIFACTS / "browser_scene_100m.png"))
+        finally:
+            other.close()
+    finally:
+        big.kill()

@@ -58,8 +58,13 @@ CAMERA_AZIMUTH_DEG = -18.0
 """Opening view from the south, turned slightly west (0: looking due north)."""
 NOMINAL_VIEWPORT_PX = (1280.0, 800.0)
 """Browser viewport the opening view is fitted to."""
-GUI_PANEL_PX = 330.0
+GUI_PANEL_PX = 340.0
 """Width of viser's control panel over the right of the canvas; the map is framed left of it."""
+NARROW_VIEWPORT_PX = 768.0
+"""Below this canvas width viser shows its panel as a bottom sheet: frame the whole canvas."""
+OPENING_FOV_DEG = 50.0
+"""Vertical field of view of the opening camera: less perspective than three.js's 75 deg, so
+the map's near edge is not drawn much larger than its far edge."""
 
 SCORE_LOW_PERCENTILE = 10.0
 """Candidate colours and sizes span this percentile of the scores to their maximum: a few
@@ -326,6 +331,11 @@ class MissionScene:
         self._handles.append(handle)
         return handle
 
+    def _marker_m(self, size_on_20_m_map: float) -> float:
+        """Symbols (subjects, R, the selection ring) grow with the map beyond 20 m so they stay
+        visible from a camera that frames all of it; robots keep their true size."""
+        return size_on_20_m_map * max(1.0, self._map_scale_m / 20.0)
+
     def _select(self, what: str) -> None:
         if self._on_select is not None:
             self._on_select(what)
@@ -425,8 +435,8 @@ class MissionScene:
         for subject in scenario.subjects:
             xy = subject.position_m or (size_x / 2.0, size_y / 2.0)
             handle = self._add(sc.add_icosphere(
-                f"/subjects/{subject.id}", radius=0.3, color=colors.STATUS_RGB["unknown"],
-                position=(xy[0], xy[1], 0.3)))
+                f"/subjects/{subject.id}", radius=self._marker_m(0.3),
+                color=colors.STATUS_RGB["unknown"], position=(xy[0], xy[1], 0.3)))
             if self._on_select is not None:
                 handle.on_click(lambda _e, sid=subject.id: self._select(f"subject:{sid}"))
             self.subjects[subject.id] = handle
@@ -437,7 +447,8 @@ class MissionScene:
         rx, ry = scenario.map.rescue_xy_m
         rz = float(self.ground_height(np.array([[rx, ry]]))[0])
         self._rescue_xy = (rx, ry)
-        self._add(sc.add_line_segments("/rescue/ring", circle_segments(1.0), (40, 200, 80),
+        self._add(sc.add_line_segments("/rescue/ring", circle_segments(self._marker_m(1.0)),
+                                       (40, 200, 80),
                                        thickness=0.08, position=(rx, ry, rz + 0.05)))
         self._add(sc.add_line_segments("/rescue/pole", np.array([[[0, 0, 0], [0, 0, 2.0]]]),
                                        (40, 200, 80), thickness=0.06, position=(rx, ry, rz)))
@@ -456,37 +467,53 @@ class MissionScene:
                 anchor="bottom-center", font_screen_scale=0.8))))
 
         self.selection_ring = self._add(sc.add_line_segments(
-            "/selection/ring", circle_segments(0.75), (255, 212, 59), thickness=0.12,
+            "/selection/ring", circle_segments(self._marker_m(0.75)), (255, 212, 59),
+            thickness=0.12,
             visible=False))
         self.apply_initial_camera()
 
     # -- camera ------------------------------------------------------------------------------
 
-    def opening_camera(self) -> tuple[np.ndarray, np.ndarray]:
-        """(position, look_at) of the opening view of this map (see `framing_camera`)."""
+    def opening_camera(self, viewport_px: tuple[float, float] = NOMINAL_VIEWPORT_PX,
+                       fov_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(position, look_at) of the opening view of this map in a canvas of `viewport_px`
+        (see `framing_camera`): the terrain and the robots flying over it all in view."""
         assert self._truth is not None
         z = self._truth.layers["elevation"]
-        z_range = (float(np.nanmin(z)), float(np.nanmax(z))) if z.size else (0.0, 0.0)
-        return framing_camera(self.scenario.map.size_m,
-                              fov_rad=float(self.server.initial_camera.fov), z_range_m=z_range)
+        z_lo, z_hi = (float(np.nanmin(z)), float(np.nanmax(z))) if z.size else (0.0, 0.0)
+        kinds = {r.kind for r in self.scenario.robots}
+        above = max([self.scenario.quadrotor.cruise_altitude_m] * ("quadrotor" in kinds)
+                    + [self.scenario.biped.com_height_m] * ("biped" in kinds) + [0.0])
+        panel = GUI_PANEL_PX if viewport_px[0] >= NARROW_VIEWPORT_PX else 0.0
+        fov = math.radians(OPENING_FOV_DEG) if fov_rad is None else fov_rad
+        return framing_camera(self.scenario.map.size_m, fov_rad=fov,
+                              z_range_m=(z_lo, z_hi + above), viewport_px=viewport_px,
+                              panel_px=panel)
 
     def apply_initial_camera(self) -> None:
         """What new browsers (and viser's "Reset view") start from: the whole map."""
         position, look_at = self.opening_camera()
         cam = self.server.initial_camera
+        cam.fov = math.radians(OPENING_FOV_DEG)
         cam.position = tuple(position)
         cam.look_at = tuple(look_at)
         distance = float(np.linalg.norm(position - look_at))
         cam.near = max(0.01, 0.002 * distance)
         cam.far = max(1000.0, 20.0 * distance)
 
-    def frame_clients(self) -> None:
-        """Move every connected browser's camera to the opening view (another map loaded)."""
-        position, look_at = self.opening_camera()
-        for client in self.server.get_clients().values():
+    def frame_clients(self, client_id: int | None = None) -> None:
+        """Move connected browsers' cameras (all, or one) to the opening view fitted to each
+        one's own canvas size (the initial camera assumes `NOMINAL_VIEWPORT_PX`)."""
+        for cid, client in self.server.get_clients().items():
+            if client_id is not None and cid != client_id:
+                continue
             try:
-                client.camera.position = position
-                client.camera.look_at = look_at
+                cam = client.camera
+                size = (float(cam.image_width), float(cam.image_height))
+                viewport = size if min(size) > 0 else NOMINAL_VIEWPORT_PX
+                position, look_at = self.opening_camera(viewport, float(cam.fov))
+                cam.position = position
+                cam.look_at = look_at
             except (AssertionError, ValueError):  # the browser has not reported a camera yet
                 continue
 
@@ -741,7 +768,7 @@ class MissionScene:
                 continue
             x, y = subject.position_m
             ground = float(self.ground_height(np.array([[x, y]]))[0])
-            lift = 1.2 if subject.status == "carried" else 0.3
+            lift = 1.2 if subject.status == "carried" else self._marker_m(0.3)
             handle.position = (x, y, ground + lift)
             handle.color = colors.STATUS_RGB.get(subject.status, (255, 0, 255))
         self._update_labels(record)

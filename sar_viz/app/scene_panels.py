@@ -134,9 +134,24 @@ class ScenePanels:
             self.follow = gui.add_dropdown(
                 "Follow", (NO_FOLLOW,), initial_value=NO_FOLLOW,
                 hint="Keep this robot at the centre of the view (orbit and zoom still work)")
+        self._framed: set[int] = set()
+        self._framed_lock = threading.Lock()
+        server.on_client_connect(self._on_connect)
         self.clear.on_click(lambda _: self._send(SetDisplay("selected", None)))
         self.follow.on_update(lambda _: self._send(SetDisplay(
             "follow", None if self.follow.value == NO_FOLLOW else str(self.follow.value))))
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        # The opening view is fitted to a nominal window; once a browser reports its own
+        # canvas size (its first camera message), the tick thread re-fits it to that.
+        def first_camera(_: object) -> None:
+            with self._framed_lock:
+                if client.client_id in self._framed:
+                    return
+                self._framed.add(client.client_id)
+            self._send(SetDisplay("frame_client", client.client_id))
+
+        client.camera.on_update(first_camera)
 
     def _send(self, command: AnyCommand) -> None:
         if getattr(self._local, "quiet", False):

@@ -278,6 +278,10 @@ class ViserApp:
             self.settings.score_robot = str(value)
         elif name in ("follow", "selected"):
             setattr(self.settings, name, None if value in (None, "", "none") else str(value))
+        elif name == "frame_client":
+            if self.scene is not None and isinstance(value, int):
+                self.scene.frame_clients(value)
+            return
         else:
             return
         if self.scene is not None and self.record is not None:
