@@ -244,36 +244,85 @@ def test_scenario_switch_and_failed_load_keep_running(app: ViserApp) -> None:
     assert wait_until(lambda: app.ticks >= 3)
 
 
+def test_unlit_glb_reads_back_with_trimesh() -> None:
+    import io
+    import json
+    import struct
+
+    import trimesh
+
+    rng = np.random.default_rng(2)
+    xs, ys = np.linspace(0, 5, 7), np.linspace(0, 3, 4)
+    verts, faces = scene_mod.grid_mesh(xs, ys, rng.normal(size=(4, 7)))
+    rgb = rng.integers(0, 256, size=(len(verts), 3)).astype(np.uint8)
+    glb = scene_mod.unlit_glb(verts, faces, rgb)
+    (mesh,) = trimesh.load(io.BytesIO(glb), file_type="glb", process=False).geometry.values()
+    np.testing.assert_allclose(mesh.vertices, verts, atol=1e-5)
+    np.testing.assert_array_equal(mesh.faces, faces)
+    np.testing.assert_array_equal(_vertex_rgb(glb), rgb)
+    (n_json,) = struct.unpack_from("<I", glb, 12)
+    doc = json.loads(glb[20:20 + n_json])
+    assert "KHR_materials_unlit" in doc["materials"][0]["extensions"]
+    assert struct.unpack_from("<I", glb, 8)[0] == len(glb)
+
+
+def test_hillshade_is_one_on_flat_ground_and_lambert_on_planes() -> None:
+    xs, ys = np.linspace(0, 10, 11), np.linspace(0, 8, 9)
+    gx, gy = np.meshgrid(xs, ys)
+    np.testing.assert_allclose(scene_mod.hillshade(xs, ys, np.zeros_like(gx)), 1.0)
+    light = np.asarray(scene_mod.HILLSHADE_LIGHT) / np.linalg.norm(scene_mod.HILLSHADE_LIGHT)
+    for a, b in ((0.1, 0.0), (-0.05, 0.08), (0.0, -0.2)):
+        z = a * gx + b * gy
+        k = scene_mod.HILLSHADE_EXAGGERATION
+        n = np.array([-k * a, -k * b, 1.0]) / np.linalg.norm([-k * a, -k * b, 1.0])
+        reference = np.clip(1.0 + 0.8 * (n @ light - light[2]), 0.55, 1.2)
+        np.testing.assert_allclose(scene_mod.hillshade(xs, ys, z), reference, atol=1e-9)
+    # facing the light (north-west) is brighter than facing away
+    toward = scene_mod.hillshade(xs, ys, 0.1 * gx - 0.1 * gy)  # rises to the south-east
+    away = scene_mod.hillshade(xs, ys, -0.1 * gx + 0.1 * gy)
+    assert toward.mean() > 1.0 > away.mean()
+
+
 def _vertex_rgb(glb: bytes) -> np.ndarray:
     import io
 
     import trimesh
 
-    mesh = trimesh.load(io.BytesIO(glb), file_type="glb", force="mesh", process=False)
-    return np.asarray(mesh.visual.vertex_colors)[:, :3]
+    # A mesh with a material keeps its COLOR_0 as a vertex attribute in trimesh.
+    (mesh,) = trimesh.load(io.BytesIO(glb), file_type="glb", process=False).geometry.values()
+    return np.asarray(mesh.visual.vertex_attributes["color"])[:, :3]
 
 
 def test_display_settings_recolour_terrain(app: ViserApp) -> None:
     from sar_viz.app import colors
 
+    terrain = app.mission.terrain_grid()
+
+    def expected(values: np.ndarray, table, lo: float, hi: float) -> np.ndarray:
+        rgb = colors.ramp(values, table, lo, hi)
+        return scene_mod.MissionScene.shade(rgb, terrain.xs, terrain.ys,
+                                            terrain.layers["mean"]).reshape(-1, 3)
+
     # Colour by belief (the default): the mesh's vertex colours are the heat ramp of the
-    # belief grid over [0, 1].
+    # belief grid over [0, 1] (times the hillshade).
     belief = app.mission.belief_grid().layers["mean"]
     np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
-                                  colors.ramp(belief, colors.HEAT, 0.0, 1.0).reshape(-1, 3))
+                                  expected(belief, colors.HEAT, 0.0, 1.0))
     app.panels.show_belief.value = False
     assert app.wait_idle()
-    std = app.mission.terrain_grid().layers["std"]
     sigma_f = app.scenario.terrain_gp.signal_std_m
     np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
-                                  colors.ramp(std, colors.VIRIDIS, 0.0, sigma_f).reshape(-1, 3))
+                                  expected(terrain.layers["std"], colors.VIRIDIS, 0.0, sigma_f))
     app.panels.terrain_colour.value = "slope"
     assert app.wait_idle()
     assert app.settings.terrain_colour == "slope"
-    slope = app.mission.terrain_grid().layers["slope"]
     limit = app.scenario.environment.slope_limit
     np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
-                                  colors.ramp(slope, colors.VIRIDIS, 0.0, limit).reshape(-1, 3))
+                                  expected(terrain.layers["slope"], colors.VIRIDIS, 0.0, limit))
+    assert app.scene.truth_mesh.visible is False  # off by default
+    app.panels.show_truth.value = True
+    assert app.wait_idle()
+    assert app.scene.truth_mesh.visible is True
     app.panels.show_truth.value = False
     assert app.wait_idle()
     assert app.scene.truth_mesh.visible is False

@@ -128,7 +128,9 @@ class Panels:
             self.slope_cost = gui.add_checkbox("Slope cost (MPC)", scenario.mpc.slope_cost)
         with gui.add_folder("View") as self.view_folder:
             self.terrain_colour = gui.add_dropdown("Terrain colour", ("std", "slope"))
-            self.show_truth = gui.add_checkbox("Show true terrain", True)
+            # Off by default: it is the costliest layer for a software renderer (README, Speed)
+            # and the estimate is what the robots plan on.
+            self.show_truth = gui.add_checkbox("Show true terrain", False)
             self.show_belief = gui.add_checkbox(
                 "Colour by belief", True,
                 hint="Checked: the terrain estimate is coloured by the belief map. Unchecked: "

@@ -28,7 +28,9 @@ The terrain mesh is the expensive part (a GLB): it is re-sent only when what col
 from __future__ import annotations
 
 import io
+import json
 import math
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -47,6 +49,14 @@ from sar_viz.record import GridView, MissionView, StepRecord
 
 MAX_MESH_CELLS = 80
 """The terrain mesh is subsampled to at most this many vertices per axis (bounds GLB size)."""
+MAX_TRUTH_CELLS = 24
+"""The true terrain's wireframe has at most this many vertices per axis: it only hints at the
+truth under the estimate, and every line costs a software renderer fill time."""
+HILLSHADE_LIGHT = (-0.5, 0.5, 0.7071)
+"""Direction towards the light of the baked hillshade (from the north-west, 45 deg up, the
+cartographic convention)."""
+HILLSHADE_EXAGGERATION = 2.0
+"""Vertical exaggeration of the normals the hillshade uses (gentle relief still shows)."""
 CANDIDATE_LIFT_M = 0.05
 """Candidate pucks sit this far above the terrain estimate (no z-fighting with the mesh)."""
 CIRCLE_SEGMENTS = 48
@@ -79,8 +89,9 @@ class SceneSettings:
 
     terrain_colour: str = "std"
     """Terrain colour when not coloured by belief: the terrain GP's `std` or `slope`."""
-    show_truth: bool = True
-    """Show the true terrain as a faint wireframe."""
+    show_truth: bool = False
+    """Show the true terrain as a faint wireframe (off: the costliest layer to draw in a
+    software renderer, and not what the robots know)."""
     show_belief: bool = True
     """Colour the terrain estimate by the belief map (else by `terrain_colour`)."""
     score_robot: str | None = None
@@ -153,8 +164,71 @@ def grid_mesh(xs: np.ndarray, ys: np.ndarray, z: np.ndarray) -> tuple[np.ndarray
     return vertices, faces
 
 
+def hillshade(xs: np.ndarray, ys: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Brightness factor per grid vertex (ny, nx): 1 on flat ground, brighter on slopes facing
+    `HILLSHADE_LIGHT`, darker away from it (Lambert on exaggerated normals, clipped)."""
+    z = np.asarray(z, dtype=np.float64) * HILLSHADE_EXAGGERATION
+    if z.shape[0] < 2 or z.shape[1] < 2:
+        return np.ones_like(z)
+    dz_dy, dz_dx = np.gradient(z, ys, xs)
+    normals = np.stack([-dz_dx, -dz_dy, np.ones_like(z)], -1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    light = np.asarray(HILLSHADE_LIGHT) / np.linalg.norm(HILLSHADE_LIGHT)
+    lambert = normals @ light
+    shade: np.ndarray = np.clip(1.0 + 0.8 * (lambert - light[2]), 0.55, 1.2)
+    return shade
+
+
+def unlit_glb(vertices: np.ndarray, faces: np.ndarray, rgb: np.ndarray) -> bytes:
+    """A vertex-coloured triangle mesh as GLB bytes with an unlit material
+    (KHR_materials_unlit: three.js draws it with MeshBasicMaterial, no per-pixel lighting).
+
+    Unlit because the colours carry data: they stay exactly the legend's (shape comes from the
+    baked `hillshade`), and a software renderer skips the lighting of every terrain pixel.
+    """
+    pos = np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1, 3)
+    col = np.ascontiguousarray(rgb, dtype=np.uint8).reshape(-1, 3)
+    col = np.ascontiguousarray(np.concatenate([col, np.full((len(col), 1), 255, np.uint8)], 1))
+    idx = np.ascontiguousarray(faces, dtype=np.uint32).reshape(-1)
+    blobs = [pos.tobytes(), col.tobytes(), idx.tobytes()]
+    offsets = np.cumsum([0] + [len(b) for b in blobs]).tolist()
+    binary = b"".join(blobs)
+    gltf = {
+        "asset": {"version": "2.0", "generator": "sar_viz"},
+        "extensionsUsed": ["KHR_materials_unlit"],
+        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "COLOR_0": 1},
+                                    "indices": 2, "material": 0, "mode": 4}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1],
+                                                "metallicFactor": 0.0, "roughnessFactor": 1.0},
+                       "doubleSided": True, "extensions": {"KHR_materials_unlit": {}}}],
+        "buffers": [{"byteLength": len(binary)}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": offsets[0], "byteLength": len(blobs[0]),
+             "target": 34962},
+            {"buffer": 0, "byteOffset": offsets[1], "byteLength": len(blobs[1]),
+             "target": 34962},
+            {"buffer": 0, "byteOffset": offsets[2], "byteLength": len(blobs[2]),
+             "target": 34963}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": len(pos), "type": "VEC3",
+             "min": pos.min(0).tolist() if len(pos) else [0, 0, 0],
+             "max": pos.max(0).tolist() if len(pos) else [0, 0, 0]},
+            {"bufferView": 1, "componentType": 5121, "normalized": True, "count": len(col),
+             "type": "VEC4"},
+            {"bufferView": 2, "componentType": 5125, "count": len(idx), "type": "SCALAR"}],
+    }
+    text = json.dumps(gltf, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    total = 12 + 8 + len(text) + 8 + len(binary)
+    return (struct.pack("<III", 0x46546C67, 2, total)
+            + struct.pack("<II", len(text), 0x4E4F534A) + text
+            + struct.pack("<II", len(binary), 0x004E4942) + binary)
+
+
 def coloured_glb(vertices: np.ndarray, faces: np.ndarray, rgb: np.ndarray) -> bytes:
-    """A vertex-coloured mesh as GLB bytes (viser's simple meshes have one colour only)."""
+    """A vertex-coloured (lit) mesh as GLB bytes (viser's simple meshes have one colour only)."""
     rgba = np.concatenate([rgb.reshape(-1, 3), np.full((len(vertices), 1), 255, np.uint8)], 1)
     mesh = trimesh.Trimesh(vertices, faces, vertex_colors=rgba, process=False)
     return _glb(mesh)
@@ -283,7 +357,7 @@ def project_to_ndc(points: np.ndarray, position: np.ndarray, look_at: np.ndarray
 
 def _puck_mesh() -> tuple[np.ndarray, np.ndarray]:
     """A unit-radius, unit-height cylinder standing on z = 0 (scaled per candidate)."""
-    puck = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=14)
+    puck = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=10)
     puck.apply_translation((0.0, 0.0, 0.5))
     return np.asarray(puck.vertices), np.asarray(puck.faces)
 
@@ -542,7 +616,7 @@ class MissionScene:
         assert self._truth is not None
         g = self._truth
         z = g.layers["elevation"]
-        s = max(_stride(len(g.xs), 40), _stride(len(g.ys), 40))
+        s = max(_stride(len(g.xs), MAX_TRUTH_CELLS), _stride(len(g.ys), MAX_TRUTH_CELLS))
         return g.xs[::s], g.ys[::s], z[::s, ::s]
 
     def ground_height(self, xy: np.ndarray) -> np.ndarray:
@@ -594,9 +668,16 @@ class MissionScene:
         lo, hi = self.colour_range(mode)
         values = self._colour_values(mode, xs, ys, s)
         table = colors.HEAT if mode == "belief" else colors.VIRIDIS
-        rgb = colors.ramp(values, table, lo, hi)
+        rgb = self.shade(colors.ramp(values, table, lo, hi), xs, ys, grid.layers["mean"][::s, ::s])
         verts, faces = grid_mesh(xs, ys, grid.layers["mean"][::s, ::s])
-        return coloured_glb(verts, faces, rgb)
+        return unlit_glb(verts, faces, rgb)
+
+    @staticmethod
+    def shade(rgb: np.ndarray, xs: np.ndarray, ys: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Data colours times the baked hillshade of the surface they are drawn on."""
+        shaded = rgb.astype(np.float64) * hillshade(xs, ys, z)[..., None]
+        out: np.ndarray = np.clip(np.rint(shaded), 0, 255).astype(np.uint8)
+        return out
 
     def _candidate_positions(self) -> np.ndarray:
         z = self.estimate_height(self._candidates) + CANDIDATE_LIFT_M

@@ -185,7 +185,9 @@ class ScenePanels:
             self._shown[key] = content
 
     def _track_states(self, record: StepRecord) -> None:
-        if record.step <= self._last_step:  # a reset: nothing was taken yet
+        # A reset (the step went back): nothing was taken yet. The same step again is a
+        # redraw after a display change, which keeps the last transition highlighted.
+        if record.step < self._last_step:
             self._states.clear()
             self._previous.clear()
         self._last_step = record.step
