@@ -302,7 +302,7 @@ def automaton_html(view: AutomatonView, current: int | None, *, status: str = ""
     if waiting_for and waiting_for not in ("accepted",) and not bad:
         caption += f" · waits for <code>{html.escape(waiting_for)}</code>"
     lines = [f'<div class="automaton-block" data-subject="{html.escape(view.subject_id, True)}" '
-             f'style="margin:2px 0 8px 0;font-size:12px;line-height:1.35">',
+             f'style="margin:2px 0 8px 0;padding:0 10px;font-size:12px;line-height:1.35">',
              f'<div title="{html.escape(pretty_guard(view.formula), True)}">{caption}</div>',
              automaton_svg(view, current, status=status, previous=previous,
                            id_prefix=id_prefix)]

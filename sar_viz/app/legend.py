@@ -86,4 +86,5 @@ def legend_html(bars: Sequence[ColourBar],
                 keys: Sequence[tuple[str, Sequence[tuple[str, colors.RGB]]]] = ()) -> str:
     body = "".join(colour_bar_html(b) for b in bars) + "".join(
         swatches_html(title, items) for title, items in keys)
-    return f'<div class="scene-legend" style="font-size:12px;line-height:1.3">{body}</div>'
+    return (f'<div class="scene-legend" style="font-size:12px;line-height:1.3;padding:0 10px">'
+            f"{body}</div>")

@@ -55,7 +55,7 @@ truth under the estimate, and every line costs a software renderer fill time."""
 HILLSHADE_LIGHT = (-0.5, 0.5, 0.7071)
 """Direction towards the light of the baked hillshade (from the north-west, 45 deg up, the
 cartographic convention)."""
-HILLSHADE_EXAGGERATION = 2.0
+HILLSHADE_EXAGGERATION = 3.0
 """Vertical exaggeration of the normals the hillshade uses (gentle relief still shows)."""
 CANDIDATE_LIFT_M = 0.05
 """Candidate pucks sit this far above the terrain estimate (no z-fighting with the mesh)."""

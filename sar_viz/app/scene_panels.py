@@ -63,7 +63,8 @@ def robot_details_html(record: StepRecord, robot_id: str) -> str:
     body = "".join(f"<tr><td style='color:#868e96;padding-right:6px'>{k}</td><td>{v}</td></tr>"
                    for k, v in rows)
     return (f'<div class="selection" data-kind="robot" data-id="{html.escape(robot_id, True)}" '
-            f'style="font-size:12px"><b>{html.escape(robot_id)}</b> · {html.escape(robot.kind)}'
+            f'style="font-size:12px;padding:0 10px"><b>{html.escape(robot_id)}</b> · '
+            f"{html.escape(robot.kind)}"
             f"<table style='font-size:12px'>{body}</table></div>")
 
 
@@ -93,7 +94,7 @@ def subject_details_html(record: StepRecord, subject_id: str,
         f"<div style='font-size:11px;color:#495057'>formula: "
         f"<code>{html.escape(view.formula)}</code></div>")
     return (f'<div class="selection" data-kind="subject" '
-            f'data-id="{html.escape(subject_id, True)}" style="font-size:12px">'
+            f'data-id="{html.escape(subject_id, True)}" style="font-size:12px;padding:0 10px">'
             f"<b>{html.escape(subject_id)}</b><table style='font-size:12px'>{body}</table>"
             f"{formula}{drawing}</div>")
 
