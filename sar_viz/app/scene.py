@@ -357,7 +357,7 @@ def project_to_ndc(points: np.ndarray, position: np.ndarray, look_at: np.ndarray
 
 def _puck_mesh() -> tuple[np.ndarray, np.ndarray]:
     """A unit-radius, unit-height cylinder standing on z = 0 (scaled per candidate)."""
-    puck = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=10)
+    puck = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=8)
     puck.apply_translation((0.0, 0.0, 0.5))
     return np.asarray(puck.vertices), np.asarray(puck.faces)
 
@@ -453,7 +453,8 @@ class MissionScene:
             batched_positions=self._candidate_positions() if n_cand else np.zeros((1, 3)),
             batched_scales=self._candidate_scales(None) if n_cand else np.zeros((1, 3)),
             batched_colors=np.full((max(n_cand, 1), 3), 150, np.uint8),
-            cast_shadow=False, receive_shadow=False, lod="off", visible=n_cand > 0))
+            cast_shadow=False, receive_shadow=False, lod="off", material="toon3",
+            visible=n_cand > 0))
 
         self.robot_frames: dict[str, Any] = {}
         self.robot_bodies: dict[str, Any] = {}

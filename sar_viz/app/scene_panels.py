@@ -118,6 +118,9 @@ class ScenePanels:
         self._automata: dict[str, AutomatonView] = {}
         self._states: dict[str, int] = {}
         self._previous: dict[str, int | None] = {}
+        self._drawings: dict[tuple[object, ...], str] = {}
+        """Automaton HTML by (subject, state, status, waits for, previous): an automaton
+        changes a few times a mission, the tick comes many times a second."""
         self._last_step = -1
         gui = server.gui
 
@@ -172,6 +175,7 @@ class ScenePanels:
     def bind(self, scenario: Scenario, mission: MissionView, follow: str | None) -> None:
         """A new or reset mission: its automata and robots."""
         self._automata = dict(mission.automata())
+        self._drawings.clear()
         self._states.clear()
         self._previous.clear()
         self._last_step = -1
@@ -204,9 +208,15 @@ class ScenePanels:
             view = self._automata.get(s.id)
             if view is None:
                 continue
-            blocks.append(automaton_html(view, s.automaton_state, status=s.status,
-                                         waiting_for=s.automaton_waiting_for,
-                                         previous=self._previous.get(s.id)))
+            previous = self._previous.get(s.id)
+            key = (s.id, s.automaton_state, s.status, s.automaton_waiting_for, previous)
+            if key not in self._drawings:
+                if len(self._drawings) > 256:
+                    self._drawings.clear()
+                self._drawings[key] = automaton_html(
+                    view, s.automaton_state, status=s.status,
+                    waiting_for=s.automaton_waiting_for, previous=previous)
+            blocks.append(self._drawings[key])
         return "".join(blocks) or "<i>no subjects</i>"
 
     def update(self, record: StepRecord, scene: MissionScene, mission: MissionView) -> None:
