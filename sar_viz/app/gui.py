@@ -128,8 +128,8 @@ class Panels:
             self.slope_cost = gui.add_checkbox("Slope cost (MPC)", scenario.mpc.slope_cost)
         with gui.add_folder("View") as self.view_folder:
             self.terrain_colour = gui.add_dropdown("Terrain colour", ("std", "slope"))
-            # Off by default: it is the costliest layer for a software renderer (README, Speed)
-            # and the estimate is what the robots plan on.
+            # Off by default: the costliest layer for a software renderer (measured with
+            # `python -m sar_viz.app.browser_fps`), and the estimate is what the robots know.
             self.show_truth = gui.add_checkbox("Show true terrain", False)
             self.show_belief = gui.add_checkbox(
                 "Colour by belief", True,
