@@ -34,7 +34,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import trimesh
@@ -45,7 +45,7 @@ from sar_viz.app import colors
 from sar_viz.app.legend import ColourBar
 from sar_viz.app.meshes import mesh_for
 from sar_viz.config import Scenario
-from sar_viz.record import GridView, MissionView, StepRecord
+from sar_viz.record import GridView, StepRecord
 
 MAX_MESH_CELLS = 80
 """The terrain mesh is subsampled to at most this many vertices per axis (bounds GLB size)."""
@@ -81,6 +81,19 @@ SCORE_LOW_PERCENTILE = 10.0
 heavily penalised candidates (untraversable, far) would otherwise squash all others together."""
 
 LAYER_UNITS = {"std": "m", "slope": "m/m", "belief": "-", "scores": "-"}
+
+
+class SceneSource(Protocol):
+    """The part of `record.MissionView` the scene reads (every MissionView is one; the scene
+    benchmark's synthetic mission is one too)."""
+
+    @property
+    def scenario(self) -> Scenario: ...
+    def terrain_grid(self) -> GridView: ...
+    def belief_grid(self) -> GridView: ...
+    def truth_grid(self) -> GridView: ...
+    def candidates(self) -> np.ndarray: ...
+    def candidate_scores(self) -> dict[str, np.ndarray]: ...
 
 
 @dataclass
@@ -370,13 +383,13 @@ class MissionScene:
 
     Args:
         server: The viser server.
-        mission: What the scene reads besides the records (a `MissionView`).
+        mission: What the scene reads besides the records (any `MissionView`).
         settings: Display choices (shared with the app, which changes them between ticks).
         on_select: Called (on viser's threads) with `robot:<id>` / `subject:<id>` when an
             object is clicked; it must only enqueue (the tick thread redraws).
     """
 
-    def __init__(self, server: viser.ViserServer, mission: MissionView,
+    def __init__(self, server: viser.ViserServer, mission: SceneSource,
                  settings: SceneSettings | None = None,
                  on_select: Callable[[str], None] | None = None) -> None:
         self.server = server
@@ -414,7 +427,7 @@ class MissionScene:
         if self._on_select is not None:
             self._on_select(what)
 
-    def _build(self, mission: MissionView) -> None:
+    def _build(self, mission: SceneSource) -> None:
         sc = self.server.scene
         scenario = self.scenario
         size_x, size_y = scenario.map.size_m
@@ -700,7 +713,7 @@ class MissionScene:
         rgb = np.array([self.robot_rgb[r.id] for r in self.scenario.robots], np.uint8)
         return np.repeat(rgb.reshape(-1, 1, 3), 2, axis=1)
 
-    def refresh_grids(self, mission: MissionView, record: StepRecord | None,
+    def refresh_grids(self, mission: SceneSource, record: StepRecord | None,
                       now_s: float | None = None, force: bool = False) -> bool:
         """Re-send the terrain mesh when what it shows changed, at most `grid_refresh_hz`
         (a change of colouring, made in the GUI, goes out at once). Returns True when sent."""
@@ -747,7 +760,7 @@ class MissionScene:
         return next((rid for rid in order if rid in scores and rid in searching),
                     next((rid for rid in order if rid in scores), order[0] if order else None))
 
-    def _update_candidates(self, record: StepRecord, mission: MissionView) -> None:
+    def _update_candidates(self, record: StepRecord, mission: SceneSource) -> None:
         if not len(self._candidates):
             return
         scores = mission.candidate_scores()
@@ -813,7 +826,7 @@ class MissionScene:
         z = float(self.ground_height(np.array([xy]))[0])
         return (float(xy[0]), float(xy[1]), z + 0.08)
 
-    def update(self, record: StepRecord, mission: MissionView,
+    def update(self, record: StepRecord, mission: SceneSource,
                now_s: float | None = None) -> None:
         """Move every node to `record`'s state (call inside `server.atomic()`)."""
         self.record = record
@@ -864,7 +877,7 @@ class MissionScene:
 
     # -- what the legend shows ---------------------------------------------------------------
 
-    def legend_bars(self, mission: MissionView) -> list[ColourBar]:
+    def legend_bars(self, mission: SceneSource) -> list[ColourBar]:
         """A colour bar per coloured layer now drawn, with the data's current range."""
         mode = self.settings.colour_mode
         lo, hi = self.colour_range(mode)

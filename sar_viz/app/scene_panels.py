@@ -139,6 +139,7 @@ class ScenePanels:
                 "Follow", (NO_FOLLOW,), initial_value=NO_FOLLOW,
                 hint="Keep this robot at the centre of the view (orbit and zoom still work)")
         self._framed: set[int] = set()
+        self._to_frame: list[int] = []
         self._framed_lock = threading.Lock()
         server.on_client_connect(self._on_connect)
         self.clear.on_click(lambda _: self._send(SetDisplay("selected", None)))
@@ -147,15 +148,22 @@ class ScenePanels:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         # The opening view is fitted to a nominal window; once a browser reports its own
-        # canvas size (its first camera message), the tick thread re-fits it to that.
+        # canvas size (its first camera message), the tick thread re-fits it to that
+        # (`frame_new_clients`). Not a command: it is the app's own doing, not the user's.
         def first_camera(_: object) -> None:
             with self._framed_lock:
-                if client.client_id in self._framed:
-                    return
-                self._framed.add(client.client_id)
-            self._send(SetDisplay("frame_client", client.client_id))
+                if client.client_id not in self._framed:
+                    self._framed.add(client.client_id)
+                    self._to_frame.append(client.client_id)
 
         client.camera.on_update(first_camera)
+
+    def frame_new_clients(self, scene: MissionScene) -> None:
+        """From the tick thread: fit the opening view to each newly arrived browser."""
+        with self._framed_lock:
+            ids, self._to_frame = self._to_frame, []
+        for client_id in ids:
+            scene.frame_clients(client_id)
 
     def _send(self, command: AnyCommand) -> None:
         if getattr(self._local, "quiet", False):
