@@ -8,10 +8,11 @@ Three checks sit between viser's websocket server and the app, each where its in
   another origin open in the same browser cannot drive or read the mission, and DNS rebinding
   (a foreign name resolving to 127.0.0.1) fails on `Host`. Optionally a token from the printed
   URL, kept in a cookie, is required too.
-- `frame_problem` (every websocket frame a client sends): only the two messages the app uses
-  (`ViewerCameraMessage`, `GuiUpdateMessage`), well formed, reach viser; everything else is
-  dropped before viser decodes it (viser would raise on malformed frames, print tracebacks, and
-  acts on messages such as `ShareUrlRequest`, which opens a public tunnel to this server).
+- `frame_problem` (every websocket frame a client sends): only the messages the app uses
+  (`ViewerCameraMessage`, `GuiUpdateMessage`, `SceneNodeClickMessage`), well formed, reach
+  viser; everything else is dropped before viser decodes it (viser would raise on malformed
+  frames, print tracebacks, and acts on messages such as `ShareUrlRequest`, which opens a
+  public tunnel to this server).
 - `check_gui_value` (every GUI update): the value is checked against the widget's own type and
   range before viser stores and broadcasts it (viser casts whatever arrives with the widget
   value's type: `int(1e300)`, `bool("no")`, `float("nan")`, and stores and re-broadcasts that
@@ -308,10 +309,25 @@ _GUI_UPDATE_FIELDS: Mapping[str, Callable[[object], bool]] = {
     "updates": lambda x: isinstance(x, dict) and 0 < len(x) <= 8
     and all(isinstance(k, str) for k in x),
 }
+_KEY_MODIFIERS = frozenset(("cmd/ctrl", "alt", "shift", "cmd/ctrl+alt", "cmd/ctrl+shift",
+                            "alt+shift", "cmd/ctrl+alt+shift"))
+_CLICK_FIELDS: Mapping[str, Callable[[object], bool]] = {
+    # A click on a clickable node (the scene's robots and subjects): viser looks the name up
+    # among the nodes that have click callbacks and ignores any other.
+    "name": lambda x: isinstance(x, str) and 0 < len(x) <= 256,
+    "instance_index": lambda x: x is None or (isinstance(x, int) and not isinstance(x, bool)
+                                              and 0 <= x <= JS_SAFE_INT),
+    "ray_origin": lambda x: _vector(x, 3),
+    "ray_direction": lambda x: _vector(x, 3),
+    "screen_pos": lambda x: _vector(x, 2),
+    "modifier": lambda x: x is None or x in _KEY_MODIFIERS,
+    "owner": lambda x: isinstance(x, str) and len(x) <= 64,
+}
 ACCEPTED_MESSAGES: Mapping[str, Mapping[str, Callable[[object], bool]]] = {
-    "ViewerCameraMessage": _CAMERA_FIELDS, "GuiUpdateMessage": _GUI_UPDATE_FIELDS}
+    "ViewerCameraMessage": _CAMERA_FIELDS, "GuiUpdateMessage": _GUI_UPDATE_FIELDS,
+    "SceneNodeClickMessage": _CLICK_FIELDS}
 """The client messages that reach viser, with a check of each field. Add a type here when the
-app starts using it (e.g. `SceneNodeClickMessage` for clickable nodes)."""
+app starts using it (`SceneNodeClickMessage`: the scene's clickable robots and subjects)."""
 
 
 def frame_problem(raw: object) -> str | None:
