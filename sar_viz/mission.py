@@ -304,12 +304,15 @@ class Mission:
             plan_m = (plan.plan.states[rid][:, :3].copy() if plan.plan is not None
                       else np.repeat(r.state[None, :3], horizon + 1, axis=0))
             target = plan.robots[rid].target
+            terms = dict(plan.plan.costs.get(rid, {})) if plan.plan is not None else {}
             robots.append(RobotState(
                 id=rid, kind=r.kind, position_m=(float(r.state[0]), float(r.state[1]),
                                                  float(r.state[2])),
                 heading_rad=r.profile.heading_rad(r.state), task=task, subject=subject,
                 target_m=(float(target[0]), float(target[1])), plan_m=plan_m,
                 carrying=r.carrying, lateral_slope=float(self.simulator.lateral_slope(rid)),
+                plan_cost=float(sum(terms.values())) if terms else math.nan,
+                plan_cost_terms=terms,
             ))
         subjects = []
         for sid, s in self.simulator.subjects.items():
