@@ -39,16 +39,35 @@ from __future__ import annotations
 
 import functools
 import itertools
+import threading
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 __all__ = ["Automaton", "ScltlError", "compile_scltl", "parse_scltl"]
 
 MAX_ATOMS = 12
 """Letters are all subsets of the atoms; beyond this the alphabet is too large to enumerate."""
-MAX_STATES = 20000
-"""Bound on explored (pre-minimization) states, so a pathological formula fails loudly."""
+MAX_FORMULA_CHARS = 1000
+"""Longest formula text accepted. The paper's specifications have ~80 characters; a mission
+spec a person can still read fits in a few hundred."""
+MAX_DEPTH = 64
+"""Deepest nesting of operators (`F(F(a))` is 2 levels; a chain `a & b & c` is one). The
+parser and the passes after it recurse once per level (the parser six frames per bracket), so
+this keeps them well below Python's recursion limit: 5000 nested `F(` is a `ScltlError`, never
+a RecursionError. The paper's formulas are 6 levels deep."""
+MAX_STATES = 2000
+"""Bound on explored (pre-minimization) states, so a pathological formula fails loudly and
+quickly (the allocator searches the automaton every step; the paper's have 3 and 4 states)."""
+MAX_WORK = 1_000_000
+"""Bound on the clause operations of one `compile_scltl` (pairs a conjunction of obligations
+forms, subset tests of absorption), counted as if every cache were cold, so the verdict never
+depends on what was compiled before: about 2-3 s on the project's 2-core machine (~10 s when
+it is heavily shared). Formula progression is exponential in the worst case: random 500-800
+character formulas explored for 10 s to 160 s with only the state bound, and
+`F(a & X X X b) & ...` (4^k alternatives per state) for hours. The paper's specifications cost
+under 2000 units, an automaton of 729 states ~600 000."""
 
 
 class ScltlError(ValueError):
@@ -344,6 +363,15 @@ class _Parser:
         self.tokens = _lex(text)
         self.i = 0
         self.known = known_atoms
+        self.depth = 0
+        """Current recursion depth of the rules that call themselves (brackets, unary
+        operators, the right-associative `U` and `->`), bounded by 2 MAX_DEPTH: a bracket
+        costs six Python frames, so the parser stays below ~800 of Python's 1000."""
+
+    def _enter(self, pos: int) -> None:
+        self.depth += 1
+        if self.depth > 2 * MAX_DEPTH:
+            raise ScltlError(pos, f"formula nested deeper than {MAX_DEPTH} levels")
 
     def peek(self) -> _Token:
         return self.tokens[self.i]
@@ -365,35 +393,47 @@ class _Parser:
         left = self.disjunction()
         if self.peek().kind == "->":
             t = self.take()
-            return ("->", t.pos, left, self.implication())  # right-associative
+            self._enter(t.pos)
+            right = self.implication()  # right-associative
+            self.depth -= 1
+            return ("->", t.pos, left, right)
         return left
 
     def disjunction(self) -> _Node:
-        node = self.conjunction()
+        # A chain `a | b | c` is one n-ary node: its length is no nesting (see _check_depth).
+        parts = [self.conjunction()]
+        pos = self.peek().pos
         while self.peek().kind == "|":
-            t = self.take()
-            node = ("|", t.pos, node, self.conjunction())
-        return node
+            self.take()
+            parts.append(self.conjunction())
+        return parts[0] if len(parts) == 1 else ("|", pos, *parts)
 
     def conjunction(self) -> _Node:
-        node = self.until()
+        parts = [self.until()]
+        pos = self.peek().pos
         while self.peek().kind == "&":
-            t = self.take()
-            node = ("&", t.pos, node, self.until())
-        return node
+            self.take()
+            parts.append(self.until())
+        return parts[0] if len(parts) == 1 else ("&", pos, *parts)
 
     def until(self) -> _Node:
         left = self.unary()
         if self.peek().kind == "U":
             t = self.take()
-            return ("U", t.pos, left, self.until())  # right-associative, as in flloat
+            self._enter(t.pos)
+            right = self.until()  # right-associative, as in flloat
+            self.depth -= 1
+            return ("U", t.pos, left, right)
         return left
 
     def unary(self) -> _Node:
         t = self.peek()
         if t.kind in ("!", "X", "F"):
             self.take()
-            return (t.kind, t.pos, self.unary())
+            self._enter(t.pos)
+            arg = self.unary()
+            self.depth -= 1
+            return (t.kind, t.pos, arg)
         return self.primary()
 
     def primary(self) -> _Node:
@@ -406,7 +446,9 @@ class _Parser:
         if t.kind in ("true", "false"):
             return (t.kind, t.pos)
         if t.kind == "(":
+            self._enter(t.pos)
             node = self.implication()
+            self.depth -= 1
             close = self.take()
             if close.kind == "end":
                 raise ScltlError(t.pos, "'(' is never closed")
@@ -416,6 +458,21 @@ class _Parser:
         if t.kind == "end":
             raise ScltlError(t.pos, "formula ends where an operand is expected")
         raise ScltlError(t.pos, f"expected an atom, 'true' or '(', found {t.text!r}")
+
+
+def _check_depth(root: tuple[object, ...]) -> None:
+    """Refuse operators nested deeper than MAX_DEPTH, before the recursive passes below walk the
+    tree. Atoms are no level: `F(F(a))` is 2. (The parser's own bound counts brackets too.)"""
+    stack: list[tuple[tuple[object, ...], int]] = [(root, 0)]
+    while stack:
+        node, above = stack.pop()
+        if node[0] in ("atom", "true", "false"):
+            continue
+        if above + 1 > MAX_DEPTH:
+            pos = node[1]
+            raise ScltlError(pos if isinstance(pos, int) else 0,
+                             f"formula nested deeper than {MAX_DEPTH} levels")
+        stack.extend((c, above + 1) for c in node[2:] if isinstance(c, tuple))
 
 
 def _is_propositional(node: _Node) -> bool:
@@ -451,7 +508,7 @@ def _nnf(node: _Node, negated: bool) -> Formula:
             return mk_and((_nnf(node[2], False), _nnf(node[3], True)))
         return mk_or((_nnf(node[2], True), _nnf(node[3], False)))
     conj = (kind == "&") != negated  # De Morgan
-    parts = (_nnf(node[2], negated), _nnf(node[3], negated))
+    parts = [_nnf(child, negated) for child in node[2:]]
     return mk_and(parts) if conj else mk_or(parts)
 
 
@@ -460,7 +517,13 @@ def parse_scltl(text: str, known_atoms: Iterable[str] | None = None) -> Formula:
     known = None if known_atoms is None else frozenset(known_atoms)
     if not text.strip():
         raise ScltlError(0, "empty formula")
-    return _nnf(_Parser(text, known).parse(), False)
+    if len(text) > MAX_FORMULA_CHARS:
+        raise ScltlError(
+            MAX_FORMULA_CHARS, f"formula of {len(text)} characters; at most {MAX_FORMULA_CHARS}"
+        )
+    tree = _Parser(text, known).parse()
+    _check_depth(tree)
+    return _nnf(tree, False)
 
 
 # --------------------------------------------------------------------------------------------
@@ -488,16 +551,78 @@ def _clause(leaves: Iterable[Formula]) -> Clause | None:
     return c
 
 
+class _Work(threading.local):
+    """Work accounting of this thread (per thread: the app may load a scenario while its tick
+    thread builds a mission)."""
+
+    left: int | None = None
+    """Units the running `compile_scltl` may still spend (None outside one)."""
+    spent: int = 0
+    """Units spent so far by this thread: a cached call's cost is the difference."""
+
+
+_work = _Work()
+
+
+def _spend(units: int) -> None:
+    _work.spent += units
+    if _work.left is None:
+        return
+    _work.left -= units
+    if _work.left < 0:
+        raise _too_complex()
+
+
+def _too_complex() -> ScltlError:
+    return ScltlError(
+        0,
+        f"formula too complex: building its automaton needs more than {MAX_WORK} clause "
+        "operations (conjunctions of eventualities, X chains and U multiply the states' "
+        "alternatives); split or simplify it",
+    )
+
+
+_R = TypeVar("_R")
+
+
+def _charged(fn: Callable[..., _R]) -> Callable[..., _R]:
+    """Like functools.cache, but each hit is charged what the result cost to compute, so a
+    compile spends the same work however warm the caches are: a formula `check` accepted in a
+    fresh process is accepted by the mission later, and one it refused is refused again."""
+    cache: dict[tuple[object, ...], tuple[_R, int]] = {}
+
+    @functools.wraps(fn)
+    def wrapper(*args: object) -> _R:
+        hit = cache.get(args)
+        if hit is None:
+            before = _work.spent
+            value = fn(*args)
+            hit = (value, _work.spent - before)
+            cache[args] = hit
+        else:
+            _spend(hit[1])
+        return hit[0]
+
+    return wrapper
+
+
 def _absorb(clauses: Iterable[Clause]) -> Obligation:
     cs = set(clauses)
     if frozenset() in cs:
         return DONE
     if _NONEMPTY in cs:
         return frozenset((_NONEMPTY,))  # every other clause implies "one more letter"
+    _spend(len(cs))
+    # Charged len(cs) x (kept clauses), which does not depend on the order of the set (the
+    # kept ones are the minimal clauses): refusing as soon as it cannot fit is the same test.
+    room = _work.left
     kept: list[Clause] = []
     for c in sorted(cs, key=len):
         if not any(k <= c for k in kept):
             kept.append(c)
+            if room is not None and len(cs) * len(kept) > room:
+                raise _too_complex()
+    _spend(len(cs) * len(kept))
     return frozenset(kept)
 
 
@@ -506,6 +631,7 @@ def _or(*obs: Obligation) -> Obligation:
 
 
 def _and(a: Obligation, b: Obligation) -> Obligation:
+    _spend(len(a) * len(b))
     out = []
     for ca in a:
         for cb in b:
@@ -515,7 +641,7 @@ def _and(a: Obligation, b: Obligation) -> Obligation:
     return _absorb(out)
 
 
-@functools.cache
+@_charged
 def _dnf(f: Formula) -> Obligation:
     """Obligation "f holds at the next position"."""
     if f == FALSE:
@@ -530,7 +656,7 @@ def _dnf(f: Formula) -> Obligation:
     return frozenset((frozenset((f,)),))
 
 
-@functools.cache
+@_charged
 def _progress(f: Formula, letter: frozenset[str]) -> Obligation:
     """What remains of "f holds here" after reading `letter` here (formula progression)."""
     if isinstance(f, Const):
@@ -554,7 +680,15 @@ def _progress(f: Formula, letter: frozenset[str]) -> Obligation:
     return _or(_progress(f.right, letter), _and(_progress(f.left, letter), _dnf(f)))
 
 
-def _progress_obligation(ob: Obligation, letter: frozenset[str]) -> Obligation:
+def _ordered(ob: Iterable[Iterable[Formula]]) -> list[list[Formula]]:
+    """The clauses and leaves of an obligation in a fixed order (sets iterate in an order that
+    varies with Python's hash seed; progression stops early at a dead clause, so its work, and
+    with it the work bound's verdict, must not)."""
+    clauses = [sorted(c, key=_key) for c in ob]
+    return sorted(clauses, key=lambda leaves: [_key(leaf) for leaf in leaves])
+
+
+def _progress_obligation(ob: list[list[Formula]], letter: frozenset[str]) -> Obligation:
     out: list[Obligation] = []
     for clause in ob:
         acc = DONE
@@ -736,8 +870,21 @@ def _minimize(trans: list[list[int]], accepting: list[bool]) -> list[int]:
 
 
 def compile_scltl(text: str, known_atoms: Iterable[str] | None = None) -> Automaton:
-    """Parse an scLTL formula and build its minimal DFA (raises `ScltlError`)."""
+    """Parse an scLTL formula and build its minimal DFA (raises `ScltlError`).
+
+    Bounded: at most MAX_FORMULA_CHARS characters, MAX_DEPTH levels of nesting, MAX_STATES
+    explored states and MAX_WORK clause operations; beyond any of them, a `ScltlError` says
+    which (in a few seconds at most, never a RecursionError).
+    """
     formula = parse_scltl(text, known_atoms)
+    _work.left = MAX_WORK
+    try:
+        return _build(formula)
+    finally:
+        _work.left = None
+
+
+def _build(formula: Formula) -> Automaton:
     atoms = tuple(sorted(atoms_of(formula)))
     if len(atoms) > MAX_ATOMS:
         raise ScltlError(0, f"{len(atoms)} atoms; at most {MAX_ATOMS} are supported")
@@ -753,8 +900,9 @@ def compile_scltl(text: str, known_atoms: Iterable[str] | None = None) -> Automa
     i = 0
     while i < len(obligations):
         row = []
+        ordered = _ordered(obligations[i])
         for letter in letters:
-            nxt = _progress_obligation(obligations[i], letter)
+            nxt = _progress_obligation(ordered, letter)
             if nxt not in index:
                 if len(obligations) >= MAX_STATES:
                     raise ScltlError(0, f"automaton exceeds {MAX_STATES} states before minimizing")

@@ -348,3 +348,103 @@ def test_letters_true_and_trivial_formulas() -> None:
     f = compile_scltl("false | a & !a")
     assert f.sink == f.initial and not f.accepting and f.distance_to_accept(f.initial) is None
     assert "false" in f.describe(f.initial)
+
+
+# ---------------------------------------------------------------- bounds (issue 13)
+
+
+def _nested(op: str, n: int) -> str:
+    return f"{op}(" * n + "found" + ")" * n
+
+
+def test_nesting_is_bounded_without_recursion_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sar_viz import scltl
+
+    depth = scltl.MAX_DEPTH
+    assert compile_scltl(_nested("F", depth)).accepts([{"found"}])  # at the bound: fine
+    with pytest.raises(ScltlError, match=f"nested deeper than {depth} levels"):
+        compile_scltl(_nested("F", depth + 1))
+    # 5000 levels of every recursive construct: a ScltlError, never a RecursionError (the
+    # length bound is lifted so that the nesting bound itself is what answers)
+    monkeypatch.setattr(scltl, "MAX_FORMULA_CHARS", 10**6)
+    for text in (
+        _nested("F", 5000),
+        _nested("X", 5000),
+        "(" * 5000 + "found" + ")" * 5000,
+        "X " * 5000 + "found",
+        "!" * 5000 + "found",
+        "found U " * 5000 + "found",
+        "found -> " * 5000 + "found",
+        _nested("F", 3000) + " & " + "X " * 3000 + "wind",
+    ):
+        with pytest.raises(ScltlError, match="nested deeper than"):
+            parse_scltl(text)
+    # a long flat chain is one level, not thousands
+    chain = " & ".join(["found"] * 3000)
+    assert parse_scltl(chain) == parse_scltl("found")
+
+
+def test_formula_text_is_bounded() -> None:
+    from sar_viz import scltl
+
+    limit = scltl.MAX_FORMULA_CHARS
+    ok = "F found" + " " * (limit - len("F found"))
+    assert len(ok) == limit and compile_scltl(ok).accepts([{"found"}])
+    with pytest.raises(ScltlError) as info:
+        compile_scltl(ok + " ")
+    assert f"at most {limit}" in str(info.value)
+
+
+@pytest.mark.parametrize("text", [
+    # 4^k alternatives per state: unbounded, this explored for hours
+    " & ".join(f"F({a} & X X X {b})" for a in KNOWN for b in KNOWN),
+    # (formulas of a few hundred characters that explored for minutes before the work bound)
+    " & ".join(f"({a} U X X {b})" for a in KNOWN for b in KNOWN),
+])
+def test_costly_formulas_fail_fast_and_clearly(text: str) -> None:
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(ScltlError, match="too complex"):
+        compile_scltl(text, known_atoms=KNOWN)
+    assert time.perf_counter() - t0 < 30
+
+
+def test_many_states_fail_fast() -> None:
+    import time
+
+    from sar_viz import scltl
+
+    text = " & ".join(f"F({a} & X X X X X X found)" for a in KNOWN[:4])
+    t0 = time.perf_counter()
+    with pytest.raises(ScltlError, match=f"exceeds {scltl.MAX_STATES} states"):
+        compile_scltl(text, known_atoms=KNOWN)
+    assert time.perf_counter() - t0 < 30
+    # a legitimately large automaton under both bounds still compiles (729 states)
+    big = " & ".join(f"F({a} & X X X found)" for a in KNOWN[:3])
+    assert len(compile_scltl(big, known_atoms=KNOWN).states) == 729
+
+
+def test_the_work_bound_does_not_depend_on_caches_or_hash_seed() -> None:
+    """`check` (a fresh process) and the mission (warm caches, another hash seed) must reach
+    the same verdict on a formula near the work bound: the charged work is the same."""
+    import subprocess
+    import sys
+
+    from sar_viz import scltl
+
+    text = " & ".join(f"F({a} & X X found)" for a in KNOWN[:3]) + " | X X X wind U found"
+    costs = []
+    for _ in range(2):  # cold, then warm
+        before = scltl._work.spent
+        compile_scltl(text, known_atoms=KNOWN)
+        costs.append(scltl._work.spent - before)
+    assert costs[0] == costs[1] > 1000
+    code = ("import sys; from sar_viz import scltl; "
+            "scltl.compile_scltl(sys.argv[1], known_atoms=sys.argv[2].split(',')); "
+            "print(scltl._work.spent)")
+    for seed in ("1", "2"):
+        out = subprocess.run([sys.executable, "-c", code, text, ",".join(KNOWN)], text=True,
+                             capture_output=True, env={**os.environ, "PYTHONHASHSEED": seed})
+        assert out.returncode == 0, out.stderr
+        assert int(out.stdout) == costs[0]
