@@ -3,45 +3,334 @@
 Defaults are SPEC.md's (the paper's Table I plus the values the paper leaves open). A scenario
 file only overrides. `sar_viz.scenario` reads TOML into these; every other module receives them
 already checked. Field names carry units (`_m`, `_s`, `_rad`, `_deg`, `_mps`).
+
+Each field's constraint is written beside it, as dataclass field metadata made by the small
+helpers below (`positive`, `in_range`, `int_range`, `each_in`, `span`, `count`, `text`, ...):
+`field(default=10, metadata=int_range(1, MAX_HORIZON))`. The loader reads the rule from the
+field (`rule_of`) and checks every value against it; rules that relate several fields (a
+position inside the map, d_l <= d_u, a lengthscale against the cell size) are the loader's
+semantic checks. tests/test_scenario.py fails if a field that is not a switch, a choice or a
+nested table has no rule, so a new field cannot silently lack one.
+
+Upper bounds on values whose cost grows with them (the MAX_* constants) were chosen from what
+still runs near real time (one tick per D = 0.4 s), measured with
+`OPENBLAS_NUM_THREADS=1 python -m sar_viz.benchmarks.bounds` (README "Scenario format"), and
+admit the large scenarios the project plans (100 x 100 m to 200 x 200 m, 24 robots).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Literal
+from collections.abc import Callable, Mapping
+from dataclasses import Field, dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal
+
+from sar_viz import scltl
 
 RobotKind = Literal["biped", "quadrotor"]
 ROBOT_KINDS: tuple[str, ...] = ("biped", "quadrotor")
 
+# --------------------------------------------------------------------------------------------
+# Bounds. Cost bounds first: each says what grows with the value and what was measured
+# (2 shared cores, current whole-team MPC and global GPs; `python -m sar_viz.benchmarks.bounds`).
+# --------------------------------------------------------------------------------------------
+
+MAX_MAP_SIDE_M = 500.0
+"""Map side. 200 x 200 m scenarios with room to spare. The data the GPs may hold grow with the
+area (one sample per 0.5 m cell: 10^6 cells at 500 m), and so does the time robots need to
+cover it; 1e308 overflowed the first distance computed."""
+MAX_COORD_M = 10.0 * MAX_MAP_SIDE_M
+"""Coordinates that may lie outside the map (hill centres, ridge ends, robot starts before the
+map check): far enough for any hill whose flank reaches the map, small enough that squares
+and exponentials of distances stay finite."""
+MAX_ROBOTS = 32
+"""Team size. The team MPC is one NLP over every robot: 24 robots (12 + 12) on 200 x 200 m
+build in 2.3 s and tick at ~0.5 s p50 (MPC 0.47 s), 32 in 3.9 s / ~0.5 s; 200 froze the tick."""
+MAX_SUBJECTS = 32
+"""Subjects: one automaton, allocation search and detection test each per tick (cheap), but
+each can call for a rescue team: more subjects than robots only wait."""
+MAX_HILLS = 1000
+"""Explicit hills, and separately random hills. Every true-terrain evaluation (sensing, the
+initial data, the GUI's wireframe of the ground truth) costs one exponential per hill and
+point; paper_default's density over 200 x 200 m is 500 hills."""
+MAX_RIDGES = 250
+"""Explicit ridges, and separately random ridges (a ridge costs a segment projection per point,
+about four hills)."""
+MAX_BELIEF_POINTS = 64
+"""Initial belief points (explicit or random): two per subject at the largest team."""
+MAX_SAMPLES_PER_POINT = 100
+"""l, belief training samples per point: 64 x 100 = 6400 initial belief data (cell-bounded)."""
+MAX_INITIAL_SAMPLES = 2000
+"""Initial terrain data T. Must admit 1000 (100 x 100 m at the paper's density of 40 per
+400 m^2). The GP factorization is O(n^3) once and every later addition O(n^2): at n = 2000 it
+builds in ~1 s; at n = 5000 it built in 7.6 s and adding one step's 40 samples took 1.3 s."""
+MAX_DISPLAY_GRID = 256
+"""Display grid points per axis: the terrain and belief meshes every browser receives (65 536
+vertices, ~0.8 MB a refresh at 256) and their GP products, O(n nx ny) a refresh."""
+MAX_SLOPE_GRID = 201
+"""Slope grid points per axis, rebuilt once per terrain version for the auction: at n = 1600
+data, 81 -> 41 ms, 201 -> 123 ms, 401 -> 367 ms (a tick is 400 ms)."""
+MAX_WINDOW_CELLS = 41
+"""Grid points per axis of an MPC terrain window: k^2 gradient evaluations per biped per tick
+(41 x 41 measured at the same tick time as 11 x 11 on paper_default; the window polynomial's
+degree stays 8)."""
+MAX_HORIZON = 30
+"""N. MPC solve time grows with it: paper_default ticks at 39 ms (N = 10), 69 ms (30) and
+640 ms (50, IPOPT needs many more iterations); 100000 never finished building."""
+MAX_CANDIDATES = 2500
+"""T. The auction scores robots x T x M ellipse samples and the consensus compares T x T target
+pairs per conflict: 2500 is what the 100 x 100 m scenario needs (2 m spacing) and already takes
+~0.25 s per assignment with 12 robots (the first, all-conflicting one seconds); 1e8 froze."""
+MAX_ELLIPSE_SAMPLES = 100
+"""M. Slope lookups robots x T x M per assignment (paper: 15)."""
+MAX_ROUNDS = 100
+"""Consensus rounds per assignment; each resolves one conflicting pair at O(T^2) cost."""
+MAX_IPOPT_ITER = 200
+"""IPOPT iterations per tick. A hard tick costs up to this many iterations (~1-10 ms each,
+2 to 24 robots) before the fallback plan takes over."""
+MAX_PLANT_SUBSTEPS = 400
+"""RK4 sub-steps of the quadrotor plant per D. The plant is traced once into a CasADi function
+whose size grows with the count: 40 -> ~0.1 s, 400 -> 1.4 s, 1000 -> 3.4 s at the first step;
+1e7 never finished. 400 is a 1 ms sub-step at D = 0.4 s."""
+MAX_SENSOR_SAMPLES = 50
+"""Terrain or "no subject" samples per robot per step. Each is a GP addition (O(n^2)); more
+than a footprint has 0.5 m cells adds nothing (a 3 m footprint has ~110)."""
+MAX_STEPS = 20000
+"""mission.max_steps and the every-N-steps periods: a run's length, rows and plots grow with
+it. 4 x the 5000 steps of the large 100 x 100 m scenario (2.2 simulated hours at D = 0.4 s)."""
+MAX_WIND_ZONES = 64
+"""Wind zones: every wind test (each subject, each step) checks each zone."""
+MAX_TASKS = 32
+"""Robot tasks ([[tasks]]) and names per observation: each is searched at every allocation."""
+MAX_FORMULAS = 64
+"""Named formulas; each is compiled on load (a few ms each for the paper's)."""
+MAX_FORMULA_CHARS = scltl.MAX_FORMULA_CHARS
+"""Formula text (1000), bounded where the parser is: `sar_viz.scltl`. With MAX_FORMULA_DEPTH
+(64 levels of nesting) and scltl's work bound on building the automaton (MAX_WORK, a few
+seconds at most), `check` never hangs or recurses without bound on a formula."""
+MAX_FORMULA_DEPTH = scltl.MAX_DEPTH
+MAX_SEED = 2**31 - 1
+"""Seeds: the GUI's seed range (sar_viz/app/gui.py), which every layer (msgpack, JSON) can
+carry exactly."""
+MAX_ID_CHARS = 64
+"""Robot, subject, task and formula names."""
+MAX_DESCRIPTION_CHARS = 300
+"""`description` and `name`: one line in `sar-viz scenarios` and the GUI."""
+MAX_WEIGHT = 10.0
+"""Score weights and UCB alphas: the GUI's slider range (sar_viz/app/gui.py WEIGHT_RANGE,
+ALPHA_RANGE), so a scenario's value is one the GUI can show; the paper's are <= 3."""
+MAX_MPC_WEIGHT = 1e4
+"""MPC cost weights (defaults 0.1 to 10); far beyond, IPOPT's scaling breaks down."""
+
+# --------------------------------------------------------------------------------------------
+# Rules: a field's constraint, attached as dataclass field metadata
+# --------------------------------------------------------------------------------------------
+
+RULE_KEY = "rule"
+"""The key of a field's Rule in its dataclass metadata."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A constraint on one field's value.
+
+    `problem(value)` is None when the value is acceptable, else the text that follows
+    "expected" in the loader's message (`<file>: <key>: expected <problem>, got <value>`);
+    `shown(value)` is how the message shows the value when it is not the value itself (an
+    array of tables is shown by its length)."""
+
+    problem: Callable[[Any], str | None]
+    """None when the value is acceptable, else what was expected. Never called with None: an
+    optional field left out (`n_max`, `position_m`) has nothing to check."""
+    describe: str
+    """The whole rule in words (documentation, the README's bounds table)."""
+    shown: Callable[[Any], str] | None = None
+    low: float | None = None
+    """Smallest number (or number in an array) the rule admits, for range rules."""
+    high: float | None = None
+    """Largest number (or number in an array) the rule admits, for range rules."""
+
+
+def _rule(problem: Callable[[Any], str | None], describe: str,
+          shown: Callable[[Any], str] | None = None, low: float | None = None,
+          high: float | None = None) -> Mapping[str, Any]:
+    return MappingProxyType({RULE_KEY: Rule(problem, describe, shown, low, high)})
+
+
+def _open_low(lo: float, lo_open: bool) -> float:
+    """The smallest admitted value of a range whose lower end may be open."""
+    return math.nextafter(lo, math.inf) if lo_open else lo
+
+
+def _open_high(hi: float, hi_open: bool) -> float:
+    return math.nextafter(hi, -math.inf) if hi_open else hi
+
+
+def rule_of(f: Field[Any]) -> Rule | None:
+    """The Rule declared on a dataclass field, if any."""
+    rule = f.metadata.get(RULE_KEY)
+    return rule if isinstance(rule, Rule) else None
+
+
+def _lower_word(lo: float, lo_open: bool, integer: bool) -> str:
+    kind = "integer" if integer else "number"
+    if lo == 0 and lo_open or (integer and lo == 1 and not lo_open):
+        return f"a positive {kind}"
+    if lo == 0:
+        return f"a non-negative {kind}"
+    return ""
+
+
+def _range_text(lo: float, hi: float, lo_open: bool, hi_open: bool, integer: bool) -> str:
+    return (f"{'an integer' if integer else 'a number'} in {'(' if lo_open else '['}{lo:g}, "
+            f"{hi:g}{')' if hi_open else ']'}")
+
+
+def _bounds(lo: float, hi: float, lo_open: bool, hi_open: bool, integer: bool,
+            says: str | None) -> Callable[[float], str | None]:
+    """problem() of one number: the lower bound's familiar word ("a positive integer") when it
+    is the lower bound that fails, else the whole range."""
+    word = _lower_word(lo, lo_open, integer)
+    full = says or _range_text(lo, hi, lo_open, hi_open, integer)
+    below = says or word or full
+    above = says or (f"{word} {'<' if hi_open else '<='} {hi:g}" if word else full)
+
+    def problem(v: float) -> str | None:
+        if v < lo or (lo_open and v == lo):
+            return below
+        if v > hi or (hi_open and v == hi):
+            return above
+        return None
+
+    return problem
+
+
+def in_range(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False,
+             says: str | None = None) -> Mapping[str, Any]:
+    """A number in [lo, hi] (open ends on request); `says` replaces the generated wording."""
+    check = _bounds(lo, hi, lo_open, hi_open, False, says)
+    return _rule(check, says or _range_text(lo, hi, lo_open, hi_open, False),
+                 low=_open_low(lo, lo_open), high=_open_high(hi, hi_open))
+
+
+def positive(hi: float) -> Mapping[str, Any]:
+    """A number in (0, hi]."""
+    return in_range(0.0, hi, lo_open=True)
+
+
+def non_negative(hi: float) -> Mapping[str, Any]:
+    """A number in [0, hi]."""
+    return in_range(0.0, hi)
+
+
+def int_range(lo: int, hi: int) -> Mapping[str, Any]:
+    """An integer in [lo, hi]."""
+    return _rule(_bounds(lo, hi, False, False, True, None),
+                 _range_text(lo, hi, False, False, True), low=lo, high=hi)
+
+
+def each_in(lo: float, hi: float, *, lo_open: bool = False) -> Mapping[str, Any]:
+    """An array of numbers, each in [lo, hi] (or (lo, hi])."""
+    word = _lower_word(lo, lo_open, False)
+    text = (f"{word.replace('a ', '', 1)}s <= {hi:g}" if word
+            else f"numbers in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+    check = _bounds(lo, hi, lo_open, False, False, None)
+
+    def problem(v: tuple[float, ...]) -> str | None:
+        return text if any(check(x) for x in v) else None
+
+    return _rule(problem, text, low=_open_low(lo, lo_open), high=hi)
+
+
+def span(lo: float, hi: float, *, lo_open: bool = False) -> Mapping[str, Any]:
+    """A range [low, high] with lo <= low <= high <= hi (or lo < low)."""
+    text = f"a range [low, high] with {lo:g} {'<' if lo_open else '<='} low <= high <= {hi:g}"
+
+    def problem(v: tuple[float, float]) -> str | None:
+        low, high = v
+        ok = (low > lo if lo_open else low >= lo) and low <= high <= hi
+        return None if ok else text
+
+    return _rule(problem, text, low=_open_low(lo, lo_open), high=hi)
+
+
+def count(hi: int, noun: str, *, lo: int = 0) -> Mapping[str, Any]:
+    """An array (or table) of at least lo and at most hi entries."""
+    text = f"at most {hi} {noun}" if lo == 0 else f"{lo} to {hi} {noun}"
+
+    def problem(v: tuple[Any, ...] | Mapping[str, Any]) -> str | None:
+        return None if lo <= len(v) <= hi else text
+
+    return _rule(problem, text, shown=lambda v: f"{len(v)}")
+
+
+def text(max_chars: int, *, nonempty: bool = True) -> Mapping[str, Any]:
+    """A string of at most max_chars characters (not empty unless told)."""
+    what = f"a {'non-empty ' if nonempty else ''}string of at most {max_chars} characters"
+
+    def problem(v: str) -> str | None:
+        return what if (nonempty and not v.strip()) or len(v) > max_chars else None
+
+    return _rule(problem, what)
+
+
+def _pose_problem(v: tuple[float, float, float]) -> str | None:
+    x, y, heading = v
+    if max(abs(x), abs(y)) <= MAX_COORD_M and abs(heading) <= 2.0 * math.pi:
+        return None
+    return (f"a start [x, y, heading_rad] with |x|, |y| <= {MAX_COORD_M:g} and "
+            f"|heading_rad| <= 2 pi")
+
+
+_POSE = _rule(_pose_problem, "x, y inside the map; |heading_rad| <= 2 pi",
+              low=-MAX_COORD_M, high=MAX_COORD_M)
+_XY = each_in(-MAX_COORD_M, MAX_COORD_M)
+_NAMES = count(MAX_TASKS, "task names")
+
+
+def _formulas_problem(v: Mapping[str, str]) -> str | None:
+    if len(v) > MAX_FORMULAS:
+        return f"at most {MAX_FORMULAS} formulas"
+    if any(len(name) > MAX_ID_CHARS for name in v):
+        return f"formula names of at most {MAX_ID_CHARS} characters"
+    return None
+
+
+def _observation_tasks_problem(v: Mapping[str, tuple[str, ...]]) -> str | None:
+    return None if all(len(names) <= MAX_TASKS for names in v.values()) else (
+        f"at most {MAX_TASKS} task names per observation")
+
 
 @dataclass(frozen=True)
 class MapConfig:
-    size_m: tuple[float, float] = (20.0, 20.0)
+    size_m: tuple[float, float] = field(
+        default=(20.0, 20.0), metadata=each_in(0.0, MAX_MAP_SIDE_M, lo_open=True)
+    )
     """Extent of the environment in x and y [m]; the map is [0, size_x] x [0, size_y]."""
-    rescue_xy_m: tuple[float, float] = (19.0, 19.0)
+    rescue_xy_m: tuple[float, float] = field(default=(19.0, 19.0), metadata=_XY)
     """Safe location R where subjects are delivered [m]."""
 
 
 @dataclass(frozen=True)
 class HillConfig:
-    center_m: tuple[float, float]
+    center_m: tuple[float, float] = field(metadata=_XY)
     """Centre of a Gaussian hill [m]."""
-    height_m: float
+    height_m: float = field(metadata=in_range(-50.0, 50.0))
     """Peak height (negative for a depression) [m]."""
-    width_m: float
+    width_m: float = field(metadata=in_range(0.05, 100.0))
     """Standard deviation of the Gaussian bump [m]."""
 
 
 @dataclass(frozen=True)
 class RidgeConfig:
-    start_m: tuple[float, float]
+    start_m: tuple[float, float] = field(metadata=_XY)
     """One end of the ridge's spine [m]."""
-    end_m: tuple[float, float]
+    end_m: tuple[float, float] = field(metadata=_XY)
     """Other end of the ridge's spine [m]."""
-    height_m: float
+    height_m: float = field(metadata=in_range(-50.0, 50.0))
     """Height of the ridge crest [m]."""
-    width_m: float
+    width_m: float = field(metadata=in_range(0.05, 100.0))
     """Standard deviation of the ridge's cross-section [m]."""
 
 
@@ -49,57 +338,57 @@ class RidgeConfig:
 class TerrainConfig:
     """Ground-truth terrain: tilt + explicit hills/ridges + seeded random hills/ridges."""
 
-    seed: int = 7
+    seed: int = field(default=7, metadata=int_range(0, MAX_SEED))
     """Seed of the procedural terrain (independent of the mission seed)."""
-    base_m: float = 0.0
+    base_m: float = field(default=0.0, metadata=in_range(-1e4, 1e4))
     """Constant elevation offset [m]."""
-    tilt: tuple[float, float] = (0.02, 0.01)
+    tilt: tuple[float, float] = field(default=(0.02, 0.01), metadata=each_in(-1.0, 1.0))
     """Planar tilt: elevation gradient along x and y [m/m]."""
-    hills: tuple[HillConfig, ...] = ()
+    hills: tuple[HillConfig, ...] = field(default=(), metadata=count(MAX_HILLS, "hills"))
     """Hills placed explicitly."""
-    ridges: tuple[RidgeConfig, ...] = ()
+    ridges: tuple[RidgeConfig, ...] = field(default=(), metadata=count(MAX_RIDGES, "ridges"))
     """Ridges placed explicitly."""
-    n_random_hills: int = 8
+    n_random_hills: int = field(default=8, metadata=int_range(0, MAX_HILLS))
     """Number of extra hills drawn from `seed`."""
-    hill_height_m: tuple[float, float] = (-0.6, 1.0)
+    hill_height_m: tuple[float, float] = field(default=(-0.6, 1.0), metadata=span(-50.0, 50.0))
     """Range of random hill heights [m]."""
-    hill_width_m: tuple[float, float] = (1.2, 3.0)
+    hill_width_m: tuple[float, float] = field(default=(1.2, 3.0), metadata=span(0.05, 100.0))
     """Range of random hill widths (Gaussian std) [m]."""
-    n_random_ridges: int = 1
+    n_random_ridges: int = field(default=1, metadata=int_range(0, MAX_RIDGES))
     """Number of extra ridges drawn from `seed`."""
-    ridge_height_m: tuple[float, float] = (0.4, 0.8)
+    ridge_height_m: tuple[float, float] = field(default=(0.4, 0.8), metadata=span(-50.0, 50.0))
     """Range of random ridge heights [m]."""
-    ridge_width_m: tuple[float, float] = (0.8, 1.5)
+    ridge_width_m: tuple[float, float] = field(default=(0.8, 1.5), metadata=span(0.05, 100.0))
     """Range of random ridge widths [m]."""
 
 
 @dataclass(frozen=True)
 class RobotConfig:
-    id: str
+    id: str = field(metadata=text(MAX_ID_CHARS))
     """Unique robot id, e.g. `biped_0`."""
     kind: RobotKind
     """`biped` or `quadrotor`."""
-    start: tuple[float, float, float]
+    start: tuple[float, float, float] = field(metadata=_POSE)
     """Start pose (x [m], y [m], heading [rad])."""
 
 
 @dataclass(frozen=True)
 class SubjectConfig:
-    id: str
+    id: str = field(metadata=text(MAX_ID_CHARS))
     """Unique subject id, e.g. `S1`."""
-    formula: str
+    formula: str = field(metadata=text(MAX_ID_CHARS))
     """Key into `formulas` naming this subject's scLTL specification."""
-    position_m: tuple[float, float] | None = None
+    position_m: tuple[float, float] | None = field(default=None, metadata=_XY)
     """True position [m]; when absent it is drawn near belief point `near_belief`."""
-    near_belief: int = 0
+    near_belief: int = field(default=0, metadata=int_range(0, MAX_BELIEF_POINTS - 1))
     """Index of the belief point near which the true position is drawn."""
 
 
 @dataclass(frozen=True)
 class BeliefPointConfig:
-    position_m: tuple[float, float]
+    position_m: tuple[float, float] = field(metadata=_XY)
     """Centre of the initial belief [m]."""
-    confidence_m: float
+    confidence_m: float = field(metadata=in_range(0.1, 100.0))
     """Confidence radius c [m] (SPEC: in [1, 3])."""
 
 
@@ -107,23 +396,25 @@ class BeliefPointConfig:
 class BeliefConfig:
     """Initial belief B and the belief GP (paper Sec. III-C, SPEC section 4)."""
 
-    points: tuple[BeliefPointConfig, ...] = ()
+    points: tuple[BeliefPointConfig, ...] = field(
+        default=(), metadata=count(MAX_BELIEF_POINTS, "belief points")
+    )
     """Explicit belief points; if empty, `n_random_points` are drawn from the mission seed."""
-    n_random_points: int = 4
+    n_random_points: int = field(default=4, metadata=int_range(1, MAX_BELIEF_POINTS))
     """Number of belief points drawn when `points` is empty."""
-    confidence_range_m: tuple[float, float] = (1.0, 3.0)
+    confidence_range_m: tuple[float, float] = field(default=(1.0, 3.0), metadata=span(0.1, 100.0))
     """Range of drawn confidence radii [m]."""
-    samples_per_point: int = 20
+    samples_per_point: int = field(default=20, metadata=int_range(1, MAX_SAMPLES_PER_POINT))
     """l: training samples drawn per belief point."""
-    subject_draw_std_m: float = 0.5
+    subject_draw_std_m: float = field(default=0.5, metadata=non_negative(100.0))
     """Std of a true subject position around its belief point when drawn [m]."""
-    lengthscale_m: float = 2.0
+    lengthscale_m: float = field(default=2.0, metadata=in_range(0.01, 1000.0))
     """Belief GP RBF lengthscale [m]."""
-    signal_std: float = 1.0
+    signal_std: float = field(default=1.0, metadata=in_range(0.01, 100.0))
     """Belief GP sigma_f."""
-    noise_std: float = 0.1
+    noise_std: float = field(default=0.1, metadata=in_range(1e-3, 10.0))
     """Belief GP observation noise std."""
-    cell_m: float = 0.5
+    cell_m: float = field(default=0.5, metadata=in_range(0.1, 10.0))
     """Data are kept one per grid cell of this size (newest wins) to bound cost [m]."""
 
 
@@ -131,26 +422,26 @@ class BeliefConfig:
 class TerrainGPConfig:
     """Terrain GP prior (paper Sec. III-B, SPEC section 2)."""
 
-    n_initial_samples: int = 40
+    n_initial_samples: int = field(default=40, metadata=int_range(1, MAX_INITIAL_SAMPLES))
     """Size of the initial terrain data set T (random positions)."""
-    lengthscale_m: float = 1.75
+    lengthscale_m: float = field(default=1.75, metadata=in_range(0.01, 1000.0))
     """RBF lengthscale [m]."""
-    signal_std_m: float = 0.45
+    signal_std_m: float = field(default=0.45, metadata=in_range(0.01, 100.0))
     """sigma_f [m]."""
-    noise_std_m: float = 0.02
+    noise_std_m: float = field(default=0.02, metadata=in_range(1e-3, 10.0))
     """Observation noise std [m]."""
-    cell_m: float = 0.5
+    cell_m: float = field(default=0.5, metadata=in_range(0.1, 10.0))
     """Data are kept one per grid cell of this size [m] (which one: `cell_policy`). 0.5 m bounds
     n at 1600 on 20 x 20 m (about 3.5 cells per lengthscale); 0.25 m reaches n ~ 4800 in a 1000-step
     mission, where O(n^2) work per tick is too slow (sar_viz/benchmarks/gp.py)."""
     cell_policy: Literal["first", "newest"] = "first"
     """Which sample a cell keeps: the first (no GP downdates; the terrain is static) or the
     newest (replacing costs a rank update of the Cholesky factor)."""
-    slope_grid: int = 81
+    slope_grid: int = field(default=81, metadata=int_range(2, MAX_SLOPE_GRID))
     """Points per axis of the mean-only slope grid the auction's ellipse samples read."""
     fit_hyperparameters: bool = False
     """Fit lengthscale / sigma_f by marginal likelihood on the initial data."""
-    display_grid: int = 100
+    display_grid: int = field(default=100, metadata=int_range(2, MAX_DISPLAY_GRID))
     """Resolution of the grid products (mean, std, slope) per axis."""
 
 
@@ -160,48 +451,50 @@ class SensingConfig:
     mapping-only terrain sensing were calibrated so that `paper_default` shows the paper's
     terrain-std reduction (about 45 % in 200 steps; README "Sensing calibration")."""
 
-    biped_terrain_radius_m: float = 1.5
+    biped_terrain_radius_m: float = field(default=1.5, metadata=positive(100.0))
     """Footprint radius of a biped's elevation sensing [m]."""
-    quad_terrain_radius_m: float = 3.0
+    quad_terrain_radius_m: float = field(default=3.0, metadata=positive(100.0))
     """Footprint radius of a quadrotor's elevation sensing [m]."""
-    terrain_noise_std_m: float = 0.02
+    terrain_noise_std_m: float = field(default=0.02, metadata=non_negative(10.0))
     """Elevation measurement noise std [m]."""
-    biped_terrain_samples: int = 3
+    biped_terrain_samples: int = field(default=3, metadata=int_range(1, MAX_SENSOR_SAMPLES))
     """Elevation samples per step per biped."""
-    quad_terrain_samples: int = 6
+    quad_terrain_samples: int = field(default=6, metadata=int_range(1, MAX_SENSOR_SAMPLES))
     """Elevation samples per step per quadrotor (while it maps, see `quad_terrain_tasks`)."""
-    biped_terrain_every_steps: int = 1
+    biped_terrain_every_steps: int = field(default=1, metadata=int_range(1, MAX_STEPS))
     """A biped adds its elevation samples to the map every this many steps (keyframe rate)."""
-    quad_terrain_every_steps: int = 1
+    quad_terrain_every_steps: int = field(default=1, metadata=int_range(1, MAX_STEPS))
     """A quadrotor adds its elevation samples to the map every this many steps."""
-    quad_terrain_tasks: tuple[str, ...] = ("MAPPING",)
+    quad_terrain_tasks: tuple[str, ...] = field(default=("MAPPING",), metadata=_NAMES)
     """If not empty, a quadrotor maps terrain only while on one of these tasks (paper Sec. V-C:
     the MAPPING task); while searching its downward sensor looks for subjects."""
-    biped_detect_radius_m: float = 1.0
+    biped_detect_radius_m: float = field(default=1.0, metadata=positive(100.0))
     """A biped detects a subject within this distance [m]."""
-    quad_detect_radius_m: float = 2.0
+    quad_detect_radius_m: float = field(default=2.0, metadata=positive(100.0))
     """A quadrotor detects a subject within this distance [m]."""
-    no_subject_samples: int = 6
+    no_subject_samples: int = field(default=6, metadata=int_range(1, MAX_SENSOR_SAMPLES))
     """"No subject" samples per step per robot over its detection footprint."""
 
 
 @dataclass(frozen=True)
 class BipedConfig:
-    com_height_m: float = 1.02
+    com_height_m: float = field(default=1.02, metadata=in_range(0.3, 3.0))
     """z_h: constant CoM height of the LIP (Digit) [m]."""
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = field(default=9.81, metadata=in_range(1.0, 30.0))
     """g [m/s^2]."""
-    v_max_mps: float = 0.4
+    v_max_mps: float = field(default=0.4, metadata=positive(5.0))
     """Maximum sagittal velocity [m/s]."""
-    v_min_mps: float = -0.1
+    v_min_mps: float = field(default=-0.1, metadata=in_range(-5.0, 5.0))
     """Minimum sagittal velocity [m/s]."""
-    foot_min_m: float = -0.1
+    foot_min_m: float = field(default=-0.1, metadata=in_range(-2.0, 2.0))
     """Lower bound of foot placement u_f relative to the CoM [m]."""
-    foot_max_m: float = 0.4
+    foot_max_m: float = field(default=0.4, metadata=in_range(-2.0, 2.0))
     """Upper bound of foot placement u_f [m]."""
-    dtheta_max_deg: float = 15.0
+    dtheta_max_deg: float = field(
+        default=15.0, metadata=in_range(0.0, 180.0, lo_open=True, says="a number in (0, 180]")
+    )
     """Maximum heading change per step [deg]."""
-    capture_radius_m: float = 1.0
+    capture_radius_m: float = field(default=1.0, metadata=positive(50.0))
     """Pick-up / delivery radius measured from the subject [m]."""
 
     @property
@@ -214,66 +507,71 @@ class BipedConfig:
 class QuadrotorConfig:
     """10-D near-hover quadrotor (FaSTrack, SPEC section 2)."""
 
-    v_max_mps: float = 1.5
+    v_max_mps: float = field(default=1.5, metadata=positive(30.0))
     """Maximum horizontal speed [m/s]."""
-    d0: float = 10.0
+    d0: float = field(default=10.0, metadata=positive(100.0))
     """Attitude stiffness."""
-    d1: float = 8.0
+    d1: float = field(default=8.0, metadata=positive(100.0))
     """Attitude damping."""
-    n0: float = 10.0
+    n0: float = field(default=10.0, metadata=in_range(0.1, 100.0))
     """Attitude input gain."""
-    k_thrust: float = 0.91
+    k_thrust: float = field(default=0.91, metadata=in_range(0.1, 10.0))
     """kT: thrust gain."""
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = field(default=9.81, metadata=in_range(1.0, 30.0))
     """g [m/s^2]."""
-    tilt_max_rad: float = 0.35
+    tilt_max_rad: float = field(
+        default=0.35,
+        metadata=in_range(
+            0.0, math.pi / 2, lo_open=True, hi_open=True, says="a number in (0, pi/2)"
+        ),
+    )
     """Bound on pitch/roll commands |a_x|, |a_y| [rad]."""
-    cruise_altitude_m: float = 3.0
+    cruise_altitude_m: float = field(default=3.0, metadata=positive(100.0))
     """Cruise height above the terrain estimate [m]."""
-    capture_radius_m: float = 0.5
+    capture_radius_m: float = field(default=0.5, metadata=positive(50.0))
     """Pick-up / delivery radius [m]."""
-    plant_substeps: int = 40
+    plant_substeps: int = field(default=40, metadata=int_range(1, MAX_PLANT_SUBSTEPS))
     """Sub-steps per D when integrating the nonlinear plant."""
 
 
 @dataclass(frozen=True)
 class MPCConfig:
-    horizon: int = 10
+    horizon: int = field(default=10, metadata=int_range(1, MAX_HORIZON))
     """N: number of steps in the horizon."""
-    step_s: float = 0.4
+    step_s: float = field(default=0.4, metadata=in_range(0.05, 2.0))
     """D: duration of one walking step and of one tick [s]."""
-    d_lower_m: float = 0.9
+    d_lower_m: float = field(default=0.9, metadata=positive(50.0))
     """d_l: lower bound on biped-pair distance [m]."""
-    d_upper_m: float = 2.0
+    d_upper_m: float = field(default=2.0, metadata=positive(50.0))
     """d_u: upper bound on biped-pair distance while carrying [m]."""
-    eps_m: float = 0.2
+    eps_m: float = field(default=0.2, metadata=non_negative(50.0))
     """epsilon: tolerance on the distance band [m]."""
-    target_weight: float = 1.0
+    target_weight: float = field(default=1.0, metadata=non_negative(MAX_MPC_WEIGHT))
     """Weight of the squared distance-to-target cost."""
-    input_weight: float = 0.1
+    input_weight: float = field(default=0.1, metadata=non_negative(MAX_MPC_WEIGHT))
     """Weight of the input regularization."""
-    slope_weight: float = 10.0
+    slope_weight: float = field(default=10.0, metadata=non_negative(MAX_MPC_WEIGHT))
     """Weight of the squared lateral slope of each biped step (paper Sec. VI)."""
-    heading_weight: float = 0.2
+    heading_weight: float = field(default=0.2, metadata=non_negative(MAX_MPC_WEIGHT))
     """Weight of facing the target, |target - position|^2 (1 - cos(heading error)) a step (not
     in the paper; see `sar_viz.mpc`)."""
     slope_cost: bool = True
     """Slope minimization on/off (the paper's ablation)."""
-    window_half_m: float = 2.5
+    window_half_m: float = field(default=2.5, metadata=positive(50.0))
     """Half-width of the local terrain window passed to the MPC per biped [m]."""
-    window_cells: int = 11
+    window_cells: int = field(default=11, metadata=int_range(2, MAX_WINDOW_CELLS))
     """Grid points per axis of that local window."""
-    max_iter: int = 30
+    max_iter: int = field(default=30, metadata=int_range(1, MAX_IPOPT_ITER))
     """IPOPT iteration cap per tick."""
 
 
 @dataclass(frozen=True)
 class KindWeights:
-    w_b: float
+    w_b: float = field(metadata=non_negative(MAX_WEIGHT))
     """Weight of the belief score S_b."""
-    w_t: float
+    w_t: float = field(metadata=non_negative(MAX_WEIGHT))
     """Weight of the traversability score S_t."""
-    w_d: float
+    w_d: float = field(metadata=non_negative(MAX_WEIGHT))
     """Weight of the time score S_d."""
 
 
@@ -281,15 +579,18 @@ class KindWeights:
 class AssignmentConfig:
     """Consensus-based auction (paper Sec. V-A)."""
 
-    n_candidates: int = 100
+    n_candidates: int = field(default=100, metadata=int_range(1, MAX_CANDIDATES))
     """T: candidate targets on a uniform grid."""
-    n_ellipse_samples: int = 15
+    n_ellipse_samples: int = field(default=15, metadata=int_range(1, MAX_ELLIPSE_SAMPLES))
     """M: samples inside the robot-candidate ellipse."""
-    ellipse_width_ratio: float = 0.5
+    ellipse_width_ratio: float = field(
+        default=0.5,
+        metadata=in_range(0.0, 1.0, lo_open=True, hi_open=True, says="a number in (0, 1)"),
+    )
     """Minor axis / major axis of the sampling ellipse."""
-    alpha_b: float = 3.0
+    alpha_b: float = field(default=3.0, metadata=non_negative(MAX_WEIGHT))
     """UCB weight of the belief std."""
-    alpha_t: float = 1.0
+    alpha_t: float = field(default=1.0, metadata=non_negative(MAX_WEIGHT))
     """Weight of the slope std in S_t."""
     biped: KindWeights = KindWeights(w_b=3.0, w_t=1.0, w_d=1.0)
     """Weights of bipeds."""
@@ -299,11 +600,11 @@ class AssignmentConfig:
     """Consensus phase on/off (ablation)."""
     traversability: bool = True
     """Traversability score on/off (ablation)."""
-    max_rounds: int = 20
+    max_rounds: int = field(default=20, metadata=int_range(1, MAX_ROUNDS))
     """Bound on consensus rounds."""
-    reach_m: float = 0.5
+    reach_m: float = field(default=0.5, metadata=positive(100.0))
     """A robot gets a new target when it comes this close to its target [m]."""
-    retarget_every_steps: int = 10
+    retarget_every_steps: int = field(default=10, metadata=int_range(1, MAX_STEPS))
     """...or every this many steps."""
 
 
@@ -311,15 +612,15 @@ class AssignmentConfig:
 class TaskConfig:
     """A robot task (n_min, n_max, NAME, ROBOTS) (paper Def. IV.3)."""
 
-    name: str
+    name: str = field(metadata=text(MAX_ID_CHARS))
     """Task id, e.g. `RESCUE_QUAD`."""
     behaviour: Literal["search", "rescue", "mapping"]
     """What the robots assigned to it do."""
-    n_min: int
+    n_min: int = field(metadata=int_range(0, MAX_ROBOTS))
     """Minimum number of robots."""
-    n_max: int | None
+    n_max: int | None = field(metadata=int_range(1, MAX_ROBOTS))
     """Maximum number of robots; None means unbounded."""
-    robots: tuple[RobotKind, ...]
+    robots: tuple[RobotKind, ...] = field(metadata=count(len(ROBOT_KINDS), "robot kinds", lo=1))
     """Eligible robot kinds."""
 
 
@@ -342,27 +643,29 @@ def _default_observation_tasks() -> dict[str, tuple[str, ...]]:
 
 @dataclass(frozen=True)
 class WindZoneConfig:
-    center_m: tuple[float, float]
+    center_m: tuple[float, float] = field(metadata=_XY)
     """Centre of a circular wind zone [m]."""
-    radius_m: float
+    radius_m: float = field(metadata=positive(MAX_COORD_M))
     """Radius [m]."""
 
 
 @dataclass(frozen=True)
 class EnvironmentConfig:
-    wind_zones: tuple[WindZoneConfig, ...] = ()
+    wind_zones: tuple[WindZoneConfig, ...] = field(
+        default=(), metadata=count(MAX_WIND_ZONES, "wind zones")
+    )
     """Subjects inside a zone observe `wind` (O_E1)."""
-    slope_limit: float = 0.6
+    slope_limit: float = field(default=0.6, metadata=positive(100.0))
     """|slope| of the terrain estimate above which a subject's area is untraversable (O_E2)."""
-    untraversable_radius_m: float = 1.0
+    untraversable_radius_m: float = field(default=1.0, metadata=positive(50.0))
     """Radius around a subject inspected for O_E2 [m]."""
 
 
 @dataclass(frozen=True)
 class MissionConfig:
-    max_steps: int = 1000
+    max_steps: int = field(default=1000, metadata=int_range(1, MAX_STEPS))
     """Step limit."""
-    mapping_orbit_radius_m: float = 3.0
+    mapping_orbit_radius_m: float = field(default=3.0, metadata=positive(100.0))
     """r: radius of the mapping quadrotor's orbit around the carrying bipeds [m]."""
 
 
@@ -377,15 +680,15 @@ ENVIRONMENT_OBSERVATIONS: tuple[str, ...] = ("wind", "untraversable")
 
 @dataclass(frozen=True)
 class Scenario:
-    name: str
+    name: str = field(metadata=text(MAX_DESCRIPTION_CHARS))
     """Scenario name (file stem)."""
-    description: str
+    description: str = field(metadata=text(MAX_DESCRIPTION_CHARS, nonempty=False))
     """One line shown by `sar-viz scenarios`."""
-    robots: tuple[RobotConfig, ...]
+    robots: tuple[RobotConfig, ...] = field(metadata=count(MAX_ROBOTS, "robots"))
     """The team."""
-    subjects: tuple[SubjectConfig, ...]
+    subjects: tuple[SubjectConfig, ...] = field(metadata=count(MAX_SUBJECTS, "subjects"))
     """Subjects to rescue."""
-    seed: int = 0
+    seed: int = field(default=0, metadata=int_range(0, MAX_SEED))
     """Default mission seed."""
     source: str = "<defaults>"
     """File this scenario was read from."""
@@ -400,13 +703,19 @@ class Scenario:
     assignment: AssignmentConfig = AssignmentConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
     mission: MissionConfig = MissionConfig()
-    tasks: tuple[TaskConfig, ...] = field(default_factory=_default_tasks)
+    tasks: tuple[TaskConfig, ...] = field(
+        default_factory=_default_tasks, metadata=count(MAX_TASKS, "tasks")
+    )
     """Robot tasks."""
     observation_tasks: dict[str, tuple[str, ...]] = field(
-        default_factory=_default_observation_tasks
+        default_factory=_default_observation_tasks,
+        metadata=_rule(_observation_tasks_problem, f"at most {MAX_TASKS} names per observation"),
     )
     """Robot-centric observation -> names of the tasks it calls for."""
-    formulas: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_FORMULAS))
+    formulas: dict[str, str] = field(
+        default_factory=lambda: dict(DEFAULT_FORMULAS),
+        metadata=_rule(_formulas_problem, f"at most {MAX_FORMULAS} formulas, each compiles"),
+    )
     """Named scLTL formulas over the observations."""
 
     def robots_of(self, kind: str) -> tuple[RobotConfig, ...]:

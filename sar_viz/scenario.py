@@ -129,37 +129,23 @@ import re
 import tomllib
 import types
 import typing
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from importlib import resources
 from importlib.abc import Traversable
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
+import numpy as np
+
 from sar_viz import config
 from sar_viz.config import (
     ENVIRONMENT_OBSERVATIONS,
+    MAX_FORMULA_CHARS,
     ROBOT_OBSERVATIONS,
-    AssignmentConfig,
-    BeliefConfig,
-    BeliefPointConfig,
-    BipedConfig,
-    EnvironmentConfig,
-    HillConfig,
-    KindWeights,
-    MapConfig,
-    MissionConfig,
-    MPCConfig,
-    QuadrotorConfig,
-    RidgeConfig,
-    RobotConfig,
     Scenario,
-    SensingConfig,
-    SubjectConfig,
-    TaskConfig,
-    TerrainConfig,
-    TerrainGPConfig,
-    WindZoneConfig,
+    rule_of,
 )
+from sar_viz.scltl import ScltlError, compile_scltl
 
 __all__ = [
     "ScenarioError",
@@ -174,6 +160,10 @@ __all__ = [
 
 SCENARIO_DIR_NAME = "static_scenarios"
 
+MAX_FILE_BYTES = 4 * 2**20
+"""Largest scenario file read: 1000 hills and 250 ridges take ~100 kB."""
+MAX_NESTING = 8
+"""Deepest nesting of arrays and tables a scenario has (`terrain.hills[i].center_m[j]` is 4)."""
 # Scenario fields a file may not set (the loader fills them in).
 _LOADER_FIELDS = frozenset({"source"})
 # Scenario fields without a dataclass default that a file may still leave out.
@@ -255,9 +245,11 @@ def list_scenarios() -> list[tuple[str, str]]:
     out: list[tuple[str, str]] = []
     for name, entry in sorted(_bundled().items()):
         try:
-            description = tomllib.loads(entry.read_text(encoding="utf-8")).get("description", "")
+            description = _parse_toml(entry.read_text(encoding="utf-8"), name).get(
+                "description", ""
+            )
             description = description if isinstance(description, str) else ""
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, ScenarioError) as exc:
             description = f"(unreadable: {exc})"
         out.append((name, description))
     return out
@@ -277,6 +269,11 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
             raise ScenarioError(source, "", "no such scenario file")
         stem = path.stem
         try:
+            size = path.stat().st_size
+            if size > MAX_FILE_BYTES:
+                raise ScenarioError(
+                    source, "", f"expected a file of at most {MAX_FILE_BYTES} bytes, got {size}"
+                )
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(source, "", f"cannot read the file: {exc}") from None
@@ -295,11 +292,18 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
             text = entry.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(source, "", f"cannot read the file: {exc}") from None
+    return scenario_from_dict(_parse_toml(text, source), source=source, default_name=stem)
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:  # tomllib's message carries "(at line L, column C)"
         raise ScenarioError(source, "", f"TOML syntax error: {exc}") from None
-    return scenario_from_dict(data, source=source, default_name=stem)
+    except RecursionError:  # tomllib recurses per nested array / inline table
+        raise ScenarioError(
+            source, "", f"TOML nested too deeply (a scenario needs at most {MAX_NESTING} levels)"
+        ) from None
 
 
 def _looks_like_path(s: str) -> bool:
@@ -311,11 +315,27 @@ def scenario_from_dict(
 ) -> Scenario:
     """Build and check a Scenario from parsed TOML (nested dicts / lists / scalars)."""
     try:
+        _check_nesting(data)
         scenario = _parse_scenario(data, source, default_name)
         _check(scenario)
     except _Invalid as exc:
         raise ScenarioError(source, exc.key, exc.detail) from None
     return scenario
+
+
+def _check_nesting(data: Any) -> None:
+    """Refuse values nested deeper than any scenario key (iteratively: the recursive parse
+    and messages below must never meet a RecursionError)."""
+    stack: list[tuple[Any, str, int]] = [(data, "", 0)]
+    while stack:
+        node, path, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise _Invalid(path, f"expected at most {MAX_NESTING} levels of nested arrays and "
+                           "tables, got more")
+        if isinstance(node, dict):
+            stack.extend((v, _join(path, _key(k)), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{path}[{i}]", depth + 1) for i, v in enumerate(node))
 
 
 def check_scenario(scenario: Scenario) -> None:
@@ -419,7 +439,7 @@ def _parse_value(hint: Any, value: Any, path: str) -> Any:
     optional, inner = _is_optional(hint)
     if optional:  # TOML has no null: an optional value is either given or left out
         return _parse_value(inner, value, path)
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return _parse_table(hint, value, path)
     if hint is bool:
         if not isinstance(value, bool):
@@ -527,7 +547,7 @@ def _parse_scenario(data: Any, source: str, default_name: str) -> Scenario:
     # present, so that one run of `sar-viz check` shows the problem the file actually has.
     table.setdefault("robots", [])
     table.setdefault("subjects", [])
-    scenario = _parse_table(Scenario, table, "")
+    scenario: Scenario = _parse_table(Scenario, table, "")
     return dataclasses.replace(scenario, source=source)
 
 
@@ -542,128 +562,12 @@ def _key(key: Any) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True)
-class _Rule:
-    ok: Callable[[Any], bool]
-    expected: str
-
-
-def _int_at_least(low: int) -> _Rule:
-    word = {0: "a non-negative integer", 1: "a positive integer"}.get(low, f"an integer >= {low}")
-    return _Rule(lambda v: v >= low, word)
-
-
-_POS = _Rule(lambda v: v > 0, "a positive number")
-_NONNEG = _Rule(lambda v: v >= 0, "a non-negative number")
-_POS_INT = _int_at_least(1)
-_NONNEG_INT = _int_at_least(0)
-_NONEMPTY = _Rule(lambda v: len(v) > 0, "a non-empty value")
-_POS_EACH = _Rule(lambda v: all(x > 0 for x in v), "positive numbers")
-_RANGE = _Rule(lambda v: v[0] <= v[1], "a range [low, high] with low <= high")
-_POS_RANGE = _Rule(lambda v: 0 < v[0] <= v[1], "a range [low, high] with 0 < low <= high")
-
-# Per-field rules applied by a generic walk over the resolved Scenario.
-_RULES: dict[tuple[type, str], _Rule] = {
-    (Scenario, "name"): _NONEMPTY,
-    (Scenario, "seed"): _NONNEG_INT,  # numpy seeds must be non-negative
-    (MapConfig, "size_m"): _POS_EACH,
-    (HillConfig, "width_m"): _POS,
-    (RidgeConfig, "width_m"): _POS,
-    (TerrainConfig, "seed"): _NONNEG_INT,
-    (TerrainConfig, "n_random_hills"): _NONNEG_INT,
-    (TerrainConfig, "n_random_ridges"): _NONNEG_INT,
-    (TerrainConfig, "hill_height_m"): _RANGE,
-    (TerrainConfig, "hill_width_m"): _POS_RANGE,
-    (TerrainConfig, "ridge_height_m"): _RANGE,
-    (TerrainConfig, "ridge_width_m"): _POS_RANGE,
-    (RobotConfig, "id"): _NONEMPTY,
-    (SubjectConfig, "id"): _NONEMPTY,
-    (SubjectConfig, "formula"): _NONEMPTY,
-    (SubjectConfig, "near_belief"): _NONNEG_INT,
-    (BeliefPointConfig, "confidence_m"): _POS,
-    (BeliefConfig, "n_random_points"): _POS_INT,
-    (BeliefConfig, "confidence_range_m"): _POS_RANGE,
-    (BeliefConfig, "samples_per_point"): _POS_INT,
-    (BeliefConfig, "subject_draw_std_m"): _NONNEG,
-    (BeliefConfig, "lengthscale_m"): _POS,
-    (BeliefConfig, "signal_std"): _POS,
-    (BeliefConfig, "noise_std"): _POS,
-    (BeliefConfig, "cell_m"): _POS,
-    (TerrainGPConfig, "n_initial_samples"): _POS_INT,
-    (TerrainGPConfig, "lengthscale_m"): _POS,
-    (TerrainGPConfig, "signal_std_m"): _POS,
-    (TerrainGPConfig, "noise_std_m"): _POS,
-    (TerrainGPConfig, "cell_m"): _POS,
-    (TerrainGPConfig, "display_grid"): _int_at_least(2),
-    (SensingConfig, "biped_terrain_radius_m"): _POS,
-    (SensingConfig, "quad_terrain_radius_m"): _POS,
-    (SensingConfig, "terrain_noise_std_m"): _NONNEG,
-    (SensingConfig, "biped_terrain_samples"): _POS_INT,
-    (SensingConfig, "quad_terrain_samples"): _POS_INT,
-    (SensingConfig, "biped_terrain_every_steps"): _POS_INT,
-    (SensingConfig, "quad_terrain_every_steps"): _POS_INT,
-    (TerrainGPConfig, "slope_grid"): _int_at_least(2),
-    (SensingConfig, "biped_detect_radius_m"): _POS,
-    (SensingConfig, "quad_detect_radius_m"): _POS,
-    (SensingConfig, "no_subject_samples"): _POS_INT,
-    (BipedConfig, "com_height_m"): _POS,
-    (BipedConfig, "gravity_mps2"): _POS,
-    (BipedConfig, "v_max_mps"): _POS,
-    (BipedConfig, "dtheta_max_deg"): _Rule(lambda v: 0 < v <= 180, "a number in (0, 180]"),
-    (BipedConfig, "capture_radius_m"): _POS,
-    (QuadrotorConfig, "v_max_mps"): _POS,
-    (QuadrotorConfig, "d0"): _POS,
-    (QuadrotorConfig, "d1"): _POS,
-    (QuadrotorConfig, "n0"): _POS,
-    (QuadrotorConfig, "k_thrust"): _POS,
-    (QuadrotorConfig, "gravity_mps2"): _POS,
-    (QuadrotorConfig, "tilt_max_rad"): _Rule(
-        lambda v: 0 < v < math.pi / 2, "a number in (0, pi/2)"
-    ),
-    (QuadrotorConfig, "cruise_altitude_m"): _POS,
-    (QuadrotorConfig, "capture_radius_m"): _POS,
-    (QuadrotorConfig, "plant_substeps"): _POS_INT,
-    (MPCConfig, "horizon"): _POS_INT,
-    (MPCConfig, "step_s"): _POS,
-    (MPCConfig, "d_lower_m"): _POS,
-    (MPCConfig, "d_upper_m"): _POS,
-    (MPCConfig, "eps_m"): _NONNEG,
-    (MPCConfig, "target_weight"): _NONNEG,
-    (MPCConfig, "input_weight"): _NONNEG,
-    (MPCConfig, "slope_weight"): _NONNEG,
-    (MPCConfig, "heading_weight"): _NONNEG,
-    (MPCConfig, "window_half_m"): _POS,
-    (MPCConfig, "window_cells"): _int_at_least(2),
-    (MPCConfig, "max_iter"): _POS_INT,
-    (KindWeights, "w_b"): _NONNEG,
-    (KindWeights, "w_t"): _NONNEG,
-    (KindWeights, "w_d"): _NONNEG,
-    (AssignmentConfig, "n_candidates"): _POS_INT,
-    (AssignmentConfig, "n_ellipse_samples"): _POS_INT,
-    (AssignmentConfig, "ellipse_width_ratio"): _Rule(lambda v: 0 < v < 1, "a number in (0, 1)"),
-    (AssignmentConfig, "alpha_b"): _NONNEG,
-    (AssignmentConfig, "alpha_t"): _NONNEG,
-    (AssignmentConfig, "max_rounds"): _POS_INT,
-    (AssignmentConfig, "reach_m"): _POS,
-    (AssignmentConfig, "retarget_every_steps"): _POS_INT,
-    (TaskConfig, "name"): _NONEMPTY,
-    (TaskConfig, "n_min"): _NONNEG_INT,
-    (TaskConfig, "n_max"): _Rule(lambda v: v is None or v >= 1, "a positive integer"),
-    (TaskConfig, "robots"): _Rule(lambda v: len(v) > 0, "a non-empty array of robot kinds"),
-    (WindZoneConfig, "radius_m"): _POS,
-    (EnvironmentConfig, "slope_limit"): _POS,
-    (EnvironmentConfig, "untraversable_radius_m"): _POS,
-    (MissionConfig, "max_steps"): _POS_INT,
-    (MissionConfig, "mapping_orbit_radius_m"): _POS,
-}
-
-
-def _walk(obj: Any, path: str) -> Iterator[tuple[Any, str, Any, str]]:
-    """(owner, field name, value, key path) of every field below `obj`, depth first."""
+def _walk(obj: Any, path: str) -> Iterator[tuple[dataclasses.Field[Any], Any, str]]:
+    """(field, value, key path) of every field below `obj`, depth first."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         key_path = _join(path, f.name)
-        yield obj, f.name, value, key_path
+        yield f, value, key_path
         if dataclasses.is_dataclass(value):
             yield from _walk(value, key_path)
         elif isinstance(value, tuple):
@@ -682,20 +586,26 @@ def _check(s: Scenario) -> None:
     _check_robots(s)
     _check_subjects(s)
     _check_ranges(s)
+    _check_numerics(s)
     _check_tasks(s)
     _check_formulas(s)
     _check_team(s)
 
 
 def _check_fields(s: Scenario) -> None:
-    for owner, name, value, path in _walk(s, ""):
+    """Every field against the rule declared beside it in sar_viz/config.py (`rule_of`)."""
+    for f, value, path in _walk(s, ""):
         numbers = value if isinstance(value, tuple) else (value,)
         for v in numbers:
             if isinstance(v, float) and not math.isfinite(v):
                 raise _Invalid(path, f"expected a finite number, got {_show(value)}")
-        rule = _RULES.get((type(owner), name))
-        if rule is not None and not rule.ok(value):
-            raise _Invalid(path, f"expected {rule.expected}, got {_show(value)}")
+        rule = rule_of(f)
+        if rule is None or value is None:  # None: an optional key left out
+            continue
+        problem = rule.problem(value)
+        if problem is not None:
+            shown = rule.shown(value) if rule.shown is not None else _show(value)
+            raise _Invalid(path, f"expected {problem}, got {shown}")
 
 
 def _inside(s: Scenario, xy: tuple[float, ...], path: str, what: str = "a position") -> None:
@@ -786,6 +696,46 @@ def _check_ranges(s: Scenario) -> None:
         )
 
 
+LENGTHSCALE_CELL_FRACTION = 0.25
+"""A GP lengthscale must be at least this fraction of its map's cell size: the maps keep one
+sample per cell, and a kernel much narrower than the spacing of its data forgets everything
+between them (and at 1e-300 its 1 / l^2 overflows)."""
+RK4_STABLE_STEP = 2.5
+"""|h lambda| inside which classical RK4 is stable for the plant's attitude modes (its stability
+region reaches -2.78 on the real axis and +-2.83 on the imaginary one)."""
+
+
+def _check_numerics(s: Scenario) -> None:
+    """Relations between fields that would otherwise give NaN or overflow in the first steps."""
+    for section, gp in (("terrain_gp", s.terrain_gp), ("belief", s.belief)):
+        low = LENGTHSCALE_CELL_FRACTION * gp.cell_m
+        if gp.lengthscale_m < low:
+            raise _Invalid(
+                f"{section}.lengthscale_m",
+                f"expected at least {LENGTHSCALE_CELL_FRACTION:g} x {section}.cell_m = {low:g} m, "
+                f"got {gp.lengthscale_m:g}",
+            )
+    diagonal = math.hypot(*s.map.size_m)
+    for i, zone in enumerate(s.environment.wind_zones):
+        if zone.radius_m > diagonal:
+            raise _Invalid(
+                f"environment.wind_zones[{i}].radius_m",
+                f"expected at most the map's diagonal ({diagonal:.4g} m), got {zone.radius_m:g}",
+            )
+    # The plant integrates theta'' = -d0 theta - d1 theta' + ... with RK4 sub-steps
+    # h = D / plant_substeps (models.quad_step_plant): h |lambda| must stay inside RK4's region.
+    q = s.quadrotor
+    lam = float(np.max(np.abs(np.roots([1.0, q.d1, q.d0]))))
+    need = math.ceil(s.mpc.step_s * lam / RK4_STABLE_STEP)
+    if q.plant_substeps < need:
+        raise _Invalid(
+            "quadrotor.plant_substeps",
+            f"expected at least {need} (RK4 stability: mpc.step_s / plant_substeps = h must keep "
+            f"h x {lam:.3g} 1/s, the fastest attitude mode of d0, d1, below {RK4_STABLE_STEP}), "
+            f"got {q.plant_substeps}",
+        )
+
+
 def _check_tasks(s: Scenario) -> None:
     _check_unique([t.name for t in s.tasks], "name", "tasks")
     for i, t in enumerate(s.tasks):
@@ -830,18 +780,32 @@ def formula_atoms(formula: str) -> set[str]:
 
 
 def _check_formulas(s: Scenario) -> None:
+    """Every formula compiles (used or not), exactly as the mission's allocator compiles it."""
     for name, formula in s.formulas.items():
         path = f"formulas.{_key(name)}"
         if not formula.strip():
             raise _Invalid(path, "expected an scLTL formula, got an empty string")
+        if len(formula) > MAX_FORMULA_CHARS:
+            raise _Invalid(
+                path, f"expected a formula of at most {MAX_FORMULA_CHARS} characters, "
+                f"got {len(formula)} characters"
+            )
         for atom in sorted(formula_atoms(formula) - _ATOMS):
             close = difflib.get_close_matches(atom, sorted(_ATOMS), n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             raise _Invalid(
                 path,
                 f"expected atoms among {', '.join(sorted(_ATOMS))}, got unknown atom "
-                f"{atom!r}{hint} in {formula!r}",
+                f"{atom!r}{hint} in {_show(formula)}",
             )
+        try:
+            compile_scltl(formula, known_atoms=_ATOMS)
+        except ScltlError as err:
+            raise _Invalid(
+                path,
+                f"expected a co-safe scLTL formula (column {err.position}: {err.reason}), "
+                f"got {_show(formula)}",
+            ) from None
 
 
 def _check_team(s: Scenario) -> None:

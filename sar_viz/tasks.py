@@ -40,7 +40,7 @@ from sar_viz.config import (
     Scenario,
     TaskConfig,
 )
-from sar_viz.scltl import Automaton, ScltlError, compile_scltl
+from sar_viz.scltl import Automaton, compile_scltl
 
 __all__ = [
     "PERSISTENT_OBSERVATIONS",
@@ -234,35 +234,19 @@ class TaskAllocator:
     """All subjects' trackers plus the allocation policy described in the module docstring."""
 
     def __init__(self, scenario: Scenario):
+        """`scenario` as the loader checked it (`sar_viz.scenario`: every task name an
+        observation maps to exists, every subject's formula exists and compiles)."""
         self.scenario = scenario
         self.tasks: dict[str, TaskConfig] = {t.name: t for t in scenario.tasks}
         self.observation_tasks: dict[str, tuple[str, ...]] = dict(scenario.observation_tasks)
-        for obs, names in self.observation_tasks.items():
-            for name in names:
-                if name not in self.tasks:
-                    raise ValueError(
-                        f"scenario {scenario.name}: observation {obs!r} maps to unknown task "
-                        f"{name!r} (tasks: {', '.join(self.tasks)})"
-                    )
         robot_obs = tuple(dict.fromkeys(ROBOT_OBSERVATIONS + tuple(self.observation_tasks)))
         known = robot_obs + ENVIRONMENT_OBSERVATIONS
         compiled: dict[str, Automaton] = {}
         self.trackers: dict[str, SubjectTracker] = {}
         for subject in scenario.subjects:
-            if subject.formula not in scenario.formulas:
-                raise ValueError(
-                    f"scenario {scenario.name}: subject {subject.id} names formula "
-                    f"{subject.formula!r}, which is not in formulas "
-                    f"({', '.join(scenario.formulas)})"
-                )
             text = scenario.formulas[subject.formula]
             if text not in compiled:
-                try:
-                    compiled[text] = compile_scltl(text, known_atoms=known)
-                except ScltlError as err:
-                    raise ScltlError(
-                        err.position, f"formula {subject.formula!r} of {subject.id}: {err.reason}"
-                    ) from err
+                compiled[text] = compile_scltl(text, known_atoms=known)
             self.trackers[subject.id] = SubjectTracker(subject.id, compiled[text], robot_obs)
         self.version = 0
         """Bumped whenever an automaton steps to a new state or what a subject waits for

@@ -6,14 +6,18 @@ import copy
 import dataclasses
 import json
 import math
+import os
 import random
 import textwrap
+import time
 import tomllib
+import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import pytest
 
+import sar_viz.config as config_module
 import sar_viz.scenario as scenario_module
 from sar_viz.config import (
     AssignmentConfig,
@@ -24,6 +28,7 @@ from sar_viz.config import (
     Scenario,
     SubjectConfig,
     TaskConfig,
+    rule_of,
 )
 from sar_viz.scenario import (
     ScenarioError,
@@ -480,3 +485,316 @@ def test_fuzzed_files_give_only_scenario_errors(tmp_path):
             load_scenario(path)
         except ScenarioError as exc:
             assert str(exc).startswith(str(path)), exc
+
+
+# --- rules beside the fields (issue 10) --------------------------------------------------------
+
+
+def _config_dataclasses() -> list[type]:
+    return [
+        obj
+        for obj in vars(config_module).values()
+        if isinstance(obj, type)
+        and dataclasses.is_dataclass(obj)
+        and obj.__module__ == config_module.__name__
+        and obj is not config_module.Rule
+    ]
+
+
+# Fields no rule can apply to: the loader sets `source`.
+_NO_RULE = {("Scenario", "source")}
+
+
+def _needs_rule(hint: Any) -> bool:
+    """Everything but switches, choices among fixed words and nested tables has a rule."""
+    optional, inner = scenario_module._is_optional(hint)
+    hint = inner if optional else hint
+    return not (hint is bool or typing.get_origin(hint) is Literal
+                or dataclasses.is_dataclass(hint))
+
+
+def test_every_field_that_can_be_wrong_has_a_rule_beside_it():
+    """A new numeric (or text, or array) field in config.py without a rule fails here."""
+    classes = _config_dataclasses()
+    assert {"Scenario", "MPCConfig", "HillConfig", "KindWeights"} <= {c.__name__ for c in classes}
+    missing, checked = [], 0
+    for cls in classes:
+        hints = typing.get_type_hints(cls, vars(config_module))
+        for f in dataclasses.fields(cls):
+            if (cls.__name__, f.name) in _NO_RULE or not _needs_rule(hints[f.name]):
+                continue
+            rule = rule_of(f)
+            if rule is None:
+                missing.append(f"{cls.__name__}.{f.name}")
+                continue
+            checked += 1
+            default = (f.default if f.default is not dataclasses.MISSING
+                       else f.default_factory() if f.default_factory is not dataclasses.MISSING
+                       else None)
+            if default is not None:  # every default obeys its own rule
+                assert rule.problem(default) is None, (cls.__name__, f.name, default)
+    assert not missing, f"fields without a rule: {missing}"
+    assert checked > 100
+
+
+def test_numeric_fields_all_have_range_rules():
+    """Every int / float / array-of-numbers field has both a lower and an upper bound."""
+    numeric = (int, float)
+    for cls in _config_dataclasses():
+        hints = typing.get_type_hints(cls, vars(config_module))
+        for f in dataclasses.fields(cls):
+            _, hint = scenario_module._is_optional(hints[f.name])
+            args = typing.get_args(hint)
+            is_numbers = hint in numeric or (
+                typing.get_origin(hint) is tuple and args and all(a in numeric for a in args)
+            )
+            if is_numbers:
+                rule = rule_of(f)
+                assert rule is not None and rule.low is not None and rule.high is not None, (
+                    f"{cls.__name__}.{f.name} has no bounded range rule"
+                )
+                assert math.isfinite(rule.low) and math.isfinite(rule.high)
+
+
+def test_the_rule_is_read_from_the_field():
+    """The loader applies whatever the field declares (not a table of its own)."""
+    f = {x.name: x for x in dataclasses.fields(MPCConfig)}["horizon"]
+    rule = rule_of(f)
+    assert rule is not None and (rule.low, rule.high) == (1, config_module.MAX_HORIZON)
+    assert rule.problem(config_module.MAX_HORIZON) is None
+    assert rule.problem(config_module.MAX_HORIZON + 1) == (
+        f"a positive integer <= {config_module.MAX_HORIZON}"
+    )
+    assert not hasattr(scenario_module, "_RULES")
+
+
+# --- upper bounds on costly values, lower bounds against nonsense (issue 13 items 4, 5) -------
+
+
+def _team_area(size_m: tuple[float, float], n_bipeds: int, n_quads: int, n_subjects: int,
+               **sections: dict[str, Any]) -> dict[str, Any]:
+    """A large-area scenario dict (independent of sar_viz.benchmarks.bounds): robots on a
+    1.5 m grid in the start corner, subjects near random belief points."""
+    data = tomllib.loads((REPO_SCENARIOS / "paper_default.toml").read_text())
+    w, h = size_m
+    data["map"] = {"size_m": [w, h], "rescue_xy_m": [w - 1, h - 1]}
+    per_row = 6
+    data["robots"] = [
+        {"id": f"r{i}", "kind": "biped" if i < n_bipeds else "quadrotor",
+         "start": [1.0 + 1.5 * (i % per_row), 1.0 + 1.5 * (i // per_row), 0.0]}
+        for i in range(n_bipeds + n_quads)
+    ]
+    data["subjects"] = [{"id": f"S{i}", "formula": ("S1", "S2")[i % 2], "near_belief": i}
+                        for i in range(n_subjects)]
+    data["belief"] = {"n_random_points": max(4, n_subjects)}
+    data["terrain"] = {"n_random_hills": int(w * h / 80), "n_random_ridges": int(w * h / 1600)}
+    for section, values in sections.items():
+        data.setdefault(section, {}).update(values)
+    return data
+
+
+ADMITTED = {
+    "large_area": _team_area((100.0, 100.0), 6, 6, 6, assignment={"n_candidates": 2500},
+                             terrain_gp={"n_initial_samples": 1000}, mission={"max_steps": 5000}),
+    "120x80": _team_area((120.0, 80.0), 6, 6, 6, assignment={"n_candidates": 2400}),
+    "200x200_24_robots": _team_area((200.0, 200.0), 12, 12, 12,
+                                    assignment={"n_candidates": 2500},
+                                    terrain_gp={"n_initial_samples": 1000},
+                                    mission={"max_steps": 5000}),
+}
+
+
+@pytest.mark.parametrize("name", ADMITTED)
+def test_bounds_admit_the_planned_large_scenarios(name):
+    s = scenario_from_dict(copy.deepcopy(ADMITTED[name]), source=f"{name}.toml")
+    assert s.map.size_m[0] >= 100 and len(s.robots) >= 12
+
+
+def _robots(n: int) -> list[dict[str, Any]]:
+    return [{"id": f"r{i}", "kind": "quadrotor", "start": [0.5 + (i % 19), 0.5 + i // 19, 0.0]}
+            for i in range(n)]
+
+
+def _nested_f(n: int) -> str:
+    return "F(" * n + "found" + ")" * n
+
+
+# (mutation of paper_default, key in the message, text the message must contain)
+BOUND_CASES = [
+    (_set("quadrotor.plant_substeps", 10**7), "quadrotor.plant_substeps", "got 10000000"),
+    (_set("quadrotor.plant_substeps", 1e7), "quadrotor.plant_substeps", "got 10000000.0"),
+    (_set("mpc.horizon", 100000), "mpc.horizon", "got 100000"),
+    (_set("assignment.n_candidates", 10**8), "assignment.n_candidates", "got 100000000"),
+    (_set("terrain_gp.display_grid", 100000), "terrain_gp.display_grid", "got 100000"),
+    (_set("terrain_gp.slope_grid", 10**18), "terrain_gp.slope_grid", "in [2, 201]"),
+    (_set("robots", _robots(200)), "robots", "at most 32 robots, got 200"),
+    (_set("terrain.n_random_hills", 10**18), "terrain.n_random_hills", "<= 1000"),
+    (_set("belief.samples_per_point", 10**18), "belief.samples_per_point", "<= 100"),
+    (_set("mission.max_steps", 10**9), "mission.max_steps", "<= 20000"),
+    (_set("map.size_m", [1e308, 1e308]), "map.size_m", "got [1e+308, 1e+308]"),
+    (_set("terrain_gp.lengthscale_m", 1e-300), "terrain_gp.lengthscale_m", "got 1e-300"),
+    (_set("belief.lengthscale_m", 0.05), "belief.lengthscale_m", "0.25 x belief.cell_m"),
+    (_set("environment.wind_zones", [{"center_m": [5, 5], "radius_m": 1e308}]),
+     "environment.wind_zones[0].radius_m", "got 1e+308"),
+    (_set("environment.wind_zones", [{"center_m": [5, 5], "radius_m": 100}]),
+     "environment.wind_zones[0].radius_m", "map's diagonal (28.28 m), got 100"),
+    (_set("quadrotor.plant_substeps", 1), "quadrotor.plant_substeps", "RK4 stability"),
+    (_set("formulas.S1", "F(found &"), "formulas.S1", "ends where an operand is expected"),
+    (_set("formulas.S1", "G(found)"), "formulas.S1", "'G' (always) is not co-safe"),
+    (_set("formulas.S1", "!F found"), "formulas.S1", "negated 'F'"),
+    (_set("formulas.S1", "!X(found)"), "formulas.S1", "negated 'X'"),
+    (_set("formulas.S2", _nested_f(5000)), "formulas.S2", "at most 1000 characters"),
+    (_set("formulas.S2", _nested_f(100)), "formulas.S2", "nested deeper than 64 levels"),
+    (_set("formulas.S2", " & ".join(f"F({a} & X X X {b})" for a in ("found", "wind",
+     "rescued_quad", "rescued_biped", "untraversable") for b in ("found", "wind"))),
+     "formulas.S2", "too complex"),
+    (_set("formulas.unused", "found U"), "formulas.unused", "operand"),
+    (_set("mpc.horizon", [[[[[[[[[[1]]]]]]]]]]), "mpc.horizon[0][0][0][0][0][0][0]",
+     "nested arrays"),
+    (_set("description", "x" * 1000), "description", "at most 300 characters"),
+]
+
+
+@pytest.mark.parametrize(("mutate", "key", "text"), BOUND_CASES,
+                         ids=[f"{i}-{c[1]}" for i, c in enumerate(BOUND_CASES)])
+def test_costly_and_degenerate_values_are_refused_with_one_clear_error(tmp_path, mutate, key,
+                                                                      text):
+    data = tomllib.loads((REPO_SCENARIOS / "paper_default.toml").read_text())
+    mutate(data)
+    path = write(tmp_path, data)
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert time.perf_counter() - t0 < 30, "check must not hang"
+    message = str(info.value)
+    assert info.value.key == key, message
+    assert message.startswith(f"{path}: {key}: expected "), message
+    assert text in message and "\n" not in message, message
+
+
+def test_deeply_nested_toml_is_one_clean_error(tmp_path):
+    path = tmp_path / "deep.toml"
+    path.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value) == (
+        f"{path}: TOML nested too deeply (a scenario needs at most "
+        f"{scenario_module.MAX_NESTING} levels)"
+    )
+    tables = tmp_path / "tables.toml"
+    tables.write_text("x = " + "{a = " * 3000 + "1" + "}" * 3000 + "\n")
+    with pytest.raises(ScenarioError, match="nested too deeply"):
+        load_scenario(tables)
+
+
+def test_a_huge_file_is_refused_before_reading(tmp_path):
+    path = tmp_path / "huge.toml"
+    path.write_text("# " + "x" * (scenario_module.MAX_FILE_BYTES + 10) + "\n")
+    with pytest.raises(ScenarioError, match=r"huge.toml: expected a file of at most \d+ bytes"):
+        load_scenario(path)
+
+
+# --- fuzz: what loads also builds and steps ---------------------------------------------------
+
+FUZZ_VALUES = (0, -1, 1e308, 1e-300, 10**18)
+
+
+def _fuzz_base() -> dict[str, Any]:
+    """The fully resolved paper_default (every key present) plus the optional tables, so every
+    numeric key of every section is perturbed."""
+    data = tomllib.loads(scenario_to_toml(load_scenario("paper_default")))
+    data["environment"]["wind_zones"] = [{"center_m": [12.0, 6.0], "radius_m": 2.5}]
+    data["subjects"][1]["position_m"] = [10.0, 10.0]
+    data["belief"]["points"] = [{"position_m": [12.0, 6.5], "confidence_m": 1.5},
+                                {"position_m": [5.0, 15.0], "confidence_m": 2.0}]
+    return data
+
+
+def _numeric_leaves(node: Any, path: tuple = ()) -> list[tuple]:
+    if isinstance(node, dict):
+        return [p for k, v in node.items() for p in _numeric_leaves(v, path + (k,))]
+    if isinstance(node, list):
+        return [p for i, v in enumerate(node) for p in _numeric_leaves(v, path + (i,))]
+    return [path] if isinstance(node, int | float) and not isinstance(node, bool) else []
+
+
+def fuzz_cases() -> list[tuple[str, Any, dict[str, Any]]]:
+    """(key, value, scenario dict): every numeric key of `_fuzz_base` set to each FUZZ_VALUE."""
+    base = _fuzz_base()
+    out = []
+    for path in _numeric_leaves(base):
+        for value in FUZZ_VALUES:
+            data = copy.deepcopy(base)
+            node: Any = data
+            for p in path[:-1]:
+                node = node[p]
+            node[path[-1]] = value
+            out.append((".".join(map(str, path)), value, data))
+    return out
+
+
+_STEP_RUNNER = r"""
+import json, sys, time
+from sar_viz.mission import Mission
+from sar_viz.scenario import scenario_from_dict
+for line in sys.stdin:
+    case = json.loads(line)
+    t0 = time.perf_counter()
+    try:
+        mission = Mission(scenario_from_dict(case["data"], source="fuzz.toml"), seed=0)
+        for _ in range(3):
+            mission.step()
+        error = None
+    except Exception as exc:
+        error = f"{type(exc).__name__}: {exc}"
+    print(json.dumps({"key": case["key"], "value": case["value"], "error": error,
+                      "s": time.perf_counter() - t0}), flush=True)
+"""
+
+
+def run_missions(cases: list[tuple[str, Any, dict[str, Any]]], per_case_s: float = 60.0):
+    """Build each scenario's Mission and step it 3 times in a child process (a hang in C code
+    cannot be interrupted in-process); returns one result dict per case, or fails the test if
+    the child does not finish within per_case_s a case."""
+    import subprocess
+    import sys
+
+    lines = "".join(json.dumps({"key": k, "value": v, "data": d}) + "\n" for k, v, d in cases)
+    try:
+        out = subprocess.run([sys.executable, "-c", _STEP_RUNNER], input=lines, text=True,
+                             capture_output=True, timeout=30 + per_case_s * len(cases))
+    except subprocess.TimeoutExpired as exc:
+        done = (exc.stdout or b"").count(b"\n") if isinstance(exc.stdout, bytes) else 0
+        pytest.fail(f"a mission hung (about case {done}: {cases[done][:2]})")
+    assert out.returncode == 0, out.stderr[-2000:]
+    return [json.loads(line) for line in out.stdout.splitlines()]
+
+
+def _loaded_fuzz_cases() -> tuple[list, int]:
+    loaded, refused = [], 0
+    for key, value, data in fuzz_cases():
+        try:
+            scenario_from_dict(copy.deepcopy(data), source="fuzz.toml")
+        except ScenarioError as exc:
+            assert str(exc).startswith("fuzz.toml: "), exc
+            assert "\n" not in str(exc)
+            refused += 1
+            continue
+        loaded.append((key, value, data))
+    return loaded, refused
+
+
+def test_fuzzed_numbers_are_refused_or_run(request):
+    """Every numeric key of paper_default set to 0, -1, 1e308, 1e-300 and 10**18: the loader
+    refuses it with one ScenarioError, or the mission builds and takes 3 steps in bounded time.
+
+    A seeded sample of the loaded cases is run (all of them with SAR_VIZ_EXHAUSTIVE=1, ~10 min
+    on 2 shared cores)."""
+    loaded, refused = _loaded_fuzz_cases()
+    assert refused > 300 and len(loaded) > 50, (refused, len(loaded))
+    if not os.environ.get("SAR_VIZ_EXHAUSTIVE"):
+        loaded = random.Random(13).sample(loaded, 12)
+    results = run_missions(loaded)
+    failures = [r for r in results if r["error"] is not None or r["s"] > 60]
+    assert len(results) == len(loaded)
+    assert not failures, failures

@@ -9,7 +9,7 @@ import random
 import pytest
 
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig, TaskConfig
-from sar_viz.scltl import ScltlError
+from sar_viz.scenario import ScenarioError, check_scenario
 from sar_viz.tasks import UNSATISFIABLE, Allocation, TaskAllocator, mapping_target
 
 NO_ENV = {"wind": False, "untraversable": False}
@@ -308,14 +308,17 @@ def test_subjects_with_shared_formula_have_independent_states() -> None:
 
 
 def test_scenario_errors() -> None:
-    with pytest.raises(ScltlError, match="formula 'S1' of S1: unknown atom 'fire'"):
-        TaskAllocator(make_scenario(formulas={"S1": "F fire", "S2": "F found"}))
-    with pytest.raises(ScltlError, match="not co-safe"):
-        TaskAllocator(make_scenario(formulas={"S1": "G found", "S2": "F found"}))
-    with pytest.raises(ValueError, match="not in formulas"):
-        TaskAllocator(make_scenario(subjects=(("S1", "nope"),)))
-    with pytest.raises(ValueError, match="unknown task"):
-        TaskAllocator(make_scenario(observation_tasks={"found": ("LOOK",)}))
+    """The allocator takes scenarios as the loader checked them; these the loader refuses."""
+    cases = [
+        ({"formulas": {"S1": "F fire", "S2": "F found"}}, "formulas.S1", "unknown atom 'fire'"),
+        ({"formulas": {"S1": "G found", "S2": "F found"}}, "formulas.S1", "not co-safe"),
+        ({"subjects": (("S1", "nope"),)}, "subjects[0].formula", "got 'nope'"),
+        ({"observation_tasks": {"found": ("LOOK",)}}, "observation_tasks.found[0]", "'LOOK'"),
+    ]
+    for kw, key, detail in cases:
+        with pytest.raises(ScenarioError) as info:
+            check_scenario(make_scenario(**kw))
+        assert info.value.key == key and detail in str(info.value), info.value
     alloc = TaskAllocator(make_scenario())
     with pytest.raises(ValueError, match="unknown environment observation"):
         alloc.observe("S1", None, {"rain": True})
