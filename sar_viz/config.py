@@ -40,6 +40,8 @@ MAX_MAP_SIDE_M = 500.0
 """Map side. 200 x 200 m scenarios with room to spare. The data the GPs may hold grow with the
 area (one sample per 0.5 m cell: 10^6 cells at 500 m), and so does the time robots need to
 cover it; 1e308 overflowed the first distance computed."""
+MIN_MAP_SIDE_M = 1.0
+"""Smallest map side (a non-cost bound): the grids, cells and ellipses divide by it."""
 MAX_COORD_M = 10.0 * MAX_MAP_SIDE_M
 """Coordinates that may lie outside the map (hill centres, ridge ends, robot starts before the
 map check): far enough for any hill whose flank reaches the map, small enough that squares
@@ -305,7 +307,7 @@ def _observation_tasks_problem(v: Mapping[str, tuple[str, ...]]) -> str | None:
 @dataclass(frozen=True)
 class MapConfig:
     size_m: tuple[float, float] = field(
-        default=(20.0, 20.0), metadata=each_in(0.0, MAX_MAP_SIDE_M, lo_open=True)
+        default=(20.0, 20.0), metadata=each_in(MIN_MAP_SIDE_M, MAX_MAP_SIDE_M)
     )
     """Extent of the environment in x and y [m]; the map is [0, size_x] x [0, size_y]."""
     rescue_xy_m: tuple[float, float] = field(default=(19.0, 19.0), metadata=_XY)

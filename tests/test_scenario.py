@@ -710,6 +710,12 @@ def _fuzz_base() -> dict[str, Any]:
     return data
 
 
+def _leaf(data: Any, path: tuple) -> Any:
+    for p in path:
+        data = data[p]
+    return data
+
+
 def _numeric_leaves(node: Any, path: tuple = ()) -> list[tuple]:
     if isinstance(node, dict):
         return [p for k, v in node.items() for p in _numeric_leaves(v, path + (k,))]
@@ -718,12 +724,34 @@ def _numeric_leaves(node: Any, path: tuple = ()) -> list[tuple]:
     return [path] if isinstance(node, int | float) and not isinstance(node, bool) else []
 
 
+def _rule_at(scenario: Scenario, path: tuple) -> config_module.Rule | None:
+    """The rule of the config field a TOML leaf path ends in (`robots.0.start.2` -> start)."""
+    obj: Any = scenario
+    rule = None
+    for p in path:
+        if isinstance(p, int):
+            if isinstance(obj, tuple) and dataclasses.is_dataclass(obj[p]):
+                obj = obj[p]
+                continue
+            return rule  # an element of an array of numbers: the array's rule
+        fields = {f.name: f for f in dataclasses.fields(obj)}
+        rule, obj = rule_of(fields[p]), getattr(obj, p)
+    return rule
+
+
 def fuzz_cases() -> list[tuple[str, Any, dict[str, Any]]]:
-    """(key, value, scenario dict): every numeric key of `_fuzz_base` set to each FUZZ_VALUE."""
+    """(key, value, scenario dict): every numeric key of `_fuzz_base` set to each FUZZ_VALUE
+    and to the two ends of its rule's range (the bounds must admit values that run)."""
     base = _fuzz_base()
+    scenario = scenario_from_dict(copy.deepcopy(base), source="base.toml")
     out = []
     for path in _numeric_leaves(base):
-        for value in FUZZ_VALUES:
+        rule = _rule_at(scenario, path)
+        assert rule is not None and rule.low is not None and rule.high is not None, path
+        ends: tuple[Any, ...] = (rule.low, rule.high)
+        if isinstance(_leaf(base, path), int):
+            ends = (math.ceil(rule.low), math.floor(rule.high))
+        for value in FUZZ_VALUES + ends:
             data = copy.deepcopy(base)
             node: Any = data
             for p in path[:-1]:
@@ -776,8 +804,9 @@ def _loaded_fuzz_cases() -> tuple[list, int]:
         try:
             scenario_from_dict(copy.deepcopy(data), source="fuzz.toml")
         except ScenarioError as exc:
-            assert str(exc).startswith("fuzz.toml: "), exc
-            assert "\n" not in str(exc)
+            message = str(exc)
+            assert message.startswith("fuzz.toml: ") and exc.key and "got " in message, message
+            assert "\n" not in message
             refused += 1
             continue
         loaded.append((key, value, data))
@@ -785,13 +814,14 @@ def _loaded_fuzz_cases() -> tuple[list, int]:
 
 
 def test_fuzzed_numbers_are_refused_or_run(request):
-    """Every numeric key of paper_default set to 0, -1, 1e308, 1e-300 and 10**18: the loader
-    refuses it with one ScenarioError, or the mission builds and takes 3 steps in bounded time.
+    """Every numeric key of paper_default set to 0, -1, 1e308, 1e-300, 10**18 and to both ends
+    of its range: the loader refuses it with one ScenarioError naming the key and the value, or
+    the mission builds and takes 3 steps in bounded time.
 
     A seeded sample of the loaded cases is run (all of them with SAR_VIZ_EXHAUSTIVE=1, ~10 min
     on 2 shared cores)."""
     loaded, refused = _loaded_fuzz_cases()
-    assert refused > 300 and len(loaded) > 50, (refused, len(loaded))
+    assert refused > 400 and len(loaded) > 200, (refused, len(loaded))
     if not os.environ.get("SAR_VIZ_EXHAUSTIVE"):
         loaded = random.Random(13).sample(loaded, 12)
     results = run_missions(loaded)
