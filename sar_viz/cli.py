@@ -128,6 +128,10 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from sar_viz.scltl import compile_scltl
+
+    # load_scenario runs every check `run` and `serve` rely on (field rules and bounds, the
+    # relations between fields, every formula compiled): "ok" means the mission will build.
     sc = load_scenario(args.scenario)
     kinds = {k: len(sc.robots_of(k)) for k in ("biped", "quadrotor")}
     print(f"{sc.source}: ok")
@@ -136,6 +140,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
     print(f"  team: {kinds['biped']} bipeds, {kinds['quadrotor']} quadrotors "
           f"({', '.join(r.id for r in sc.robots)})")
     print("  subjects: " + ", ".join(f"{s.id} [{s.formula}]" for s in sc.subjects))
+    print("  formulas: " + ", ".join(f"{name} ({len(compile_scltl(text).states)} states)"
+                                     for name, text in sc.formulas.items()))
     print(f"  wind zones: {len(sc.environment.wind_zones)}; MPC N={sc.mpc.horizon}, "
           f"D={sc.mpc.step_s:g} s; T={sc.assignment.n_candidates}, "
           f"M={sc.assignment.n_ellipse_samples}")

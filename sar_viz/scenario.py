@@ -117,6 +117,12 @@ sets it to the file's path.
 Every problem raises one `ScenarioError` whose message reads
 `<file>: <key path>: expected <what>, got <value>`, e.g.
 `static_scenarios/x.toml: mpc.horizon: expected a positive integer, got -3`.
+
+What is checked: each field against the rule declared beside it in `sar_viz/config.py` (its
+range, including the upper bounds on costly values), then the relations between fields
+(`_check_map_positions` ... `_check_team`), and every formula is compiled by
+`sar_viz.scltl.compile_scltl` as the mission will compile it. A scenario this module returns
+builds a `Mission` and steps: `sar-viz check` saying ok means `run` and `serve` will run it.
 """
 
 from __future__ import annotations

@@ -145,3 +145,86 @@ def test_an_unwritable_output_directory_is_one_clear_line(tmp_path: Path):
     blocker.write_text("not a directory")
     out = sar_viz("run", "--scenario", "tiny", "--steps", "1", "--out", str(blocker / "run"))
     assert out.returncode == 1 and "Traceback" not in out.stderr and "error:" in out.stderr
+
+
+# --- hostile scenarios: `check` and `run` refuse them in one clean line (issue 13) -------------
+
+
+def _toml_value(value: object) -> str:
+    """Test-only inline TOML writer."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        items = (f"{json.dumps(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{" + ", ".join(items) + "}"
+    raise TypeError(value)
+
+
+def _paper_default_with(path: str, value: object) -> str:
+    import tomllib
+
+    data = tomllib.loads((ROOT / "static_scenarios" / "paper_default.toml").read_text())
+    node = data
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+    node[keys[-1]] = value
+    return "".join(f"{json.dumps(k)} = {_toml_value(v)}\n" for k, v in data.items())
+
+
+_MANY_ROBOTS = [{"id": f"q{i}", "kind": "quadrotor", "start": [0.5 + i % 19, 0.5 + i // 19, 0.0]}
+                for i in range(200)]
+_NESTED_F = "F(" * 5000 + "found" + ")" * 5000
+
+# (name, file text, key the error names, value it shows); None: a whole-file problem
+HOSTILE = [
+    ("substeps", _paper_default_with("quadrotor.plant_substeps", 10**7),
+     "quadrotor.plant_substeps", "10000000"),
+    ("horizon", _paper_default_with("mpc.horizon", 100000), "mpc.horizon", "100000"),
+    ("candidates", _paper_default_with("assignment.n_candidates", 10**8),
+     "assignment.n_candidates", "100000000"),
+    ("display_grid", _paper_default_with("terrain_gp.display_grid", 100000),
+     "terrain_gp.display_grid", "100000"),
+    ("200_robots", _paper_default_with("robots", _MANY_ROBOTS), "robots", "200"),
+    ("syntax", _paper_default_with("formulas.S1", "F(found & (wind"), "formulas.S1",
+     "'F(found & (wind'"),
+    ("always", _paper_default_with("formulas.S1", "G(found)"), "formulas.S1", "'G(found)'"),
+    ("nested_F", _paper_default_with("formulas.S2", _NESTED_F), "formulas.S2", "15005 characters"),
+    ("huge_map", _paper_default_with("map.size_m", [1e308, 1e308]), "map.size_m", "1e+308"),
+    ("tiny_lengthscale", _paper_default_with("terrain_gp.lengthscale_m", 1e-300),
+     "terrain_gp.lengthscale_m", "1e-300"),
+    ("huge_wind", _paper_default_with("environment.wind_zones",
+                                      [{"center_m": [9.0, 9.0], "radius_m": 1e308}]),
+     "environment.wind_zones[0].radius_m", "1e+308"),
+    ("nested_arrays", "description = 'deep'\nx = " + "[" * 5000 + "]" * 5000 + "\n", None, None),
+]
+
+
+@pytest.mark.parametrize("command", ["check", "run"])
+@pytest.mark.parametrize(("name", "text", "key", "value"), HOSTILE, ids=[h[0] for h in HOSTILE])
+def test_hostile_scenarios_give_one_clean_error_line(tmp_path: Path, command: str, name: str,
+                                                     text: str, key: str | None,
+                                                     value: str | None):
+    import time
+
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    args = ["check", str(path)] if command == "check" else [
+        "run", "--scenario", str(path), "--steps", "5", "--out", str(tmp_path / "run"), "--quiet"]
+    t0 = time.monotonic()
+    out = sar_viz(*args, timeout=60)
+    elapsed = time.monotonic() - t0
+    assert out.returncode == 1, (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {path}: "), out.stderr
+    assert "Traceback" not in out.stderr
+    if key is not None:
+        assert f": {key}: " in lines[0] and value in lines[0], lines[0]
+    assert elapsed < 60
+    assert not (tmp_path / "run").exists(), "nothing is written for a refused scenario"
