@@ -46,12 +46,14 @@ MAX_COORD_M = 10.0 * MAX_MAP_SIDE_M
 """Coordinates that may lie outside the map (hill centres, ridge ends, robot starts before the
 map check): far enough for any hill whose flank reaches the map, small enough that squares
 and exponentials of distances stay finite."""
-MAX_ROBOTS = 32
-"""Team size. The team MPC is one NLP over every robot: 24 robots (12 + 12) on 200 x 200 m
-build in 2.3 s and tick at ~0.5 s p50 (MPC 0.47 s), 32 in 3.9 s / ~0.5 s; 200 froze the tick."""
-MAX_SUBJECTS = 32
+MAX_ROBOTS = 24
+"""Team size: the largest team planned. The team MPC is one NLP over every robot and its solve
+grows faster than the team: 24 robots (12 + 12, 200 x 200 m) tick at 0.55 to 1.3 s p50 (MPC
+0.47 to 1.2 s), 32 at 2.2 s p50 and 18 s p99; 200 froze the tick. (A block-wise MPC would let
+this bound rise.)"""
+MAX_SUBJECTS = 24
 """Subjects: one automaton, allocation search and detection test each per tick (cheap), but
-each can call for a rescue team: more subjects than robots only wait."""
+each calls for a rescue team: more subjects than the largest team only wait."""
 MAX_HILLS = 1000
 """Explicit hills, and separately random hills. Every true-terrain evaluation (sensing, the
 initial data, the GUI's wireframe of the ground truth) costs one exponential per hill and
@@ -78,8 +80,9 @@ MAX_WINDOW_CELLS = 41
 (41 x 41 measured at the same tick time as 11 x 11 on paper_default; the window polynomial's
 degree stays 8)."""
 MAX_HORIZON = 30
-"""N. MPC solve time grows with it: paper_default ticks at 39 ms (N = 10), 69 ms (30) and
-640 ms (50, IPOPT needs many more iterations); 100000 never finished building."""
+"""N. MPC solve time grows with it: paper_default ticks at 36-39 ms p50 (N = 10), 69-162 ms
+(30; two runs on the shared machine) and 640 ms (50, IPOPT needs many more iterations);
+100000 never finished building."""
 MAX_CANDIDATES = 2500
 """T. The auction scores robots x T x M ellipse samples and the consensus compares T x T target
 pairs per conflict: 2500 is what the 100 x 100 m scenario needs (2 m spacing) and already takes

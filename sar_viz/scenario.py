@@ -169,7 +169,8 @@ SCENARIO_DIR_NAME = "static_scenarios"
 MAX_FILE_BYTES = 4 * 2**20
 """Largest scenario file read: 1000 hills and 250 ridges take ~100 kB."""
 MAX_NESTING = 8
-"""Deepest nesting of arrays and tables a scenario has (`terrain.hills[i].center_m[j]` is 4)."""
+"""Deepest nesting of arrays and tables a scenario has (a number in `terrain.hills[i].center_m`
+is 5 levels down)."""
 # Scenario fields a file may not set (the loader fills them in).
 _LOADER_FIELDS = frozenset({"source"})
 # Scenario fields without a dataclass default that a file may still leave out.

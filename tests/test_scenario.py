@@ -627,7 +627,7 @@ BOUND_CASES = [
     (_set("assignment.n_candidates", 10**8), "assignment.n_candidates", "got 100000000"),
     (_set("terrain_gp.display_grid", 100000), "terrain_gp.display_grid", "got 100000"),
     (_set("terrain_gp.slope_grid", 10**18), "terrain_gp.slope_grid", "in [2, 201]"),
-    (_set("robots", _robots(200)), "robots", "at most 32 robots, got 200"),
+    (_set("robots", _robots(200)), "robots", "at most 24 robots, got 200"),
     (_set("terrain.n_random_hills", 10**18), "terrain.n_random_hills", "<= 1000"),
     (_set("belief.samples_per_point", 10**18), "belief.samples_per_point", "<= 100"),
     (_set("mission.max_steps", 10**9), "mission.max_steps", "<= 20000"),
