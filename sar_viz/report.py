@@ -9,21 +9,26 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import Scenario
-from sar_viz.record import StepRecord
+from sar_viz.kinds import profile
+from sar_viz.loop import Observer
+from sar_viz.record import MissionView, StepRecord
+from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
 
 def metrics_columns(scenario: Scenario) -> list[str]:
-    """CSV columns: the fixed ones, one lateral-slope column per biped, then timings."""
-    bipeds = [r.id for r in scenario.robots_of("biped")]
+    """CSV columns: the fixed ones, one lateral-slope column per walking robot (the bipeds),
+    then timings, tasks and automaton states."""
+    walkers = [r.id for r in scenario.robots if profile(r.kind).walks_on_terrain]
     return (
         ["step", "t_s", "avg_belief", "avg_terrain_std", "n_terrain_points", "n_belief_points"]
-        + [f"lateral_slope_{b}" for b in bipeds]
+        + [f"lateral_slope_{b}" for b in walkers]
         + ["mpc_status", "mpc_ms", "tick_ms"]
         + [f"task_{r.id}" for r in scenario.robots]
         + [f"automaton_{s.id}" for s in scenario.subjects]
@@ -43,12 +48,88 @@ def metrics_row(record: StepRecord) -> dict[str, Any]:
         "tick_ms": round(record.stage_ms.get("tick", 0.0), 3),
     }
     for robot in record.robots:
-        if robot.kind == "biped":
+        if profile(robot.kind).walks_on_terrain:
             row[f"lateral_slope_{robot.id}"] = robot.lateral_slope
         row[f"task_{robot.id}"] = robot.task
     for subject in record.subjects:
         row[f"automaton_{subject.id}"] = subject.automaton_state
     return row
+
+
+class RunDirError(OSError):
+    """A run directory that cannot be used now; the message is one line naming it and why."""
+
+
+RUN_FILES = ("metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "plots",
+             "statelog.bin")
+"""What a run writes into its directory (and what `--overwrite` replaces; nothing else is
+touched)."""
+LOCK_NAME = ".sar_viz-run.lock"
+"""Held (with the writer's pid) while a run writes its directory."""
+
+
+def holds_run(out_dir: Path) -> bool:
+    """The directory holds (part of) an earlier run."""
+    return any((Path(out_dir) / name).exists() for name in RUN_FILES[:3])
+
+
+def fresh_run_dir(base: Path) -> Path:
+    """`base`, or `base-2`, `base-3`, ... : the first that holds no run and is not locked, so
+    rerunning a command with a default output folder just works."""
+    candidate, k = Path(base), 1
+    while holds_run(candidate) or (candidate / LOCK_NAME).exists():
+        k += 1
+        candidate = Path(f"{base}-{k}")
+    return candidate
+
+
+class RunDirLock:
+    """An exclusive claim on a run directory: a lock file created with O_EXCL holding the pid.
+
+    A lock left by a process that no longer exists (killed with SIGKILL) is taken over."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.path = Path(out_dir) / LOCK_NAME
+        self._held = False
+
+    def acquire(self) -> None:
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid = self._owner()
+                if pid is not None and _alive(pid):
+                    raise RunDirError(
+                        f"{self.path.parent}: another run (pid {pid}) is writing this "
+                        "directory; choose another --out") from None
+                self.path.unlink(missing_ok=True)  # stale: its writer is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{os.getpid()}\n")
+            self._held = True
+            return
+        raise RunDirError(f"{self.path.parent}: could not lock the directory")
+
+    def _owner(self) -> int | None:
+        try:
+            return int(self.path.read_text().strip() or "0") or None
+        except (OSError, ValueError):
+            return None
+
+    def release(self) -> None:
+        if self._held:
+            self.path.unlink(missing_ok=True)
+            self._held = False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def event_dict(event: Any) -> dict[str, Any]:
@@ -66,6 +147,8 @@ class RunSummary:
     subjects: dict[str, dict[str, Any]] = field(default_factory=dict)
     mission_complete: bool = False
     interrupted: bool = False
+    stop_signal: str | None = None
+    """The signal that ended an interrupted run (SIGINT, SIGTERM, SIGHUP)."""
     terrain_std_initial: float | None = None
     terrain_std_final: float | None = None
     terrain_std_reduction: float | None = None
@@ -78,13 +161,35 @@ class RunSummary:
     tick_ms_p99: float | None = None
 
 
-class RunWriter:
-    """Writes one run directory incrementally. Use as a context manager."""
+class RunWriter(Observer):
+    """Writes one run directory incrementally; a loop observer (`sar_viz.loop`), or a context
+    manager fed with `write(record)`."""
 
     def __init__(self, out_dir: Path, scenario: Scenario, scenario_toml: str, seed: int,
-                 options: dict[str, Any]) -> None:
+                 options: dict[str, Any], overwrite: bool = False, plots: bool = False) -> None:
+        """Claims `out_dir` for this run: RunDirError if another run is writing it, or if it
+        holds an earlier run and `overwrite` is False (with it, the earlier run's files are
+        replaced; nothing else in the directory is touched). `plots`: `close()` draws the
+        plots/ panels of a run that was not interrupted."""
+        self.plots = plots
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = RunDirLock(self.out_dir)
+        self._lock.acquire()
+        try:
+            if holds_run(self.out_dir):
+                if not overwrite:
+                    raise RunDirError(f"{self.out_dir}: holds an earlier run; pass --overwrite "
+                                      "to replace it, or choose another --out")
+                for name in RUN_FILES:
+                    old = self.out_dir / name
+                    if old.is_dir():
+                        shutil.rmtree(old)
+                    else:
+                        old.unlink(missing_ok=True)
+        except BaseException:
+            self._lock.release()
+            raise
         (self.out_dir / "scenario.toml").write_text(scenario_toml)
         self._columns = metrics_columns(scenario)
         self._csv_file = open(self.out_dir / "metrics.csv", "w", newline="")  # noqa: SIM115
@@ -92,13 +197,9 @@ class RunWriter:
         self._csv.writeheader()
         self._events_file = open(self.out_dir / "events.jsonl", "w")  # noqa: SIM115
         self.summary = RunSummary(scenario=scenario.name, seed=seed, options=options)
-        for s in scenario.subjects:
-            self.summary.subjects[s.id] = {
-                "found_step": None, "rescued_step": None, "rescued_by": None,
-                "unsatisfiable": False,
-            }
-        self._slope_sums = {r.id: [0.0, 0] for r in scenario.robots_of("biped")}
-        self._tick_ms: list[float] = []
+        self.metrics = MissionMetrics(scenario)
+        """The run's summary figures, computed where every other summary computes them."""
+        self.summary.subjects = self.metrics.subject_dicts()
 
     def __enter__(self) -> RunWriter:
         return self
@@ -107,58 +208,51 @@ class RunWriter:
         # any exception cut the run short: the summary says it did not run to its end
         self.close(interrupted=exc_type is not None)
 
+    # -- observer ---------------------------------------------------------------------------------
+    def on_start(self, mission: MissionView, record: StepRecord) -> None:
+        self.write(record)
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        self.write(record)
+
+    def on_end(self, mission: MissionView, interrupted: bool) -> None:
+        self.close(interrupted=interrupted)
+
+    # -- writing ----------------------------------------------------------------------------------
     def write(self, record: StepRecord) -> None:
         self._csv.writerow(metrics_row(record))
         self._csv_file.flush()
         for event in record.events:
             self._events_file.write(json.dumps(event_dict(event)) + "\n")
         self._events_file.flush()
-        self._update_summary(record)
+        self.metrics.add(record)
 
-    def _update_summary(self, record: StepRecord) -> None:
-        s = self.summary
-        s.steps_run = record.step
-        std = record.metrics.avg_terrain_std
-        if s.terrain_std_initial is None:
-            s.terrain_std_initial = std
-            s.avg_belief_initial = record.metrics.avg_belief
-        s.terrain_std_final = std
-        s.avg_belief_final = record.metrics.avg_belief
-        if s.terrain_std_initial:
-            s.terrain_std_reduction = (s.terrain_std_initial - std) / s.terrain_std_initial
-            if record.step == 200:
-                s.terrain_std_reduction_at_200 = s.terrain_std_reduction
-        for subject in record.subjects:
-            entry = s.subjects[subject.id]
-            if subject.status != "unknown" and entry["found_step"] is None:
-                entry["found_step"] = record.step
-            if subject.status == "rescued" and entry["rescued_step"] is None:
-                entry["rescued_step"] = record.step
-                entry["rescued_by"] = subject.rescued_by
-            entry["unsatisfiable"] = subject.status == "unsatisfiable"
-        if record.step > 0:
-            for robot in record.robots:
-                if robot.kind == "biped":
-                    acc = self._slope_sums[robot.id]
-                    acc[0] += abs(robot.lateral_slope)
-                    acc[1] += 1
-            self._tick_ms.append(record.stage_ms.get("tick", 0.0))
-        s.mission_complete = record.mission_complete
-
-    def close(self, interrupted: bool = False) -> RunSummary:
+    def close(self, interrupted: bool = False, stop_signal: str | None = None) -> RunSummary:
+        """Write summary.json (and the plots), then let other runs use the directory."""
         if self._csv_file.closed:
             return self.summary
-        s = self.summary
+        s, m = self.summary, self.metrics
         s.interrupted = interrupted
-        # None, not NaN, for a biped that never stepped: NaN is not JSON
-        s.mean_abs_lateral_slope = {
-            rid: (acc[0] / acc[1] if acc[1] else None) for rid, acc in self._slope_sums.items()
-        }
-        if self._tick_ms:
-            s.tick_ms_p50, s.tick_ms_p99 = p50_p99(self._tick_ms)
+        s.stop_signal = stop_signal
+        s.steps_run = m.steps_run
+        s.subjects = m.subject_dicts()
+        s.mission_complete = m.complete_at_end
+        if m.terrain_std:
+            s.terrain_std_initial, s.terrain_std_final = m.terrain_std[0], m.terrain_std[-1]
+            s.avg_belief_initial, s.avg_belief_final = m.belief[0], m.belief[-1]
+        s.terrain_std_reduction = m.std_reduction()
+        s.terrain_std_reduction_at_200 = m.std_reduction_at(COMPARISON_STEPS)
+        s.mean_abs_lateral_slope = m.mean_abs_lateral_slope()
+        if m.tick_ms:
+            s.tick_ms_p50, s.tick_ms_p99 = m.tick_p50_p99()
         self._csv_file.close()
         self._events_file.close()
-        (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
+        try:
+            (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
+            if self.plots and not interrupted:
+                write_plots(self.out_dir)
+        finally:
+            self._lock.release()
         return s
 
 
@@ -201,6 +295,7 @@ def write_plots(run_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
 
     cols = read_metrics(run_dir / "metrics.csv")
     plots = run_dir / "plots"
@@ -245,7 +340,7 @@ def write_plots(run_dir: Path) -> list[Path]:
         for start, length, value in _runs([str(v) for v in cols[key]]):
             axes[0].barh(row, length, left=steps[start], color=colour[value], linewidth=0)
     axes[0].set_yticks(range(len(task_keys)), [k.removeprefix("task_") for k in task_keys])
-    handles = [plt.Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
+    handles = [Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
     axes[0].legend(handles, names, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     axes[0].set_title("tasks and automaton states", fontsize=9)
     for key in auto_keys:
