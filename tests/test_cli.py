@@ -112,7 +112,9 @@ def test_ctrl_c_ends_a_run_after_the_current_step_and_the_summary_says_so(tmp_pa
     try:
         deadline = time.monotonic() + 120
         metrics = out_dir / "metrics.csv"
-        while not (metrics.exists() and len(metrics.read_text().splitlines()) > 8):
+        # header + rows of steps 0..8: the run has done at least 8 steps whenever the signal
+        # lands (one line fewer raced: the signal could end it at step 7)
+        while not (metrics.exists() and len(metrics.read_text().splitlines()) > 9):
             assert proc.poll() is None and time.monotonic() < deadline, "run did not start"
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
@@ -169,7 +171,7 @@ def test_sigterm_and_sighup_end_a_run_like_ctrl_c(tmp_path: Path, sig: str, stat
     out_dir = tmp_path / "run"
     proc = _start_run(out_dir, "--steps", "600")
     try:
-        _wait_for_rows(proc, out_dir / "metrics.csv", 5)
+        _wait_for_rows(proc, out_dir / "metrics.csv", 6)  # header + steps 0..5: >= 5 steps
         proc.send_signal(getattr(signal, sig))
         stdout, stderr = proc.communicate(timeout=120)
     finally:
