@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from sar_viz.config import MAX_SEED
 from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
 
 if TYPE_CHECKING:
@@ -61,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     _scenario_arg(r)
     r.add_argument("--steps", type=_positive_int, default=None,
                    help="step limit (default: scenario's mission.max_steps)")
-    r.add_argument("--seed", type=int, default=None, help="mission seed (default: scenario's)")
+    r.add_argument("--seed", type=_seed, default=None, help="mission seed (default: scenario's)")
     r.add_argument("--out", type=Path, default=None,
                    help="output dir (default: a fresh runs/<scenario>-s<seed>[-N])")
     r.add_argument("--overwrite", action="store_true",
@@ -120,7 +121,6 @@ def _port(text: str) -> int:
     return value
 
 
-SEED_MAX = 2**31 - 1
 """Largest seed (`sar_viz.app.gui.SEED_RANGE`; every layer, msgpack and the browser included,
 carries it exactly)."""
 
@@ -130,8 +130,8 @@ def _seed(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if not 0 <= value <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"seed must be in 0..{SEED_MAX}, got {value}")
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"seed must be in 0..{MAX_SEED}, got {value}")
     return value
 
 

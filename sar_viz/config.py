@@ -116,15 +116,15 @@ MAX_FORMULA_CHARS = scltl.MAX_FORMULA_CHARS
 seconds at most), `check` never hangs or recurses without bound on a formula."""
 MAX_FORMULA_DEPTH = scltl.MAX_DEPTH
 MAX_SEED = 2**31 - 1
-"""Seeds: the GUI's seed range (sar_viz/app/gui.py), which every layer (msgpack, JSON) can
-carry exactly."""
+"""Seeds: a range every layer (msgpack, JSON, numpy) carries exactly; the GUI's seed widget and
+the CLI's `--seed` use it too."""
 MAX_ID_CHARS = 64
 """Robot, subject, task and formula names."""
 MAX_DESCRIPTION_CHARS = 300
 """`description` and `name`: one line in `sar-viz scenarios` and the GUI."""
 MAX_WEIGHT = 10.0
-"""Score weights and UCB alphas: the GUI's slider range (sar_viz/app/gui.py WEIGHT_RANGE,
-ALPHA_RANGE), so a scenario's value is one the GUI can show; the paper's are <= 3."""
+"""Score weights and UCB alphas; the GUI's sliders span [0, MAX_WEIGHT], so a scenario's value is
+one the GUI can show. The paper's are <= 3."""
 MAX_MPC_WEIGHT = 1e4
 """MPC cost weights (defaults 0.1 to 10); far beyond, IPOPT's scaling breaks down."""
 

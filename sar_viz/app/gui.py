@@ -29,13 +29,13 @@ from sar_viz.app.commands import (
     SetSpeed,
     StepOnce,
 )
-from sar_viz.config import ROBOT_KINDS, Scenario
+from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights, StepRecord
 
-WEIGHT_RANGE = (0.0, 10.0)
-ALPHA_RANGE = (0.0, 10.0)
+WEIGHT_RANGE = (0.0, MAX_WEIGHT)
+ALPHA_RANGE = (0.0, MAX_WEIGHT)
 SPEED_RANGE = (0.5, 30.0)
-SEED_RANGE = (0, 2**31 - 1)
+SEED_RANGE = (0, MAX_SEED)
 PLOT_HISTORY = 2000
 """Points kept per live plot (older ones scroll out)."""
 AUTO_SCORE_ROBOT = "auto"
