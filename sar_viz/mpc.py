@@ -1,172 +1,91 @@
-"""The team MPC (paper Sec. VI, SPEC section 7): one NLP for every biped and quadrotor.
+"""The team MPC (paper Sec. VI, SPEC section 7): every biped and quadrotor over horizon N,
+solved as independent blocks whose cost grows linearly with the team.
 
-Built once from a `Scenario`; every tick `solve()` only changes numbers (initial states, targets,
-terrain windows, quadrotor ground heights, which biped pairs carry a subject, the slope switch),
-never the problem, so nothing is rebuilt or recompiled while the mission runs.
+Robots are coupled only through the biped distance band (`sar_viz.mpc_partition`): each tick
+the team splits into blocks, each free quadrotor and biped alone and each group of bipeds that
+carry together or could come within `d_l - eps` of each other within the horizon. The split is
+exact: the band rows between two blocks can never be active, so the team's optimum is the
+blocks' optima side by side. Each block is an NLP of its shape (`sar_viz.mpc_block`: one
+biped, one quadrotor, a group of k bipeds with their band rows), built once per shape and
+reused; every tick only changes numbers (initial states, targets, terrain windows, quadrotor
+ground heights, which pairs carry, the slope switch), never a problem, so 12 robots cost about
+12 small solves instead of one large NLP, and nothing is rebuilt while the shapes repeat.
 
-Terrain enters through a local window per biped (`SlopeWindow`): the GP-mean gradient sampled on
-a k x k grid centred on the biped. The MPC fits the samples with a least-squares tensor
-Chebyshev polynomial (smooth, so IPOPT's exact Hessian is continuous, and cheap) and evaluates
-it at the planned steps with the coefficients as NLP *parameters*. The cost of an IPOPT
-iteration therefore depends on k and the degree, not on the number n of terrain data behind the
-GP; the O(k^2 n) gradient evaluations happen once a tick, outside the solver, in the mission.
+Warm starts and fallbacks work per block, from what each robot (and each biped pair) did last
+tick, so a block whose membership changed starts from its members' previous plans.
 
-Layout (labelled like casadi's race_car example): decision variables, objective, dynamics,
-path constraints, initial values, solve, fallbacks.
+Terrain enters through a local window per biped (`SlopeWindow`, `sar_viz.mpc_window`).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import time
-from collections.abc import Mapping
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
-import casadi as ca
 import numpy as np
 import scipy.linalg
 
 from sar_viz.config import BipedConfig, MPCConfig, QuadrotorConfig, Scenario
 from sar_viz.models import (
     BIPED_NU,
-    BIPED_NX,
-    QUAD_NU,
     QUAD_NX,
     lip_coefficients,
     lip_step,
     lip_stop_foot_m,
-    local_slopes,
     quad_discretize,
     quad_hover_input,
     quad_step_linear,
 )
+from sar_viz.mpc_block import (
+    BAND_PENALTY,
+    SLACK_QUADRATIC,
+    SOLVERS,
+    BlockModels,
+    BlockNLP,
+    simulate_biped,
+    simulate_quad,
+)
+from sar_viz.mpc_partition import biped_blocks
+from sar_viz.mpc_window import (
+    WINDOW_DEGREE,
+    SlopeWindow,
+    window_parameters,
+    window_points,
+    window_spacing_m,
+)
 
-BAND_PENALTY = 1e4
-"""L1 weight of the distance-band and quadrotor-speed slacks: an exact penalty (larger than any
-multiplier the band takes in practice), so a feasible instance solves as if the bounds were hard
-and an infeasible start (bipeds too close) gives the fastest recovery instead of a failure."""
-SLACK_QUADRATIC = 1e2
-"""Small quadratic slack weight: keeps the slack's curvature positive for IPOPT."""
+__all__ = [
+    "BAND_PENALTY",
+    "SLACK_QUADRATIC",
+    "SOLVERS",
+    "WINDOW_DEGREE",
+    "DEFAULT_SOLVER",
+    "BlockReport",
+    "Plan",
+    "SlopeWindow",
+    "TeamMPC",
+    "window_points",
+    "window_spacing_m",
+]
+
 FEASIBILITY_TOL = 1e-4
 """Largest constraint violation of an accepted iterate (same units as the constraints)."""
 VIOLATION_TOL_M = 1e-3
 """A band or state bound exceeded by more than this (after slack) marks a plan infeasible."""
 COLD_START_RESUMES = 2
 """A cold start that hits max_iter is resumed from its iterate up to this many times."""
+WARM_START_RESUMES = 1
+"""A warm start that hits max_iter with an infeasible iterate is resumed this many times."""
 CONSISTENCY_TOL_M = 0.3
 """A previous plan is reused as a fallback only if its step 1 is this close to the new state."""
-_IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-
-
-# ---------------------------------------------------------------------------------------------
-# Terrain window: the GP-mean gradient on a local grid, and its window polynomial
-# ---------------------------------------------------------------------------------------------
-
-
-def window_spacing_m(cfg: MPCConfig) -> float:
-    """Grid spacing of a terrain window [m]."""
-    return 2.0 * cfg.window_half_m / (cfg.window_cells - 1)
-
-
-def window_points(center_xy: tuple[float, float] | np.ndarray, cfg: MPCConfig) -> np.ndarray:
-    """The (k*k, 2) points at which the mission evaluates the GP-mean gradient for a window.
-
-    Row `i * k + j` is the point (x0 + i h, y0 + j h), (x0, y0) = center - window_half_m.
-    """
-    k, h = cfg.window_cells, window_spacing_m(cfg)
-    origin = np.asarray(center_xy, dtype=float) - cfg.window_half_m
-    ii, jj = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
-    return origin + h * np.stack([ii.ravel(), jj.ravel()], axis=-1)
-
-
-@dataclass(frozen=True)
-class SlopeWindow:
-    """Terrain-mean gradient on a k x k grid: gx[i, j], gy[i, j] at origin + h (i, j)."""
-
-    origin_xy: tuple[float, float]
-    """Lower-left grid point [m]."""
-    spacing_m: float
-    """Grid spacing h [m]."""
-    gx: np.ndarray
-    """d elevation / dx at the grid points, shape (k, k) [m/m]."""
-    gy: np.ndarray
-    """d elevation / dy at the grid points, shape (k, k) [m/m]."""
-
-    @classmethod
-    def from_gradients(
-        cls, center_xy: tuple[float, float] | np.ndarray, cfg: MPCConfig, gradients: np.ndarray
-    ) -> SlopeWindow:
-        """Window from gradients (k*k, 2) evaluated at `window_points(center_xy, cfg)`."""
-        k = cfg.window_cells
-        g = np.asarray(gradients, dtype=float).reshape(k, k, 2)
-        origin = np.asarray(center_xy, dtype=float) - cfg.window_half_m
-        return cls(
-            (float(origin[0]), float(origin[1])), window_spacing_m(cfg), g[..., 0], g[..., 1]
-        )
-
-    @classmethod
-    def flat(cls, center_xy: tuple[float, float] | np.ndarray, cfg: MPCConfig) -> SlopeWindow:
-        """A window of level ground (no terrain information)."""
-        return cls.from_gradients(center_xy, cfg, np.zeros((cfg.window_cells**2, 2)))
-
-    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        """Coefficients (d+1, d+1) of the window polynomials fitted to gx and gy."""
-        a = _fit_matrix(self.gx.shape[0])
-        return a @ self.gx @ a.T, a @ self.gy @ a.T
-
-    def gradient(self, xy: np.ndarray) -> np.ndarray:
-        """The slope field the MPC sees, evaluated in numpy at points (..., 2): (..., 2)."""
-        cx, cy = self.coefficients()
-        xy = np.asarray(xy, dtype=float)
-        half = 0.5 * self.spacing_m * (self.gx.shape[0] - 1)
-        bx, by = _basis(xy[..., 0], xy[..., 1], self.origin_xy, half, cx.shape[0] - 1, _NP)
-        gx = np.einsum("...m,mn,...n->...", bx, cx, by)
-        gy = np.einsum("...m,mn,...n->...", bx, cy, by)
-        return np.stack([gx, gy], axis=-1)
-
-
-WINDOW_DEGREE = 8
-"""Degree per axis of the window polynomial. Fitted by least squares to the k x k samples, a
-degree-8 tensor Chebyshev series reproduces a GP-mean gradient of lengthscale 1.75 m to 0.05 %
-over the 5 m window (a cubic B-spline through the samples: 0.7 %), at 81 instead of 169
-coefficients and with no piecewise branches, so IPOPT's exact Hessian is smooth and cheap. It
-low-passes features much shorter than the window (lengthscale < ~1 m), which for a slope cost
-is benign."""
-
-_NP = SimpleNamespace(fmax=np.maximum, fmin=np.minimum, stack=lambda p: np.stack(p, axis=-1))
-_CA = SimpleNamespace(fmax=ca.fmax, fmin=ca.fmin, stack=lambda p: ca.horzcat(*p))
-
-
-def _chebyshev(u: object, degree: int, ops: SimpleNamespace) -> object:
-    """T_0(u) .. T_degree(u) by the three-term recurrence (stable on [-1, 1])."""
-    t = [u * 0.0 + 1.0, u]
-    for _ in range(degree - 1):
-        t.append(2.0 * u * t[-1] - t[-2])
-    return ops.stack(t[: degree + 1])
-
-
-def _basis(
-    x: object, y: object, origin: object, half_m: float, degree: int, ops: SimpleNamespace
-) -> tuple[object, object]:
-    """Basis values per axis at (x, y); positions outside the window clamp to its edge."""
-
-    def axis(p: object, o: object) -> object:
-        return _chebyshev(ops.fmin(ops.fmax((p - o) / half_m - 1.0, -1.0), 1.0), degree, ops)
-
-    return axis(x, origin[0]), axis(y, origin[1])
-
-
-@functools.cache
-def _fit_matrix(k: int) -> np.ndarray:
-    """(d+1, k) least-squares map from k equispaced samples on [-1, 1] to Chebyshev coefficients.
-
-    The 2-D fit of a tensor grid separates: C = A G A^T.
-    """
-    degree = min(WINDOW_DEGREE, k - 1)
-    vander = np.polynomial.chebyshev.chebvander(np.linspace(-1.0, 1.0, k), degree)
-    return np.linalg.pinv(vander)
+DEFAULT_SOLVER = "fatrop"
+"""The blocks' solver: FATROP, measured fastest with a converged plan cost (see
+`sar_viz.benchmarks.mpc_solvers` and the README's table)."""
+_FALLBACK_RANK = {None: 0, "shifted": 1, "stop": 2}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,9 +93,27 @@ def _fit_matrix(k: int) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class BlockReport:
+    """How one block of the team was planned this tick."""
+
+    robots: tuple[str, ...]
+    """The block's robots (bipeds first, in scenario order)."""
+    status: str
+    """Solver return status, or why the solver was not used."""
+    ok: bool
+    """The solver produced the block's plan."""
+    fallback: str | None
+    """None, `shifted` or `stop` (see `Plan.fallback`)."""
+    iterations: int
+    """Solver iterations of this block."""
+    solve_ms: float
+    """Wall time of this block's solve, guess and checks included [ms]."""
+
+
 @dataclass
 class Plan:
-    """The team's plan for the horizon, and how it was obtained."""
+    """The team's plan for the horizon, and how it was obtained (merged over the blocks)."""
 
     states: dict[str, np.ndarray]
     """Predicted states per robot, shape (N + 1, nx); row 0 is the measured state."""
@@ -187,28 +124,56 @@ class Plan:
     lateral_slope: dict[str, np.ndarray]
     """Bipeds: lateral terrain slope of the window polynomial at planned steps 1..N [m/m]."""
     status: str
-    """Solver return status, or why the solver was not used."""
+    """Solver return status of the worst block (the one with the most severe fallback, else one
+    the solver did not finish, else any), or why the solver was not used."""
     ok: bool
-    """True when the solver produced this plan (converged, or stopped at `max_iter` with a
-    feasible iterate)."""
+    """True when the solver produced every block's plan (converged, or stopped at `max_iter`
+    with a feasible iterate)."""
     fallback: str | None
-    """None (solver plan), `shifted` (previous plan, shifted one step) or `stop` (safe stop)."""
+    """The most severe fallback of any block: None (every block's plan is the solver's),
+    `shifted` (some block's previous plan, shifted one step) or `stop` (some block's safe stop).
+    Per robot: `robot_fallback`."""
     feasible: bool
-    """Distance band and state bounds hold over the horizon (within `VIOLATION_TOL_M`)."""
+    """Distance band (between every two bipeds of the team) and state bounds hold over the
+    horizon (within `VIOLATION_TOL_M`)."""
     band_violation_m: float
     """Largest violation of a biped-pair distance band over the horizon [m] (0 if none)."""
     iterations: int
-    """Solver iterations."""
+    """Solver iterations of the block that took the most."""
     solve_ms: float
     """Wall time of `solve()` [ms]."""
     total_cost: float = math.nan
-    """Objective value of the plan (all terms and penalties)."""
+    """Objective value of the plan: the sum of the blocks' objectives (all terms, penalties)."""
     violations: tuple[str, ...] = field(default_factory=tuple)
     """What is violated, e.g. `band_lower:biped_0|biped_1`."""
+    robot_fallback: dict[str, str | None] = field(default_factory=dict)
+    """Per robot: the fallback of the block that planned it (None: the solver's plan)."""
+    blocks: tuple[BlockReport, ...] = ()
+    """The blocks solved this tick."""
 
     def first_input(self, robot_id: str) -> np.ndarray:
         """The input to apply this tick."""
-        return self.inputs[robot_id][0]
+        u: np.ndarray = self.inputs[robot_id][0]
+        return u
+
+
+@dataclass
+class _Block:
+    """One block's instance this tick: its NLP, robots, parameters and result."""
+
+    nlp: BlockNLP
+    robots: tuple[str, ...]
+    x0: dict[str, np.ndarray]
+    wins: dict[str, SlopeWindow]
+    carrying: set[frozenset[str]]
+    p: np.ndarray
+    ubg: np.ndarray
+    w: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    status: str = ""
+    ok: bool = False
+    fallback: str | None = None
+    iterations: int = 0
+    solve_ms: float = 0.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -216,280 +181,98 @@ class Plan:
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _Robot:
-    """Where one robot lives in the NLP: indices into w (decision vector) and p (parameters)."""
-
-    id: str
-    kind: str
-    x: np.ndarray
-    """(N, nx) indices of the states at steps 1..N."""
-    u: np.ndarray
-    """(N, nu) indices of the inputs at steps 0..N-1."""
-    p_x0: np.ndarray
-    p_target: np.ndarray
-    p_extra: np.ndarray
-    """Biped: window origin and polynomial coefficients; quadrotor: ground height."""
-    speed_slack: np.ndarray | None = None
-    """Quadrotor: (N, 1) indices of the speed-bound slack."""
-    p_bearing: np.ndarray | None = None
-    """Biped: unit vector from the measured position to the target and the squared distance
-    (both 0 within reach of it)."""
-
-
-class _NLPBuilder:
-    """Collects SX variables, parameters and constraints with their bounds and indices.
-
-    Everything created per step (shape (rows, N)) is remembered, so that warm starts can shift
-    primal and dual values by one step without knowing what they are.
-    """
-
-    def __init__(self, horizon: int):
-        self.horizon = horizon
-        self.w: list[ca.SX] = []
-        self.p: list[ca.SX] = []
-        self.g: list[ca.SX] = []
-        self.lbw: list[np.ndarray] = []
-        self.ubw: list[np.ndarray] = []
-        self.lbg: list[float] = []
-        self.ubg: list[float] = []
-        self.per_step_w: list[np.ndarray] = []
-        self.per_step_g: list[np.ndarray] = []
-        self.n_w = self.n_p = 0
-
-    def variable(self, name: str, rows: int, lo: object, hi: object) -> tuple[ca.SX, np.ndarray]:
-        """A (rows, N) variable with bounds per row; returns it and its (N, rows) indices."""
-        sym = ca.SX.sym(name, rows, self.horizon)
-        self.w.append(ca.vec(sym))
-        self.lbw.append(np.broadcast_to(np.asarray(lo, dtype=float), (self.horizon, rows)).ravel())
-        self.ubw.append(np.broadcast_to(np.asarray(hi, dtype=float), (self.horizon, rows)).ravel())
-        idx = self.n_w + np.arange(rows * self.horizon).reshape(self.horizon, rows)
-        self.n_w += rows * self.horizon
-        self.per_step_w.append(idx)
-        return sym, idx
-
-    def parameter(self, name: str, rows: int, cols: int = 1) -> tuple[ca.SX, np.ndarray]:
-        """A (rows, cols) parameter; its indices in row-major order of the symbol."""
-        sym = ca.SX.sym(name, rows, cols)
-        self.p.append(ca.vec(sym))
-        idx = self.n_p + np.arange(rows * cols).reshape(cols, rows).T  # ca.vec is column-major
-        self.n_p += rows * cols
-        return sym, idx.ravel()
-
-    def constrain_steps(self, rows: list[list[tuple[ca.SX, float, float]]]) -> np.ndarray:
-        """Per-step constraints lo <= expr <= hi, rows[q] for step q; returns (N, m) indices."""
-        start = len(self.g)
-        for row in rows:
-            for expr, lo, hi in row:
-                self.g.append(expr)
-                self.lbg.append(lo)
-                self.ubg.append(hi)
-        idx = np.arange(start, len(self.g)).reshape(self.horizon, -1)
-        self.per_step_g.append(idx)
-        return idx
-
-
-def _default_solver_options(cfg: MPCConfig) -> dict:
-    return {
-        "print_time": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": cfg.max_iter,
-        # measured: these loose optimality tolerances stop after ~5 warm-started iterations
-        # with a cost within 0.03 % of a solve converged to 1e-10 (benchmarks/mpc.py); the
-        # constraint tolerances stay tight, so plans are dynamically consistent
-        "ipopt.tol": 1e-4,
-        "ipopt.acceptable_tol": 1e-2,
-        "ipopt.acceptable_iter": 1,
-        "ipopt.constr_viol_tol": 1e-6,
-        "ipopt.acceptable_constr_viol_tol": 1e-5,
-        "ipopt.hessian_approximation": "exact",
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-6,
-        "ipopt.warm_start_slack_bound_push": 1e-6,
-        "ipopt.warm_start_mult_bound_push": 1e-6,
-        "ipopt.mu_strategy": "adaptive",
-    }
-
-
 class TeamMPC:
-    """One NLP for the whole team over horizon N (paper Sec. VI), built once."""
+    """The team's MPC over horizon N (paper Sec. VI), solved as independent blocks."""
 
-    def __init__(self, scenario: Scenario, solver_options: Mapping[str, object] | None = None):
-        """`solver_options` update the nlpsol/IPOPT options (e.g. a tight reference solve)."""
+    def __init__(
+        self,
+        scenario: Scenario,
+        solver_options: Mapping[str, object] | None = None,
+        *,
+        solver: str | None = None,
+        split: bool = True,
+    ):
+        """`solver_options` update the nlpsol options of every block (e.g. a tight reference
+        solve); `solver` is one of `SOLVERS`, by default `DEFAULT_SOLVER`, or IPOPT when the
+        options are IPOPT's (`ipopt.*` keys: what they were written for before FATROP became
+        the default); `split=False` plans the whole team as one block (the monolithic NLP: a
+        reference for tests and benchmarks)."""
         t0 = time.perf_counter()
+        if solver is None:
+            ipopt_keys = any(str(k).startswith("ipopt.") for k in (solver_options or {}))
+            solver = "ipopt" if ipopt_keys else DEFAULT_SOLVER
+        if solver not in SOLVERS:
+            raise ValueError(f"unknown MPC solver {solver!r}; expected one of {', '.join(SOLVERS)}")
         self.scenario = scenario
         self.cfg: MPCConfig = scenario.mpc
         self.biped: BipedConfig = scenario.biped
         self.quad: QuadrotorConfig = scenario.quadrotor
         self.horizon = self.cfg.horizon
         self.step_s = self.cfg.step_s
+        self.solver = solver
+        self.split = split
         self.biped_ids = tuple(r.id for r in scenario.robots_of("biped"))
         self.quad_ids = tuple(r.id for r in scenario.robots_of("quadrotor"))
         self.pairs = tuple(
             (a, b) for i, a in enumerate(self.biped_ids) for b in self.biped_ids[i + 1 :]
         )
+        """Every biped pair (the band's rows, wherever they are solved)."""
         self.a_d, self.b_d, self.c_d = quad_discretize(self.quad, self.step_s)
         self.u_hover = quad_hover_input(self.quad)
         self._hold_gain = _hover_lqr_gain(self.a_d, self.b_d)
-        self._build()
-        opts = {**_default_solver_options(self.cfg), **(solver_options or {})}
-        self._solver = ca.nlpsol("team_mpc", "ipopt", self._nlp, opts)
-        self._warm: SimpleNamespace | None = None  # last solver iterate: the next warm start
-        self._executing: np.ndarray | None = None  # decision vector of the last plan returned
+        self.models = BlockModels(
+            self.cfg, self.biped, self.quad, self.a_d, self.b_d, self.c_d, self.u_hover
+        )
+        self._solver_options = dict(solver_options or {})
+        self._nlps: dict[tuple[int, int], BlockNLP] = {}
+        self.builds: Counter[tuple[int, int]] = Counter()
+        """How often each block shape (n_bipeds, n_quads) was built (once each)."""
+        # what every tick starts from: per robot and per biped pair, so blocks may regroup
+        self._warm: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+        self._warm_pair: dict[frozenset[str], dict[str, dict[str, np.ndarray]]] = {}
+        self._executing: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._block_of: dict[str, frozenset[str]] = {}
+        for shape in self._expected_shapes():
+            self._nlp_for(shape)
         self.build_ms = (time.perf_counter() - t0) * 1e3
+        """Wall time of the constructor, which builds the shapes every mission needs [ms]."""
 
-    # -- decision variables, parameters, objective, constraints ---------------------------------
-    def _build(self) -> None:
-        nlp = _NLPBuilder(self.horizon)
-        slope_on, self._p_slope_on = nlp.parameter("slope_on", 1)
-        self._robots: dict[str, _Robot] = {}
-        positions: dict[str, ca.SX] = {}
-        terms: dict[tuple[str, str], ca.SX] = {}
-        lateral: list[ca.SX] = []
-        penalty = ca.SX(0)
-        for rid in self.biped_ids:
-            robot, traj, robot_terms, lat = self._build_biped(nlp, rid, slope_on)
-            self._robots[rid], positions[rid] = robot, traj[:2, :]
-            terms.update({(rid, name): value for name, value in robot_terms.items()})
-            lateral.append(lat)
-        for rid in self.quad_ids:
-            robot, traj, robot_terms, slack_cost = self._build_quad(nlp, rid)
-            self._robots[rid], positions[rid] = robot, traj[:2, :]
-            terms.update({(rid, name): value for name, value in robot_terms.items()})
-            penalty += slack_cost
-        penalty += self._build_band(nlp, positions)
+    # -- blocks ----------------------------------------------------------------------------------
+    def _expected_shapes(self) -> list[tuple[int, int]]:
+        """Built up front: a free biped, a carrying pair, a free quadrotor (larger groups of
+        bipeds are built the first time they occur)."""
+        nb, nq = len(self.biped_ids), len(self.quad_ids)
+        if not self.split:
+            return [(nb, nq)]
+        shapes = [(1, 0)] if nb else []
+        shapes += [(2, 0)] if nb >= 2 else []
+        shapes += [(0, 1)] if nq else []
+        return shapes
 
-        w, p, g = ca.vertcat(*nlp.w), ca.vertcat(*nlp.p), ca.vertcat(*nlp.g)
-        objective = sum(terms.values(), ca.SX(0)) + penalty
-        self._nlp = {"x": w, "p": p, "f": objective, "g": g}
-        self._term_names = list(terms)
-        lateral_all = ca.vertcat(*lateral) if lateral else ca.SX.zeros(0)
-        self._terms_fn = ca.Function(
-            "terms", [w, p], [ca.vertcat(*terms.values()), objective, lateral_all]
-        )
-        self._lbw, self._ubw = np.concatenate(nlp.lbw), np.concatenate(nlp.ubw)
-        self._lbg, self._ubg = np.array(nlp.lbg), np.array(nlp.ubg)
-        self.n_w, self.n_p, self.n_g = nlp.n_w, nlp.n_p, len(nlp.g)
-        # warm start: every per-step quantity moves one step earlier, the last one repeats
-        later = np.minimum(np.arange(self.horizon) + 1, self.horizon - 1)
-        self._shift_w, self._shift_g = np.arange(self.n_w), np.arange(self.n_g)
-        for idx in nlp.per_step_w:
-            self._shift_w[idx] = idx[later]
-        for idx in nlp.per_step_g:
-            self._shift_g[idx] = idx[later]
+    def _nlp_for(self, shape: tuple[int, int]) -> BlockNLP:
+        nlp = self._nlps.get(shape)
+        if nlp is None:
+            nlp = BlockNLP(*shape, self.models, self.solver, self._solver_options)
+            self._nlps[shape] = nlp
+            self.builds[shape] += 1
+        return nlp
 
-    def _build_biped(
-        self, nlp: _NLPBuilder, rid: str, slope_on: ca.SX
-    ) -> tuple[_Robot, ca.SX, dict[str, ca.SX], ca.SX]:
-        """LIP dynamics (paper Eq. 1), bounds (SPEC section 2), target/input/lateral-slope cost."""
-        bc, cfg, n = self.biped, self.cfg, self.horizon
-        inf, dth = np.inf, math.radians(bc.dtheta_max_deg)
-        # decision variables: states 1..N (v bounded: from any v0 in bounds one step can
-        # always return v into them, so the bound stays hard), inputs 0..N-1
-        xs, ix = nlp.variable(
-            f"{rid}_x",
-            BIPED_NX,
-            [-inf, -inf, -inf, bc.v_min_mps, -inf],
-            [inf, inf, inf, bc.v_max_mps, inf],
-        )
-        us, iu = nlp.variable(f"{rid}_u", BIPED_NU, [bc.foot_min_m, -dth], [bc.foot_max_m, dth])
-        # parameters: measured state, target, terrain window (origin + polynomial coefficients)
-        x0, px0 = nlp.parameter(f"{rid}_x0", BIPED_NX)
-        target, ptarget = nlp.parameter(f"{rid}_target", 2)
-        nc = _fit_matrix(cfg.window_cells).shape[0]
-        origin, porigin = nlp.parameter(f"{rid}_origin", 2)
-        coef_x, pcx = nlp.parameter(f"{rid}_cx", nc, nc)
-        coef_y, pcy = nlp.parameter(f"{rid}_cy", nc, nc)
-        bearing, pbearing = nlp.parameter(f"{rid}_bearing", 3)
-        half = cfg.window_half_m
-        traj = ca.horzcat(x0, xs)
-        # terrain gradient at steps 0..N, rotated into the robot frame (paper Eq. 11)
-        slopes = []
-        for q in range(n + 1):
-            gx, gy = _window_gradient(traj[0, q], traj[1, q], origin, coef_x, coef_y, half)
-            slopes.append(local_slopes(gx, gy, traj[4, q]))
-        dynamics = []
-        for q in range(n):
-            nxt = lip_step(traj[:, q], us[:, q], slopes[q][0], bc, self.step_s)
-            dynamics.append([(traj[j, q + 1] - nxt[j], 0.0, 0.0) for j in range(BIPED_NX)])
-        nlp.constrain_steps(dynamics)
-        lat = ca.vertcat(*(slopes[q][1] for q in range(1, n + 1)))
-        terms = {
-            "target": cfg.target_weight * ca.sumsqr(xs[:2, :] - ca.repmat(target, 1, n)),
-            "input": cfg.input_weight * ca.sumsqr(us),
-            "slope": slope_on * cfg.slope_weight * ca.sumsqr(lat),  # the paper's slope term
-            # Not in the paper: a half turn takes 12 steps at 15 deg a step, more than the
-            # horizon, so with the distance cost alone a biped facing away from its target walks
-            # backwards at v_min (and a carrying partner is held to that pace by the band); a
-            # warm start from such a plan is a local minimum IPOPT does not leave. Per step
-            # |d|^2 (1 - cos(heading error)), d = target - position: scaled like the distance
-            # cost it competes with, and zero within reach of the target.
-            "heading": cfg.heading_weight * bearing[2] * ca.sum2(
-                1.0 - (ca.cos(xs[4, :]) * bearing[0] + ca.sin(xs[4, :]) * bearing[1])
-            ),
-        }
-        robot = _Robot(rid, "biped", ix, iu, px0, ptarget, np.concatenate([porigin, pcx, pcy]),
-                       p_bearing=pbearing)
-        return robot, traj, terms, lat
+    @property
+    def block_build_ms(self) -> dict[tuple[int, int], float]:
+        """Build time of each block shape built so far [ms]."""
+        return {shape: nlp.build_ms for shape, nlp in self._nlps.items()}
 
-    def _build_quad(
-        self, nlp: _NLPBuilder, rid: str
-    ) -> tuple[_Robot, ca.SX, dict[str, ca.SX], ca.SX]:
-        """Exact-ZOH linear dynamics, tilt/thrust bounds, soft speed disc, target + altitude."""
-        qc, cfg, n = self.quad, self.cfg, self.horizon
-        tilt = qc.tilt_max_rad
-        xs, ix = nlp.variable(f"{rid}_x", QUAD_NX, -np.inf, np.inf)
-        us, iu = nlp.variable(
-            f"{rid}_u", QUAD_NU, [-tilt, -tilt, 0.0], [tilt, tilt, 2.0 * self.u_hover[2]]
-        )
-        # the plant (nonlinear) drifts from the linear prediction: the speed bound is soft
-        slack, islack = nlp.variable(f"{rid}_speed_slack", 1, 0.0, np.inf)
-        x0, px0 = nlp.parameter(f"{rid}_x0", QUAD_NX)
-        target, ptarget = nlp.parameter(f"{rid}_target", 2)
-        ground, pground = nlp.parameter(f"{rid}_ground", 1)
-        traj = ca.horzcat(x0, xs)
-        rows = []
-        for q in range(n):
-            nxt = quad_step_linear(traj[:, q], us[:, q], self.a_d, self.b_d, self.c_d)
-            row = [(traj[j, q + 1] - nxt[j], 0.0, 0.0) for j in range(QUAD_NX)]
-            # horizontal speed inside a disc (not a box: no sqrt(2) on the diagonal)
-            speed2 = xs[3, q] ** 2 + xs[4, q] ** 2 - slack[q]
-            rows.append([*row, (speed2, -np.inf, qc.v_max_mps**2)])
-        nlp.constrain_steps(rows)
-        z_ref = ground + qc.cruise_altitude_m
-        hover = ca.repmat(ca.DM(self.u_hover), 1, n)
-        terms = {
-            "target": cfg.target_weight
-            * (ca.sumsqr(xs[:2, :] - ca.repmat(target, 1, n)) + ca.sumsqr(xs[2, :] - z_ref)),
-            "input": cfg.input_weight * ca.sumsqr(us - hover),
-        }
-        slack_cost = BAND_PENALTY * ca.sum2(slack) + SLACK_QUADRATIC * ca.sumsqr(slack)
-        robot = _Robot(rid, "quadrotor", ix, iu, px0, ptarget, pground, islack)
-        return robot, traj, terms, slack_cost
-
-    def _build_band(self, nlp: _NLPBuilder, positions: Mapping[str, ca.SX]) -> ca.SX:
-        """Biped-pair distance band d_l - eps <= d <= d_u + eps (paper Sec. VI), soft.
-
-        The upper bound is switched per tick through ubg (inf unless the pair carries a
-        subject): a solver argument, so switching it rebuilds nothing.
-        """
-        cfg, penalty = self.cfg, ca.SX(0)
-        lower2 = (cfg.d_lower_m - cfg.eps_m) ** 2
-        self._band_rows: list[np.ndarray] = []
-        self._band_slacks: list[tuple[np.ndarray, np.ndarray]] = []
-        for a, b in self.pairs:
-            s_lo, i_lo = nlp.variable(f"{a}_{b}_band_lo", 1, 0.0, np.inf)
-            s_hi, i_hi = nlp.variable(f"{a}_{b}_band_hi", 1, 0.0, np.inf)
-            self._band_slacks.append((i_lo[:, 0], i_hi[:, 0]))
-            rows = []
-            for q in range(self.horizon):
-                d2 = ca.sumsqr(positions[a][:, q + 1] - positions[b][:, q + 1])
-                rows.append([(d2 + s_lo[q], lower2, np.inf), (d2 - s_hi[q], -np.inf, np.inf)])
-            self._band_rows.append(nlp.constrain_steps(rows))
-            penalty += BAND_PENALTY * (ca.sum2(s_lo) + ca.sum2(s_hi))
-            penalty += SLACK_QUADRATIC * (ca.sumsqr(s_lo) + ca.sumsqr(s_hi))
-        return penalty
+    def partition(
+        self, states: Mapping[str, np.ndarray], carrying: set[frozenset[str]]
+    ) -> list[tuple[str, ...]]:
+        """The blocks for these states: bipeds grouped by `mpc_partition.biped_blocks`, each
+        quadrotor alone (or, with `split=False`, the whole team)."""
+        if not self.split:
+            return [self.biped_ids + self.quad_ids]
+        xy = {b: np.asarray(states[b], dtype=float)[:2] for b in self.biped_ids}
+        v = {b: float(np.asarray(states[b], dtype=float)[3]) for b in self.biped_ids}
+        groups = biped_blocks(xy, v, carrying, self.biped, self.cfg, self._block_of)
+        return groups + [(q,) for q in self.quad_ids]
 
     # -- solve -----------------------------------------------------------------------------------
     def solve(
@@ -507,116 +290,168 @@ class TeamMPC:
         ground height is 0 m; `slope_cost=None` follows `scenario.mpc.slope_cost`.
         """
         t0 = time.perf_counter()
-        x0 = {rid: np.asarray(states[rid], dtype=float).ravel() for rid in self._robots}
-        inst = SimpleNamespace(
-            x0=x0,
-            wins={
-                rid: windows.get(rid) or SlopeWindow.flat(np.nan_to_num(x0[rid][:2]), self.cfg)
-                for rid in self.biped_ids
-            },
-            carrying={frozenset(c) for c in carrying_pairs},
-            slope_on=self.cfg.slope_cost if slope_cost is None else bool(slope_cost),
-        )
-        inst.p = self._parameters(inst, targets, quad_ground_m or {})
-        inst.ubg = self._ubg.copy()
-        upper2 = (self.cfg.d_upper_m + self.cfg.eps_m) ** 2
-        for (a, b), rows in zip(self.pairs, self._band_rows, strict=True):
-            if frozenset((a, b)) in inst.carrying:
-                inst.ubg[rows[:, 1]] = upper2
+        ids = self.biped_ids + self.quad_ids
+        x0 = {rid: np.asarray(states[rid], dtype=float).ravel() for rid in ids}
+        wins = {
+            rid: windows.get(rid) or SlopeWindow.flat(np.nan_to_num(x0[rid][:2]), self.cfg)
+            for rid in self.biped_ids
+        }
+        carrying = {frozenset(c) for c in carrying_pairs}
+        slope_on = self.cfg.slope_cost if slope_cost is None else bool(slope_cost)
+        ground = quad_ground_m or {}
+        blocks = [
+            self._solve_block(members, x0, targets, wins, carrying, ground, slope_on)
+            for members in self.partition(x0, carrying)
+        ]
+        self._block_of = {rid: frozenset(b.robots) for b in blocks for rid in b.robots}
+        live_pairs = {frozenset(pair) for b in blocks for pair in _pairs_of(b)}
+        self._warm_pair = {k: v for k, v in self._warm_pair.items() if k in live_pairs}
+        return self._merge(blocks, x0, carrying, t0)
 
-        if not np.all(np.isfinite(inst.p)):
-            return self._fallback(inst, "non-finite input", t0)
-        cold = self._warm is None
-        w0, lam_x0, lam_g0 = self._initial_guess(inst)
+    def _solve_block(
+        self,
+        members: Sequence[str],
+        x0_all: Mapping[str, np.ndarray],
+        targets: Mapping[str, object],
+        wins_all: Mapping[str, SlopeWindow],
+        carrying: set[frozenset[str]],
+        ground: Mapping[str, float],
+        slope_on: bool,
+    ) -> _Block:
+        t0 = time.perf_counter()
+        bipeds = tuple(r for r in members if r in wins_all)
+        robots = bipeds + tuple(r for r in members if r not in wins_all)
+        nlp = self._nlp_for((len(bipeds), len(robots) - len(bipeds)))
+        x0 = {rid: x0_all[rid] for rid in robots}
+        p = np.zeros(nlp.n_p)
+        p[nlp.p_slope_on] = 1.0 if slope_on else 0.0
+        for rid, slot in zip(robots, nlp.slots, strict=True):
+            p[slot.p_x0] = x0[rid]
+            p[slot.p_target] = np.asarray(targets.get(rid, x0[rid][:2]), dtype=float)
+            if slot.kind == "biped":
+                assert slot.p_bearing is not None
+                p[slot.p_extra] = window_parameters(wins_all[rid], self.cfg)
+                p[slot.p_bearing] = _bearing(x0[rid][:2], p[slot.p_target])
+            else:
+                p[slot.p_extra] = ground.get(rid, 0.0)
+        ubg = nlp.ubg.copy()
+        upper2 = (self.cfg.d_upper_m + self.cfg.eps_m) ** 2
+        for pair in nlp.pairs:
+            if frozenset((robots[pair.a], robots[pair.b])) in carrying:
+                ubg[pair.g["band"][:, 1]] = upper2
+        blk = _Block(nlp, robots, x0, {b: wins_all[b] for b in bipeds},
+                     {c for c in carrying if c <= set(robots)}, p, ubg)
+        self._run_solver(blk)
+        blk.solve_ms = (time.perf_counter() - t0) * 1e3
+        return blk
+
+    def _run_solver(self, blk: _Block) -> None:
+        nlp = blk.nlp
+        if not np.all(np.isfinite(blk.p)):
+            self._fallback(blk, "non-finite input")
+            return
+        cold = any(rid not in self._warm for rid in blk.robots)
+        w0, lam_x0, lam_g0 = self._initial_guess(blk)
+        rti = self.solver.startswith("rti_")
+        # a cold start may take more than max_iter: resume from the iterate (a warm start);
+        # so may a warm start that stopped infeasible (rare: a hard tick of a carrying pair);
+        # real-time iteration does one iteration a tick, but converges a cold start first
+        if rti:
+            resumes = self.cfg.max_iter if cold else 0
+        else:
+            resumes = COLD_START_RESUMES if cold else WARM_START_RESUMES
         iters = 0
-        # a cold start may take more than max_iter: resume from the iterate (a warm start)
-        for _ in range(1 + (COLD_START_RESUMES if cold else 0)):
+        for _ in range(1 + resumes):
             try:
-                sol = self._solver(
-                    x0=w0,
-                    p=inst.p,
-                    lbx=self._lbw,
-                    ubx=self._ubw,
-                    lbg=self._lbg,
-                    ubg=inst.ubg,
-                    lam_x0=lam_x0,
-                    lam_g0=lam_g0,
-                )
+                raw = nlp.solve(w0, lam_x0, lam_g0, blk.p, blk.ubg)
             except RuntimeError as err:  # IPOPT can throw on NaN evaluations
-                self._warm = None
-                return self._fallback(inst, f"solver error: {err}", t0, iterations=iters)
-            iters += int(self._solver.stats().get("iter_count", 0))
-            if self._solver.stats().get("return_status") != "Maximum_Iterations_Exceeded":
+                self._forget(blk)
+                self._fallback(blk, f"solver error: {err}", iters)
+                return
+            iters += raw.iterations
+            if not raw.at_max_iter or (rti and raw.converged):
                 break
-            w0, lam_x0, lam_g0 = (np.asarray(sol[k]).ravel() for k in ("x", "lam_x", "lam_g"))
-        status = str(self._solver.stats().get("return_status", "unknown"))
-        w = np.asarray(sol["x"]).ravel()
-        g = np.asarray(sol["g"]).ravel()
-        violation = max(
-            float(np.max(self._lbg - g, initial=0.0)), float(np.max(g - inst.ubg, initial=0.0))
-        )
-        finite = bool(np.all(np.isfinite(w))) and float(np.max(np.abs(w))) < 1e6
+            if not cold and not rti and _violation(nlp, raw.g, blk.ubg) <= FEASIBILITY_TOL:
+                break  # a feasible warm iterate is kept as it is
+            w0, lam_x0, lam_g0 = raw.w, raw.lam_x, raw.lam_g
+        w = raw.w
+        violation = _violation(nlp, raw.g, blk.ubg)
+        finite = bool(np.all(np.isfinite(w))) and float(np.max(np.abs(w), initial=0.0)) < 1e6
         # even an unconverged iterate is the best start for the next tick (the robots move
         # little in a step), so a hard instance converges over a few ticks
-        self._warm = (
-            SimpleNamespace(
-                w=w, lam_x=np.asarray(sol["lam_x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel()
+        if finite:
+            self._remember(blk, raw)
+        else:
+            self._forget(blk)
+        if rti and finite:
+            # one SQP iteration satisfies the dynamics only to first order: the plan is its
+            # inputs re-simulated through the models (what the robots will do), checked below
+            w = self._pack(
+                blk, {rid: w[s.w["u"]] for rid, s in zip(blk.robots, nlp.slots, strict=True)}
             )
-            if finite
-            else None
-        )
+            violation = 0.0
         # an iterate stopped at max_iter is kept if feasible: IPOPT's iterates are interior
-        converged = status in _IPOPT_OK or status == "Maximum_Iterations_Exceeded"
+        converged = raw.converged or raw.at_max_iter
         if not (finite and converged and violation <= FEASIBILITY_TOL):
-            return self._fallback(inst, status, t0, iterations=iters)
-        self._executing = w
-        return self._make_plan(w, inst, status, True, None, iters, t0)
+            self._fallback(blk, raw.status, iters)
+            return
+        if rti and self._block_violations(blk, w):
+            self._fallback(blk, raw.status, iters)
+            return
+        blk.w, blk.status, blk.ok, blk.fallback, blk.iterations = w, raw.status, True, None, iters
+        self._set_executing(blk)
 
     def reset(self) -> None:
-        """Forget the previous solution and plan (next solve is a cold start)."""
-        self._warm = self._executing = None
+        """Forget the previous solutions and plans (the next solve is a cold start)."""
+        self._warm, self._warm_pair, self._executing, self._block_of = {}, {}, {}, {}
 
-    def _parameters(
-        self, inst: SimpleNamespace, targets: Mapping[str, object], ground: Mapping[str, float]
-    ) -> np.ndarray:
-        p = np.zeros(self.n_p)
-        p[self._p_slope_on] = 1.0 if inst.slope_on else 0.0
-        for rid, rob in self._robots.items():
-            p[rob.p_x0] = inst.x0[rid]
-            p[rob.p_target] = np.asarray(targets.get(rid, inst.x0[rid][:2]), dtype=float)
-            if rob.kind == "biped":
-                p[rob.p_extra] = _window_parameters(inst.wins[rid], self.cfg)
-                p[rob.p_bearing] = _bearing(inst.x0[rid][:2], p[rob.p_target])
-            else:
-                p[rob.p_extra] = ground.get(rid, 0.0)
-        return p
+    # -- warm starts -------------------------------------------------------------------------------
+    def _remember(self, blk: _Block, raw: SimpleNamespace) -> None:
+        """Store the iterate per robot and per biped pair: primal, bound and row multipliers."""
+        for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True):
+            self._warm[rid] = _take(slot.w, slot.g, raw)
+        for pair in blk.nlp.pairs:
+            key = frozenset((blk.robots[pair.a], blk.robots[pair.b]))
+            self._warm_pair[key] = _take(pair.w, pair.g, raw)
 
-    # -- initial values ----------------------------------------------------------------------------
-    def _initial_guess(self, inst: SimpleNamespace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Previous solution shifted one step (primal and duals), else a heuristic rollout."""
-        if self._warm is not None:
-            prev = self._warm
-            return prev.w[self._shift_w], prev.lam_x[self._shift_w], prev.lam_g[self._shift_g]
-        w0 = np.zeros(self.n_w)
-        for rid, rob in self._robots.items():
-            target = inst.p[rob.p_target]
-            if rob.kind == "biped":
-                xs, us = self._biped_rollout(inst.x0[rid], target)
+    def _forget(self, blk: _Block) -> None:
+        for rid in blk.robots:
+            self._warm.pop(rid, None)
+        for pair in blk.nlp.pairs:
+            self._warm_pair.pop(frozenset((blk.robots[pair.a], blk.robots[pair.b])), None)
+
+    def _initial_guess(self, blk: _Block) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each robot's and pair's previous iterate shifted one step (primal and duals), where
+        there is one; else a heuristic rollout (robots) or the slacks it needs (pairs)."""
+        nlp = blk.nlp
+        w0, lam_x0, lam_g0 = np.zeros(nlp.n_w), np.zeros(nlp.n_w), np.zeros(nlp.n_g)
+        later = np.minimum(np.arange(self.horizon) + 1, self.horizon - 1)
+        for rid, slot in zip(blk.robots, nlp.slots, strict=True):
+            warm = self._warm.get(rid)
+            if warm is not None:
+                _put(slot.w, slot.g, warm, later, w0, lam_x0, lam_g0)
+                continue
+            target = blk.p[slot.p_target]
+            if slot.kind == "biped":
+                xs, us = self._biped_rollout(blk.x0[rid], target)
             else:
-                xs, us = self._quad_rollout(inst.x0[rid], target, float(inst.p[rob.p_extra][0]))
-            w0[rob.x] = xs[1:]
-            w0[rob.u] = us
-            if rob.speed_slack is not None:  # slacks that make the guess satisfy the bounds
-                speed2 = np.sum(xs[1:, 3:5] ** 2, axis=1)
-                w0[rob.speed_slack[:, 0]] = np.maximum(speed2 - self.quad.v_max_mps**2, 0.0)
+                xs, us = self._quad_rollout(blk.x0[rid], target, float(blk.p[slot.p_extra][0]))
+                speed2 = np.sum(xs[1:, 3:5] ** 2, axis=1)  # slacks that satisfy the bounds
+                w0[slot.w["slack"][:, 0]] = np.maximum(speed2 - self.quad.v_max_mps**2, 0.0)
+            w0[slot.w["x"]] = xs[1:]
+            w0[slot.w["u"]] = us
         lower2 = (self.cfg.d_lower_m - self.cfg.eps_m) ** 2
-        for (a, b), (i_lo, i_hi), rows in zip(
-            self.pairs, self._band_slacks, self._band_rows, strict=True
-        ):
-            d2 = np.sum((w0[self._robots[a].x[:, :2]] - w0[self._robots[b].x[:, :2]]) ** 2, axis=1)
-            w0[i_lo] = np.maximum(lower2 - d2, 0.0)
-            w0[i_hi] = np.maximum(d2 - inst.ubg[rows[:, 1]], 0.0)
-        return w0, np.zeros(self.n_w), np.zeros(self.n_g)
+        for pair in nlp.pairs:
+            key = frozenset((blk.robots[pair.a], blk.robots[pair.b]))
+            warm_pair = self._warm_pair.get(key)
+            if warm_pair is not None:
+                _put(pair.w, pair.g, warm_pair, later, w0, lam_x0, lam_g0)
+                continue
+            xa, xb = (w0[nlp.slots[i].w["x"][:, :2]] for i in (pair.a, pair.b))
+            d2 = np.sum((xa - xb) ** 2, axis=1)
+            w0[pair.w["lo"][:, 0]] = np.maximum(lower2 - d2, 0.0)
+            w0[pair.w["hi"][:, 0]] = np.maximum(d2 - blk.ubg[pair.g["band"][:, 1]], 0.0)
+        return w0, lam_x0, lam_g0
 
     def _biped_rollout(self, x0: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Turn toward the target and walk at 3/4 of v_max (level ground): a cold-start guess."""
@@ -632,7 +467,7 @@ class TeamMPC:
                 np.clip((ch * x[3] - v_ref) / b_sh, self.biped.foot_min_m, self.biped.foot_max_m)
             )
             us.append(np.array([u_f, turn]))
-            xs.append(lip_step(x, us[-1], 0.0, self.biped, self.step_s))
+            xs.append(np.asarray(lip_step(x, us[-1], 0.0, self.biped, self.step_s)))
         return np.array(xs), np.array(us)
 
     def _quad_rollout(
@@ -651,131 +486,159 @@ class TeamMPC:
             u = self.u_hover - self._hold_gain @ err
             u = np.clip(u, [-tilt, -tilt, 0.0], [tilt, tilt, 2.0 * self.u_hover[2]])
             us.append(u)
-            xs.append(quad_step_linear(x, u, self.a_d, self.b_d, self.c_d))
+            xs.append(np.asarray(quad_step_linear(x, u, self.a_d, self.b_d, self.c_d)))
         return np.array(xs), np.array(us)
 
     # -- fallbacks ---------------------------------------------------------------------------------
-    def _fallback(self, inst: SimpleNamespace, status: str, t0: float, iterations: int = 0) -> Plan:
-        """The plan being executed, shifted one step, if it still fits the measured states and
-        keeps the band and bounds; else a safe stop.
+    def _fallback(self, blk: _Block, status: str, iterations: int = 0) -> None:
+        """The block's plans being executed, shifted one step, if they still fit the measured
+        states and keep the block's band and bounds; else a safe stop of the block.
 
         Either is re-simulated from the measured states through the numpy twins of the NLP's
         dynamics, so the plan returned is always dynamically consistent; it becomes the plan
-        being executed, so consecutive failures shift it again.
+        being executed, so consecutive failures shift it again. Other blocks are unaffected:
+        any plan of a block keeps its robots within their reach, so the band between blocks
+        still cannot bind.
         """
-        prev, self._executing = self._executing, None
-        consistent = all(np.all(np.isfinite(x)) for x in inst.x0.values())
-        inst.x0 = {rid: np.nan_to_num(x) for rid, x in inst.x0.items()}
-        inst.p = np.nan_to_num(inst.p)
-        if prev is not None and consistent:
-            old = {rid: prev[rob.x] for rid, rob in self._robots.items()}
-            if all(
-                np.linalg.norm(old[rid][0, :2] - inst.x0[rid][:2]) <= CONSISTENCY_TOL_M
-                for rid in self._robots
-            ):
-                inputs = {
-                    rid: np.vstack([prev[rob.u][1:], self._stop_inputs(rid, old[rid][-1])[:1]])
-                    for rid, rob in self._robots.items()
-                }
-                w = self._pack(inst, inputs)
-                plan = self._make_plan(w, inst, status, False, "shifted", iterations, t0)
-                if plan.feasible:
-                    self._executing = w
-                    return plan
-        inputs = {rid: self._stop_inputs(rid, inst.x0[rid]) for rid in self._robots}
-        w = self._pack(inst, inputs)
-        self._executing = w
-        return self._make_plan(w, inst, status, False, "stop", iterations, t0)
+        prev = {rid: self._executing.pop(rid, None) for rid in blk.robots}
+        consistent = all(np.all(np.isfinite(x)) for x in blk.x0.values())
+        blk.x0 = {rid: np.nan_to_num(x) for rid, x in blk.x0.items()}
+        blk.p = np.nan_to_num(blk.p)
+        blk.status, blk.ok, blk.iterations = status, False, iterations
+        if consistent and all(
+            old is not None and np.linalg.norm(old[0][0, :2] - blk.x0[rid][:2]) <= CONSISTENCY_TOL_M
+            for rid, old in prev.items()
+        ):
+            inputs = {
+                rid: np.vstack([old[1][1:], self._stop_inputs(rid, old[0][-1])[:1]])
+                for rid, old in prev.items()
+                if old is not None
+            }
+            w = self._pack(blk, inputs)
+            if not self._block_violations(blk, w):
+                blk.w, blk.fallback = w, "shifted"
+                self._set_executing(blk)
+                return
+        inputs = {rid: self._stop_inputs(rid, blk.x0[rid]) for rid in blk.robots}
+        blk.w, blk.fallback = self._pack(blk, inputs), "stop"
+        self._set_executing(blk)
+
+    def _set_executing(self, blk: _Block) -> None:
+        for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True):
+            self._executing[rid] = (blk.w[slot.w["x"]].copy(), blk.w[slot.w["u"]].copy())
 
     def _stop_inputs(self, rid: str, x: np.ndarray) -> np.ndarray:
         """Bipeds: one decelerating foot placement, then standing; quadrotors: hover in place."""
-        if self._robots[rid].kind == "biped":
+        if rid in self.biped_ids:
             us = np.zeros((self.horizon, BIPED_NU))
             us[0, 0] = lip_stop_foot_m(float(x[3]), self.biped, self.step_s)
             return us
         ground = float(x[2]) - self.quad.cruise_altitude_m  # hold the current altitude
         return self._quad_rollout(x, x[:2], ground)[1]
 
-    def _pack(self, inst: SimpleNamespace, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Decision vector of inputs rolled out from inst.x0 through the numpy model twins."""
-        w = np.zeros(self.n_w)
-        for rid, us in inputs.items():
-            rob, xs = self._robots[rid], [inst.x0[rid]]
-            for u in us:
-                x = xs[-1]
-                if rob.kind == "biped":
-                    gx, gy = inst.wins[rid].gradient(x[:2])
-                    sag, _ = local_slopes(gx, gy, x[4])
-                    xs.append(lip_step(x, u, sag, self.biped, self.step_s))
-                else:
-                    xs.append(quad_step_linear(x, u, self.a_d, self.b_d, self.c_d))
-            w[rob.x] = np.array(xs[1:])
-            w[rob.u] = us
+    def _pack(self, blk: _Block, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Decision vector of inputs rolled out from the block's states through the numpy
+        twins (slacks 0)."""
+        w = np.zeros(blk.nlp.n_w)
+        for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True):
+            us = inputs[rid]
+            if slot.kind == "biped":
+                xs = simulate_biped(blk.x0[rid], us, blk.wins[rid].gradient, self.models)
+            else:
+                xs = simulate_quad(blk.x0[rid], us, self.models)
+            w[slot.w["x"]] = xs
+            w[slot.w["u"]] = us
         return w
 
+    def _block_violations(self, blk: _Block, w: np.ndarray) -> list[str]:
+        states = {
+            rid: np.vstack([blk.x0[rid][None, :], w[slot.w["x"]]])
+            for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True)
+        }
+        return self._violations(states, blk.carrying)[0]
+
     # -- plan assembly -----------------------------------------------------------------------------
-    def _make_plan(
+    def _merge(
         self,
-        w: np.ndarray,
-        inst: SimpleNamespace,
-        status: str,
-        ok: bool,
-        fallback: str | None,
-        iterations: int,
+        blocks: list[_Block],
+        x0: Mapping[str, np.ndarray],
+        carrying: set[frozenset[str]],
         t0: float,
     ) -> Plan:
-        terms, objective, lateral = (np.asarray(v).ravel() for v in self._terms_fn(w, inst.p))
-        costs: dict[str, dict[str, float]] = {rid: {} for rid in self._robots}
-        for (rid, name), value in zip(self._term_names, terms, strict=True):
-            costs[rid][name] = float(value)
-        states = {
-            rid: np.vstack([inst.x0[rid][None, :], w[rob.x]]) for rid, rob in self._robots.items()
-        }
-        inputs = {rid: w[rob.u].copy() for rid, rob in self._robots.items()}
-        lat = lateral.reshape(len(self.biped_ids), self.horizon) if self.biped_ids else lateral
-        violations, band = self._violations(states, inst.carrying)
+        states, inputs, costs, lateral = {}, {}, {}, {}
+        robot_fallback: dict[str, str | None] = {}
+        total = 0.0
+        for blk in blocks:
+            nlp = blk.nlp
+            terms, objective, lat_flat = (
+                np.asarray(v).ravel() for v in nlp.terms_fn(blk.w, blk.p)
+            )
+            total += float(objective[0])
+            lat = lat_flat.reshape(nlp.n_bipeds, self.horizon)
+            block_costs: dict[int, dict[str, float]] = {}
+            for (s, name), value in zip(nlp.term_names, terms, strict=True):
+                block_costs.setdefault(s, {})[name] = float(value)
+            for s, (rid, slot) in enumerate(zip(blk.robots, nlp.slots, strict=True)):
+                states[rid] = np.vstack([blk.x0[rid][None, :], blk.w[slot.w["x"]]])
+                inputs[rid] = blk.w[slot.w["u"]].copy()
+                costs[rid] = block_costs.get(s, {})
+                if slot.kind == "biped":
+                    lateral[rid] = lat[s].copy()
+                robot_fallback[rid] = blk.fallback
+        order = self.biped_ids + self.quad_ids
+        violations, band = self._violations(states, carrying)
+        worst = max(blocks, key=_severity)
         return Plan(
-            states=states,
-            inputs=inputs,
-            costs=costs,
-            lateral_slope={rid: lat[i].copy() for i, rid in enumerate(self.biped_ids)},
-            status=status,
-            ok=ok,
-            fallback=fallback,
+            states={rid: states[rid] for rid in order},
+            inputs={rid: inputs[rid] for rid in order},
+            costs={rid: costs[rid] for rid in order},
+            lateral_slope={rid: lateral[rid] for rid in self.biped_ids},
+            status=worst.status,
+            ok=all(b.ok for b in blocks),
+            fallback=worst.fallback,
             feasible=not violations,
             band_violation_m=band,
-            iterations=iterations,
+            iterations=max(b.iterations for b in blocks),
             solve_ms=(time.perf_counter() - t0) * 1e3,
-            total_cost=float(objective[0]),
+            total_cost=total,
             violations=tuple(violations),
+            robot_fallback={rid: robot_fallback[rid] for rid in order},
+            blocks=tuple(
+                BlockReport(b.robots, b.status, b.ok, b.fallback, b.iterations, b.solve_ms)
+                for b in blocks
+            ),
         )
 
     def _violations(
         self, states: Mapping[str, np.ndarray], carrying: set[frozenset[str]]
     ) -> tuple[list[str], float]:
-        """Band and state-bound violations of a plan over steps 1..N, checked in numpy."""
+        """Band and state-bound violations of a plan over steps 1..N, checked in numpy, between
+        every two bipeds present in `states` (whatever block planned them)."""
         cfg, out, worst = self.cfg, [], 0.0
-        for a, b in self.pairs:
-            d = np.linalg.norm(states[a][1:, :2] - states[b][1:, :2], axis=1)
-            lo = float(np.max((cfg.d_lower_m - cfg.eps_m) - d))
-            hi = float(np.max(d - (cfg.d_upper_m + cfg.eps_m)))
-            if lo > VIOLATION_TOL_M:
-                out.append(f"band_lower:{a}|{b}")
-            if frozenset((a, b)) in carrying and hi > VIOLATION_TOL_M:
-                out.append(f"band_upper:{a}|{b}")
-            else:
-                hi = 0.0
-            worst = max(worst, lo, hi)
-        for rid in self.biped_ids:
+        bipeds = [b for b in self.biped_ids if b in states]
+        for i, a in enumerate(bipeds):
+            for b in bipeds[i + 1 :]:
+                d = np.linalg.norm(states[a][1:, :2] - states[b][1:, :2], axis=1)
+                lo = float(np.max((cfg.d_lower_m - cfg.eps_m) - d))
+                hi = float(np.max(d - (cfg.d_upper_m + cfg.eps_m)))
+                if lo > VIOLATION_TOL_M:
+                    out.append(f"band_lower:{a}|{b}")
+                if frozenset((a, b)) in carrying and hi > VIOLATION_TOL_M:
+                    out.append(f"band_upper:{a}|{b}")
+                else:
+                    hi = 0.0
+                worst = max(worst, lo, hi)
+        for rid in bipeds:
             v = states[rid][1:, 3]
             if np.any(v > self.biped.v_max_mps + VIOLATION_TOL_M) or np.any(
                 v < self.biped.v_min_mps - VIOLATION_TOL_M
             ):
                 out.append(f"velocity:{rid}")
         for rid in self.quad_ids:
-            speed = np.linalg.norm(states[rid][1:, 3:5], axis=1)
-            if np.any(speed > self.quad.v_max_mps + VIOLATION_TOL_M):
-                out.append(f"speed:{rid}")
+            if rid in states:
+                speed = np.linalg.norm(states[rid][1:, 3:5], axis=1)
+                if np.any(speed > self.quad.v_max_mps + VIOLATION_TOL_M):
+                    out.append(f"speed:{rid}")
         return out, max(worst, 0.0)
 
 
@@ -784,12 +647,47 @@ class TeamMPC:
 # ---------------------------------------------------------------------------------------------
 
 
-def _window_gradient(
-    x: ca.SX, y: ca.SX, origin: ca.SX, coef_x: ca.SX, coef_y: ca.SX, half_m: float
-) -> tuple[ca.SX, ca.SX]:
-    """(gx, gy) of the window polynomial at (x, y), symbolic in position and coefficients."""
-    bx, by = _basis(x, y, origin, half_m, coef_x.shape[0] - 1, _CA)
-    return ca.mtimes([bx, coef_x, by.T]), ca.mtimes([bx, coef_y, by.T])
+def _violation(nlp: BlockNLP, g: np.ndarray, ubg: np.ndarray) -> float:
+    """Largest violation of the block's rows (same units as the rows)."""
+    return max(float(np.max(nlp.lbg - g, initial=0.0)), float(np.max(g - ubg, initial=0.0)))
+
+
+def _severity(blk: _Block) -> tuple[int, bool, bool]:
+    """Orders blocks for `Plan.status`: worst fallback, then not ok, then not fully solved."""
+    return (_FALLBACK_RANK[blk.fallback], not blk.ok, blk.status != "Solve_Succeeded")
+
+
+def _pairs_of(blk: _Block) -> list[tuple[str, str]]:
+    return [(blk.robots[p.a], blk.robots[p.b]) for p in blk.nlp.pairs]
+
+
+def _take(
+    w_idx: Mapping[str, np.ndarray], g_idx: Mapping[str, np.ndarray], raw: SimpleNamespace
+) -> dict[str, dict[str, np.ndarray]]:
+    """A robot's or pair's slice of an iterate: primal and bound multipliers per variable,
+    row multipliers per row group (each (N, rows))."""
+    return {
+        "w": {n: raw.w[i] for n, i in w_idx.items()},
+        "lam_x": {n: raw.lam_x[i] for n, i in w_idx.items()},
+        "lam_g": {n: raw.lam_g[i] for n, i in g_idx.items()},
+    }
+
+
+def _put(
+    w_idx: Mapping[str, np.ndarray],
+    g_idx: Mapping[str, np.ndarray],
+    warm: Mapping[str, Mapping[str, np.ndarray]],
+    later: np.ndarray,
+    w0: np.ndarray,
+    lam_x0: np.ndarray,
+    lam_g0: np.ndarray,
+) -> None:
+    """Write a stored slice shifted one step: step q takes step q+1, the last one repeats."""
+    for n, i in w_idx.items():
+        w0[i] = warm["w"][n][later]
+        lam_x0[i] = warm["lam_x"][n][later]
+    for n, i in g_idx.items():
+        lam_g0[i] = warm["lam_g"][n][later]
 
 
 def _bearing(xy: np.ndarray, target: np.ndarray, reach_m: float = 0.5) -> np.ndarray:
@@ -797,17 +695,6 @@ def _bearing(xy: np.ndarray, target: np.ndarray, reach_m: float = 0.5) -> np.nda
     d = np.asarray(target, dtype=float) - np.asarray(xy, dtype=float)
     dist = float(np.hypot(d[0], d[1]))
     return np.array([d[0] / dist, d[1] / dist, dist**2]) if dist > reach_m else np.zeros(3)
-
-
-def _window_parameters(win: SlopeWindow, cfg: MPCConfig) -> np.ndarray:
-    """Parameter slice of one biped's window: origin, then both coefficient grids (row-major)."""
-    k = cfg.window_cells
-    if win.gx.shape != (k, k) or win.gy.shape != (k, k):
-        raise ValueError(f"window grids must be ({k}, {k}), got {win.gx.shape}, {win.gy.shape}")
-    if not math.isclose(win.spacing_m, window_spacing_m(cfg), rel_tol=1e-9):
-        raise ValueError(f"window spacing {win.spacing_m} != {window_spacing_m(cfg)} m")
-    cx, cy = win.coefficients()
-    return np.concatenate([np.asarray(win.origin_xy, dtype=float), cx.ravel(), cy.ravel()])
 
 
 def _hover_lqr_gain(a_d: np.ndarray, b_d: np.ndarray) -> np.ndarray:

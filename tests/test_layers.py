@@ -52,7 +52,7 @@ def test_only_app_imports_viser(path: Path):
 
 @pytest.mark.parametrize("path", MODULES, ids=_rel)
 def test_only_models_and_mpc_import_casadi(path: Path):
-    if _rel(path) not in ("models.py", "mpc.py"):
+    if _rel(path) not in ("models.py", "mpc.py", "mpc_block.py"):
         assert "casadi" not in _imports(path)
 
 

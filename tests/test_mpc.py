@@ -19,7 +19,8 @@ import pytest
 
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig
 from sar_viz.models import lip_step, local_slopes, quad_hover_input, quad_step_plant
-from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_points
+from sar_viz.mpc import BAND_PENALTY, Plan, SlopeWindow, TeamMPC, window_points
+from sar_viz.mpc_partition import horizon_reach_m
 
 REGRESSION = Path(__file__).parent / "data" / "mpc_regression.json"
 TOL = 1e-5  # the solver's constraint tolerance (acceptable_constr_viol_tol)
@@ -259,6 +260,8 @@ def test_bipeds_too_close_are_reported_and_recovered(fresh: TeamMPC) -> None:
 
 
 def test_solver_failures_fall_back_without_raising(fresh: TeamMPC) -> None:
+    """A failure falls back in its own block only (SPEC section 7): the other blocks' plans
+    are still the solver's."""
     mpc = fresh
     states = default_states()
     targets = {"biped_0": (6.0, 1.0), "biped_1": (6.0, 3.0), "quad_0": (8.0, 8.0)}
@@ -268,17 +271,26 @@ def test_solver_failures_fall_back_without_raising(fresh: TeamMPC) -> None:
     # next tick the robots are where the plan said, but an input is corrupt: shifted plan
     moved = {rid: xs[1] for rid, xs in plan.states.items()}
     bad = mpc.solve(moved, {**targets, "quad_0": (math.nan, 0.0)}, windows)
-    assert not bad.ok and bad.fallback == "shifted"
-    np.testing.assert_allclose(bad.inputs["biped_0"][:-1], plan.inputs["biped_0"][1:])
-    # with no consistent previous plan left: a safe stop
+    assert not bad.ok and bad.fallback == "shifted" and bad.status == "non-finite input"
+    assert bad.robot_fallback == {"biped_0": None, "biped_1": None, "quad_0": "shifted",
+                                  "quad_1": None}
+    np.testing.assert_allclose(bad.inputs["quad_0"][:-1], plan.inputs["quad_0"][1:])
+    # with no consistent previous plan left: a safe stop (the biped of unknown state is a
+    # block of its own: nothing can be planned around it)
     nan_state = {**moved, "biped_0": np.full(5, math.nan)}
     stop = mpc.solve(nan_state, targets, windows)
     assert not stop.ok and stop.fallback == "stop"
-    assert abs(stop.states["biped_1"][1, 3]) < 1e-9  # one decelerating step, then standing
-    assert np.allclose(stop.inputs["quad_1"][-1], quad_hover_input(mpc.quad), atol=0.05)
+    assert stop.robot_fallback["biped_0"] == "stop"
+    assert [r for r, f in stop.robot_fallback.items() if f is not None] == ["biped_0"]
+    assert abs(stop.states["biped_0"][1, 3]) < 1e-9  # one decelerating step, then standing
+    # a quadrotor's safe stop holds a hover
+    nan_quad = {**moved, "quad_1": np.full(10, math.nan)}
+    hover = mpc.solve(nan_quad, targets, windows)
+    assert hover.robot_fallback["quad_1"] == "stop"
+    assert np.allclose(hover.inputs["quad_1"][-1], quad_hover_input(mpc.quad), atol=0.05)
     # and the next good tick solves again
     again = mpc.solve(moved, targets, windows)
-    assert again.ok and again.fallback is None
+    assert again.ok and again.fallback is None and set(again.robot_fallback.values()) == {None}
 
 
 def _regression_run(mpc: TeamMPC) -> dict[str, list]:
@@ -361,3 +373,185 @@ def test_heading_term_turns_a_carrier_that_faces_away(heading_away: float):
     d_off, v_off = _carry_toward_r(without, heading_away)
     assert v_off < 0.0 < 0.3 < v_on
     assert d_on < d_off - 2.0
+
+
+# ---------------------------------------------------------------------------------------------
+# the block split (sar_viz.mpc_partition): exact, collision-safe, built once per shape
+
+
+def _random_feasible_walk(rng: np.random.Generator, mpc: TeamMPC, v0: float) -> np.ndarray:
+    """Positions 0..N of a random input sequence inside every bound of the NLP (foot placement,
+    turn rate, velocity after each step), from velocity v0."""
+    b, n = mpc.biped, mpc.horizon
+    ch, b_sh = math.cosh(b.beta * mpc.step_s), b.beta * math.sinh(b.beta * mpc.step_s)
+    x = np.array([0.0, 0.0, 0.0, v0, rng.uniform(-math.pi, math.pi)])
+    xs = [x]
+    for _ in range(n):
+        lo = max(b.foot_min_m, (ch * x[3] - b.v_max_mps) / b_sh)
+        hi = min(b.foot_max_m, (ch * x[3] - b.v_min_mps) / b_sh)
+        u_f = rng.choice([lo, hi]) if rng.random() < 0.5 else rng.uniform(lo, hi)
+        turn = rng.uniform(-1.0, 1.0) * math.radians(b.dtheta_max_deg)
+        x = np.asarray(lip_step(x, np.array([u_f, turn]), 0.0, b, mpc.step_s))
+        xs.append(x)
+    return np.array(xs)
+
+
+def test_reach_bound_holds_for_every_feasible_walk_and_is_tight(mpc: TeamMPC) -> None:
+    """Brute force: no input sequence inside the bounds gets a biped farther than the reach
+    the block split relies on, and walking at v_max gets within 1 % of it."""
+    rng = np.random.default_rng(3)
+    for v0 in (mpc.biped.v_min_mps, 0.0, 0.25, mpc.biped.v_max_mps):
+        bound = horizon_reach_m(v0, mpc.biped, mpc.cfg)
+        walks = [_random_feasible_walk(rng, mpc, v0) for _ in range(400)]
+        farthest = max(float(np.max(np.linalg.norm(w[:, :2] - w[0, :2], axis=1))) for w in walks)
+        assert farthest <= bound + 1e-9
+    # steady walking at v_max (the foot placement that keeps v = v_max) attains the bound
+    b, v = mpc.biped, mpc.biped.v_max_mps
+    ch, b_sh = math.cosh(b.beta * mpc.step_s), b.beta * math.sinh(b.beta * mpc.step_s)
+    x = np.array([0.0, 0.0, 0.0, v, 0.0])
+    for _ in range(mpc.horizon):
+        x = np.asarray(lip_step(x, np.array([(ch - 1.0) * v / b_sh, 0.0]), 0.0, b, mpc.step_s))
+    assert x[0] >= 0.99 * horizon_reach_m(v, b, mpc.cfg)
+
+
+def _split_case() -> tuple[Scenario, dict[str, np.ndarray], dict[str, tuple[float, float]]]:
+    """A carrying pair, a free biped nearby but out of reach, a far one, two quadrotors."""
+    sc = make_scenario(n_bipeds=4, n_quads=2)
+    states = {
+        "biped_0": np.array([1.0, 1.0, 0.0, 0.2, 0.3]),
+        "biped_1": np.array([1.2, 2.4, 0.0, 0.1, 0.0]),
+        "biped_2": np.array([5.5, 1.5, 0.0, 0.0, 2.0]),  # 4.3 m from biped_0
+        "biped_3": np.array([12.0, 9.0, 0.0, 0.3, -1.0]),
+        "quad_0": hover_at(2.0, 2.0),
+        "quad_1": hover_at(8.0, 3.0),
+    }
+    targets = {"biped_0": (6.0, -2.0), "biped_1": (4.0, 9.0), "biped_2": (2.0, -3.0),
+               "biped_3": (9.0, 12.0), "quad_0": (9.0, 2.0), "quad_1": (3.0, -5.0)}
+    return sc, states, targets
+
+
+def test_block_solution_equals_the_monolithic_team_solution() -> None:
+    """The split is exact: converged, the blocks' plans are the monolithic NLP's plan."""
+    sc, states, targets = _split_case()
+    tight = {"ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-10, "ipopt.max_iter": 500}
+    split = TeamMPC(sc, tight, solver="ipopt")
+    mono = TeamMPC(sc, tight, solver="ipopt", split=False)
+    carrying = {BAND}
+    for _ in range(3):  # a cold start and two warm-started ticks
+        windows = windows_for(split, states, wavy_gradient)
+        a = split.solve(states, targets, windows, carrying_pairs=carrying)
+        b = mono.solve(states, targets, windows, carrying_pairs=carrying)
+        assert a.ok and b.ok and a.feasible and b.feasible
+        assert {blk.robots for blk in a.blocks} == {
+            ("biped_0", "biped_1"), ("biped_2",), ("biped_3",), ("quad_0",), ("quad_1",)}
+        assert len(b.blocks) == 1
+        # the pair's band is active (they carry and their targets pull them apart)
+        d = np.linalg.norm(a.states["biped_0"][1:, :2] - a.states["biped_1"][1:, :2], axis=1)
+        assert np.max(d) > sc.mpc.d_upper_m + sc.mpc.eps_m - 1e-3
+        for rid in states:
+            np.testing.assert_allclose(a.states[rid], b.states[rid], atol=1e-5, err_msg=rid)
+            np.testing.assert_allclose(a.inputs[rid], b.inputs[rid], atol=1e-5, err_msg=rid)
+        for rid in states:
+            for term, value in a.costs[rid].items():
+                assert value == pytest.approx(b.costs[rid][term], rel=1e-6, abs=1e-8)
+        # the objectives differ only by the monolithic NLP's extra (inactive) band slacks, each
+        # relaxed to -1e-8 by IPOPT's bound_relax_factor: 1e4 * 1e-8 * 10 steps * 2 per pair
+        extra_slacks = 2 * sc.mpc.horizon * (len(mono.pairs) - 1)
+        assert a.total_cost - b.total_cost == pytest.approx(
+            extra_slacks * 1e-8 * BAND_PENALTY, rel=0.05)
+        states = {rid: xs[1] for rid, xs in a.states.items()}
+
+
+class _NeverCoupled(TeamMPC):
+    """Every biped planned alone, whatever its distance to the others (what not to do)."""
+
+    def partition(self, states, carrying):  # type: ignore[no-untyped-def]
+        return [(rid,) for rid in self.biped_ids + self.quad_ids]
+
+
+def _head_on(mpc: TeamMPC) -> tuple[list[dict[str, np.ndarray]], list[Plan]]:
+    states = {"biped_0": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
+              "biped_1": np.array([8.0, 0.3, 0.0, 0.0, math.pi])}
+    targets = {"biped_0": (8.0, 0.3), "biped_1": (0.0, 0.0)}
+    return closed_loop(mpc, states, targets, wavy_gradient, 70)
+
+
+def test_free_bipeds_walking_toward_each_other_never_collide() -> None:
+    sc = make_scenario(n_bipeds=2, n_quads=0)
+    d_min = sc.mpc.d_lower_m - sc.mpc.eps_m
+    history, plans = _head_on(TeamMPC(sc))
+    d = [float(np.linalg.norm(s["biped_0"][:2] - s["biped_1"][:2])) for s in history]
+    assert min(d) >= d_min - 1e-3
+    assert all(p.feasible for p in plans)
+    n_blocks = [len(p.blocks) for p in plans]
+    # apart at first, planned together while close, apart again once past each other
+    assert n_blocks[0] == 2 and 1 in n_blocks and n_blocks[-1] == 2
+    assert d[n_blocks.index(1)] > 2.0  # coupled well before the band could bind
+    for rid, goal in (("biped_0", (8.0, 0.3)), ("biped_1", (0.0, 0.0))):
+        assert np.linalg.norm(history[-1][rid][:2] - np.array(goal)) < 0.5
+    # the test can fail: planned apart all along, they walk through each other
+    history, _ = _head_on(_NeverCoupled(sc))
+    assert min(np.linalg.norm(s["biped_0"][:2] - s["biped_1"][:2]) for s in history) < 0.3
+
+
+def test_block_shapes_are_built_once_over_a_long_run() -> None:
+    """200 ticks with carrying pairs that change and bipeds that meet and part: every block
+    shape is built once, and the NLPs are the same objects at the end."""
+    sc = make_scenario(n_bipeds=4, n_quads=1)
+    mpc = TeamMPC(sc)
+    built = dict(mpc.builds)
+    assert built == {(1, 0): 1, (2, 0): 1, (0, 1): 1}  # the shapes every mission needs
+    nlps = dict(mpc._nlps)
+    states = {
+        "biped_0": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
+        "biped_1": np.array([0.0, 1.5, 0.0, 0.0, 0.0]),
+        "biped_2": np.array([6.0, 0.0, 0.0, 0.0, math.pi]),
+        "biped_3": np.array([6.0, 1.5, 0.0, 0.0, math.pi]),
+        "quad_0": hover_at(3.0, -3.0),
+    }
+    phases = [  # (carrying pairs, targets) for 40 ticks each
+        (set(), {"biped_0": (6.0, 0.0), "biped_1": (6.0, 1.5), "biped_2": (0.0, 0.0),
+                 "biped_3": (0.0, 1.5), "quad_0": (3.0, 5.0)}),
+        ({BAND}, {"biped_0": (0.0, -2.0), "biped_1": (0.0, -0.5), "biped_2": (6.0, 4.0),
+                  "biped_3": (6.0, 5.5), "quad_0": (-3.0, -3.0)}),
+        ({frozenset({"biped_2", "biped_3"})}, {"biped_0": (3.0, 1.0), "biped_1": (3.0, 2.5),
+                                                "biped_2": (3.0, -1.0), "biped_3": (3.0, -2.5)}),
+        ({BAND, frozenset({"biped_2", "biped_3"})}, {"biped_0": (0.0, 4.0),
+                                                      "biped_1": (0.0, 5.5),
+                                                      "biped_2": (6.0, -3.0),
+                                                      "biped_3": (6.0, -4.5)}),
+        (set(), {"biped_0": (3.0, 0.0), "biped_1": (3.0, 1.2), "biped_2": (4.2, 0.0),
+                 "biped_3": (4.2, 1.2)}),
+    ]
+    sizes, plans = set(), []
+    for carrying, targets in phases:
+        history, part = closed_loop(mpc, states, targets, wavy_gradient, 40,
+                                    carrying_pairs=carrying)
+        states = history[-1]
+        plans += part
+        sizes |= {len(b.robots) for p in part for b in p.blocks}
+    assert len(plans) == 200
+    assert {1, 2, 4} <= sizes  # free bipeds, pairs and a group of all four occurred
+    assert all(n == 1 for n in mpc.builds.values()), mpc.builds
+    assert set(mpc.builds) == {(1, 0), (2, 0), (0, 1)} | {(k, 0) for k in sizes if k > 2}
+    assert all(mpc._nlps[shape] is nlp for shape, nlp in nlps.items())
+    assert sum(p.fallback is None for p in plans) >= 190
+
+
+def test_twelve_robots_solve() -> None:
+    robots = [RobotConfig(f"biped_{i}", "biped", (2.0 + 5.0 * (i // 2), 2.0 + 1.5 * (i % 2), 0.0))
+              for i in range(6)]
+    robots += [RobotConfig(f"quad_{i}", "quadrotor", (2.0 + 2.0 * i, 8.0, 0.0)) for i in range(6)]
+    sc = Scenario("twelve", "6 + 6", tuple(robots), (SubjectConfig("S1", "S1"),))
+    mpc = TeamMPC(sc)
+    states = {r.id: (np.array([*r.start[:2], 0.0, 0.0, 0.0]) if r.kind == "biped"
+                     else hover_at(*r.start[:2])) for r in robots}
+    targets = {rid: (float(x[0]) + 4.0, float(x[1]) + 3.0) for rid, x in states.items()}
+    carrying = {frozenset({"biped_0", "biped_1"}), frozenset({"biped_4", "biped_5"})}
+    history, plans = closed_loop(mpc, states, targets, wavy_gradient, 5, carrying_pairs=carrying)
+    for plan in plans:
+        assert plan.ok and plan.feasible, plan.status
+        assert set(plan.states) == set(states)
+        assert sorted(len(b.robots) for b in plan.blocks) == [1] * 6 + [2] * 3
+    moved = [np.linalg.norm(history[-1][rid][:2] - states[rid][:2]) for rid in states]
+    assert min(moved) > 0.3
