@@ -12,7 +12,13 @@ ground heights, which pairs carry, the slope switch), never a problem, so 12 rob
 12 small solves instead of one large NLP, and nothing is rebuilt while the shapes repeat.
 
 Warm starts and fallbacks work per block, from what each robot (and each biped pair) did last
-tick, so a block whose membership changed starts from its members' previous plans.
+tick, so a block whose membership changed starts from its members' previous plans. A failed
+block falls back alone (its previous plan shifted, else a safe stop); `Plan.fallback` and
+`Plan.status` report the worst block, `Plan.robot_fallback` and `Plan.blocks` each one.
+
+The blocks' solver is FATROP (`DEFAULT_SOLVER`), which exploits the stage-wise structure;
+IPOPT and CasADi's SQP methods remain selectable (`sar_viz.benchmarks.mpc_solvers` measures
+them on the same block problems).
 
 Terrain enters through a local window per biped (`SlopeWindow`, `sar_viz.mpc_window`).
 """
@@ -256,6 +262,16 @@ class TeamMPC:
             self._nlps[shape] = nlp
             self.builds[shape] += 1
         return nlp
+
+    def prebuild(self, max_group: int | None = None) -> None:
+        """Build the shapes of biped groups of up to `max_group` bipeds (default: the whole
+        team's) now, instead of the first tick such a group forms: each shape costs a build
+        of roughly 0.2-0.5 s per biped in it, once."""
+        if not self.split:
+            return
+        largest = len(self.biped_ids) if max_group is None else min(max_group, len(self.biped_ids))
+        for k in range(1, largest + 1):
+            self._nlp_for((k, 0))
 
     @property
     def block_build_ms(self) -> dict[tuple[int, int], float]:

@@ -555,3 +555,14 @@ def test_twelve_robots_solve() -> None:
         assert sorted(len(b.robots) for b in plan.blocks) == [1] * 6 + [2] * 3
     moved = [np.linalg.norm(history[-1][rid][:2] - states[rid][:2]) for rid in states]
     assert min(moved) > 0.3
+
+
+def test_prebuilt_group_shapes_are_not_built_again() -> None:
+    mpc = TeamMPC(make_scenario(n_bipeds=3, n_quads=0))
+    mpc.prebuild()
+    assert dict(mpc.builds) == {(1, 0): 1, (2, 0): 1, (3, 0): 1}
+    states = {f"biped_{i}": np.array([0.0, 1.2 * i, 0.0, 0.0, 0.0]) for i in range(3)}
+    plan = mpc.solve(states, {b: (5.0, 1.2 * i) for i, b in enumerate(states)},
+                     windows_for(mpc, states, wavy_gradient))
+    assert plan.ok and [b.robots for b in plan.blocks] == [tuple(states)]
+    assert dict(mpc.builds) == {(1, 0): 1, (2, 0): 1, (3, 0): 1}
