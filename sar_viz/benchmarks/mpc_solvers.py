@@ -146,14 +146,18 @@ def _six_six(stand_in: object, ticks: int) -> float:
     return out["final_target_dist_m"][-1]
 
 
-def run(quick: bool = False, names: tuple[str, ...] = tuple(VARIANTS),
-        driver: str = "ipopt") -> dict[str, dict[str, dict[str, object]]]:
-    """`{variant: {"paired_paper_default": figs, "paired_team_6_6": figs, "own": outcome}}`."""
-    steps = 60 if quick else None
-    ticks = 16 if quick else 60
+def run(quick: bool = False, names: tuple[str, ...] = tuple(VARIANTS), driver: str = "ipopt",
+        paper_steps: int | None = None, team_ticks: int | None = None,
+        own: bool = True) -> dict[str, dict[str, dict[str, object]]]:
+    """`{variant: {"paired_paper_default": figs, "paired_team_6_6": figs, "own": outcome}}`.
+
+    `paper_steps` / `team_ticks` cap the loops (default: the mission to completion, 60 ticks;
+    quick: 60 steps, 16 ticks); `own=False` skips the variants' own closed loops."""
+    steps = paper_steps or (60 if quick else None)
+    ticks = team_ticks or (16 if quick else 60)
     paper = load_scenario("paper_default")
     six = team_scenario(6, 6)
-    results: dict[str, dict[str, dict[str, object]]] = {n: {} for n in names}
+
     def paper_loop(m: object) -> float:
         return _paper_default(m, max_steps=steps)
 
@@ -162,23 +166,25 @@ def run(quick: bool = False, names: tuple[str, ...] = tuple(VARIANTS),
 
     loops: tuple[tuple[str, Scenario, Callable[[object], float]], ...] = (
         ("paper_default", paper, paper_loop), ("team_6_6", six, six_loop))
-    for loop, sc, drive in ((f"paired_{n}", s, d) for n, s, d in loops):
-        cmp = ComparingMPC(sc, driver, names)
+    results: dict[str, dict[str, dict[str, object]]] = {n: {} for n in names}
+    for loop, sc, drive in loops:
+        cmp = ComparingMPC(sc, driver, (driver, *[n for n in names if n != driver]))
         t0 = time.perf_counter()
         drive(cmp)
         for n in names:
-            results[n][loop] = {**cmp.records[n].figures(), "wall_s": time.perf_counter() - t0}
-    for n in names:  # each variant drives its own loops
-        own: dict[str, object] = {}
-        for loop, sc, drive in (("paper_default_steps", paper, paper_loop),
-                                ("team_6_6_final_dist_m", six, six_loop)):
+            results[n][f"paired_{loop}"] = {**cmp.records[n].figures(),
+                                            "wall_s": time.perf_counter() - t0}
+    for n in names if own else ():  # each variant drives its own loops
+        outcome: dict[str, object] = {}
+        for loop, sc, drive in loops:
+            key = "paper_default_steps" if loop == "paper_default" else "team_6_6_final_dist_m"
             stand_in = ComparingMPC(sc, n, (n,), reference=False)
             try:
-                own[loop] = drive(stand_in)
+                outcome[key] = drive(stand_in)
             except Exception as exc:  # a solver that breaks the loop is a finding
-                own[loop] = f"{type(exc).__name__}: {exc}"[:200]
-            own[loop + "_fallbacks"] = stand_in.records[n].fallbacks
-        results[n]["own"] = own
+                outcome[key] = f"{type(exc).__name__}: {exc}"[:200]
+            outcome[key + "_fallbacks"] = stand_in.records[n].fallbacks
+        results[n]["own"] = outcome
     return results
 
 
@@ -210,5 +216,12 @@ def table(results: Mapping[str, Mapping[str, Mapping[str, object]]]) -> str:
 
 
 if __name__ == "__main__":
-    chosen = tuple(a for a in sys.argv[1:] if a in VARIANTS) or tuple(VARIANTS)
-    print(table(run(quick="--quick" in sys.argv, names=chosen)), flush=True)
+    # python -m sar_viz.benchmarks.mpc_solvers [variant ...] [--quick] [--steps N] [--ticks N]
+    args = sys.argv[1:]
+    chosen = tuple(a for a in args if a in VARIANTS) or tuple(VARIANTS)
+
+    def _opt(flag: str) -> int | None:
+        return int(args[args.index(flag) + 1]) if flag in args else None
+
+    print(table(run(quick="--quick" in args, names=chosen, paper_steps=_opt("--steps"),
+                    team_ticks=_opt("--ticks"), own="--no-own" not in args)), flush=True)
