@@ -49,7 +49,12 @@ SLACK_QUADRATIC = 1e2
 
 SOLVERS = ("ipopt", "fatrop", "sqp_qrqp", "sqp_osqp", "rti_qrqp", "rti_osqp")
 """Solvers a block can use. `sqp_*`: CasADi's `sqpmethod` to convergence with that QP solver;
-`rti_*`: one warm-started SQP iteration per tick (real-time iteration)."""
+`rti_*`: one warm-started SQP iteration per tick (real-time iteration). Measured on the same
+block problems (`sar_viz.benchmarks.mpc_solvers`): FATROP is the fastest with a converged cost;
+IPOPT is about 1.5-2x slower per block; the SQP variants fall back on many biped blocks (qrqp
+cycles on a singular KKT system, casadi issues #3141 / #2350; osqp's accuracy leaves the
+dynamics violated beyond `FEASIBILITY_TOL`), and one SQP iteration a tick leaves cost gaps of
+up to 30-75 %."""
 MAX_ITER_STATUSES = frozenset({"Maximum_Iterations_Exceeded", "Maximum_Iterations_Reached"})
 """Statuses of an iterate stopped at its iteration cap (IPOPT/FATROP, sqpmethod)."""
 OK_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
