@@ -923,6 +923,7 @@ def _bounded_sets(
     cfg: AssignmentConfig,
     budget: AssignmentBudget,
     step_s: float,
+    retired: BoolArray | None = None,
 ) -> list[IntArray]:
     """Per robot, the candidate indices (distinct) it scores exactly in the bounded mode: the
     same whether or not it keeps its target (so its displayed scores do not depend on that),
@@ -957,7 +958,7 @@ def _bounded_sets(
     sets: list[IntArray] = []
     for r in range(n_r):
         mark[local[r]] = True
-        far = pool[~mark[pool]]
+        far = pool[~mark[pool]] if retired is None else pool[~mark[pool] & ~retired[pool]]
         mark[local[r]] = False
         if costly[r] and far.size > budget.n_far:
             # Cheap upper bound of S_total (S_t <= 0): rank the far pool, keep the n_far best.
@@ -1035,6 +1036,7 @@ def assign(
     keep: Mapping[str, int] | None = None,
     budget: AssignmentBudget | None = None,
     step_s: float | None = None,
+    retired: ArrayLike | None = None,
 ) -> AssignmentResult:
     """Auction + consensus for the searching robots (paper Sec. V-A, SPEC section 5).
 
@@ -1058,6 +1060,8 @@ def assign(
       algorithm for T <= 400, the bounded mode above).
     - `step_s`: duration of a step [s] (the scenario's `mpc.step_s`, default MPCConfig's), for
       the local reach of the bounded mode (`AssignmentBudget.reach_periods`).
+    - `retired`: (T,) bool, candidates no robot may take any more (already reached, see
+      `AssignmentConfig.retire_reached`); a robot with nothing else left falls back to them.
     """
     t_start = time.perf_counter()
     budget = budget if budget is not None else AssignmentBudget()
@@ -1076,6 +1080,10 @@ def assign(
     if n_t == 0:
         raise ValueError("assign: no candidates")
     ucb = _Ucb(belief_ucb, n_t)
+    gone = (np.zeros(n_t, dtype=bool) if retired is None
+            else np.asarray(retired, dtype=bool).reshape(-1))
+    if gone.shape != (n_t,):
+        raise ValueError(f"assign: retired must have shape ({n_t},), got {gone.shape}")
     if cfg.max_rounds < 0:
         raise ValueError(f"assign: max_rounds must be >= 0, got {cfg.max_rounds}")
 
@@ -1113,11 +1121,15 @@ def assign(
         dist = np.hypot(*(cand[None, :, :] - p[:, None, :]).transpose(2, 0, 1))
         eligible = dist > cfg.reach_m
     else:
-        sets = _bounded_sets(p, cand, ucb, costly, w_eff, v_max, kept, cfg, budget, step_s)
+        sets = _bounded_sets(p, cand, ucb, costly, w_eff, v_max, kept, cfg, budget, step_s,
+                             gone)
         s_b, s_t, s_d, total, dist, scored, points = _bounded_scores(
             p, cand, ucb.values, sets, costly, slope_magnitude, cfg, w_eff, v_max, unit_disk,
             map_cfg)
         eligible = scored & (dist > cfg.reach_m)
+    if gone.any():
+        fresh = eligible & ~gone[None, :]
+        eligible = np.where(fresh.any(axis=1, keepdims=True), fresh, eligible)
     none_far = ~eligible.any(axis=1)
     eligible[none_far] = scored[none_far]
     for row, index in kept.items():

@@ -115,6 +115,8 @@ MAX_FORMULA_CHARS = scltl.MAX_FORMULA_CHARS
 (64 levels of nesting) and scltl's work bound on building the automaton (MAX_WORK, a few
 seconds at most), `check` never hangs or recurses without bound on a formula."""
 MAX_FORMULA_DEPTH = scltl.MAX_DEPTH
+BELIEF_MARGIN_FRACTION = 0.1
+"""Random belief points keep this fraction of the map size away from each edge."""
 MAX_SEED = 2**31 - 1
 """Seeds: a range every layer (msgpack, JSON, numpy) carries exactly; the GUI's seed widget and
 the CLI's `--seed` use it too."""
@@ -415,12 +417,19 @@ class BeliefConfig:
     """Std of a true subject position around its belief point when drawn [m]."""
     lengthscale_m: float = field(default=2.0, metadata=in_range(0.01, 1000.0))
     """Belief GP RBF lengthscale [m]."""
-    signal_std: float = field(default=1.0, metadata=in_range(0.01, 100.0))
-    """Belief GP sigma_f."""
+    signal_std: float = field(default=0.3, metadata=in_range(0.01, 100.0))
+    """Belief GP sigma_f: the spread of a belief in [0, 1]. The training targets
+    exp(-|s - p|^2 / 2c^2) of samples s ~ N(p, c^2 I) are uniform on (0, 1) (exp(-E), E ~ Exp(1)),
+    whose std is 1/sqrt(12) ~ 0.29; with sigma_f = 1 the UCB's std term (alpha_b = 3) outweighed
+    the belief itself (README "Fidelity")."""
     noise_std: float = field(default=0.1, metadata=in_range(1e-3, 10.0))
     """Belief GP observation noise std."""
     cell_m: float = field(default=0.5, metadata=in_range(0.1, 10.0))
     """Data are kept one per grid cell of this size (newest wins) to bound cost [m]."""
+    min_start_distance_m: float = field(default=8.0, metadata=non_negative(MAX_COORD_M))
+    """Belief points and subjects (drawn or given) keep at least this distance from every
+    robot's start, so that every mission searches: the fastest robot (1.5 m/s) covers 6 m in 10
+    steps of 0.4 s and detects within 2 m, so with 8 m nothing is found in the first 10 steps."""
 
 
 @dataclass(frozen=True)
@@ -452,27 +461,33 @@ class TerrainGPConfig:
 
 @dataclass(frozen=True)
 class SensingConfig:
-    """Sensors (SPEC section 2). The ranges are SPEC's; the sample counts and the quadrotors'
-    mapping-only terrain sensing were calibrated so that `paper_default` shows the paper's
-    terrain-std reduction (about 45 % in 200 steps; README "Sensing calibration")."""
+    """Sensors (SPEC section 2): each robot's range sensor sees a disk of the ground whose radius
+    follows from the sensor's height and field of view; a detection sensor sees subjects within
+    a radius. Nothing here was tuned to reproduce a figure (README "Fidelity")."""
 
-    biped_terrain_radius_m: float = field(default=1.5, metadata=positive(100.0))
-    """Footprint radius of a biped's elevation sensing [m]."""
-    quad_terrain_radius_m: float = field(default=3.0, metadata=positive(100.0))
-    """Footprint radius of a quadrotor's elevation sensing [m]."""
+    biped_sensor_height_m: float = field(default=1.3, metadata=positive(10.0))
+    """Height of a biped's range sensor above the ground (Digit's head sensors) [m]."""
+    biped_sensor_half_fov_deg: float = field(default=49.0, metadata=in_range(1.0, 80.0))
+    """Half-angle of the biped's downward sensing cone: its footprint radius is
+    height * tan(half angle), 1.5 m (SPEC section 2) [deg]."""
+    quad_sensor_half_fov_deg: float = field(default=45.0, metadata=in_range(1.0, 80.0))
+    """Half-angle of a quadrotor's downward sensing cone: its footprint radius is its height
+    above the ground * tan(half angle), 3 m at the 3 m cruise altitude (SPEC section 2) [deg]."""
     terrain_noise_std_m: float = field(default=0.02, metadata=non_negative(10.0))
     """Elevation measurement noise std [m]."""
     biped_terrain_samples: int = field(default=3, metadata=int_range(1, MAX_SENSOR_SAMPLES))
-    """Elevation samples per step per biped."""
+    """Range returns kept per step per biped, uniform over its footprint (the paper's Fig. 2
+    draws a handful of range-sensor rays per robot)."""
     quad_terrain_samples: int = field(default=6, metadata=int_range(1, MAX_SENSOR_SAMPLES))
-    """Elevation samples per step per quadrotor (while it maps, see `quad_terrain_tasks`)."""
+    """Range returns kept per step per quadrotor, uniform over its footprint."""
     biped_terrain_every_steps: int = field(default=1, metadata=int_range(1, MAX_STEPS))
     """A biped adds its elevation samples to the map every this many steps (keyframe rate)."""
     quad_terrain_every_steps: int = field(default=1, metadata=int_range(1, MAX_STEPS))
     """A quadrotor adds its elevation samples to the map every this many steps."""
-    quad_terrain_tasks: tuple[str, ...] = field(default=("MAPPING",), metadata=_NAMES)
-    """If not empty, a quadrotor maps terrain only while on one of these tasks (paper Sec. V-C:
-    the MAPPING task); while searching its downward sensor looks for subjects."""
+    quad_terrain_tasks: tuple[str, ...] = field(default=(), metadata=_NAMES)
+    """If not empty, a quadrotor maps terrain only while on one of these tasks. Empty (the
+    default, the paper's Sec. V-C): every robot updates the terrain GP while it searches, and
+    the mapping quadrotor while it orbits the carriers."""
     biped_detect_radius_m: float = field(default=1.0, metadata=positive(100.0))
     """A biped detects a subject within this distance [m]."""
     quad_detect_radius_m: float = field(default=2.0, metadata=positive(100.0))
@@ -611,6 +626,12 @@ class AssignmentConfig:
     """A robot gets a new target when it comes this close to its target [m]."""
     retarget_every_steps: int = field(default=10, metadata=int_range(1, MAX_STEPS))
     """...or every this many steps."""
+    retire_reached: bool = True
+    """A candidate some robot has come within `reach_m` of is no longer a search target, until
+    every candidate has been reached (then all return). Not in the paper: without it the time
+    score, which with Table I's weights spans ~10x the belief score, makes a robot whose
+    surroundings are explored shuttle between two neighbouring candidates for ever (README
+    "Fidelity")."""
 
 
 @dataclass(frozen=True)

@@ -72,6 +72,8 @@ class Planner:
         self.robots: dict[str, RobotPlanState] = {}
         self.last_scores: dict[str, FloatArray] = {}
         self.plan: Plan | None = None
+        self.retired = np.zeros(len(self.candidates), dtype=bool)
+        """Candidates some robot has reached (`AssignmentConfig.retire_reached`)."""
         self._force_retarget = False
         self._v_max = {k.value: p.v_max_mps(scenario) for k, p in PROFILES.items()}
 
@@ -83,6 +85,7 @@ class Planner:
                        for r in self.scenario.robots}
         self.last_scores = {}
         self.plan = None
+        self.retired[:] = False
         self._force_retarget = False
         self.mpc.reset()
 
@@ -163,6 +166,8 @@ class Planner:
         searchers = [r for r in robots if r.behaviour is TaskBehaviour.SEARCH]
         for state in self.robots.values():
             state.steps_since_target += 1
+        if cfg.retire_reached:
+            self._retire_reached(robots)
         force = force or self._force_retarget
         self._force_retarget = False
         if not searchers:
@@ -189,6 +194,7 @@ class Planner:
             rng,
             map_cfg=self.scenario.map,
             step_s=self.scenario.mpc.step_s,
+            retired=self.retired if cfg.retire_reached else None,
             keep={r.id: self.robots[r.id].target_index for r in searchers if r.id not in due},
         )
         # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
@@ -209,6 +215,16 @@ class Planner:
             state = self.robots[r.id]
             state.target, state.choice, state.steps_since_target = choice.target_m, choice, 0
             state.target_index = int(result.target_index[i])
+
+    def _retire_reached(self, robots: Sequence[RobotView]) -> None:
+        """Candidates within `reach_m` of any robot are explored: no longer targets, until
+        every candidate is (then the search starts over)."""
+        reach2 = self.assign_cfg.reach_m ** 2
+        for r in robots:
+            d = self.candidates - r.xy
+            self.retired |= d[:, 0] ** 2 + d[:, 1] ** 2 <= reach2
+        if self.retired.all():
+            self.retired[:] = False
 
     # -- the team MPC (paper Sec. VI) -----------------------------------------------------------
     def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainMap,

@@ -145,6 +145,7 @@ import numpy as np
 
 from sar_viz import config
 from sar_viz.config import (
+    BELIEF_MARGIN_FRACTION,
     ENVIRONMENT_OBSERVATIONS,
     MAX_FORMULA_CHARS,
     ROBOT_OBSERVATIONS,
@@ -592,6 +593,7 @@ def _check(s: Scenario) -> None:
     _check_map_positions(s)
     _check_robots(s)
     _check_subjects(s)
+    _check_clear_of_starts(s)
     _check_ranges(s)
     _check_numerics(s)
     _check_tasks(s)
@@ -685,6 +687,40 @@ def _check_subjects(s: Scenario) -> None:
                 f"expected an index of a belief point (0 to {n_points - 1}), "
                 f"got {subject.near_belief}",
             )
+
+
+def _check_clear_of_starts(s: Scenario) -> None:
+    """Belief points and subjects keep `belief.min_start_distance_m` from every robot's start
+    (so that every mission searches), and a random draw has room to do so."""
+    d_min = s.belief.min_start_distance_m
+    starts = [(r.id, r.start[:2]) for r in s.robots]
+
+    def clear(xy: tuple[float, ...], path: str) -> None:
+        rid, start = min(starts, key=lambda item: math.dist(item[1], xy[:2]))
+        d = math.dist(start, xy[:2])
+        if d < d_min:
+            raise _Invalid(path, f"expected a position at least belief.min_start_distance_m = "
+                                 f"{d_min:g} m from every robot's start, got {_show(xy)}, "
+                                 f"{d:.3g} m from {rid}'s start")
+
+    for i, p in enumerate(s.belief.points):
+        clear(p.position_m, f"belief.points[{i}].position_m")
+    for i, subject in enumerate(s.subjects):
+        if subject.position_m is not None:
+            clear(subject.position_m, f"subjects[{i}].position_m")
+    if not s.belief.points:
+        # the random belief points are drawn inside the map's margins (world.py): some of that
+        # area must lie d_min from every start
+        size = s.map.size_m
+        lo = [BELIEF_MARGIN_FRACTION * v for v in size]
+        xs = [lo[0] + (size[0] - 2 * lo[0]) * k / 63 for k in range(64)]
+        ys = [lo[1] + (size[1] - 2 * lo[1]) * k / 63 for k in range(64)]
+        if not any(min(math.dist(st, (x, y)) for _, st in starts) >= d_min
+                   for x in xs for y in ys):
+            raise _Invalid("belief.min_start_distance_m",
+                           "expected a distance that leaves room on the map for the random "
+                           "belief points (no point inside the map's margins is that far from "
+                           f"every start), got {d_min:g}")
 
 
 def _check_ranges(s: Scenario) -> None:

@@ -144,7 +144,8 @@ class Simulator:
             if step % sensing.terrain_every_steps == 0 and (
                 not sensing.terrain_tasks or tasks[robot.id] in sensing.terrain_tasks
             ):
-                pxy, pz = self.world.sense_terrain(robot.xy, robot.kind, rng)
+                pxy, pz = self.world.sense_terrain(robot.xy, robot.kind, rng,
+                                                   self.footprint_radius_m(robot.id))
                 xs.append(pxy)
                 zs.append(pz)
             clear.append(self.world.no_subject_samples(robot.xy, robot.kind, rng))
@@ -156,6 +157,16 @@ class Simulator:
             clear_xy=np.concatenate(clear).reshape(-1, 2),
             detections=tuple(detections),
         )
+
+    def footprint_radius_m(self, robot_id: str) -> float:
+        """What a robot's range sensor sees now: a flying robot's footprint grows with its
+        height above the TRUE ground (its sensor measures ranges, not the map)."""
+        robot = self.robots[robot_id]
+        sensing = robot.profile.sensing(self.scenario)
+        if not sensing.height_follows_state:
+            return sensing.footprint_radius_m()
+        ground = float(self.world.terrain.elevation(robot.xy[None, :])[0])
+        return sensing.footprint_radius_m(float(robot.state[2]) - ground)
 
     # -- plants ----------------------------------------------------------------------------------
     def move(self, plan: Plan) -> None:

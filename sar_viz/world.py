@@ -9,13 +9,14 @@ same ground is used across mission seeds.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sar_viz.config import (
+    BELIEF_MARGIN_FRACTION,
     BeliefPointConfig,
     HillConfig,
     MapConfig,
@@ -40,8 +41,6 @@ FloatArray = NDArray[np.float64]
 
 RIDGE_LENGTH_FRACTION = (0.25, 0.5)
 """Random ridges are this fraction of the map's smaller side long."""
-BELIEF_MARGIN_FRACTION = 0.1
-"""Random belief points keep this fraction of the map size away from each edge."""
 
 
 def _as_points(xy: ArrayLike) -> tuple[FloatArray, tuple[int, ...]]:
@@ -196,20 +195,39 @@ def draw_belief_points(
     """The initial belief B (SPEC section 2): the explicit points, or `n_random_points` drawn.
 
     Drawn points are uniform inside the map with a margin of BELIEF_MARGIN_FRACTION of its size
-    on every side, with confidence radii uniform in `belief.confidence_range_m`. Consumes no
-    randomness when the points are explicit.
+    on every side and at least `belief.min_start_distance_m` from every robot's start (a point
+    too close is drawn again), with confidence radii uniform in `belief.confidence_range_m`.
+    Consumes no randomness when the points are explicit.
     """
     belief = scenario.belief
     if belief.points:
         return belief.points
     size = np.asarray(scenario.map.size_m, dtype=float)
     margin = BELIEF_MARGIN_FRACTION * size
-    xy = rng.uniform(margin, size - margin, (belief.n_random_points, 2))
+    xy = np.array([_draw_clear(scenario, lambda: rng.uniform(margin, size - margin), "a belief "
+                               "point") for _ in range(belief.n_random_points)]).reshape(-1, 2)
     conf = rng.uniform(*belief.confidence_range_m, belief.n_random_points)
     return tuple(
         BeliefPointConfig(position_m=(float(p[0]), float(p[1])), confidence_m=float(c))
         for p, c in zip(xy, conf, strict=True)
     )
+
+
+MAX_CLEAR_DRAWS = 1000
+"""Draws of a belief point or subject before giving up on keeping clear of the starts."""
+
+
+def _draw_clear(scenario: Scenario, draw: Callable[[], FloatArray], what: str) -> FloatArray:
+    """Draw until the point keeps `belief.min_start_distance_m` from every robot's start."""
+    starts = np.array([r.start[:2] for r in scenario.robots], dtype=float).reshape(-1, 2)
+    d_min = scenario.belief.min_start_distance_m
+    for _ in range(MAX_CLEAR_DRAWS):
+        p = draw()
+        if not len(starts) or np.min(np.hypot(*(starts - p).T)) >= d_min:
+            return p
+    raise ValueError(f"could not draw {what} {d_min:g} m from every robot's start in "
+                     f"{MAX_CLEAR_DRAWS} tries: lower belief.min_start_distance_m or move the "
+                     "belief points")
 
 
 def _belief_point(p: Any) -> BeliefPointConfig:
@@ -225,9 +243,10 @@ def draw_subject_positions(
     rng: np.random.Generator,
 ) -> FloatArray:
     """True subject positions (n_subjects, 2) in scenario order: explicit, or drawn from
-    N(belief point `near_belief`, subject_draw_std_m^2 I) and clipped into the map.
+    N(belief point `near_belief`, subject_draw_std_m^2 I), clipped into the map, and drawn again
+    while closer than `belief.min_start_distance_m` to a robot's start.
 
-    Only subjects without an explicit position consume randomness (two normal draws each).
+    Only subjects without an explicit position consume randomness (two normal draws a try).
     """
     points = [_belief_point(p) for p in belief_points]
     size = np.asarray(scenario.map.size_m, dtype=float)
@@ -243,7 +262,9 @@ def draw_subject_positions(
                 f"{len(points)} belief points"
             )
         mean = np.asarray(points[subject.near_belief].position_m, dtype=float)
-        out[i] = np.clip(mean + std * rng.standard_normal(2), 0.0, size)
+        out[i] = _draw_clear(
+            scenario, lambda mean=mean: np.clip(mean + std * rng.standard_normal(2), 0.0, size),
+            f"subject {subject.id}")
     return out
 
 
@@ -309,23 +330,25 @@ class World:
 
     def terrain_radius_m(self, kind: str) -> float:
         """Radius of a robot kind's elevation-sensing footprint [m]."""
-        return profile(kind).sensing(self.scenario).terrain_radius_m
+        return profile(kind).sensing(self.scenario).footprint_radius_m()
 
     def detect_radius_m(self, kind: str) -> float:
         """A robot of this kind detects subjects within this distance [m]."""
         return profile(kind).sensing(self.scenario).detect_radius_m
 
     def sense_terrain(
-        self, robot_xy: ArrayLike, kind: str, rng: np.random.Generator
+        self, robot_xy: ArrayLike, kind: str, rng: np.random.Generator,
+        radius_m: float | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """One step's elevation measurements: points (k, 2) and noisy elevations (k,) [m].
 
-        k = biped_terrain_samples / quad_terrain_samples points uniform over the footprint disk
-        (1.5 m biped, 3 m quadrotor by default) inside the map, each with Gaussian noise of std
-        terrain_noise_std_m.
+        k = biped_terrain_samples / quad_terrain_samples points uniform over the footprint disk of
+        `radius_m` (default: the kind's nominal footprint, 1.5 m biped, 3 m quadrotor) inside the
+        map, each with Gaussian noise of std terrain_noise_std_m.
         """
         n = profile(kind).sensing(self.scenario).terrain_samples
-        xy = sample_disk_in_map(robot_xy, self.terrain_radius_m(kind), n, self.map.size_m, rng)
+        radius = self.terrain_radius_m(kind) if radius_m is None else radius_m
+        xy = sample_disk_in_map(robot_xy, radius, n, self.map.size_m, rng)
         z = self.terrain.elevation(xy) + self.sensing.terrain_noise_std_m * rng.standard_normal(n)
         return xy, z
 

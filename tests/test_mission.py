@@ -218,7 +218,7 @@ def test_searchers_targets_are_conflict_free_after_every_assignment():
 
 
 def test_a_step_in_which_no_robot_maps_terrain(tiny):
-    sensing = replace(tiny.sensing, biped_terrain_every_steps=2)  # quadrotors map on MAPPING
+    sensing = replace(tiny.sensing, biped_terrain_every_steps=2, quad_terrain_tasks=("MAPPING",))
     m = Mission(replace(tiny, sensing=sensing), seed=0)
     n0 = m.initial_record.metrics.n_terrain_points
     first = m.step()  # step 1: bipeds skip, quadrotors search

@@ -211,11 +211,11 @@ def test_round_trip_of_optional_values_and_odd_strings(tmp_path):
         base,
         name='odd "name"',
         description='quotes " \\ backslash, tab\t, newline\n, unicode \u00e9\u2192, del \x7f',
-        subjects=(SubjectConfig("S1", "S1", None, 1), SubjectConfig("S2", "S2", (3.0, 5.0))),
+        subjects=(SubjectConfig("S1", "S1", None, 1), SubjectConfig("S2", "S2", (7.0, 9.2))),
         tasks=base.tasks + (TaskConfig("EXTRA", "search", 0, None, ("biped",)),),
         formulas={**base.formulas, "with space": "F found"},
         belief=dataclasses.replace(
-            base.belief, points=base.belief.points + (BeliefPointConfig((1.0, 9.0), 2.5),)
+            base.belief, points=base.belief.points + (BeliefPointConfig((9.2, 9.0), 2.5),)
         ),
     )
     check_scenario(s)
@@ -458,7 +458,7 @@ def _mutate(data: dict[str, Any], rng: random.Random) -> str:
 def test_fuzzed_files_give_only_scenario_errors(tmp_path):
     rng = random.Random(1234)
     base = tomllib.loads((REPO_SCENARIOS / "paper_default.toml").read_text())
-    base["belief"]["points"] = [{"position_m": [5, 5], "confidence_m": 1}]
+    base["belief"]["points"] = [{"position_m": [12, 12], "confidence_m": 1}]
     base["environment"] = {"wind_zones": [{"center_m": [9.0, 9.0], "radius_m": 2.0}]}
     base["subjects"][1]["position_m"] = [10.0, 10.0]
     base["subjects"][1]["near_belief"] = 0
@@ -828,3 +828,26 @@ def test_fuzzed_numbers_are_refused_or_run(request):
     failures = [r for r in results if r["error"] is not None or r["s"] > 60]
     assert len(results) == len(loaded)
     assert not failures, failures
+
+
+def test_belief_points_and_subjects_must_keep_clear_of_the_starts(tmp_path):
+    from sar_viz.scenario import ScenarioError
+
+    text = (REPO_SCENARIOS / "tiny.toml").read_text()
+    bad = tmp_path / "close.toml"
+    bad.write_text(text.replace("position_m = [7.0, 9.2]", "position_m = [3.0, 5.0]"))
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(bad)
+    message = str(err.value)
+    assert "subjects[1].position_m" in message and "min_start_distance_m = 8" in message
+    assert "2.69 m from quad_1's start" in message  # the nearest start, named
+    roomy = tmp_path / "roomy.toml"
+    roomy.write_text(text.replace("position_m = [7.0, 9.2]", "position_m = [3.0, 5.0]")
+                     .replace("[belief]", "[belief]\nmin_start_distance_m = 2.0"))
+    assert load_scenario(roomy).belief.min_start_distance_m == 2.0
+    crowded = tmp_path / "crowded.toml"
+    crowded.write_text((REPO_SCENARIOS / "large_team.toml").read_text()
+                       .replace("[belief]", "[belief]\nmin_start_distance_m = 60.0"))
+    with pytest.raises(ScenarioError, match="belief.min_start_distance_m: expected a distance "
+                                            "that leaves room"):
+        load_scenario(crowded)

@@ -149,7 +149,7 @@ def test_draw_belief_points_random_and_explicit(paper):
 
 
 def test_subjects_are_drawn_near_their_belief_point(paper):
-    points = (BeliefPointConfig((6.0, 7.0), 2.0), BeliefPointConfig((14.0, 3.0), 1.0))
+    points = (BeliefPointConfig((10.0, 10.0), 2.0), BeliefPointConfig((14.0, 3.0), 1.0))
     rng = np.random.default_rng(5)
     draws = np.array([draw_subject_positions(paper, points, rng) for _ in range(4000)])
     std = paper.belief.subject_draw_std_m
@@ -171,7 +171,7 @@ def test_explicit_subject_positions_and_determinism():
     tiny = load_scenario("tiny")
     w = World(tiny, tiny.belief.points, np.random.default_rng(0))
     assert w.subject_ids == ("S1", "S2")
-    np.testing.assert_array_equal(w.subject_positions, [[5.5, 2.5], [3.0, 5.0]])
+    np.testing.assert_array_equal(w.subject_positions, [[9.0, 6.6], [7.0, 9.2]])
     paper = load_scenario("paper_default")
     a = World(paper, draw_belief_points(paper, r := np.random.default_rng(9)), r)
     b = World(paper, draw_belief_points(paper, r := np.random.default_rng(9)), r)
@@ -270,3 +270,20 @@ def test_initial_terrain_data(world):
     assert xy.shape == (40, 2) and z.shape == (40,)
     assert np.all(world.in_map(xy))
     assert np.abs(z - world.terrain.elevation(xy)).max() < 0.1
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_drawn_belief_points_and_subjects_keep_clear_of_every_start(paper, seed):
+    rng = np.random.default_rng(seed)
+    points = draw_belief_points(paper, rng)
+    subjects = draw_subject_positions(paper, points, rng)
+    starts = np.array([r.start[:2] for r in paper.robots])
+    d_min = paper.belief.min_start_distance_m
+    for xy in [p.position_m for p in points] + list(subjects):
+        assert np.min(np.linalg.norm(starts - np.asarray(xy), axis=1)) >= d_min
+
+
+def test_a_subject_that_cannot_be_drawn_clear_of_the_starts_is_a_clear_error(paper):
+    s = dataclasses.replace(paper, subjects=(SubjectConfig("S1", "S1", None, 0),))
+    with pytest.raises(ValueError, match="could not draw subject S1 8 m from every robot"):
+        draw_subject_positions(s, [((1.5, 1.5), 1.0)], np.random.default_rng(0))

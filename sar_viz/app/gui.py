@@ -30,6 +30,7 @@ from sar_viz.app.commands import (
     StepOnce,
 )
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
+from sar_viz.kinds import profile
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights, StepRecord
 
 WEIGHT_RANGE = (0.0, MAX_WEIGHT)
@@ -274,7 +275,7 @@ class Panels:
         if self.plot_slopes is not None:
             self.plot_slopes.remove()
             self.plot_slopes = None
-        bipeds = [r.id for r in scenario.robots if r.kind == "biped"]
+        bipeds = [r.id for r in scenario.robots if profile(r.kind).walks_on_terrain]
         self.history.slopes = {rid: deque(maxlen=PLOT_HISTORY) for rid in bipeds}
         if not bipeds:
             return

@@ -7,8 +7,12 @@ Both are built once per robot and sent as GLB; afterwards only their pose change
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import trimesh
+
+from sar_viz.config import Scenario
 
 RGB = tuple[int, int, int]
 
@@ -72,8 +76,16 @@ def quadrotor_mesh(arm_length_m: float = 0.35, color: RGB = (40, 120, 230)) -> t
     return trimesh.util.concatenate(parts)
 
 
-def mesh_for(kind: str, com_height_m: float = 1.02) -> trimesh.Trimesh:
-    """The mesh of a robot kind (`biped` or `quadrotor`)."""
-    if kind == "biped":
-        return biped_mesh(com_height_m)
-    return quadrotor_mesh()
+MESHES: dict[str, Callable[[Scenario], trimesh.Trimesh]] = {
+    "digit": lambda s: biped_mesh(s.biped.com_height_m),
+    "quadrotor": lambda s: quadrotor_mesh(),
+}
+"""Mesh builders by name (`KindProfile.mesh`)."""
+
+
+def mesh_for(name: str, scenario: Scenario) -> trimesh.Trimesh:
+    """The mesh named by a kind's profile (`KindProfile.mesh`), sized for the scenario."""
+    try:
+        return MESHES[name](scenario)
+    except KeyError:
+        raise ValueError(f"no mesh named {name!r} (known: {', '.join(MESHES)})") from None

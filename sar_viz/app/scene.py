@@ -45,6 +45,7 @@ from sar_viz.app import colors
 from sar_viz.app.legend import ColourBar
 from sar_viz.app.meshes import mesh_for
 from sar_viz.config import Scenario
+from sar_viz.kinds import profile
 from sar_viz.record import GridView, StepRecord
 
 MAX_MESH_CELLS = 80
@@ -482,12 +483,12 @@ class MissionScene:
             self.robot_rgb[robot.id] = rgb
             x, y, heading = robot.start
             ground = float(self.ground_height(np.array([[x, y]]))[0])
-            z0 = ground + (scenario.biped.com_height_m if robot.kind == "biped"
-                           else scenario.quadrotor.cruise_altitude_m)
+            kind = profile(robot.kind)
+            z0 = ground + kind.body_height_m(scenario)
             frame = self._add(sc.add_frame(
                 f"/robots/{robot.id}", show_axes=False, position=(x, y, z0),
                 wxyz=vtf.SO3.from_z_radians(float(heading)).wxyz))
-            mesh = mesh_for(robot.kind, scenario.biped.com_height_m)
+            mesh = mesh_for(kind.mesh, scenario)
             body = self._add(sc.add_glb(f"/robots/{robot.id}/body", glb_data=_glb(mesh),
                                         cast_shadow=False, receive_shadow=False))
             if self._on_select is not None:
@@ -495,11 +496,10 @@ class MissionScene:
             self.robot_bodies[robot.id] = body
             self.robot_labels[robot.id] = self._add(sc.add_label(
                 f"/robots/{robot.id}/label", robot.id,
-                position=(0.0, 0.0, 0.95 if robot.kind == "biped" else 0.4),
+                position=(0.0, 0.0, kind.label_height_m),
                 anchor="bottom-center", font_screen_scale=0.85))
             self.robot_frames[robot.id] = frame
-            radius = (scenario.sensing.biped_terrain_radius_m if robot.kind == "biped"
-                      else scenario.sensing.quad_terrain_radius_m)
+            radius = profile(robot.kind).sensing(scenario).footprint_radius_m()
             self.footprints[robot.id] = self._add(sc.add_line_segments(
                 f"/footprints/{robot.id}", circle_segments(radius), rgb, thickness=0.04,
                 position=(x, y, ground + 0.05)))
@@ -569,9 +569,8 @@ class MissionScene:
         assert self._truth is not None
         z = self._truth.layers["elevation"]
         z_lo, z_hi = (float(np.nanmin(z)), float(np.nanmax(z))) if z.size else (0.0, 0.0)
-        kinds = {r.kind for r in self.scenario.robots}
-        above = max([self.scenario.quadrotor.cruise_altitude_m] * ("quadrotor" in kinds)
-                    + [self.scenario.biped.com_height_m] * ("biped" in kinds) + [0.0])
+        above = max([profile(r.kind).body_height_m(self.scenario) for r in self.scenario.robots]
+                    + [0.0])
         panel = GUI_PANEL_PX if viewport_px[0] >= NARROW_VIEWPORT_PX else 0.0
         fov = math.radians(OPENING_FOV_DEG) if fov_rad is None else fov_rad
         return framing_camera(self.scenario.map.size_m, fov_rad=fov,

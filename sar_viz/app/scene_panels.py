@@ -24,6 +24,7 @@ from sar_viz.app.commands import AnyCommand, SetDisplay
 from sar_viz.app.legend import legend_html
 from sar_viz.app.scene import MissionScene
 from sar_viz.config import Scenario
+from sar_viz.kinds import profile
 from sar_viz.record import AutomatonView, MissionView, StepRecord
 
 NO_FOLLOW = "none"
@@ -58,7 +59,7 @@ def robot_details_html(record: StepRecord, robot_id: str) -> str:
         rows.append(("MPC plan cost", _fmt(robot.plan_cost, 3) + (f" ({terms})" if terms else "")))
     else:
         rows.append(("MPC plan cost", f"- (not reported; solver {html.escape(record.mpc_status)})"))
-    if robot.kind == "biped":
+    if profile(robot.kind).walks_on_terrain:
         rows.append(("|lateral slope|", _fmt(robot.lateral_slope, 3) + " m/m"))
     body = "".join(f"<tr><td style='color:#868e96;padding-right:6px'>{k}</td><td>{v}</td></tr>"
                    for k, v in rows)

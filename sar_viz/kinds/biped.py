@@ -14,8 +14,9 @@ from sar_viz.kinds.profile import FloatArray, KindProfile, KindSensing, TerrainG
 
 def _sensing(s: Scenario) -> KindSensing:
     c = s.sensing
-    return KindSensing(c.biped_terrain_radius_m, c.biped_terrain_samples,
-                       c.biped_terrain_every_steps, (), c.biped_detect_radius_m)
+    return KindSensing(c.biped_sensor_height_m, math.radians(c.biped_sensor_half_fov_deg), False,
+                       c.biped_terrain_samples, c.biped_terrain_every_steps, (),
+                       c.biped_detect_radius_m)
 
 
 def _initial_state(s: Scenario, start: tuple[float, float, float], ground_m: float) -> FloatArray:
@@ -47,5 +48,5 @@ PROFILE = KindProfile(
     heading_rad=lambda state: float(state[4]),
     body_height_m=lambda s: s.biped.com_height_m,
     mesh="digit",
-    label_height_m=0.9,
+    label_height_m=0.95,
 )

@@ -8,6 +8,7 @@ table in `sar_viz.kinds`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -24,10 +25,18 @@ TerrainGradient = Callable[[FloatArray], FloatArray]
 
 @dataclass(frozen=True)
 class KindSensing:
-    """A kind's sensors, read from the scenario's `[sensing]` section (SPEC section 2)."""
+    """A kind's sensors, read from the scenario's `[sensing]` section (SPEC section 2).
 
-    terrain_radius_m: float
-    """Footprint radius of the elevation sensor [m]."""
+    The range sensor looks down in a cone: it sees a disk of the ground of radius
+    height * tan(half angle) (README "Fidelity")."""
+
+    sensor_height_m: float
+    """Height of the range sensor above the ground: fixed (biped), or nominal (a quadrotor
+    at its cruise altitude; its footprint follows its actual height) [m]."""
+    half_fov_rad: float
+    """Half-angle of the downward sensing cone [rad]."""
+    height_follows_state: bool
+    """The footprint follows the robot's actual height above the ground (it flies)."""
     terrain_samples: int
     """Elevation samples per sensing step."""
     terrain_every_steps: int
@@ -36,6 +45,14 @@ class KindSensing:
     """If not empty, elevation is sensed only while on one of these tasks."""
     detect_radius_m: float
     """A subject within this distance is detected [m]."""
+
+    def footprint_radius_m(self, height_above_ground_m: float | None = None) -> float:
+        """Radius of the ground disk the range sensor sees [m]; at the nominal height unless
+        the kind's footprint follows its actual height and one is given."""
+        h = self.sensor_height_m
+        if self.height_follows_state and height_above_ground_m is not None:
+            h = height_above_ground_m
+        return max(float(h), 0.0) * math.tan(self.half_fov_rad)
 
 
 @dataclass(frozen=True)

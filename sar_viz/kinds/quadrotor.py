@@ -17,8 +17,9 @@ HEADING_MIN_SPEED_MPS = 0.05
 
 def _sensing(s: Scenario) -> KindSensing:
     c = s.sensing
-    return KindSensing(c.quad_terrain_radius_m, c.quad_terrain_samples,
-                       c.quad_terrain_every_steps, c.quad_terrain_tasks, c.quad_detect_radius_m)
+    return KindSensing(s.quadrotor.cruise_altitude_m, math.radians(c.quad_sensor_half_fov_deg),
+                       True, c.quad_terrain_samples, c.quad_terrain_every_steps,
+                       c.quad_terrain_tasks, c.quad_detect_radius_m)
 
 
 def _initial_state(s: Scenario, start: tuple[float, float, float], ground_m: float) -> FloatArray:
@@ -54,5 +55,5 @@ PROFILE = KindProfile(
     heading_rad=_heading,
     body_height_m=lambda s: s.quadrotor.cruise_altitude_m,
     mesh="quadrotor",
-    label_height_m=0.35,
+    label_height_m=0.4,
 )
