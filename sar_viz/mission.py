@@ -28,10 +28,12 @@ from sar_viz.kinds import profile
 from sar_viz.maps import BeliefMap, TerrainMap
 from sar_viz.planner import Planner, RobotView
 from sar_viz.record import (
+    AddWindZone,
     AutomatonView,
     Command,
     GridView,
     Metrics,
+    RemoveWindZone,
     RobotState,
     SetAblation,
     SetAlphas,
@@ -185,9 +187,25 @@ class Mission:
             if command.subject is not None and command.subject not in ids:
                 raise ValueError(f"SetEnvironment.subject: expected one of {sorted(ids)}, "
                                  f"got {command.subject!r}")
+        elif isinstance(command, AddWindZone):
+            _check_wind_zone(command, self.scenario.map.size_m)
+        elif isinstance(command, RemoveWindZone):
+            n = self._wind_zone_count_after_pending()
+            index = command.index
+            if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+                raise ValueError(f"RemoveWindZone.index: expected an index of a wind zone "
+                                 f"(0 to {n - 1}), got {index!r}" if n else
+                                 f"RemoveWindZone.index: there is no wind zone, got {index!r}")
         elif not isinstance(command, SetAblation):
             raise ValueError(f"not a mission command: {command!r}")
         self._pending.append(command)
+
+    def _wind_zone_count_after_pending(self) -> int:
+        """How many wind zones the world has once the queued commands took effect."""
+        n = len(self.world.wind_zones)
+        for cmd in self._pending:
+            n += isinstance(cmd, AddWindZone) - isinstance(cmd, RemoveWindZone)
+        return n
 
     # ------------------------------------------------------------------ the loop
     def step(self) -> StepRecord:
@@ -235,6 +253,15 @@ class Mission:
         for cmd in self._pending:
             if isinstance(cmd, SetEnvironment):
                 self.supervisor.set_forced(cmd.subject, cmd.wind, cmd.untraversable)
+            elif isinstance(cmd, AddWindZone):
+                # The ground truth changes; this step's automata stage observes it (O_E1) at
+                # the found subjects, as it does a scenario zone (paper Sec. IV).
+                zone = WindZoneConfig((float(cmd.center_m[0]), float(cmd.center_m[1])),
+                                      float(cmd.radius_m))
+                self.world.wind_zones = (*self.world.wind_zones, zone)
+            elif isinstance(cmd, RemoveWindZone):
+                zones = self.world.wind_zones
+                self.world.wind_zones = zones[:cmd.index] + zones[cmd.index + 1:]
             else:
                 self.planner.apply(cmd)
         self._pending = []
@@ -370,6 +397,20 @@ def _check_weights(command: str, **values: float) -> None:
     for name, value in values.items():
         if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
             raise ValueError(f"{command}.{name}: expected a finite number >= 0, got {value!r}")
+
+
+def _check_wind_zone(command: AddWindZone, size_m: tuple[float, float]) -> None:
+    center, radius = command.center_m, command.radius_m
+    w, h = size_m
+    ok = (isinstance(center, tuple | list) and len(center) == 2
+          and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                  for v in center))
+    if not ok or not (0.0 <= center[0] <= w and 0.0 <= center[1] <= h):
+        raise ValueError(f"AddWindZone.center_m: expected a point inside the map [0, {w:g}] x "
+                         f"[0, {h:g}], got {center!r}")
+    if not (isinstance(radius, int | float) and not isinstance(radius, bool)
+            and math.isfinite(radius) and radius > 0.0):
+        raise ValueError(f"AddWindZone.radius_m: expected a finite number > 0, got {radius!r}")
 
 
 def _pick(override: bool | None, default: bool) -> bool:

@@ -182,7 +182,27 @@ class SetAblation:
     slope_cost: bool = True
 
 
-Command = SetWeights | SetAlphas | SetEnvironment | SetAblation
+@dataclass(frozen=True)
+class AddWindZone:
+    """A wind zone appears in the ground truth (`World.wind_zones`) before the next step; the
+    supervisor observes O_E1 at the found subjects inside it from that step on (paper Sec. IV),
+    as it does for the scenario's own zones."""
+
+    center_m: tuple[float, float]
+    """Centre [m]; inside the map."""
+    radius_m: float
+    """Radius [m]; > 0."""
+
+
+@dataclass(frozen=True)
+class RemoveWindZone:
+    """The wind zone at this index of `World.wind_zones` (as it stands once the commands queued
+    before this one took effect) is gone before the next step."""
+
+    index: int
+
+
+Command = SetWeights | SetAlphas | SetEnvironment | SetAblation | AddWindZone | RemoveWindZone
 
 
 @runtime_checkable

@@ -11,6 +11,7 @@ import csv
 import json
 import os
 import shutil
+import stat
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -399,3 +400,33 @@ def write_experiment(out: Path, scenario_name: str, results: list[Any], table: s
     fig.tight_layout()
     fig.savefig(out / "lateral_slopes.png", dpi=110)
     plt.close(fig)
+
+
+# -- one file written on a browser's behalf ---------------------------------------------------
+
+
+def write_text_in(folder: Path, name: str, text: str, *, overwrite: bool = False) -> Path:
+    """Write `text` (UTF-8) to the file `name` directly inside `folder`, and nowhere else.
+
+    For a name that came from a browser (`sar-viz serve`'s `Save scenario`): `name` must be a
+    bare file name (no separator, not `.` / `..`); the file is opened without following a
+    symlink (`O_NOFOLLOW`: a link planted in the folder cannot send the write elsewhere),
+    created only if absent unless `overwrite`, and must be a regular file (a FIFO or a device
+    is refused, not blocked on). Raises ValueError for a bad name, FileExistsError, or OSError.
+    """
+    if not name or name in (".", "..") or any(c in name for c in "/\\\0"):
+        raise ValueError(f"{name[:60]!r} is not a bare file name")
+    path = folder.resolve(strict=True) / name
+    flags = (os.O_WRONLY | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+             | getattr(os, "O_NONBLOCK", 0) | (os.O_TRUNC if overwrite else os.O_EXCL))
+    fd = os.open(path, flags, 0o644)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(f"{name!r} is not a regular file")
+        data = text.encode("utf-8")
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+    finally:
+        os.close(fd)
+    return path

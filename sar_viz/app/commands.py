@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
+from sar_viz.app.editing import EditCommand, MoveItem
 from sar_viz.record import Command as MissionCommand
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
 
@@ -55,7 +56,7 @@ class SetDisplay:
 
 
 AppCommand = Play | Pause | StepOnce | Reset | LoadScenario | SetSpeed | SetDisplay
-AnyCommand = AppCommand | MissionCommand
+AnyCommand = AppCommand | MissionCommand | EditCommand
 
 
 def supersedes_key(command: AnyCommand) -> Hashable | None:
@@ -75,6 +76,8 @@ def supersedes_key(command: AnyCommand) -> Hashable | None:
         return ("environment", command.subject)
     if isinstance(command, (SetAlphas, SetAblation)):
         return (type(command).__name__,)
+    if isinstance(command, MoveItem) and not command.final:
+        return ("edit-move", command.key)  # a drag's intermediate poses
     return None
 
 

@@ -53,10 +53,18 @@ import websockets.asyncio.server as ws_server
 from viser import _messages as viser_messages
 from websockets.http11 import Request, Response
 
-MAX_FRAME_BYTES = 256 * 1024
-"""Largest websocket frame a client may send. The app's clients send camera poses and GUI
-values (well under 1 kB); viser's own limit (50 MB) is for uploads and renders, which the app
-does not use."""
+UPLOAD_PART_BYTES = 512 * 1024
+"""viser's browser client sends an upload in parts of this size (`UploadButton.tsx`)."""
+MAX_UPLOAD_BYTES = 256 * 1024
+"""Largest file a client may upload (`Open scenario`: a scenario file is a few kB): one part."""
+MAX_OPEN_UPLOADS = 2
+"""Uploads one connection may have started and not finished."""
+MAX_FRAME_BYTES = UPLOAD_PART_BYTES + 4096
+"""Largest websocket frame a client may send. Camera poses and GUI values are well under 1 kB;
+one upload part (with its envelope) is the largest frame a browser sends, so a file over
+`MAX_UPLOAD_BYTES` reaches the guard and is refused with a message instead of closing the
+connection. viser's own limit (50 MB) is for large uploads and renders, which the app does
+not take."""
 MAX_TEXT_CHARS = 1000
 """Longest text a text widget accepts."""
 JS_SAFE_INT = 2**53 - 1
@@ -323,11 +331,64 @@ _CLICK_FIELDS: Mapping[str, Callable[[object], bool]] = {
     "modifier": lambda x: x is None or x in _KEY_MODIFIERS,
     "owner": lambda x: isinstance(x, str) and len(x) <= 64,
 }
+_SCENE_POINTER_FIELDS: Mapping[str, Callable[[object], bool]] = {
+    # A click anywhere in the scene (the Edit folder's placing and picking): a ray. The app
+    # registers no rectangle selection, so only clicks, with their one screen point.
+    "event_type": lambda x: x == "click",
+    "ray_origin": lambda x: _vector(x, 3),
+    "ray_direction": lambda x: _vector(x, 3),
+    "screen_pos": lambda x: isinstance(x, (list, tuple)) and len(x) == 1 and _vector(x[0], 2),
+    "modifier": lambda x: x is None or x in _KEY_MODIFIERS,
+}
+_NODE_NAME = _CLICK_FIELDS["name"]
+_OWNER = _CLICK_FIELDS["owner"]
+_TRANSFORM_FIELDS: Mapping[str, Callable[[object], bool]] = {
+    # A drag of the Edit folder's gizmo: viser looks the name up among its transform controls
+    # and ignores any other.
+    "name": _NODE_NAME,
+    "wxyz": lambda x: _vector(x, 4),
+    "position": lambda x: _vector(x, 3),
+    "owner": _OWNER,
+}
+_DRAG_PHASE_FIELDS: Mapping[str, Callable[[object], bool]] = {"name": _NODE_NAME, "owner": _OWNER}
+
+
+def _id_text(x: object) -> bool:
+    return isinstance(x, str) and 0 < len(x) <= 64
+
+
+def _count(x: object, hi: int) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= hi
+
+
+_UPLOAD_START_FIELDS: Mapping[str, Callable[[object], bool]] = {
+    # `Open scenario`: one small file. Which button, and how many are open, is checked per
+    # connection (`UploadGuard`); the bounds here keep viser from buffering anything larger.
+    "source_component_uuid": _id_text,
+    "transfer_uuid": _id_text,
+    "filename": lambda x: isinstance(x, str) and len(x) <= 255,
+    "mime_type": lambda x: isinstance(x, str) and len(x) <= 255,
+    "part_count": lambda x: _count(x, 1),
+    "size_bytes": lambda x: _count(x, MAX_UPLOAD_BYTES),
+}
+_UPLOAD_PART_FIELDS: Mapping[str, Callable[[object], bool]] = {
+    "source_component_uuid": lambda x: x is None or _id_text(x),
+    "transfer_uuid": _id_text,
+    "part_index": lambda x: _count(x, 0),
+    "content": lambda x: isinstance(x, bytes) and len(x) <= MAX_UPLOAD_BYTES,
+}
 ACCEPTED_MESSAGES: Mapping[str, Mapping[str, Callable[[object], bool]]] = {
     "ViewerCameraMessage": _CAMERA_FIELDS, "GuiUpdateMessage": _GUI_UPDATE_FIELDS,
-    "SceneNodeClickMessage": _CLICK_FIELDS}
+    "SceneNodeClickMessage": _CLICK_FIELDS, "ScenePointerMessage": _SCENE_POINTER_FIELDS,
+    "TransformControlsUpdateMessage": _TRANSFORM_FIELDS,
+    "TransformControlsDragStartMessage": _DRAG_PHASE_FIELDS,
+    "TransformControlsDragEndMessage": _DRAG_PHASE_FIELDS,
+    "FileTransferStartUpload": _UPLOAD_START_FIELDS, "FileTransferPart": _UPLOAD_PART_FIELDS}
 """The client messages that reach viser, with a check of each field. Add a type here when the
-app starts using it (`SceneNodeClickMessage`: the scene's clickable robots and subjects)."""
+app starts using it (`SceneNodeClickMessage`: the scene's clickable robots and subjects;
+`ScenePointerMessage`, the transform-control messages and the two upload messages: the Edit
+folder, issue 16)."""
+UPLOAD_MESSAGES = frozenset({"FileTransferStartUpload", "FileTransferPart"})
 
 
 def frame_problem(raw: object) -> str | None:
@@ -355,6 +416,39 @@ def frame_problem(raw: object) -> str | None:
     except Exception:  # noqa: BLE001 - anything viser's decoder would raise on
         return f"a {kind} viser cannot decode"
     return None
+
+
+class UploadGuard:
+    """One connection's uploads: a start must name an upload button and fit
+    `MAX_OPEN_UPLOADS`; a part must belong to a transfer this connection started, in its
+    declared size. viser itself buffers parts for any transfer id and lets a start name any
+    widget (whose value it then replaces with the file)."""
+
+    def __init__(self, is_upload_button: Callable[[str], bool]) -> None:
+        self._is_upload_button = is_upload_button
+        self._open: dict[str, int] = {}
+        """transfer id -> declared size [bytes]."""
+
+    def problem(self, raw: bytes) -> str | None:
+        """Why this (already well-formed) upload frame must not reach viser."""
+        message = msgspec.msgpack.decode(raw)
+        if message["type"] == "FileTransferStartUpload":
+            if not self._is_upload_button(message["source_component_uuid"]):
+                return "an upload to a widget that is not an upload button"
+            if message["part_count"] != (1 if message["size_bytes"] else 0):
+                return "an upload whose part count does not match its size"
+            if message["transfer_uuid"] in self._open or len(self._open) >= MAX_OPEN_UPLOADS:
+                return "an upload while others are still open"
+            if message["part_count"]:
+                self._open[message["transfer_uuid"]] = message["size_bytes"]
+            return None
+        size = self._open.get(message["transfer_uuid"])
+        if size is None:
+            return "an upload part of no upload this connection started"
+        if len(message["content"]) != size:
+            return "an upload part of the wrong size"
+        del self._open[message["transfer_uuid"]]  # one part is the whole file
+        return None
 
 
 # -- GUI values ---------------------------------------------------------------------------------
@@ -471,6 +565,11 @@ def _check_tuple(raw: object, current: Sequence[Any], bounds: list[tuple[Any, An
 _INSTALL_LOCK = threading.Lock()
 
 
+def _is_upload_frame(raw: bytes) -> bool:
+    # A cheap look before decoding twice: msgpack writes the type string verbatim.
+    return b"FileTransfer" in raw[:200] and msgspec.msgpack.decode(raw)["type"] in UPLOAD_MESSAGES
+
+
 class _GuardedConnection:
     """A websocket connection as viser's handler sees it: `recv()` returns only the frames
     `frame_problem` lets through; everything else is delegated."""
@@ -478,14 +577,19 @@ class _GuardedConnection:
     def __init__(self, connection: ws_server.ServerConnection, guard: Guard) -> None:
         self._connection = connection
         self._guard = guard
+        self._uploads = UploadGuard(guard.is_upload_button)
 
     async def recv(self, *args: Any, **kwargs: Any) -> Any:
         while True:
             raw = await self._connection.recv(*args, **kwargs)
             problem = frame_problem(raw)
+            if problem is None and _is_upload_frame(raw):
+                problem = self._uploads.problem(raw)
             if problem is None:
                 return raw
             self._guard.note_dropped(problem)
+            if "upload" in problem.lower():
+                self._guard.note_upload_refused(problem)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._connection, name)
@@ -510,6 +614,21 @@ class Guard:
         self._corrected: dict[tuple[Any, str], float] = {}
         """(client, widget uuid) -> when a correction was last sent."""
         self.server: viser.ViserServer | None = None
+        self.on_upload_refused: Callable[[str], None] | None = None
+        """Called (on viser's event loop) with the reason when an upload is refused, e.g. a
+        file over `MAX_UPLOAD_BYTES` (the app tells the browsers; the guard cannot tell which
+        client sent it)."""
+
+    def is_upload_button(self, uuid: str) -> bool:
+        handle = self.server.gui._gui_input_handle_from_uuid.get(uuid) if self.server else None
+        return isinstance(handle, viser.GuiUploadButtonHandle) and not handle._impl.removed
+
+    def note_upload_refused(self, problem: str) -> None:
+        if self.on_upload_refused is not None:
+            try:
+                self.on_upload_refused(problem)
+            except Exception as exc:  # noqa: BLE001 - a listener must not end the connection
+                print(f"sar_viz: upload listener failed: {exc}", file=sys.stderr, flush=True)
 
     # -- one line on stderr per kind of refusal (a flood must not flood the console) ----------
 

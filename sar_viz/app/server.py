@@ -44,6 +44,8 @@ from sar_viz.app.commands import (
     StepOnce,
     merge_batch,
 )
+from sar_viz.app.edit_panel import Editor
+from sar_viz.app.editing import EDIT_COMMANDS, EditCommand, OpenScenario, SetEditMode
 from sar_viz.app.scene import MissionScene, SceneSettings
 from sar_viz.app.scene_panels import ScenePanels
 from sar_viz.config import Scenario
@@ -101,6 +103,8 @@ class ViserApp:
             and the one served; nothing else can be loaded from the GUI.
         allow_origins: Origins (`http://host:port`) accepted besides the server's own.
         token: When set, every request must carry it (the printed URL does).
+        save_dir: Folder the Edit folder's `Save scenario` may also write into (only when a
+            browser asks; None: downloads only). `sar-viz serve` gives its working directory.
     """
 
     def __init__(self, scenario: Scenario | str, seed: int | None = None, *,
@@ -110,7 +114,7 @@ class ViserApp:
                  list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
                  steps_per_s: float = 5.0, autoplay: bool = False,
                  extra_scenarios: Sequence[str] = (), allow_origins: Sequence[str] = (),
-                 token: str | None = None) -> None:
+                 token: str | None = None, save_dir: Path | None = None) -> None:
         self._factory = mission_factory or default_mission_factory
         self._load = load_scenario or _default_load
         self._list = list_scenarios or _default_list
@@ -144,6 +148,9 @@ class ViserApp:
         self.scene: MissionScene | None = None
         self.panels: gui_mod.Panels | None = None
         self.scene_panels: ScenePanels | None = None
+        self.save_dir = save_dir
+        self.editor: Editor | None = None
+        """The Edit folder and the edit state (issue 16)."""
         self.record: StepRecord | None = None
         self.error: str | None = None
         self.ticks = 0
@@ -207,6 +214,7 @@ class ViserApp:
             self.scene_panels = ScenePanels(server, self.commands.put,
                                             after_order=self.panels.status.order,
                                             view_folder=self.panels.view_folder)
+            self._start_editor()
             self._install(mission, record)
         except BaseException:
             server.stop()
@@ -284,6 +292,12 @@ class ViserApp:
 
     def _handle(self, command: AnyCommand) -> None:
         self.commands_applied += 1
+        if isinstance(command, EDIT_COMMANDS):
+            self._edit(command)
+            self._status_dirty = True
+            return
+        if self._edit_blocks(command):
+            return
         if isinstance(command, Play):
             if self.mission is not None and self.mission.done:
                 self._set_error("the mission is complete: press Reset to run it again")
@@ -419,6 +433,8 @@ class ViserApp:
         self._last_fallback_step = None
         self._events.clear()
         self._show(record)
+        if self.editor is not None:
+            self.editor.bind(mission, self.seed)
 
     def _reset(self, seed: int | None) -> None:
         self.playing = False
@@ -475,6 +491,65 @@ class ViserApp:
             raise
         with self.panels.programmatic():
             self.panels.seed.value = seed
+        self._set_error(None)
+
+    # -- editing (issue 16) --------------------------------------------------------------------
+
+    def _start_editor(self) -> None:
+        assert self.server is not None
+        self.editor = Editor(self.server, self.commands.put, self.scenario, self.seed,
+                             self.save_dir)
+        if self.guard is not None:
+            self.guard.on_upload_refused = self.editor.upload_refused
+
+    def _edit_blocks(self, command: AnyCommand) -> bool:
+        """Play and Step wait while Edit mode is on (the mission is paused for editing)."""
+        if isinstance(command, (Play, StepOnce)) and self.editor is not None \
+                and self.editor.active:
+            self._set_error("Edit mode is on: apply or discard the edits, or uncheck Edit "
+                            "mode, to run the mission")
+            return True
+        return False
+
+    def _edit(self, command: EditCommand) -> None:
+        assert self.editor is not None
+        if isinstance(command, SetEditMode) and command.on:
+            self.playing = False
+        scenario = self.editor.handle(command)
+        if scenario is not None:
+            self._run_edited(command, scenario)
+
+    def _run_edited(self, command: EditCommand, scenario: Scenario) -> None:
+        """Start the mission on an edited or uploaded (already validated) scenario; on any
+        failure the running mission is kept and the editor shows why."""
+        assert self.panels is not None and self.editor is not None
+        if isinstance(command, OpenScenario):
+            label = f"upload: {scenario.source}"
+        else:
+            label = self.scenario_label.removesuffix(" (edited)") + " (edited)"
+        seed = int(scenario.seed)
+        try:
+            if not gui_mod.SEED_RANGE[0] <= seed <= gui_mod.SEED_RANGE[1]:
+                raise ServeError(f"seed {seed} is outside {gui_mod.SEED_RANGE}")
+            mission = self._factory(scenario, seed)
+            record = mission.initial_record
+        except Exception as exc:  # noqa: BLE001 - any failure keeps the running mission
+            print(f"sar_viz: could not start the mission on {label!r}: {exc}", file=sys.stderr,
+                  flush=True)
+            self.editor.failed(command, f"could not start the mission on {label!r} "
+                               f"({type(exc).__name__}: {str(exc)[:200]}); still running "
+                               f"{self.scenario_label!r}")
+            return
+        other_map = scenario.map.size_m != self.scenario.map.size_m
+        self.playing = False
+        self.scenario, self.scenario_label, self.seed = scenario, label, seed
+        self._install(mission, record)
+        self.panels.bind_scenario(scenario, label)
+        with self.panels.programmatic():
+            self.panels.seed.value = seed
+        if other_map and self.scene is not None:
+            self.scene.frame_clients()
+        self.editor.applied(command, label)
         self._set_error(None)
 
     def _choices(self) -> dict[str, str]:
@@ -557,7 +632,7 @@ def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: 
                        mission_factory=mission_factory, load_scenario=load_scenario,
                        list_scenarios=list_scenarios, steps_per_s=steps_per_s,
                        autoplay=autoplay, extra_scenarios=extra_scenarios,
-                       allow_origins=allow_origins, token=token_value)
+                       allow_origins=allow_origins, token=token_value, save_dir=Path.cwd())
         app.start()
         try:
             print(f"sar_viz: serving {app.scenario_label!r} (seed {app.seed}) at {app.url}",
