@@ -672,3 +672,122 @@ def test_both_serve_parsers_take_the_same_options() -> None:
     cli = vars(_parser().parse_args(["serve", *argv]))
     assert all(cli[k] == v for k, v in ours.items()), (ours, cli)
     assert CLI_SEED_MAX == SEED_MAX
+
+
+# -- the Edit folder's messages (issue 16) -----------------------------------------------------------
+
+
+def _upload_start(button_uuid: str, transfer: str, size: int, parts: int | None = None,
+                  name: str = "x.toml") -> dict[str, Any]:
+    return {"type": "FileTransferStartUpload", "source_component_uuid": button_uuid,
+            "transfer_uuid": transfer, "filename": name, "mime_type": "application/toml",
+            "part_count": (1 if size else 0) if parts is None else parts, "size_bytes": size}
+
+
+def _upload_part(button_uuid: str, transfer: str, content: bytes) -> dict[str, Any]:
+    return {"type": "FileTransferPart", "source_component_uuid": button_uuid,
+            "transfer_uuid": transfer, "part_index": 0, "content": content}
+
+
+def test_edit_messages_are_checked_field_by_field() -> None:
+    from sar_viz.app.guard import frame_problem
+
+    enc = msgspec.msgpack.encode
+    click = {"type": "ScenePointerMessage", "event_type": "click", "ray_origin": [1.0, 2.0, 3.0],
+             "ray_direction": [0.0, 0.0, -1.0], "screen_pos": [[0.5, 0.5]], "modifier": None}
+    gizmo = {"type": "TransformControlsUpdateMessage", "name": "/edit/gizmo",
+             "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [1.0, 2.0, 0.0], "owner": ""}
+    drag = {"type": "TransformControlsDragEndMessage", "name": "/edit/gizmo", "owner": ""}
+    start = _upload_start("u", "t", 10)
+    part = _upload_part("u", "t", b"0123456789")
+    for good in (click, gizmo, drag, start, part):
+        assert frame_problem(enc(good)) is None, good["type"]
+    bad_fields = [
+        (click, "event_type", "rect-select"), (click, "ray_origin", [math.nan, 0, 0]),
+        (click, "ray_direction", [1e300, 0, 0]), (click, "ray_origin", None),
+        (click, "screen_pos", [[0.5, 0.5], [0.6, 0.6]]), (click, "screen_pos", [0.5, 0.5]),
+        (click, "modifier", "meta"), (gizmo, "name", ""), (gizmo, "position", [1.0, 2.0]),
+        (gizmo, "position", [math.inf, 0, 0]), (gizmo, "wxyz", "abc"), (gizmo, "owner", 7),
+        (drag, "name", "x" * 300), (start, "size_bytes", 10**15), (start, "size_bytes", -1),
+        (start, "part_count", 10**9), (start, "filename", "x" * 300), (start, "transfer_uuid", ""),
+        (part, "part_index", 1), (part, "content", "text"), (part, "content", b"x" * 300_000),
+    ]
+    for message, field, value in bad_fields:
+        assert frame_problem(enc(message | {field: value})) is not None, (field, value)
+    assert frame_problem(enc({**click, "extra": 1})) is not None
+
+
+def upload_button_uuid(probe: ViserProbe) -> str:
+    return next(w.uuid for w in probe.widgets.values() if w.kind == "GuiUploadButtonMessage")
+
+
+def test_uploads_are_bounded_per_connection_and_garbage_is_one_message(app, capfd) -> None:
+    with ViserProbe(app.url).connect() as attacker:
+        button = upload_button_uuid(attacker)
+        play = attacker.widget("Play").uuid
+        attacker.send(_upload_start(button, "big", 300 * 1024))  # over the limit...
+        attacker.send(_upload_part(button, "big", b"x" * (300 * 1024)))
+        settle(app, attacker)  # ...refused with a message, the connection kept
+        assert wait_until(lambda: "at most 256 KiB" in app.editor.w_status.content)
+        frames = [
+            _upload_start(play, "t1", 10),  # a start naming another widget (Play)
+            _upload_part(button, "never-started", b"0123456789"),
+            _upload_start(button, "t2", 10, parts=0),  # parts do not match the size
+        ]
+        for frame in frames:
+            attacker.send(frame)
+        # Uploads left open: at most MAX_OPEN_UPLOADS per connection.
+        for k in range(5):
+            attacker.send(_upload_start(button, f"open{k}", 10))
+        settle(app, attacker)
+        gui = app.server.gui
+        assert len(gui._current_file_upload_states) <= 2
+        assert app.panels.play._impl.value is not None and \
+            not hasattr(app.panels.play.value, "content"), "Play's value left alone"
+        # A file that passes the guard is still only a scenario if the loader says so.
+        mission = app.mission
+        for i, content in enumerate([b"\xff\xfe\x00 not UTF-8", b"[[robots]\n"]):
+            attacker.close()
+            attacker.connect()
+            transfer = f"garbage{i}"
+            attacker.send(_upload_start(button, transfer, len(content), name="../../g.toml"))
+            attacker.send(_upload_part(button, transfer, content))
+            settle(app, attacker)
+            assert wait_until(lambda: "g.toml:" in app.editor.status.problem)
+            assert app.mission is mission
+            problem = app.editor.status.problem
+            assert "\n" not in problem and ("UTF-8" in problem or "TOML syntax" in problem)
+            app.editor.status.problem = ""
+        assert not attacker.closed
+    assert_no_traceback(capfd.readouterr().err)
+
+
+def test_save_name_typed_by_a_browser_never_leaves_the_directory(tmp_path, capfd) -> None:
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    wd = tmp_path / "wd"
+    wd.mkdir()
+    (wd / "link.toml").symlink_to(outside / "stolen.toml")
+    viser_app = start_app(save_dir=wd)
+    try:
+        with ViserProbe(viser_app.url).connect() as attacker:
+            attacker.set_value("Also write on the server", True)
+            for name in ("../escape.toml", str(outside / "abs.toml"), "link.toml",
+                         "a/../../b.toml", "x.sh", "..", "ok.toml"):
+                attacker.set_value("File name", name)
+                settle(viser_app, attacker)
+                attacker.click("Save scenario")
+                settle(viser_app, attacker)
+                problem = viser_app.editor.status.problem
+                if name == "ok.toml":
+                    assert problem == "" and (wd / "ok.toml").is_file()
+                else:
+                    assert problem and "\n" not in problem, (name, problem)
+            attacker.click("Save scenario")  # ok.toml again: exists, not confirmed
+            settle(viser_app, attacker)
+            assert "exists" in viser_app.editor.status.problem
+        assert sorted(p.name for p in wd.iterdir()) == ["link.toml", "ok.toml"]
+        assert list(outside.iterdir()) == [] and not (tmp_path / "escape.toml").exists()
+    finally:
+        viser_app.stop()
+    assert_no_traceback(capfd.readouterr().err)

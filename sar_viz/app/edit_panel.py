@@ -358,6 +358,10 @@ class Editor:
     def _click(self, command: EditClick) -> Scenario | None:
         if not (self.active or self.live_wind):
             return None
+        ray = np.array([*command.origin, *command.direction], dtype=np.float64)
+        if not (np.all(np.isfinite(ray)) and np.all(np.abs(ray) <= 1e15)
+                and np.any(ray[3:] != 0.0)):
+            raise EditError("the click's ray is not a ray (non-finite, huge or zero)")
         terrain = self._terrain()
         if self.active:
             picked = self.state.pick(command.origin, command.direction, self.height_at,
@@ -682,7 +686,7 @@ class Editor:
         self._gizmo, self._gizmo_key = gizmo, key
 
     def _draw_live(self) -> None:
-        for node in self._live_nodes:
+        for node in reversed(self._live_nodes):  # children first
             node.remove()
         self._live_nodes = []
         sc = self.server.scene

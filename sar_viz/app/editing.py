@@ -107,18 +107,19 @@ def ray_hit_heightfield(origin: Sequence[float], direction: Sequence[float], xs:
     if not norm > 0.0 or not math.isfinite(norm):
         return None
     d = d / norm
-    lo = np.array([xs[0], ys[0], float(z.min()) - 1e-6])
-    hi = np.array([xs[-1], ys[-1], float(z.max()) + 1e-6])
-    t0, t1 = 0.0, math.inf
-    for k in range(3):  # slab clipping to the box around the height field
-        if abs(d[k]) < 1e-15:
-            if not lo[k] <= o[k] <= hi[k]:
-                return None
-            continue
-        a, b = (lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]
-        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
-    if not t0 <= t1 or not math.isfinite(t1):
+    # The box around the height field, 1 m higher and lower: a far origin (a camera 1e15 m
+    # away) loses that much precision in o + t d, so the ray is clipped to the box, moved to
+    # where it enters it, and clipped again from there with numbers of the map's size.
+    lo = np.array([xs[0], ys[0], float(z.min()) - 1.0])
+    hi = np.array([xs[-1], ys[-1], float(z.max()) + 1.0])
+    clipped = _clip_to_box(o, d, lo, hi)
+    if clipped is None:
         return None
+    o = o + clipped[0] * d
+    clipped = _clip_to_box(o, d, lo - 1e-9, hi + 1e-9)
+    if clipped is None:
+        return None
+    t0, t1 = clipped
     cell = min(float(np.min(np.diff(xs))), float(np.min(np.diff(ys))))
     horizontal = math.hypot(d[0], d[1])
     # A step moves at most half a cell sideways; a (nearly) vertical ray needs only two samples.
@@ -142,6 +143,22 @@ def ray_hit_heightfield(origin: Sequence[float], direction: Sequence[float], xs:
             b = mid
     hit: FloatArray = o + b * d
     return hit
+
+
+def _clip_to_box(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
+                 ) -> tuple[float, float] | None:
+    """The ray's parameter interval [t0, t1] (t >= 0) inside the box (slab method)."""
+    t0, t1 = 0.0, math.inf
+    for k in range(3):
+        if abs(d[k]) < 1e-15:
+            if not lo[k] <= o[k] <= hi[k]:
+                return None
+            continue
+        a, b = (lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    if not t0 <= t1 or not math.isfinite(t1):
+        return None
+    return t0, t1
 
 
 def ray_point_distance(origin: Sequence[float], direction: Sequence[float],
