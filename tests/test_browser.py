@@ -557,3 +557,88 @@ def test_opening_view_frames_a_100_m_map(browser) -> None:
             other.close()
     finally:
         big.kill()
+
+
+# -- planning the mission in the browser (issue 16) ---------------------------------------------
+
+
+def scene_nodes(page) -> set[str]:
+    return set(page.evaluate("() => Object.keys(window.__viserSceneTree.getState())"))
+
+
+def click_terrain(page, x: float, y: float, z: float = 0.3) -> None:
+    """Click where the world point (x, y, z) is drawn (`/map/boundary` is at the origin)."""
+    where = screen_point(page, "/map/boundary", x, y, z)
+    assert where is not None and abs(where["x"]) < 1 and abs(where["y"]) < 1, where
+    page.mouse.click(where["px"], where["py"])
+
+
+def choose(page, label: str, option: str) -> None:
+    """Pick `option` in the dropdown labelled `label` (a Mantine select)."""
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def test_edit_place_apply_save_and_check(browser, tmp_path: Path) -> None:
+    proc = ServerProcess()
+    try:
+        url = proc.wait_ready()
+        page = browser.new_page(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+        page.goto(url)
+        page.get_by_text("Play", exact=True).wait_for(timeout=60_000)
+        page.wait_for_function(
+            "() => /[1-9]\\d* browsers? connected/.test(document.body.innerText)",
+            timeout=60_000, polling=250)
+        page.get_by_text("Edit", exact=True).click()  # open the folder
+        page.get_by_text("Edit mode", exact=True).click()
+        page.wait_for_function("() => /Editing/.test(document.body.innerText) && "
+                               "Object.keys(window.__viserSceneTree.getState())"
+                               ".some(n => n.startsWith('/edit/items/'))",
+                               timeout=30_000, polling=250)
+        before = {n for n in scene_nodes(page) if n.startswith("/edit/items/subject_")}
+        time.sleep(1.0)  # the edit items and the camera settle
+        click_terrain(page, 7.0, 7.5)  # Place is `subject` by default
+        page.wait_for_function("() => /placed subject at/.test(document.body.innerText)",
+                               timeout=30_000, polling=250)
+        after = {n for n in scene_nodes(page) if n.startswith("/edit/items/subject_")}
+        assert after > before
+        choose(page, "Place", "wind zone")
+        click_terrain(page, 7.5, 3.0)
+        page.wait_for_function("() => /placed wind zone at/.test(document.body.innerText)",
+                               timeout=30_000, polling=250)
+        choose(page, "Place", "robot start")
+        choose(page, "Robot kind", "quadrotor")
+        click_terrain(page, 4.5, 1.0, 0.1)
+        page.wait_for_function("() => /placed robot start at/.test(document.body.innerText)",
+                               timeout=30_000, polling=250)
+        time.sleep(1.0)
+        ARTIFACTS.mkdir(exist_ok=True)
+        # (viser's "software WebGL" notice would cover the map's corner)
+        page.add_style_tag(content=".mantine-Notifications-root { display: none; }")
+        page.screenshot(path=str(ARTIFACTS / "browser_editing.png"))
+
+        with page.expect_download(timeout=30_000) as download:
+            page.get_by_text("Save scenario", exact=True).click()
+        saved = tmp_path / "saved.toml"
+        download.value.save_as(saved)
+        check = subprocess.run([sys.executable, "-m", "sar_viz", "check", str(saved)],
+                               capture_output=True, text=True, timeout=120)
+        assert check.returncode == 0, check.stdout + check.stderr
+        from sar_viz.scenario import load_scenario
+
+        loaded = load_scenario(saved)
+        assert [s.id for s in loaded.subjects] == ["S1", "S2", "S3"]
+        assert len(loaded.environment.wind_zones) == 1 and loaded.robots[-1].id == "quad_2"
+        sx, sy = loaded.subjects[-1].position_m
+        assert abs(sx - 7.0) < 0.6 and abs(sy - 7.5) < 0.6, (sx, sy)  # where the click was
+
+        page.get_by_text("Apply edits", exact=True).click()
+        page.wait_for_function(
+            "() => '/subjects/S3' in window.__viserSceneTree.getState() && "
+            "'/robots/quad_2' in window.__viserSceneTree.getState()",
+            timeout=60_000, polling=250)
+        page.wait_for_function("() => /applied by client/.test(document.body.innerText)",
+                               timeout=30_000, polling=250)
+        page.close()
+    finally:
+        proc.kill()

@@ -608,19 +608,20 @@ class Editor:
             nodes.append(sc.add_icosphere(f"{base}/body", radius=m(0.3), color=rgb,
                                           position=(0.0, 0.0, m(0.3))))
         elif item.kind == "belief point":
-            nodes.append(sc.add_line_segments(f"{base}/radius", circle_segments(item.radius_m),
-                                              BELIEF_RGB, thickness=0.08,
-                                              position=(0.0, 0.0, 0.08)))
+            nodes.append(sc.add_line_segments(
+                f"{base}/radius", self._draped(circle_segments(item.radius_m), item.xy,
+                                               ground_m, 0.08), BELIEF_RGB, thickness=0.08))
             nodes.append(sc.add_icosphere(f"{base}/body", radius=m(0.12), color=BELIEF_RGB,
                                           position=(0.0, 0.0, 0.12)))
         elif item.kind == "wind zone":
             verts, faces = _disc_mesh(item.radius_m)
+            verts = self._draped(verts, item.xy, ground_m, 0.06).astype(np.float32)
             nodes.append(sc.add_mesh_simple(f"{base}/disc", verts, faces, color=WIND_RGB,
-                                            opacity=0.35, position=(0.0, 0.0, 0.06),
-                                            cast_shadow=False, receive_shadow=False))
-            nodes.append(sc.add_line_segments(f"{base}/edge", circle_segments(item.radius_m),
-                                              WIND_RGB, thickness=0.06,
-                                              position=(0.0, 0.0, 0.07)))
+                                            opacity=0.35, cast_shadow=False,
+                                            receive_shadow=False))
+            nodes.append(sc.add_line_segments(
+                f"{base}/edge", self._draped(circle_segments(item.radius_m), item.xy, ground_m,
+                                             0.07), WIND_RGB, thickness=0.06))
         elif item.kind == "robot start":
             b = self.state.base
             lift = b.biped.com_height_m if item.robot_kind == "biped" \
@@ -648,6 +649,15 @@ class Editor:
             self._selected_ring = sc.add_line_segments(
                 "/edit/selected", circle_segments(max(m(0.75), item.radius_m + 0.2)),
                 SELECTED_RGB, thickness=0.12, position=(item.xy[0], item.xy[1], ground_m + 0.1))
+
+    def _draped(self, local: np.ndarray, xy: tuple[float, float], ground_m: float,
+                lift_m: float) -> np.ndarray:
+        """Points (..., 3) around an item at `xy` (whose frame stands at `ground_m`) laid on
+        the terrain estimate `lift_m` above it: a disc or circle is not cut by a hill."""
+        pts = np.array(local, dtype=np.float64)
+        flat = pts.reshape(-1, 3)
+        flat[:, 2] = self.height_at(flat[:, :2] + np.asarray(xy)) - ground_m + lift_m
+        return flat.reshape(pts.shape)
 
     def _move_frame(self, key: str, xy: tuple[float, float]) -> None:
         frame = self._item_frames.get(key)
@@ -693,7 +703,8 @@ class Editor:
         for k, zone in enumerate(self.live_zones):
             z = float(self.height_at(np.array([zone.center_m]))[0])
             verts, faces = _disc_mesh(zone.radius_m)
-            pos = (zone.center_m[0], zone.center_m[1], z + 0.08)
+            verts = self._draped(verts, zone.center_m, z, 0.08).astype(np.float32)
+            pos = (zone.center_m[0], zone.center_m[1], z)
             self._live_nodes.append(sc.add_mesh_simple(
                 f"/edit/live/wind_{k}", verts, faces, color=LIVE_WIND_RGB, opacity=0.3,
                 position=pos, cast_shadow=False, receive_shadow=False))
