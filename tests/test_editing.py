@@ -573,3 +573,21 @@ def test_edit_state_keeps_what_it_does_not_edit() -> None:
     state.place("robot start", (5.0, 5.0), PlaceProps(robot_id="biped_0"))
     assert list(state.robots.values())[-1].id == "biped_2", "a taken id gets the next free one"
     assert isinstance(list(state.robots.values())[-1], RobotConfig)
+
+
+def test_dragging_a_drawn_belief_point_makes_the_points_explicit(app: ViserApp) -> None:
+    ed = app.editor
+    enter_edit(app)
+    drawn = [i for i in ed.state.items() if i.kind == "belief point"]
+    assert drawn and all(i.drawn for i in drawn)  # the fake scenario draws its belief points
+    target = drawn[1]
+    click_at(app, *target.xy)
+    assert ed.selected == target.key
+    for xy, final in (((9.0, 9.0), False), ((9.5, 9.5), False), ((10.0, 10.5), True)):
+        ed._enqueue(ed_move(target.key, xy, final))  # the whole drag under the old key
+        assert app.wait_idle()
+    points = list(ed.state.belief_points.values())
+    assert not ed.state.belief_drawn and len(points) == len(drawn)
+    assert points[1].position_m == (10.0, 10.5)
+    assert [p.position_m for k, p in enumerate(points) if k != 1] == \
+           [i.xy for k, i in enumerate(drawn) if k != 1], "the others stay where they were drawn"

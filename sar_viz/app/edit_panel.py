@@ -126,6 +126,8 @@ class Editor:
         self._gizmo: Any = None
         self._gizmo_key: str | None = None
         self._clicks_on = False
+        self._renamed: dict[str, str] = {}
+        """Keys of items that got a new one in the middle of a drag (a drawn belief point)."""
         self._local = threading.local()
         self._build_gui(scenario)
 
@@ -411,17 +413,23 @@ class Editor:
         self._draw_live()
 
     def _move(self, command: MoveItem) -> None:
-        if not self.active or command.key != self.selected:
+        key = self._renamed.get(command.key, command.key)
+        if not self.active or key != self.selected:
             return
-        self.state.move(command.key, command.xy)
-        if command.key.startswith("drawn-belief:"):
-            # the drawn points became explicit ones: select the moved one under its new key
-            index = int(command.key.split(":")[1])
-            self.selected = list(self.state.belief_points)[index]
+        self.state.move(key, command.xy)
+        if key.startswith("drawn-belief:"):
+            # The drawn points became explicit ones: the moved one has a new key, which the
+            # rest of this drag (sent under the old one) and its gizmo and frame follow.
+            new = list(self.state.belief_points)[int(key.split(":")[1])]
+            self._renamed[key] = new
+            self.selected = self._gizmo_key = key = new
+            if command.key in self._item_frames:
+                self._item_frames[new] = self._item_frames.pop(command.key)
         if command.final:
+            self._renamed.clear()
             self._redraw()
         else:
-            self._move_frame(command.key, command.xy)
+            self._move_frame(key, command.xy)
 
     def _select(self, key: str) -> None:
         self.selected = key
