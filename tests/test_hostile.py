@@ -674,7 +674,7 @@ def test_both_serve_parsers_take_the_same_options() -> None:
     assert CLI_SEED_MAX == SEED_MAX
 
 
-# -- the Edit folder's messages (issue 16) -----------------------------------------------------------
+# -- the Edit folder's messages (issue 16) ------------------------------------------------------
 
 
 def _upload_start(button_uuid: str, transfer: str, size: int, parts: int | None = None,
