@@ -21,6 +21,7 @@ import numpy as np
 
 from sar_viz.config import (
     ROBOT_OBSERVATIONS,
+    BeliefConfig,
     EnvironmentConfig,
     MapConfig,
     MPCConfig,
@@ -73,6 +74,8 @@ def fake_scenario(name: str = "fake_tiny", wind_zone: bool = False,
         map=MapConfig(size_m=size_m, rescue_xy_m=(19.0 * k[0], 19.0 * k[1])),
         terrain_gp=TerrainGPConfig(display_grid=40), mpc=MPCConfig(horizon=6),
         environment=EnvironmentConfig(wind_zones=zones),
+        # the fake's S1 is close to the team on purpose: app tests reach it in a few steps
+        belief=BeliefConfig(min_start_distance_m=0.0),
     )
 
 

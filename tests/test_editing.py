@@ -513,10 +513,10 @@ def test_live_wind_click_goes_through_mission_apply() -> None:
 def test_saved_file_round_trips_through_check_and_run(tmp_path: Path) -> None:
     sc = load_scenario("tiny")
     state = EditState(sc, seed=4)
-    state.place("subject", (7.5, 3.0), PlaceProps(formula="S2"))
-    state.place("belief point", (7.0, 3.5), PlaceProps(confidence_m=1.2))
+    state.place("subject", (9.3, 8.3), PlaceProps(formula="S2"))
+    state.place("belief point", (8.5, 8.5), PlaceProps(confidence_m=1.2))
     state.place("wind zone", (3.0, 5.0), PlaceProps(wind_radius_m=1.5))
-    state.place("robot start", (4.0, 1.0), PlaceProps(robot_kind="quadrotor",
+    state.place("robot start", (3.0, 1.0), PlaceProps(robot_kind="quadrotor",
                                                       heading_deg=30.0))
     state.place("R", (8.5, 9.0), PlaceProps())
     key = next(k for k, r in state.robots.items() if r.id == "biped_1")
@@ -539,7 +539,7 @@ def test_saved_file_round_trips_through_check_and_run(tmp_path: Path) -> None:
     assert [(r.id, r.kind) for r in first.robots] == [(r.id, r.kind) for r in state.robots.values()]
     for r, cfg in zip(first.robots, state.robots.values(), strict=True):
         assert np.allclose(r.position_m[:2], cfg.start[:2])
-    assert first.subjects[-1].true_position_m == (7.5, 3.0)
+    assert first.subjects[-1].true_position_m == (9.3, 8.3)
     assert browser.world.wind_zones == shown.environment.wind_zones
     assert browser.scenario.map.rescue_xy_m == (8.5, 9.0)
     ran = Mission(load_scenario(path), seed=None)

@@ -661,7 +661,7 @@ def test_both_serve_parsers_take_the_same_options() -> None:
     import argparse
 
     from sar_viz.app.server import add_serve_arguments
-    from sar_viz.cli import SEED_MAX as CLI_SEED_MAX
+    from sar_viz.cli import MAX_SEED as CLI_SEED_MAX
     from sar_viz.cli import _parser
 
     argv = ["--scenario", "a", "--scenario", "b.toml", "--scenarios-dir", "d", "--seed", "5",

@@ -152,7 +152,8 @@ def test_ucb_is_mean_plus_alpha_std_and_grid_matches():
     bm, _ = _belief()
     P = np.random.default_rng(6).uniform(0.0, 20.0, (25, 2))
     mean, std = bm.mean_std(P)
-    ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(bm.gp.X, bm.gp.y)
+    sigma_f = BeliefConfig().signal_std
+    ref = GaussianProcess(2.0, sigma_f**2, 0.01, prior_mean=0.0).fit(bm.gp.X, bm.gp.y)
     m_ref, v_ref = ref.predict(P)
     np.testing.assert_allclose(mean, m_ref, atol=1e-9)
     np.testing.assert_allclose(std**2, v_ref, atol=1e-9)

@@ -55,6 +55,7 @@ from sar_viz.app.editing import (
 from sar_viz.app.meshes import mesh_for
 from sar_viz.app.scene import circle_segments, sample_grid
 from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
+from sar_viz.kinds import profile
 from sar_viz.record import AddWindZone, MissionView, RemoveWindZone
 from sar_viz.scenario import ScenarioError, scenario_to_toml
 
@@ -632,11 +633,11 @@ class Editor:
                                              0.07), WIND_RGB, thickness=0.06))
         elif item.kind == "robot start":
             b = self.state.base
-            lift = b.biped.com_height_m if item.robot_kind == "biped" \
-                else b.quadrotor.cruise_altitude_m
+            kind = profile(item.robot_kind)
+            lift = kind.body_height_m(b)
             pose = sc.add_frame(f"{base}/pose", show_axes=False, position=(0.0, 0.0, lift),
                                 wxyz=vtf.SO3.from_z_radians(item.heading_rad).wxyz)
-            mesh = mesh_for(item.robot_kind, b.biped.com_height_m)
+            mesh = mesh_for(kind.mesh, b)
             nodes += [pose, sc.add_mesh_trimesh(f"{base}/pose/body", mesh)]
             heading = np.array([[[0.0, 0.0, 0.05], [m(0.9), 0.0, 0.05]]])
             nodes.append(sc.add_line_segments(f"{base}/pose/heading", heading, ROBOT_RGB,
