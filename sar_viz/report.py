@@ -1,4 +1,5 @@
-"""Run directories: metrics.csv, events.jsonl, summary.json, scenario.toml and plots/.
+"""Run directories: metrics.csv, events.jsonl, summary.json, scenario.toml and plots/ (and a
+steered run's commands.jsonl); the static folder `sar-viz export` writes.
 
 Rows are written and flushed as the run goes, so an interrupted run keeps what it did; `close()`
 writes the summary and says whether the run was interrupted. Plots (paper Fig. 5 panels) are
@@ -19,6 +20,7 @@ from sar_viz.config import Scenario
 from sar_viz.kinds import profile
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
+from sar_viz.steering import ScheduledCommand, SteeringError, command_from_json, command_to_json
 from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
 
@@ -61,7 +63,7 @@ class RunDirError(OSError):
 
 
 RUN_FILES = ("metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "plots",
-             "statelog.bin")
+             "statelog.bin", "commands.jsonl")
 """What a run writes into its directory (and what `--overwrite` replaces; nothing else is
 touched)."""
 LOCK_NAME = ".sar_viz-run.lock"
@@ -399,3 +401,90 @@ def write_experiment(out: Path, scenario_name: str, results: list[Any], table: s
     fig.tight_layout()
     fig.savefig(out / "lateral_slopes.png", dpi=110)
     plt.close(fig)
+
+
+# -- a steered run's commands (sar_viz.steering) --------------------------------------------------
+
+COMMANDS_NAME = "commands.jsonl"
+"""A steered run's commands, one JSON object a line: `{"step", "command", "args"}`."""
+
+
+class CommandLogWriter:
+    """Writes commands.jsonl as the commands come (flushed line by line, like the rows)."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.path = Path(out_dir) / COMMANDS_NAME
+        self._file = open(self.path, "w")  # noqa: SIM115 (closed by close())
+        self.count = 0
+
+    def write(self, entry: ScheduledCommand) -> None:
+        self._file.write(command_to_json(entry) + "\n")
+        self._file.flush()
+        self.count += 1
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def read_commands(path: Path) -> list[ScheduledCommand]:
+    """A commands.jsonl (or a run directory holding one); SteeringError, one line naming the
+    file and the line, for anything that is not a list of valid commands."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / COMMANDS_NAME
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise SteeringError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SteeringError(f"{path}: cannot read it ({getattr(exc, 'strerror', None) or exc})"
+                            ) from None
+    entries: list[ScheduledCommand] = []
+    for number, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            entry = command_from_json(line)
+        except SteeringError as exc:
+            raise SteeringError(f"{path}: line {number}: {exc}") from None
+        if entries and entry.step < entries[-1].step:
+            raise SteeringError(f"{path}: line {number}: step {entry.step} comes after step "
+                                f"{entries[-1].step} (commands are listed in the order given)")
+        entries.append(entry)
+    return entries
+
+
+# -- the static folder of `sar-viz export` --------------------------------------------------------
+
+EXPORT_FILES = ("index.html", "mission.viser")
+"""What an export writes (and replaces in a folder that holds an earlier export)."""
+
+
+def write_export(out_dir: Path, client_html: Path, head_script: str,
+                 recording: bytes) -> dict[str, int]:
+    """Write a static viewer folder: `index.html` (the viewer page `client_html` with
+    `head_script` run first in its <head>) and `mission.viser` (the recording). The folder may
+    be new, empty or hold an earlier export; RunDirError if it holds anything else (the export
+    never deletes what it did not write). Returns each file's size in bytes."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RunDirError(f"{out_dir}: exists and is not a directory")
+    if out_dir.is_dir():
+        other = sorted(p.name for p in out_dir.iterdir() if p.name not in EXPORT_FILES)
+        if other:
+            raise RunDirError(f"{out_dir}: holds other files ({', '.join(other[:3])}); choose "
+                              "a new or empty --out")
+    try:
+        page = client_html.read_text()
+    except OSError as exc:
+        raise RunDirError(f"{client_html}: cannot read viser's client ({exc.strerror or exc})"
+                          ) from None
+    head = page.find("<head>")
+    if head < 0:
+        raise RunDirError(f"{client_html}: no <head> in viser's client page")
+    head += len("<head>")
+    page = page[:head] + head_script + page[head:]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "index.html").write_text(page)
+    (out_dir / "mission.viser").write_bytes(recording)
+    return {name: (out_dir / name).stat().st_size for name in EXPORT_FILES}

@@ -10,7 +10,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
@@ -23,9 +23,10 @@ from sar_viz.enums import SubjectStatus
 from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.record import MissionView, StepRecord
-from sar_viz.report import RunSummary, RunWriter
+from sar_viz.report import CommandLogWriter, RunSummary, RunWriter
 from sar_viz.scenario import scenario_to_toml
 from sar_viz.statelog import StateRecorder
+from sar_viz.steering import ApplyCommands, CommandEvents, CommandSchedule, ScheduledCommand
 from sar_viz.timing import p50_p99_dict
 
 
@@ -107,30 +108,45 @@ def _interrupt_flag() -> Iterator[Interrupt]:
 
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
                 steps: int | None = None, progress: bool = True,
-                plots: bool = True, overwrite: bool = False, record: bool = True) -> RunSummary:
+                plots: bool = True, overwrite: bool = False, record: bool = True,
+                commands: Sequence[ScheduledCommand] = ()) -> RunSummary:
     """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
     rows (and, with `record`, the state log `statelog.bin` a replay reads) are written as the
     run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after the current step with
     the summary saying so. `out` must not hold an earlier run unless `overwrite`
-    (report.RunDirError)."""
+    (report.RunDirError).
+
+    `commands` steer the run as a viewer did: each is given to the mission right before its
+    step (`steering.ApplyCommands`), appears as a `command` event of that step, and the
+    schedule is written to `out/commands.jsonl`; a command the mission refuses ends the run
+    with a SteeringError."""
+    schedule = CommandSchedule(commands)
     with _interrupt_flag() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
                            overwrite=overwrite, plots=plots)
-        observers: list[Observer] = [_WriteRows(writer)]
+        writers: list[Observer] = [_WriteRows(writer)]
         recorder: StateRecorder | None = None
         try:
+            if len(schedule):
+                log = CommandLogWriter(out)
+                for entry in schedule.entries:
+                    log.write(entry)
+                log.close()
             if record:
                 recorder = StateRecorder(out, seed, options.as_dict())
-                observers.append(recorder)
+                writers.append(recorder)
             mission = Mission(scenario, seed=seed, options=options)
             rule = StopRule.of(mission, steps)
-            observers.append(Progress(rule.max_steps, enabled=progress and sys.stderr.isatty()))
+            observers: list[Observer] = [ApplyCommands(mission, schedule),
+                                         CommandEvents(writers, schedule),
+                                         Progress(rule.max_steps,
+                                                  enabled=progress and sys.stderr.isatty())]
             drive(mission, rule, observers, interrupted)
         finally:
             if recorder is not None:  # already closed by the loop, unless the mission failed
                 recorder.close(interrupted=True)
-            summary = writer.close(interrupted=interrupted.is_set(),
-                                   stop_signal=interrupted.signal_name)
+            summary = writer.close(interrupted=interrupted.is_set() or sys.exc_info()[0]
+                                   is not None, stop_signal=interrupted.signal_name)
     return summary
 
 
