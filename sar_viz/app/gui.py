@@ -14,6 +14,7 @@ import threading
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import viser
@@ -83,7 +84,7 @@ class Panels:
         self.history = _History()
         gui = server.gui
 
-        with gui.add_folder("Mission"):
+        with gui.add_folder("Mission") as self.mission_folder:
             self.error = gui.add_markdown("", visible=False)
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
@@ -101,7 +102,7 @@ class Panels:
         with gui.add_folder("Plots") as self.plots_folder:
             self.plot_metrics = self._build_metrics_plot()
             self.plot_slopes: viser.GuiUplotHandle | None = None
-        with gui.add_folder("Weights", expand_by_default=False):
+        with gui.add_folder("Weights", expand_by_default=False) as self.weights_folder:
             self.weights: dict[str, dict[str, viser.GuiSliderHandle]] = {}
             for kind in ROBOT_KINDS:
                 w = getattr(scenario.assignment, kind)
@@ -115,7 +116,7 @@ class Panels:
                                           clamp(a.alpha_b, *ALPHA_RANGE, 3.0))
             self.alpha_t = gui.add_slider("alpha_t", *ALPHA_RANGE, 0.1,
                                           clamp(a.alpha_t, *ALPHA_RANGE, 1.0))
-        with gui.add_folder("Environment"):
+        with gui.add_folder("Environment") as self.environment_folder:
             self.wind = gui.add_checkbox("Wind (O_E1)", False,
                                          hint="Checked: wind at every subject. Unchecked: "
                                               "from the scenario's wind zones.")
@@ -211,6 +212,17 @@ class Panels:
         return SetAblation(bool(self.conflict.value), bool(self.traversability.value),
                            bool(self.slope_cost.value))
 
+    def steering_folders(self) -> list[viser.GuiFolderHandle]:
+        """Folders whose every widget steers the live mission (a replay hides them)."""
+        return [self.weights_folder, self.environment_folder]
+
+    def steering_widgets(self) -> list[Any]:
+        """Every widget that steers or replaces the live mission (a replay disables them)."""
+        return [*(s for sliders in self.weights.values() for s in sliders.values()),
+                self.alpha_b, self.alpha_t, self.wind, self.untraversable, self.conflict,
+                self.traversability, self.slope_cost, self.reset, self.seed,
+                self.scenario_dropdown]
+
     def mission_commands(self) -> list[AnyCommand]:
         """Everything the GUI currently says, to re-apply after a reset."""
         return [*(self.weights_command(k) for k in self.weights), self.alphas_command(),
@@ -301,6 +313,20 @@ class Panels:
         slopes = {r.id: r.lateral_slope for r in record.robots}
         for rid, d in h.slopes.items():
             d.append(float(slopes.get(rid, np.nan)))
+
+    def set_history(self, steps: Sequence[float], t_s: Sequence[float],
+                    belief: Sequence[float], terrain_std: Sequence[float],
+                    slopes: dict[str, Sequence[float]]) -> None:
+        """Replace the plots' history (a replay jumping to a step shows the history up to it);
+        the last PLOT_HISTORY points are kept."""
+        h = self.history
+        h.clear()
+        h.steps.extend(steps)
+        h.t_s.extend(t_s)
+        h.belief.extend(belief)
+        h.terrain_std.extend(terrain_std)
+        for rid, d in h.slopes.items():
+            d.extend(slopes.get(rid, [np.nan] * len(steps)))
 
     def refresh_plots(self) -> None:
         h = self.history

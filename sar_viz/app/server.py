@@ -48,7 +48,7 @@ from sar_viz.app.scene import MissionScene, SceneSettings
 from sar_viz.app.scene_panels import ScenePanels
 from sar_viz.config import Scenario
 from sar_viz.loop import StepObserver, StopRule, advance
-from sar_viz.record import SteerableMission, StepRecord
+from sar_viz.record import Command, SteerableMission, StepRecord
 
 MissionFactory = Callable[[Scenario, "int | None"], SteerableMission]
 """(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface (the
@@ -86,6 +86,21 @@ def _default_list() -> list[tuple[str, str]]:
     return list(list_scenarios())
 
 
+def configure_scene(server: viser.ViserServer) -> None:
+    """Theme, up direction and lights of every sar_viz scene (live, replay, export)."""
+    # viser's Share button asks share.viser.studio for a public tunnel to this server;
+    # the guard drops that request, and the button is not shown.
+    server.gui.configure_theme(show_share_button=False)
+    server.scene.set_up_direction("+z")
+    # Shadows cost more than they show on a 20 m map (and software-rendered browsers,
+    # e.g. CI's or a laptop without GPU, crawl with them).
+    server.scene.configure_default_lights(True, cast_shadow=False)
+    # No HDRI environment map: a software renderer stalls for seconds building it. An
+    # ambient light keeps the meshes as bright as the map would.
+    server.scene.configure_environment_map(None)
+    server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
+
+
 class ViserApp:
     """The interactive server. `start()` returns once the server listens and step 0 is shown.
 
@@ -101,6 +116,8 @@ class ViserApp:
             and the one served; nothing else can be loaded from the GUI.
         allow_origins: Origins (`http://host:port`) accepted besides the server's own.
         token: When set, every request must carry it (the printed URL does).
+        record_root: Where the `Record` toggle writes its run directories (None: no `Record`
+            panel; `serve` passes `runs` under the working directory).
     """
 
     def __init__(self, scenario: Scenario | str, seed: int | None = None, *,
@@ -110,7 +127,7 @@ class ViserApp:
                  list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
                  steps_per_s: float = 5.0, autoplay: bool = False,
                  extra_scenarios: Sequence[str] = (), allow_origins: Sequence[str] = (),
-                 token: str | None = None) -> None:
+                 token: str | None = None, record_root: Path | str | None = None) -> None:
         self._factory = mission_factory or default_mission_factory
         self._load = load_scenario or _default_load
         self._list = list_scenarios or _default_list
@@ -141,6 +158,18 @@ class ViserApp:
         self.mission: SteerableMission | None = None
         self.observers: list[StepObserver] = []
         """Loop observers of the running mission besides the scene (e.g. a recorder)."""
+        self.command_log: list[tuple[int, Command]] = []
+        """Mission commands given to the running mission since its reset, each with the step
+        the mission stood at (it takes effect at the next one): what a recording replays."""
+        self.command_handlers: dict[type, Callable[[Any], None]] = {}
+        """Handlers (run on the tick thread) of commands this class does not know, by type:
+        how the Record toggle and the replay's controls plug in."""
+        self.install_hooks: list[Callable[[], None]] = []
+        """Called on the tick thread whenever a mission is (re)installed (start, Reset,
+        another scenario): a recording closes the old mission's run and opens the new one's."""
+        self.record_root = None if record_root is None else Path(record_root)
+        self.recording: Any = None
+        """The `Record` panel (`recording.LiveRecording`), when `record_root` is set."""
         self.scene: MissionScene | None = None
         self.panels: gui_mod.Panels | None = None
         self.scene_panels: ScenePanels | None = None
@@ -186,17 +215,7 @@ class ViserApp:
                                                         self.policy, label="sar_viz")
         self.server = server
         try:
-            # viser's Share button asks share.viser.studio for a public tunnel to this server;
-            # the guard drops that request, and the button is not shown.
-            server.gui.configure_theme(show_share_button=False)
-            server.scene.set_up_direction("+z")
-            # Shadows cost more than they show on a 20 m map (and software-rendered browsers,
-            # e.g. CI's or a laptop without GPU, crawl with them).
-            server.scene.configure_default_lights(True, cast_shadow=False)
-            # No HDRI environment map: a software renderer stalls for seconds building it. An
-            # ambient light keeps the meshes as bright as the map would.
-            server.scene.configure_environment_map(None)
-            server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
+            configure_scene(server)
             # The opening camera frames the map: MissionScene sets it for each mission.
             # Only a flag: the status line shows the count at its next refresh.
             server.on_client_connect(lambda _: self._mark_status_dirty())
@@ -207,6 +226,7 @@ class ViserApp:
             self.scene_panels = ScenePanels(server, self.commands.put,
                                             after_order=self.panels.status.order,
                                             view_folder=self.panels.view_folder)
+            self._add_panels(server)
             self._install(mission, record)
         except BaseException:
             server.stop()
@@ -215,12 +235,21 @@ class ViserApp:
         self._thread.start()
         return self
 
+    def _add_panels(self, server: viser.ViserServer) -> None:
+        """More panels after the standard ones (a subclass, e.g. the replay, adds its own)."""
+        if self.record_root is not None:
+            from sar_viz.app.recording import LiveRecording
+
+            self.recording = LiveRecording(self, self.record_root)
+
     def stop(self) -> None:
         self._stop.set()
         self.commands.put(Pause())  # wake the loop
         if self._thread is not None:
             self._thread.join(timeout=10.0)
             self._thread = None
+        if self.recording is not None:  # the tick thread is gone: nothing else writes it
+            self.recording.close()
         if self.server is not None:
             self.server.stop()
 
@@ -230,7 +259,8 @@ class ViserApp:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def enqueue(self, command: AnyCommand) -> None:
+    def enqueue(self, command: Any) -> None:
+        """Queue an `AnyCommand`, or a command a `command_handlers` entry takes."""
         self.commands.put(command)
 
     def wait_idle(self, timeout_s: float = 10.0) -> bool:
@@ -284,7 +314,10 @@ class ViserApp:
 
     def _handle(self, command: AnyCommand) -> None:
         self.commands_applied += 1
-        if isinstance(command, Play):
+        handler = self.command_handlers.get(type(command))
+        if handler is not None:
+            handler(command)
+        elif isinstance(command, Play):
             if self.mission is not None and self.mission.done:
                 self._set_error("the mission is complete: press Reset to run it again")
                 return
@@ -304,9 +337,15 @@ class ViserApp:
         elif isinstance(command, SetDisplay):
             self._set_display(command.field, command.value)
         else:
-            self.mission.apply(command)
+            self._apply(command)
             self._events.append(f"applied {type(command).__name__}")
         self._status_dirty = True
+
+    def _apply(self, command: Command) -> None:
+        """Give the mission a command (it takes effect at its next step) and log it."""
+        assert self.mission is not None
+        self.mission.apply(command)
+        self.command_log.append((self.mission.step_index, command))
 
     def _set_display(self, name: str, value: object) -> None:
         if name == "terrain_colour" and value in ("std", "slope"):
@@ -419,16 +458,19 @@ class ViserApp:
         self._last_fallback_step = None
         self._events.clear()
         self._show(record)
+        for hook in self.install_hooks:
+            hook()
 
     def _reset(self, seed: int | None) -> None:
         self.playing = False
         seed = self.seed if seed is None else int(seed)
         record = self.mission.reset(seed)
         self.seed = seed
+        self.command_log = []
         assert self.panels is not None
         # The GUI's settings stay in effect across a reset: what the panel shows is what runs.
         for command in self.panels.mission_commands():
-            self.mission.apply(command)
+            self._apply(command)
         self._install(self.mission, record)
         self._set_error(None)
 
@@ -464,6 +506,7 @@ class ViserApp:
         self.playing = False
         try:
             self.scenario, self.scenario_label, self.seed = scenario, name, seed
+            self.command_log = []
             self._install(mission, record)
             self.panels.bind_scenario(scenario, name)
             if self.scene is not None:
@@ -471,6 +514,7 @@ class ViserApp:
         except Exception:
             self.scenario, self.scenario_label, self.mission, self.seed = old
             self.panels.revert_scenario_choice(self.scenario_label)
+            self.command_log = []
             self._install(self.mission, self.mission.reset(self.seed))
             raise
         with self.panels.programmatic():
@@ -540,7 +584,7 @@ def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: 
           list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
           steps_per_s: float = 5.0, autoplay: bool = False,
           extra_scenarios: Sequence[str] = (), allow_origins: Sequence[str] = (),
-          token: bool | str = False) -> None:
+          token: bool | str = False, record_root: Path | str | None = "runs") -> None:
     """Run the interactive server until Ctrl-C, SIGTERM or SIGHUP (what `sar-viz serve` calls).
 
     Each of them stops the tick thread and the server and returns normally (the command then
@@ -557,18 +601,23 @@ def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: 
                        mission_factory=mission_factory, load_scenario=load_scenario,
                        list_scenarios=list_scenarios, steps_per_s=steps_per_s,
                        autoplay=autoplay, extra_scenarios=extra_scenarios,
-                       allow_origins=allow_origins, token=token_value)
-        app.start()
+                       allow_origins=allow_origins, token=token_value, record_root=record_root)
+        run_until_stopped(app, stop,
+                          f"serving {app.scenario_label!r} (seed {app.seed})")
+
+
+def run_until_stopped(app: ViserApp, stop: threading.Event, what: str) -> None:
+    """Start `app`, print its URL, block until `stop` is set or Ctrl-C, stop it."""
+    app.start()
+    try:
+        print(f"sar_viz: {what} at {app.url}", flush=True)
+        print("open that URL in a browser; Ctrl-C stops the server", flush=True)
         try:
-            print(f"sar_viz: serving {app.scenario_label!r} (seed {app.seed}) at {app.url}",
-                  flush=True)
-            print("open that URL in a browser; Ctrl-C stops the server", flush=True)
-            try:
-                _wait_for_stop(stop)
-            except KeyboardInterrupt:
-                pass
-        finally:
-            app.stop()
+            _wait_for_stop(stop)
+        except KeyboardInterrupt:
+            pass
+    finally:
+        app.stop()
     print("sar_viz: server stopped", flush=True)
 
 
@@ -587,6 +636,8 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                              "for an SSH tunnel (repeatable)")
     parser.add_argument("--token", action="store_true",
                         help="require a random token, carried by the printed URL")
+    parser.add_argument("--record-dir", default="runs", metavar="DIR",
+                        help="where the Record toggle writes run directories (runs)")
 
 
 def seed_arg(text: str) -> int:
@@ -609,5 +660,5 @@ def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None =
     serve(scenarios[0], seed=args.seed, host=args.host, port=args.port,
           mission_factory=mission_factory, extra_scenarios=files,
           allow_origins=getattr(args, "allow_origin", ()), token=getattr(args, "token", False),
-          **kwargs)
+          record_root=getattr(args, "record_dir", "runs"), **kwargs)
     return 0
