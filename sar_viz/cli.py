@@ -1,4 +1,4 @@
-"""`sar-viz` command line: serve | run | bench | experiment | check | scenarios.
+"""`sar-viz` command line: serve | run | replay | export | bench | experiment | check | scenarios.
 
 Every command turns a bad scenario or bad argument into one clear line on stderr and exit
 status 1 (2 for argument syntax, argparse's convention), never a traceback.
@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
+from sar_viz.statelog import StateLogError
+from sar_viz.steering import SteeringError
 
 if TYPE_CHECKING:
     from sar_viz.mission import MissionOptions
@@ -26,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ScenarioError as exc:
+    except (ScenarioError, StateLogError, SteeringError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:  # an --out that cannot be created, or is in use (RunDirError)
@@ -55,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
                         "SSH tunnel (repeatable)")
     s.add_argument("--token", action="store_true",
                    help="require a random token, carried by the printed URL")
+    s.add_argument("--record-dir", default="runs", metavar="DIR",
+                   help="where the Record toggle writes its run directories (runs)")
     s.set_defaults(func=_cmd_serve)
 
     r = sub.add_parser("run", help="run one mission headless and write a run directory")
@@ -70,7 +74,18 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--no-record", action="store_true",
                    help="do not write the state log (statelog.bin) a replay reads")
+    r.add_argument("--commands", type=Path, default=None, metavar="FILE",
+                   help="steer the run with a recorded session's commands.jsonl (each command "
+                        "applied at its step, as the GUI did)")
     r.set_defaults(func=_cmd_run)
+
+    rp = sub.add_parser("replay", help="scrub a recorded run in the browser")
+    _replay_args(rp)
+    rp.set_defaults(func=_cmd_replay)
+
+    ex = sub.add_parser("export", help="write a recorded run as a static folder for any browser")
+    _export_args(ex)
+    ex.set_defaults(func=_cmd_export)
 
     b = sub.add_parser("bench", help="print speed figures of the tick and its components")
     _scenario_arg(b)
@@ -95,6 +110,33 @@ def _parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("scenarios", help="list the bundled scenarios")
     ls.set_defaults(func=_cmd_scenarios)
     return p
+
+
+def _replay_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR",
+                   help="a run directory (with statelog.bin) or a state log file")
+    p.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
+    p.add_argument("--port", type=_port, default=8080, help="port (8080; 0 = any free one)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="also accept pages from this origin, e.g. http://localhost:9000 for an "
+                        "SSH tunnel (repeatable)")
+    p.add_argument("--token", action="store_true",
+                   help="require a random token, carried by the printed URL")
+    p.add_argument("--steps-per-s", type=float, default=10.0,
+                   help="initial playback speed in steps per second (10)")
+
+
+def _export_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR",
+                   help="a run directory (with statelog.bin) or a state log file")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="the folder to write (new, empty, or an earlier export)")
+    p.add_argument("--every", type=_positive_int, default=1, metavar="K",
+                   help="a frame every K steps (1)")
+    p.add_argument("--fps", type=float, default=10.0, help="steps per second of playback (10)")
+    p.add_argument("--grid-every", type=_positive_int, default=5, metavar="G",
+                   help="refresh the terrain mesh at most every G steps (5: twice a second "
+                        "at 10 fps, as the live server does)")
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
@@ -182,10 +224,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
+    commands = []
+    if args.commands is not None:
+        from sar_viz.report import read_commands
+
+        commands = read_commands(args.commands)
     out = args.out or fresh_run_dir(Path("runs") / f"{sc.name}-s{seed}")
     summary = run_mission(sc, seed, _options(args), out, steps=args.steps,
                           progress=not args.quiet, overwrite=args.overwrite,
-                          record=not args.no_record)
+                          record=not args.no_record, commands=commands)
     done = "complete" if summary.mission_complete else "not complete"
     state = f" (interrupted by {summary.stop_signal})" if summary.interrupted else ""
     print(f"{summary.steps_run} steps, mission {done}{state}; wrote {out}")
@@ -234,6 +281,18 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     print(table)
     print(f"wrote {args.out}")
     return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from sar_viz.app.replay_app import run_replay
+
+    return run_replay(args)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from sar_viz.app.export import run_export
+
+    return run_export(args)
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:

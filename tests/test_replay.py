@@ -1,0 +1,520 @@
+"""Replay, Record and export, in-process (the browser halves are in test_browser.py).
+
+The references are independent of the code under test: the poses the *live* server put on its
+scene nodes (captured step by step while it ran the real mission), the state log read back by
+`sar_viz.statelog` itself, the headless rerun of `sar-viz run --commands`, and the .viser file
+decoded here by hand (zstd + msgpack, the layout viser documents in `StateSerializer`).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import fake_mission as fm
+import msgspec
+import numpy as np
+import pytest
+import zstandard
+
+from sar_viz.app import ViserApp
+from sar_viz.app.commands import Pause, Play, Reset, StepOnce
+from sar_viz.app.export import RECORDING_NAME, export_run
+from sar_viz.app.recording import SetRecording, live_run_name
+from sar_viz.app.replay_app import JUMP_KINDS, ReplayApp, Seek, SeekEvent
+from sar_viz.app.replay_bench import bench_jumps
+from sar_viz.cli import main as cli_main
+from sar_viz.record import Command, SetAblation, SetAlphas, SetEnvironment, SetWeights
+from sar_viz.report import read_commands
+from sar_viz.statelog import STATE_LOG_NAME, StateLog, read_state_log
+from sar_viz.steering import (
+    COMMAND_EVENT,
+    ScheduledCommand,
+    SteeringError,
+    command_from_json,
+    command_to_json,
+)
+
+STEPS = 40
+STEERING: list[tuple[int, Command]] = [
+    # given while the mission stands at this step: takes effect at the next one
+    (4, SetWeights("biped", 3.0, 0.5, 1.25)),
+    (11, SetEnvironment(wind=True)),
+    (19, SetAblation(conflict_resolution=False, traversability=True, slope_cost=True)),
+    (19, SetAlphas(1.5, 0.25)),
+]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def step_app(app: ViserApp, to_step: int, commands: Sequence[tuple[int, Command]],
+             on_step: Callable[[int], None] | None = None) -> None:
+    """Step the app's mission one StepOnce at a time, giving `commands` (at the step the
+    mission stands at) between steps."""
+    assert app.record is not None
+    while app.record.step < to_step:
+        k = app.record.step
+        for at, command in commands:
+            if at == k:
+                app.enqueue(command)
+        app.enqueue(StepOnce())
+        assert app.wait_idle(60.0)
+        assert app.error is None, app.error
+        assert app.record.step == k + 1
+        if on_step is not None:
+            on_step(app.record.step)
+
+
+@dataclass
+class LiveRun:
+    run_dir: Path
+    poses: dict[int, dict[str, tuple[np.ndarray, np.ndarray]]]
+    """Per step, each robot's /robots/<id> position and wxyz as the live scene held them."""
+
+
+def scene_poses(app: ViserApp) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    assert app.scene is not None
+    return {rid: (np.array(h.position), np.array(h.wxyz))
+            for rid, h in app.scene.robot_frames.items()}
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory: pytest.TempPathFactory) -> LiveRun:
+    """`serve`'s app with the real mission on `tiny`, Record on from step 0, steered by four
+    GUI commands at known steps, stepped to STEPS and recorded."""
+    root = tmp_path_factory.mktemp("live")
+    app = ViserApp("tiny", seed=0, host="127.0.0.1", port=free_port(), record_root=root)
+    app.start()
+    try:
+        poses = {0: scene_poses(app)}
+        app.enqueue(SetRecording(True))
+        assert app.wait_idle(30.0)
+        assert app.recording is not None and app.recording.run is not None
+        step_app(app, STEPS, STEERING, lambda k: poses.__setitem__(k, scene_poses(app)))
+        app.enqueue(SetRecording(False))
+        assert app.wait_idle(30.0)
+        run_dir = app.recording.last_dir
+        assert run_dir is not None and app.recording.run is None
+    finally:
+        app.stop()
+    return LiveRun(run_dir, poses)
+
+
+# -- Record ----------------------------------------------------------------------------------------
+
+
+def test_record_writes_a_run_directory_like_sar_viz_run(live_run: LiveRun) -> None:
+    out = live_run.run_dir
+    assert out.name.startswith("live-tiny-s0-") and out.parent.name.startswith("live")
+    assert {p.name for p in out.iterdir()} == {
+        "metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "statelog.bin",
+        "commands.jsonl"}  # the lock is gone
+    assert len((out / "metrics.csv").read_text().splitlines()) == 1 + STEPS + 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed"] == 0 and summary["steps_run"] == STEPS
+    log = read_state_log(out)
+    assert (log.first_step, log.last_step) == (0, STEPS) and log.interrupted is False
+
+
+def test_commands_are_written_with_the_step_they_took_effect(live_run: LiveRun) -> None:
+    entries = read_commands(live_run.run_dir / "commands.jsonl")
+    expected = [ScheduledCommand(at + 1, c) for at, c in STEERING]
+    assert entries == expected
+    # ... and as `command` events of those steps, in events.jsonl and in the state log
+    lines = [json.loads(x) for x in (live_run.run_dir / "events.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in lines if e["kind"] == COMMAND_EVENT] == [5, 12, 20, 20]
+    log = read_state_log(live_run.run_dir)
+    assert log.event_steps([COMMAND_EVENT]) == (5, 12, 20)
+    assert "SetAlphas(alpha_b=1.5, alpha_t=0.25)" in " ".join(
+        e.message for e in log.events_between(20, 20))
+
+
+def _compare_runs(a: StateLog, b: StateLog, steps: range) -> list[int]:
+    """Steps whose robots (position, heading, task, target), subjects or events differ."""
+    differ = []
+    for k in steps:
+        ra, rb = a.record(k), b.record(k)
+        robots = [(r.id, r.position_m, r.heading_rad, r.task, r.target_m) for r in ra.robots]
+        others = [(r.id, r.position_m, r.heading_rad, r.task, r.target_m) for r in rb.robots]
+        subjects = [(s.id, s.status, s.position_m, s.automaton_state) for s in ra.subjects]
+        other_subjects = [(s.id, s.status, s.position_m, s.automaton_state) for s in rb.subjects]
+        if robots != others or subjects != other_subjects or ra.events != rb.events:
+            differ.append(k)
+    return differ
+
+
+def test_headless_rerun_with_the_commands_reproduces_the_live_mission(
+        live_run: LiveRun, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = live_run.run_dir
+    rerun, unsteered = tmp_path / "rerun", tmp_path / "unsteered"
+    assert cli_main(["run", "--scenario", str(src / "scenario.toml"), "--seed", "0",
+                     "--commands", str(src / "commands.jsonl"), "--steps", str(STEPS),
+                     "--out", str(rerun), "--quiet"]) == 0
+    live, again = read_state_log(src), read_state_log(rerun)
+    assert again.steps == live.steps
+    assert _compare_runs(live, again, live.steps) == []  # bit for bit, events included
+    assert read_commands(rerun) == read_commands(src)  # the rerun is rerunnable too
+    # The control: without the commands the same scenario and seed go elsewhere (the
+    # comparison above can fail).
+    assert cli_main(["run", "--scenario", str(src / "scenario.toml"), "--seed", "0",
+                     "--steps", str(STEPS), "--out", str(unsteered), "--quiet"]) == 0
+    differ = _compare_runs(live, read_state_log(unsteered), live.steps)
+    assert differ and min(differ) >= 5  # identical until the first command took effect
+
+
+def test_recording_mid_mission_starts_the_log_there_and_reruns_from_step_0(
+        tmp_path: Path) -> None:
+    app = ViserApp("tiny", seed=3, host="127.0.0.1", port=free_port(),
+                   record_root=tmp_path / "runs")
+    app.start()
+    try:
+        step_app(app, 6, [(2, SetEnvironment(wind=True))])  # before recording
+        app.enqueue(SetRecording(True))
+        assert app.wait_idle(30.0)
+        step_app(app, 14, [(9, SetWeights("quadrotor", 0.5, 1.0, 2.0))])
+        assert app.recording is not None
+        run_dir = app.recording.stop()
+        assert run_dir is not None
+    finally:
+        app.stop()
+    log = read_state_log(run_dir)
+    assert (log.first_step, log.last_step) == (6, 14)
+    # every command since the reset, also the one given before the recording started
+    assert [e.step for e in read_commands(run_dir)] == [3, 10]
+    assert cli_main(["run", "--scenario", str(run_dir / "scenario.toml"), "--seed", "3",
+                     "--commands", str(run_dir / "commands.jsonl"), "--steps", "14",
+                     "--out", str(tmp_path / "rerun"), "--quiet"]) == 0
+    assert _compare_runs(log, read_state_log(tmp_path / "rerun"), log.steps) == []
+    with ReplayApp(run_dir, port=free_port()) as replay:
+        assert (replay.step_slider.min, replay.step_slider.value) == (6, 6)
+        assert "started at step 6" in replay.note.content
+
+
+def test_reset_while_recording_closes_the_run_and_opens_a_new_one(tmp_path: Path) -> None:
+    app = ViserApp(fm.fake_scenario(), seed=1, host="127.0.0.1", port=free_port(),
+                   mission_factory=fm.make_mission, load_scenario=fm.load_scenario,
+                   list_scenarios=fm.list_scenarios, record_root=tmp_path)
+    app.start()
+    try:
+        assert app.recording is not None
+        app.recording.checkbox.value = True  # what a click does: enqueue SetRecording(True)
+        assert app.wait_idle()
+        step_app(app, 5, [])
+        first = app.recording.run
+        assert first is not None
+        app.enqueue(Reset(2))
+        assert app.wait_idle()
+        second = app.recording.run
+        assert second is not None and second.out_dir != first.out_dir and first.closed
+        step_app(app, 3, [])
+    finally:
+        app.stop()  # closes the second run
+    a, b = read_state_log(first.out_dir), read_state_log(second.out_dir)
+    assert (a.first_step, a.last_step, a.seed) == (0, 5, 1)
+    assert (b.first_step, b.last_step, b.seed) == (0, 3, 2)
+    # The reset re-applied the GUI's settings: commands of the new mission, at step 1.
+    assert {e.step for e in read_commands(second.out_dir)} == {1}
+    assert "Last run" in app.recording.note.content
+
+
+def test_live_run_names_are_safe_directory_names() -> None:
+    import datetime
+
+    when = datetime.datetime(2026, 3, 4, 5, 6, 7, tzinfo=datetime.UTC)
+    assert live_run_name("paper_default", 17, when) == "live-paper_default-s17-20260304-050607"
+    assert live_run_name("../x y", 0, when) == "live-.._x_y-s0-20260304-050607"
+    assert "/" not in live_run_name("a/b", 0, when)
+
+
+# -- the commands file -------------------------------------------------------------------------
+
+
+def test_commands_round_trip_bit_for_bit() -> None:
+    for command in (SetWeights("biped", 0.1 + 0.2, 1e-300, 7.0), SetAlphas(1 / 3, 2.0),
+                    SetEnvironment(wind=None, untraversable=True, subject="S2"),
+                    SetAblation(False, False, True)):
+        entry = ScheduledCommand(7, command)
+        back = command_from_json(command_to_json(entry))
+        assert back == entry and type(back.command) is type(command)
+
+
+@pytest.mark.parametrize(("line", "problem"), [
+    ('{"step": 3, "command": "SetWeights", "args": {"kind": "biped", "w_b": "x", '
+     '"w_t": 1, "w_d": 1}}', "line 2: args of SetWeights: Expected `float`, got `str`"),
+    ('{"step": 3, "command": "Teleport", "args": {}}', "line 2: command: expected one of"),
+    ('{"step": 0, "command": "SetAlphas", "args": {"alpha_b": 1, "alpha_t": 1}}',
+     "line 2: step: expected an integer >= 1"),
+    ('{"step": 3, "command": "SetAlphas", "args": {"alpha_b": 1, "alpha_t": 1, "z": 2}}',
+     "line 2: args of SetAlphas: unknown field 'z'"),
+    ("not json", "line 2: not JSON"),
+    ('{"step": 1, "command": "SetAlphas", "args": {"alpha_b": 1, "alpha_t": 1}}',
+     "line 2: step 1 comes after step 2"),
+])
+def test_bad_commands_files_give_one_line(tmp_path: Path, line: str, problem: str) -> None:
+    path = tmp_path / "commands.jsonl"
+    first = '{"step": 2, "command": "SetAlphas", "args": {"alpha_b": 1.0, "alpha_t": 1.0}}'
+    path.write_text(first + "\n" + line + "\n")
+    with pytest.raises(SteeringError) as info:
+        read_commands(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and problem in message and "\n" not in message
+
+
+def test_run_with_bad_commands_says_so_in_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "nope.jsonl"
+    assert cli_main(["run", "--scenario", "tiny", "--commands", str(missing), "--quiet",
+                     "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr().err
+    assert err == f"error: {missing}: no such file\n"
+    # Well-formed, but naming a subject `tiny` does not have: refused at its step.
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(command_to_json(ScheduledCommand(2, SetEnvironment(wind=True,
+                                                                      subject="S9"))) + "\n")
+    assert cli_main(["run", "--scenario", "tiny", "--commands", str(bad), "--quiet",
+                     "--steps", "5", "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "SetEnvironment at step 2" in err and "S9" in err
+    assert "Traceback" not in err
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["interrupted"] is True
+
+
+# -- replay -------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def replay_app(live_run: LiveRun) -> Iterator[ReplayApp]:
+    app = ReplayApp(live_run.run_dir, port=free_port(), steps_per_s=30.0)
+    app.start()
+    try:
+        yield app
+    finally:
+        app.stop()
+
+
+def seek(app: ReplayApp, command: object) -> None:
+    app.enqueue(command)
+    assert app.wait_idle(30.0)
+    assert app.error is None, app.error
+
+
+def test_replay_puts_the_live_poses_on_the_robots_bit_for_bit(
+        live_run: LiveRun, replay_app: ReplayApp) -> None:
+    app = replay_app
+    assert type(app.mission).__module__ == "sar_viz.app.replay_app"  # no Mission: no planning
+    log = read_state_log(live_run.run_dir)
+    for k in (17, 3, STEPS, 0, 29, 12, 29):
+        seek(app, Seek(k))
+        assert app.record is not None and app.record.step == k
+        got = scene_poses(app)
+        for rid, (position, wxyz) in live_run.poses[k].items():
+            assert np.array_equal(got[rid][0], position), (k, rid, got[rid][0], position)
+            assert np.array_equal(got[rid][1], wxyz), (k, rid)
+        for robot in log.record(k).robots:  # and they are the recorded ones
+            assert tuple(got[robot.id][0]) == robot.position_m
+        assert app.step_slider.value == k
+
+
+def test_a_jump_rebuilds_the_plots_and_the_status(replay_app: ReplayApp) -> None:
+    app = replay_app
+    log = app.log
+    seek(app, Seek(25))
+    history = app.panels.history
+    assert list(history.steps) == list(range(0, 26))
+    assert list(history.belief) == [log.record(k).metrics.avg_belief for k in range(26)]
+    slope = {r.id: r.lateral_slope for r in log.record(25).robots}["biped_0"]
+    assert history.slopes["biped_0"][-1] == slope
+    seek(app, Seek(8))  # back: the history is the shorter one
+    assert list(app.panels.history.steps) == list(range(0, 9))
+    assert _wait(lambda: "**Step 8**" in app.panels.status.content)
+    # the status' recent events are the log's up to step 8, as the live server listed them
+    last = log.events_between(0, 8)[-1]
+    assert f"step {last.step}: {last.message}" in app.panels.status.content
+    assert not any(f"step {e.step}:" in app.panels.status.content
+                   for e in log.events_between(9, STEPS) if e.step > 9)
+
+
+def _wait(predicate: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+def test_next_and_previous_event_land_on_event_steps(replay_app: ReplayApp) -> None:
+    app = replay_app
+    steps = app.log.event_steps(JUMP_KINDS)
+    assert 5 in steps and 12 in steps  # the GUI commands are events to jump to
+    seek(app, Seek(0))
+    visited = []
+    for _ in range(len(steps)):
+        seek(app, SeekEvent(+1))
+        visited.append(app.record.step)
+    assert visited == [s for s in steps if s > 0]
+    seek(app, SeekEvent(+1))  # no later event: stays
+    assert app.record.step == steps[-1]
+    seek(app, SeekEvent(-1))
+    assert app.record.step == steps[-2]
+
+
+def test_play_advances_and_stops_at_the_end(replay_app: ReplayApp) -> None:
+    app = replay_app
+    seek(app, Seek(STEPS - 5))
+    seek(app, Play())
+    assert _wait(lambda: app.record.step == STEPS and not app.playing, 10.0)
+    assert app.step_slider.value == STEPS
+    seek(app, Play())  # at the end, Play starts over
+    assert _wait(lambda: 0 < app.record.step < STEPS, 5.0)
+    seek(app, Pause())
+    assert not app.playing
+
+
+def test_steering_is_hidden_disabled_and_refused(replay_app: ReplayApp) -> None:
+    app = replay_app
+    panels = app.panels
+    assert not panels.weights_folder.visible and not panels.environment_folder.visible
+    assert not panels.reset.visible and not panels.scenario_dropdown.visible
+    assert all(w.disabled for w in panels.steering_widgets())
+    assert "hidden or disabled here" in app.note.content
+    seek(app, Seek(10))
+    for command in (SetWeights("biped", 9.0, 9.0, 9.0), SetEnvironment(wind=True), Reset(5)):
+        seek(app, command)
+    assert app.record.step == 10 and app.command_log == [] and app.error is None
+    assert _wait(lambda: "refused Reset: this is a replay" in app.panels.status.content)
+
+
+def test_jump_benchmark_prints_its_figures(live_run: LiveRun) -> None:
+    result = bench_jumps(live_run.run_dir, jumps=20)
+    assert result["jumps"] == 20
+    print(f"replay jump on tiny: p50 {result['jump']['p50_ms']:.1f} ms, "
+          f"p99 {result['jump']['p99_ms']:.1f} ms")
+
+
+# -- export -------------------------------------------------------------------------------------
+
+
+def read_viser(path: Path) -> dict[str, object]:
+    """A .viser file by hand: u64 size, zstd(u64 msgpack length, msgpack, buffers)."""
+    raw = path.read_bytes()
+    size = struct.unpack("<Q", raw[:8])[0]
+    inner = zstandard.ZstdDecompressor().decompress(raw[8:], max_output_size=size)
+    n = struct.unpack("<Q", inner[:8])[0]
+    data: dict[str, object] = msgspec.msgpack.decode(inner[8:8 + n])
+    return data
+
+
+def test_export_records_every_frame_at_its_time(live_run: LiveRun, tmp_path: Path) -> None:
+    out = tmp_path / "export"
+    result = export_run(live_run.run_dir, out, every=3, fps=5.0)
+    assert {p.name for p in out.iterdir()} == {"index.html", RECORDING_NAME}
+    page = (out / "index.html").read_text()
+    assert "playbackPath" in page.split("</head>")[0] and len(page) > 100_000  # viser's client
+    data = read_viser(out / RECORDING_NAME)
+    frames = [*range(0, STEPS + 1, 3), STEPS] if STEPS % 3 else list(range(0, STEPS + 1, 3))
+    assert result.frames == len(frames)
+    assert data["durationSeconds"] == pytest.approx(STEPS / 5.0 + 1.0)
+    log = read_state_log(live_run.run_dir)
+    messages = data["messages"]
+    assert isinstance(messages, list)
+    for rid in ("biped_0", "quad_1"):
+        moves = [(t, tuple(m["position"])) for t, m in messages
+                 if m["type"] == "SetPositionMessage" and m["name"] == f"/robots/{rid}"]
+        sent = 0
+        for i, k in enumerate(frames[1:], 1):
+            # frame k plays at k / fps (the sleeps add up); a pose that did not change since
+            # the previous frame is not sent again
+            want = next(r.position_m for r in log.record(k).robots if r.id == rid)
+            before = next(r.position_m for r in log.record(frames[i - 1]).robots if r.id == rid)
+            at_k = [p for t, p in moves if abs(t - k / 5.0) < 1e-9]
+            assert at_k == ([want] if want != before else at_k), (rid, k)
+            assert want == before or at_k
+            sent += bool(at_k)
+        assert sent > 0.8 * (len(frames) - 1)
+
+
+def test_export_refuses_a_folder_with_other_files(live_run: LiveRun, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "thesis.tex").write_text("keep me")
+    assert cli_main(["export", str(live_run.run_dir), "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "thesis.tex" in err and "Traceback" not in err
+    assert (tmp_path / "thesis.tex").read_text() == "keep me"
+
+
+# -- bad run directories -------------------------------------------------------------------------
+
+
+def _bad_run_dirs(root: Path, good: Path) -> dict[str, tuple[Path, str]]:
+    """name -> (path, what the one error line must say)."""
+    log = (good / STATE_LOG_NAME).read_bytes()
+    cases: dict[str, tuple[Path, str]] = {}
+    cases["missing"] = (root / "does-not-exist", "no such run directory")
+    other = root / "other-program"
+    other.mkdir()
+    (other / "data.csv").write_text("a,b\n1,2\n")
+    cases["foreign folder"] = (other, "no state log here")
+    text = root / "text"
+    text.mkdir()
+    (text / STATE_LOG_NAME).write_text("hello, I am a text file\n" * 10)
+    cases["text file"] = (text, "not a sar_viz state log")
+    empty = root / "empty"
+    empty.mkdir()
+    (empty / STATE_LOG_NAME).write_bytes(b"")
+    cases["empty"] = (empty, "empty file")
+    head = root / "cut-in-header"
+    head.mkdir()
+    (head / STATE_LOG_NAME).write_bytes(log[:200])
+    cases["cut in its header"] = (head, "the file was cut short")
+    flipped = root / "flipped"
+    flipped.mkdir()
+    damaged = bytearray(log)
+    head = 16  # MAGIC and the version byte; then the header frame's u32 meta_len, body_len, crc
+    meta_len = struct.unpack_from("<I", log, head)[0]
+    damaged[head + 12 + meta_len + 10] ^= 0xFF  # a byte of the header frame's body
+    (flipped / STATE_LOG_NAME).write_bytes(bytes(damaged))
+    cases["corrupt byte"] = (flipped, "checksum mismatch")
+    folder = root / "log-is-a-folder"
+    (folder / STATE_LOG_NAME).mkdir(parents=True)
+    cases["log is a folder"] = (folder, "is a directory")
+    return cases
+
+
+@pytest.mark.parametrize("command", ["replay", "export"])
+def test_bad_run_directories_give_one_clear_line(
+        live_run: LiveRun, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        command: str) -> None:
+    for name, (path, problem) in _bad_run_dirs(tmp_path, live_run.run_dir).items():
+        extra = ["--out", str(tmp_path / f"out-{name}")] if command == "export" else [
+            "--port", str(free_port())]
+        assert cli_main([command, str(path), *extra]) == 1, name
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1, (name, err)
+        assert problem in err and str(path) in err, (name, err)
+        assert "Traceback" not in err
+        assert not (tmp_path / f"out-{name}").exists()
+
+
+def test_a_log_cut_mid_run_exports_what_it_holds(live_run: LiveRun, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    log = (live_run.run_dir / STATE_LOG_NAME).read_bytes()
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / STATE_LOG_NAME).write_bytes(log[:int(len(log) * 0.6)])
+    last = read_state_log(cut).last_step
+    assert 0 < last < STEPS
+    assert cli_main(["export", str(cut), "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == (f"warning: {cut / STATE_LOG_NAME}: the file was cut short; "
+                            f"exporting steps 0..{last}\n")
+    assert f"steps 0..{last}" in captured.out
