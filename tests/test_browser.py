@@ -557,3 +557,210 @@ def test_opening_view_frames_a_100_m_map(browser) -> None:
             other.close()
     finally:
         big.kill()
+
+
+# -- replay and export (issue 14) -----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A headless `sar-viz run` of the real mission on `tiny` (a state log included)."""
+    out = tmp_path_factory.mktemp("recorded") / "run"
+    subprocess.run([sys.executable, "-m", "sar_viz", "run", "--scenario", "tiny", "--out",
+                    str(out), "--quiet"], cwd=ROOT, check=True, capture_output=True,
+                   env=dict(os.environ, OPENBLAS_NUM_THREADS="1"), timeout=300)
+    return out
+
+
+class ReplayProcess(ServerProcess):
+    """`sar-viz replay RUN_DIR` on 127.0.0.1 and a free port."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.port = free_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sar_viz", "replay", str(run_dir), "--host", "127.0.0.1",
+             "--port", str(self.port), "--steps-per-s", "10"],
+            cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True)
+        self.output = []
+        self.url = None
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.output.append(line)
+            match = re.search(r"replaying .* at (http://\S+)", line)
+            if match:
+                self.url = match.group(1)
+
+
+@pytest.fixture(scope="module")
+def replay_page(recorded_run: Path, browser) -> Iterator[object]:
+    proc = ReplayProcess(recorded_run)
+    try:
+        page = open_page(browser, proc.wait_ready())
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.nodePoseData"
+            " && window.__viserMutable.nodePoseData['/robots/quad_0']", timeout=60_000)
+        yield page
+        page.close()
+    finally:
+        proc.kill()
+
+
+def _step_input(page):
+    """The number box of the `Step` slider (typing there moves the slider)."""
+    return page.locator("xpath=//label[normalize-space()='Step']"
+                        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]"
+                        "//input[@inputmode='decimal']")
+
+
+def _go_to_step(page, step: int) -> None:
+    box = _step_input(page)
+    box.fill(str(step))
+    box.press("Enter")
+    page.wait_for_function(
+        f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+        f" return m && Number(m[1]) === {step}; }}", timeout=30_000, polling=200)
+
+
+def _recorded_position(run_dir: Path, step: int, robot_id: str) -> tuple[float, ...]:
+    from sar_viz.statelog import read_state_log
+
+    with read_state_log(run_dir) as log:
+        return next(r.position_m for r in log.record(step).robots if r.id == robot_id)
+
+
+def _wait_for_pose(page, name: str, want: tuple[float, ...]) -> list[float]:
+    """The node's pose in the browser once it equals `want` (it arrives just after the text)."""
+    deadline = time.monotonic() + 20
+    got = node_position(page, name)
+    while time.monotonic() < deadline:
+        got = node_position(page, name)
+        if got is not None and max(abs(a - b) for a, b in zip(got, want, strict=True)) < 1e-9:
+            return got
+        time.sleep(0.1)
+    raise AssertionError(f"{name} is at {got}, the log says {want}")
+
+
+def test_replay_step_slider_moves_the_robots(replay_page, recorded_run: Path) -> None:
+    page = replay_page
+    assert page.get_by_text("Replay", exact=False).first.is_visible()
+    assert not page.get_by_text("Reset", exact=True).is_visible()  # no steering in a replay
+    _go_to_step(page, 40)
+    at_40 = _wait_for_pose(page, "/robots/quad_0", _recorded_position(recorded_run, 40, "quad_0"))
+    _go_to_step(page, 10)
+    at_10 = _wait_for_pose(page, "/robots/quad_0", _recorded_position(recorded_run, 10, "quad_0"))
+    assert max(abs(a - b) for a, b in zip(at_40, at_10, strict=True)) > 0.1
+    _wait_for_pose(page, "/robots/biped_1", _recorded_position(recorded_run, 10, "biped_1"))
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = ARTIFACTS / "replay.png"
+    page.screenshot(path=str(shot))
+    from PIL import Image
+
+    image = Image.open(shot).convert("RGB").crop((0, 0, 600, 600)).resize((200, 200))
+    assert len(set(image.get_flattened_data())) > 200  # the scene rendered
+
+
+def test_replay_play_advances_the_step(replay_page) -> None:
+    page = replay_page
+    _go_to_step(page, 5)
+    page.get_by_text("Play", exact=True).click()
+    page.wait_for_function(
+        "() => { const m = document.body.innerText.match(/Step (\\d+)/);"
+        " return m && Number(m[1]) >= 15; }", timeout=60_000, polling=200)
+    page.get_by_text("Pause", exact=True).click()
+    time.sleep(0.5)
+    paused_at = status_step(page)
+    time.sleep(1.5)
+    assert status_step(page) == paused_at
+
+
+def test_replay_next_event_lands_on_an_event(replay_page, recorded_run: Path) -> None:
+    from sar_viz.app.replay_app import JUMP_KINDS
+    from sar_viz.statelog import read_state_log
+
+    with read_state_log(recorded_run) as log:
+        events = log.event_steps(JUMP_KINDS)
+    page = replay_page
+    _go_to_step(page, 0)
+    for expected in [s for s in events if s > 0][:3]:
+        page.get_by_text("Next event", exact=True).click()
+        page.wait_for_function(
+            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+            f" return m && Number(m[1]) === {expected}; }}", timeout=30_000, polling=200)
+        _wait_for_pose(page, "/robots/quad_1",
+                       _recorded_position(recorded_run, expected, "quad_1"))
+
+
+def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, browser,
+                                                          tmp_path: Path) -> None:
+    out = tmp_path / "export"
+    done = subprocess.run([sys.executable, "-m", "sar_viz", "export", str(recorded_run),
+                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    # No sar_viz process from here on: the export has exited, a plain static server serves.
+    port = free_port()
+    static = subprocess.Popen([sys.executable, "-m", "http.server", "--bind", "127.0.0.1",
+                               str(port), "--directory", str(out)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    page = browser.new_page(viewport={"width": 960, "height": 640})
+    sockets: list[str] = []
+    page.on("websocket", lambda ws: sockets.append(ws.url))
+    try:
+        deadline = time.monotonic() + 20
+        while True:  # until the static server answers
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2).close()
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+        page.goto(f"http://127.0.0.1:{port}/")
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.nodePoseData"
+            " && window.__viserMutable.nodePoseData['/robots/quad_0']", timeout=60_000)
+        assert "playbackPath=mission.viser" in page.url
+        from sar_viz.statelog import read_state_log
+
+        with read_state_log(recorded_run) as log:
+            recorded = [next(r.position_m for r in log.record(k).robots if r.id == "quad_0")
+                        for k in log.steps]
+
+        def pose_and_shot(name: str) -> tuple[list[float], Path, dict[str, float]]:
+            pos = node_position(page, "/robots/quad_0")
+            where = screen_point(page, "/robots/quad_0")
+            path = ARTIFACTS / name
+            page.screenshot(path=str(path))
+            return pos, path, where
+
+        ARTIFACTS.mkdir(exist_ok=True)
+        time.sleep(1.0)
+        first, shot1, where1 = pose_and_shot("export_t1.png")
+        time.sleep(2.5)
+        second, shot2, where2 = pose_and_shot("export_t2.png")
+        # The robot moved, and both poses are poses the mission recorded.
+        assert max(abs(a - b) for a, b in zip(first, second, strict=True)) > 0.05
+        for pos in (first, second):
+            assert min(max(abs(a - b) for a, b in zip(pos, r, strict=True))
+                       for r in recorded) < 1e-9, pos
+        # ... and the picture changed where the robot is.
+        from PIL import Image, ImageChops
+
+        xs = [where1["px"], where2["px"]]
+        ys = [where1["py"], where2["py"]]
+        box = (int(max(0, min(xs) - 30)), int(max(0, min(ys) - 30)),
+               int(max(xs) + 30), int(max(ys) + 30))
+        a = Image.open(shot1).convert("RGB").crop(box)
+        b = Image.open(shot2).convert("RGB").crop(box)
+        assert ImageChops.difference(a, b).getbbox() is not None
+        assert sockets == []  # it never tried to reach a server
+    finally:
+        page.close()
+        static.terminate()
+        static.wait(timeout=10)
