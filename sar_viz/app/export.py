@@ -18,15 +18,17 @@ port for the duration of the export. What bounds the size:
 The GUI panels are not part of a viser recording; a label over the map's far corner says the
 step, the mission time and each subject's status.
 
-Why viser's serializer and not `viser4d` (evaluated from its 0.20.0 wheel and docs): viser4d
-records with `server.at(t)` through its own `Viser4dServer` subclass and a separate
-`timeline.scene`, so `MissionScene` (which draws on `server.scene`) and the guard (which must
-construct the `ViserServer` itself) would both need changes; it adds `viser-audio` and a
-runtime script injected through `RunJavascriptMessage`, reaches into viser's private message
-and serializer internals, pins viser < 1.2 and numpy >= 2.4.1, and is alpha (ten minor
-releases in months). Its gains are a step-indexed scrub bar and chunked streaming of long
-recordings; a 1000-step mission at every step is a few MB, which the plain player handles, and
-the time slider maps linearly to steps.
+Why viser's serializer and not `viser4d` (0.20.0, tried outside the project's venv on the same
+1000-step paper_default log, with this `MissionScene` drawing on its `timeline.scene`): its
+export fails on our scene (`TypeError: Cannot encode timeline value: bytes`: it JSON-encodes
+every prop and has no case for the GLB bytes of the terrain and robot meshes); patched to encode
+them, its .viser is 1.81 MB against 1.48 MB here (it base64-encodes arrays inside one JSON
+string), at about the same export time. It would also take changes to the one scene code path
+(its own `Viser4dServer` subclass and a separate `timeline.scene`) and to the guard (which builds
+the `ViserServer` itself), adds `viser-audio`, pins viser < 1.2 and numpy >= 2.4.1, injects its
+own player through `RunJavascriptMessage` and is alpha. Its gains, a step-indexed scrub bar and
+chunked streaming of long recordings, a 1000-step mission of 1.5 MB does not need: viser's
+player holds it, and its time slider maps linearly to steps.
 """
 
 from __future__ import annotations

@@ -76,21 +76,26 @@ class LiveRun(Observer):
         options_dict = options.as_dict() if hasattr(options, "as_dict") else {}
         self.writer = RunWriter(out_dir, app.scenario, scenario_to_toml(app.scenario),
                                 app.seed, options_dict)
-        try:
-            self.recorder = StateRecorder(out_dir, app.seed, options_dict)
-            self.commands = CommandLogWriter(out_dir)
-        except BaseException:
-            self.writer.close(interrupted=True)
-            raise
+        self.closed = False
         self.schedule = CommandSchedule()
         # This mission's list: a Reset gives the app a new one before the run is closed.
         self._log = app.command_log
         self._written = 0
-        self._take_commands()
-        self._events = CommandEvents([_Rows(self.writer), self.recorder], self.schedule)
-        self._events.on_start(mission, app.record)
+        self.steps_written = 0
+        try:
+            self.recorder = StateRecorder(out_dir, app.seed, options_dict)
+            self.commands = CommandLogWriter(out_dir)
+            self._take_commands()
+            self._events = CommandEvents([_Rows(self.writer), self.recorder], self.schedule)
+            self._events.on_start(mission, app.record)
+        except BaseException:
+            # Whatever was opened is closed, and the directory's lock released.
+            for part in ("commands", "recorder"):
+                if hasattr(self, part):
+                    getattr(self, part).close()
+            self.writer.close(interrupted=True)
+            raise
         self.steps_written = 1
-        self.closed = False
 
     def _take_commands(self) -> None:
         """Commands the app gave since the last look, each taking effect at the step after the

@@ -326,17 +326,15 @@ class ReplayApp(ViserApp):
         """The status panel's recent events as a live session would hold them at `step` (the
         last three events of each step, the newest six)."""
         log = self.log
-        lines: list[str] = []
         lo = step
-        while lo > log.first_step and len(lines) < RECENT_EVENTS:
+        while True:  # look back far enough for six lines, or to the first step
             lo = max(log.first_step, lo - 50)
             by_step: dict[int, list[str]] = {}
             for e in log.events_between(lo, step):
                 by_step.setdefault(e.step, []).append(f"step {e.step}: {e.message}")
             lines = [m for s in sorted(by_step) for m in by_step[s][-3:]]
-        if lo == log.first_step and not lines:
-            lines = [f"step {e.step}: {e.message}"
-                     for e in log.events_between(log.first_step, step)][-3:]
+            if len(lines) >= RECENT_EVENTS or lo == log.first_step:
+                break
         self._events.clear()
         self._events.extend(lines[-RECENT_EVENTS:])
 
