@@ -56,7 +56,7 @@ from sar_viz.app.meshes import mesh_for
 from sar_viz.app.scene import circle_segments, sample_grid
 from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
 from sar_viz.kinds import profile
-from sar_viz.record import AddWindZone, MissionView, RemoveWindZone
+from sar_viz.record import AddWindZone, Command, MissionView, RemoveWindZone
 from sar_viz.scenario import ScenarioError, scenario_to_toml
 
 SUBJECT_RGB = (190, 75, 230)
@@ -116,6 +116,8 @@ class Editor:
         self.selected: str | None = None
         self.status = _Status()
         self.mission: MissionView | None = None
+        self.apply_command: Callable[[Command], None] | None = None
+        """Where live environment edits go (the app sets its recorded command path)."""
         self.live_zones: list[WindZoneConfig] = []
         """Wind zones dropped into the running mission, in the order `World.wind_zones` has
         them after the scenario's own (indices of `RemoveWindZone` follow from it)."""
@@ -389,7 +391,8 @@ class Editor:
         """Drop a wind zone into the running mission, or lift one dropped before: through
         `Mission.apply`, the command path the Wind checkbox takes (validated there)."""
         assert self.mission is not None
-        apply = getattr(self.mission, "apply", None)
+        # the app's own command path (it logs the command for a recording), else the mission's
+        apply = self.apply_command or getattr(self.mission, "apply", None)
         if apply is None:
             raise EditError("this mission takes no commands")
         for k, zone in enumerate(self.live_zones):
