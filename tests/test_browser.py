@@ -597,7 +597,7 @@ def test_edit_place_apply_save_and_check(browser, tmp_path: Path) -> None:
                                timeout=30_000, polling=250)
         before = {n for n in scene_nodes(page) if n.startswith("/edit/items/subject_")}
         time.sleep(1.0)  # the edit items and the camera settle
-        click_terrain(page, 7.0, 7.5)  # Place is `subject` by default
+        click_terrain(page, 8.2, 8.0)  # Place is `subject` by default (8 m clear of the starts)
         page.wait_for_function("() => /placed subject at/.test(document.body.innerText)",
                                timeout=30_000, polling=250)
         after = {n for n in scene_nodes(page) if n.startswith("/edit/items/subject_")}
@@ -608,7 +608,7 @@ def test_edit_place_apply_save_and_check(browser, tmp_path: Path) -> None:
                                timeout=30_000, polling=250)
         choose(page, "Place", "robot start")
         choose(page, "Robot kind", "quadrotor")
-        click_terrain(page, 4.5, 1.0, 0.1)
+        click_terrain(page, 3.2, 1.0, 0.1)
         page.wait_for_function("() => /placed robot start at/.test(document.body.innerText)",
                                timeout=30_000, polling=250)
         time.sleep(1.0)
@@ -630,7 +630,7 @@ def test_edit_place_apply_save_and_check(browser, tmp_path: Path) -> None:
         assert [s.id for s in loaded.subjects] == ["S1", "S2", "S3"]
         assert len(loaded.environment.wind_zones) == 1 and loaded.robots[-1].id == "quad_2"
         sx, sy = loaded.subjects[-1].position_m
-        assert abs(sx - 7.0) < 0.6 and abs(sy - 7.5) < 0.6, (sx, sy)  # where the click was
+        assert abs(sx - 8.2) < 0.6 and abs(sy - 8.0) < 0.6, (sx, sy)  # where the click was
 
         page.get_by_text("Apply edits", exact=True).click()
         page.wait_for_function(
