@@ -1,4 +1,4 @@
-"""`sar-viz` command line: serve | run | bench | experiment | check | scenarios.
+"""`sar-viz` command line: serve | run | bench | experiment | sweep | check | scenarios.
 
 Every command turns a bad scenario or bad argument into one clear line on stderr and exit
 status 1 (2 for argument syntax, argparse's convention), never a traceback.
@@ -73,9 +73,24 @@ def _parser() -> argparse.ArgumentParser:
     _scenario_arg(e)
     e.add_argument("--seeds", type=_positive_int, default=20, help="number of seeds (20)")
     e.add_argument("--steps", type=_positive_int, default=1000, help="step limit per run (1000)")
-    e.add_argument("--jobs", type=_positive_int, default=2, help="parallel processes (2)")
+    e.add_argument("--jobs", type=_positive_int, default=2,
+                   help="Dask LocalCluster workers (2); 1 runs in this process")
     e.add_argument("--out", type=Path, default=Path("runs/experiment"), help="output dir")
     e.set_defaults(func=_cmd_experiment)
+
+    w = sub.add_parser("sweep", help="a parameter sweep (sweep file) on dask.distributed")
+    w.add_argument("sweep", type=Path, help="sweep file (.toml)")
+    w.add_argument("--out", type=Path, default=None,
+                   help="output dir (default: runs/<sweep file's stem>)")
+    w.add_argument("--scheduler", default="local",
+                   help="'local' (a LocalCluster on 127.0.0.1) or a scheduler address such as "
+                        "tcp://HOST:8786")
+    w.add_argument("--workers", type=_positive_int, default=None,
+                   help="LocalCluster worker processes (default: the cores)")
+    w.add_argument("--resume", action="store_true",
+                   help="continue the sweep in --out: run only the pairs not in runs.csv")
+    w.add_argument("--quiet", action="store_true", help="no progress line")
+    w.set_defaults(func=_cmd_sweep)
 
     c = sub.add_parser("check", help="validate a scenario file and summarize it")
     c.add_argument("scenario", help="bundled scenario name or path to a .toml file")
@@ -207,6 +222,29 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     print(table)
     print(f"wrote {args.out}")
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sar_viz.sweep import load_sweep, preflight, run_sweep, stop_signals
+    from sar_viz.sweep_dask import DaskBackend
+
+    sweep = load_sweep(args.sweep)  # every key and cell checked before anything starts
+    out = args.out or Path("runs") / args.sweep.stem
+    preflight(sweep, out, args.resume)  # the output dir too, before a cluster is started
+    if args.scheduler != "local" and args.workers is not None:
+        print("note: --workers is for the local cluster; the scheduler's workers are used",
+              file=sys.stderr)
+    with stop_signals() as stop, DaskBackend(args.scheduler, workers=args.workers) as backend:
+        report = run_sweep(sweep, out, backend, resume=args.resume, progress=not args.quiet,
+                           stop=stop)
+    s = report.stats
+    state = f"; interrupted by {stop.signal_name}, --resume continues" if report.interrupted \
+        else ""
+    names = ["runs.csv"] + [p.name for p in report.written if p.parent == out]
+    names += ["plots/"] if any(p.parent != out for p in report.written) else []
+    print(f"{s.done} runs ({s.failed} failed) of {report.total}, {report.already} already in "
+          f"the table{state}; wrote {out}: {', '.join(names)}")
+    return stop.exit_status if report.interrupted else 0
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:

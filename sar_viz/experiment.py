@@ -6,13 +6,15 @@ Each seed runs five variants of the same mission (same terrain, belief and subje
   no_terrain        traversability score and slope cost off   -> bipeds' lateral slopes
   wind_on/wind_off  O_E1 forced at every subject              -> who rescues S1
 Effects are paired differences over seeds (mean, Student-t 95 % CI).
+
+It is a preset sweep: one cell per variant, run by the sweep engine (`sar_viz.sweep`) in this
+process (`jobs = 1`) or on a Dask LocalCluster of `jobs` workers.
 """
 
 from __future__ import annotations
 
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +22,18 @@ import numpy as np
 from scipy import stats
 
 from sar_viz.config import Scenario
-from sar_viz.loop import StopRule, drive
-from sar_viz.mission import Mission, MissionOptions
+from sar_viz.mission import MissionOptions
 from sar_viz.report import write_experiment
-from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
+from sar_viz.sweep import (
+    Backend,
+    Cell,
+    InProcessBackend,
+    Outcome,
+    ProgressLine,
+    Task,
+    execute,
+    measure,
+)
 
 VARIANTS: dict[str, MissionOptions] = {
     "full": MissionOptions(),
@@ -51,11 +61,9 @@ class RunResult:
 
 
 def run_one(scenario: Scenario, variant: str, seed: int, steps: int) -> RunResult:
-    mission = Mission(scenario, seed=seed, options=VARIANTS[variant])
-    metrics = MissionMetrics(scenario)
-    # Step on past completion (everyone searches) until the 200-step comparisons are measured,
-    # so a variant that finishes early is not frozen at its last values.
-    drive(mission, StopRule(steps, min_steps=COMPARISON_STEPS), [metrics])
+    # Steps on past completion (everyone searches) until the 200-step comparisons are
+    # measured, so a variant that finishes early is not frozen at its last values.
+    metrics = measure(scenario, VARIANTS[variant], seed, steps)
     return RunResult(
         variant=variant, seed=seed, steps_run=metrics.steps_run,
         complete=metrics.complete_step is not None, complete_step=metrics.complete_step,
@@ -80,32 +88,60 @@ def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float]:
     return float(arr.mean()), float(half)
 
 
+def variant_cells(scenario: Scenario) -> list[Cell]:
+    """The preset sweep's cells: one per variant (axis `variant`)."""
+    return [Cell(index=i, values=(("variant", name),), scenario=scenario, options=options)
+            for i, (name, options) in enumerate(VARIANTS.items())]
+
+
+def run_variant(task: Task) -> RunResult:
+    """The preset's run function (on a worker): `run_one` of the task's variant."""
+    return run_one(task.cell.scenario, str(task.cell.values[0][1]), task.seed, task.steps)
+
+
 def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: Path,
-                   progress: bool = True) -> str:
-    jobs_list = [(scenario, v, seed, steps) for seed in range(seeds) for v in VARIANTS]
+                   progress: bool = True, backend: Backend | None = None) -> str:
+    """Every variant x seeds 0..seeds-1 on the sweep engine: in this process (`jobs` 1) or on
+    a Dask LocalCluster of `jobs` workers (or on `backend`); writes table.md, runs.csv and the
+    panels into `out` and returns the table."""
+    tasks = [Task(cell, seed, steps) for seed in range(seeds) for cell in variant_cells(scenario)]
     results: list[RunResult] = []
+    failures: list[str] = []
 
-    def done(r: RunResult) -> None:
-        results.append(r)
-        if progress:
-            print(f"[{len(results)}/{len(jobs_list)}] {r.variant} seed {r.seed}: "
-                  f"{r.steps_run} steps, complete={r.complete}", file=sys.stderr, flush=True)
+    def done(outcome: Outcome) -> None:
+        if outcome.error is not None:
+            failures.append(f"{outcome.key[0][0]} seed {outcome.key[1]}: {outcome.error}")
+            if progress:
+                print(f"run failed: {failures[-1]}", file=sys.stderr, flush=True)
+        else:
+            results.append(outcome.result)
 
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for future in as_completed([pool.submit(_run_star, j) for j in jobs_list]):
-                done(future.result())
+    line = ProgressLine(len(tasks), enabled=progress)
+    if backend is not None:
+        execute(backend, run_variant, tasks, done, progress=line)
+    elif jobs > 1:
+        from sar_viz.sweep_dask import DaskBackend
+
+        with DaskBackend("local", workers=jobs) as dask:
+            if progress:
+                print(f"experiment: {len(tasks)} runs on {dask.describe()}", file=sys.stderr,
+                      flush=True)
+            execute(dask, run_variant, tasks, done, progress=line)
     else:
-        for j in jobs_list:
-            done(_run_star(j))
+        execute(InProcessBackend(), run_variant, tasks, done, progress=line)
+    # a seed with a failed variant has no paired differences: the table uses whole seeds
+    whole = {s for s in range(seeds)
+             if sum(r.seed == s for r in results) == len(VARIANTS)}
+    results = [r for r in results if r.seed in whole]
+    if not results:
+        raise RuntimeError("experiment: every seed had a failed run: " + "; ".join(failures[:3]))
     results.sort(key=lambda r: (r.seed, list(VARIANTS).index(r.variant)))
     table = summarize(results)
+    if failures:
+        table += (f"\n\n{len(failures)} run(s) failed; their seeds are left out of the table:\n"
+                  + "\n".join(f"- {f}" for f in failures))
     write_experiment(out, scenario.name, results, table)
     return table
-
-
-def _run_star(args: tuple) -> RunResult:
-    return run_one(*args)
 
 
 def summarize(results: list[RunResult]) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
@@ -35,3 +36,20 @@ def test_small_experiment_writes_table_runs_and_panels(tmp_path: Path):
     assert len(runs) == 1 + 2 * len(VARIANTS)
     for name in ("table.md", "belief_conflict.png", "terrain_std.png", "lateral_slopes.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_experiment_on_a_2_worker_cluster_gives_the_runs_of_this_process(tmp_path: Path):
+    # the preset sweep's execution engine: jobs=1 runs in this process, jobs=2 on a Dask
+    # LocalCluster; the runs (every figure but the tick timing) and the table are the same
+    sc = load_scenario("tiny")
+    tables = {}
+    runs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        tables[jobs] = run_experiment(sc, seeds=2, steps=4, jobs=jobs, out=out, progress=False)
+        with open(out / "runs.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        runs[jobs] = [{k: v for k, v in r.items() if k != "tick_ms_p50"} for r in rows]
+    assert len(runs[1]) == 2 * len(VARIANTS)
+    assert runs[1] == runs[2]
+    assert tables[1] == tables[2]

@@ -57,9 +57,16 @@ def test_only_models_and_mpc_import_casadi(path: Path):
 
 
 @pytest.mark.parametrize("path", MODULES, ids=_rel)
-def test_only_scenario_and_report_touch_files(path: Path):
-    if _rel(path) not in ("scenario.py", "report.py"):
+def test_only_scenario_report_and_sweep_touch_files(path: Path):
+    if _rel(path) not in ("scenario.py", "report.py", "sweep.py"):
         assert not _file_calls(path), f"{_rel(path)} does file I/O: {_file_calls(path)}"
+
+
+@pytest.mark.parametrize("path", MODULES, ids=_rel)
+def test_only_sweep_dask_imports_dask(path: Path):
+    # the sweep engine, its files and the experiment run without a cluster; Dask is a backend
+    if _rel(path) != "sweep_dask.py":
+        assert not {"dask", "distributed"} & _imports(path)
 
 
 def test_mission_core_knows_nothing_of_the_app():
