@@ -216,9 +216,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from sar_viz.experiment import run_experiment
+    from sar_viz.sweep import ExperimentError
 
     sc = load_scenario(args.scenario)
-    table = run_experiment(sc, seeds=args.seeds, steps=args.steps, jobs=args.jobs, out=args.out)
+    try:
+        table = run_experiment(sc, seeds=args.seeds, steps=args.steps, jobs=args.jobs,
+                               out=args.out)
+    except ExperimentError as exc:
+        print(f"error: experiment: {exc}", file=sys.stderr)
+        return 1
     print(table)
     print(f"wrote {args.out}")
     return 0

@@ -27,6 +27,7 @@ from sar_viz.report import write_experiment
 from sar_viz.sweep import (
     Backend,
     Cell,
+    ExperimentError,
     InProcessBackend,
     Outcome,
     ProgressLine,
@@ -116,25 +117,28 @@ def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: P
         else:
             results.append(outcome.result)
 
-    line = ProgressLine(len(tasks), enabled=progress)
+    def run_on(engine: Backend) -> None:
+        if progress:
+            print(f"experiment: {len(tasks)} runs ({engine.describe()})", file=sys.stderr,
+                  flush=True)
+        execute(engine, run_variant, tasks, done,
+                progress=ProgressLine(len(tasks), enabled=progress))
+
     if backend is not None:
-        execute(backend, run_variant, tasks, done, progress=line)
+        run_on(backend)
     elif jobs > 1:
         from sar_viz.sweep_dask import DaskBackend
 
         with DaskBackend("local", workers=jobs) as dask:
-            if progress:
-                print(f"experiment: {len(tasks)} runs on {dask.describe()}", file=sys.stderr,
-                      flush=True)
-            execute(dask, run_variant, tasks, done, progress=line)
+            run_on(dask)
     else:
-        execute(InProcessBackend(), run_variant, tasks, done, progress=line)
+        run_on(InProcessBackend())
     # a seed with a failed variant has no paired differences: the table uses whole seeds
     whole = {s for s in range(seeds)
              if sum(r.seed == s for r in results) == len(VARIANTS)}
     results = [r for r in results if r.seed in whole]
     if not results:
-        raise RuntimeError("experiment: every seed had a failed run: " + "; ".join(failures[:3]))
+        raise ExperimentError("every seed had a failed run: " + "; ".join(failures[:3]))
     results.sort(key=lambda r: (r.seed, list(VARIANTS).index(r.variant)))
     table = summarize(results)
     if failures:

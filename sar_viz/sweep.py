@@ -58,10 +58,10 @@ from sar_viz.runner import STOP_SIGNALS, Interrupt
 from sar_viz.scenario import ScenarioError, load_scenario, scenario_from_dict, scenario_to_toml
 from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
-__all__ = ["METRIC_COLUMNS", "Axis", "Backend", "Cell", "InProcessBackend", "Outcome",
-           "RunMetrics", "Sweep", "SweepError", "SweepReport", "SweepTable", "Task", "execute",
-           "guarded", "load_sweep", "measure", "preflight", "run_cell", "run_sweep",
-           "stop_signals", "sweep_from_dict", "sweep_summary"]
+__all__ = ["METRIC_COLUMNS", "Axis", "Backend", "Cell", "ExperimentError", "InProcessBackend",
+           "Outcome", "ProgressLine", "RunMetrics", "Sweep", "SweepError", "SweepReport",
+           "SweepTable", "Task", "execute", "guarded", "load_sweep", "measure", "preflight",
+           "run_cell", "run_sweep", "stop_signals", "sweep_from_dict", "sweep_summary"]
 
 OPTION_NAMES = tuple(f.name for f in dataclasses.fields(MissionOptions))
 """Axis keys `options.<name>`: the mission's switches."""
@@ -77,6 +77,10 @@ TABLE_NAME = "runs.csv"
 
 class SweepError(ScenarioError):
     """A sweep file, cell or table that cannot be used: `<file>: <key>: <what is wrong>`."""
+
+
+class ExperimentError(RuntimeError):
+    """An experiment or sweep that ran but has nothing to report; the message is one line."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -535,6 +539,8 @@ def _axes(source: str, table: Any, random: bool) -> list[Axis]:
     axes: list[Axis] = []
     for key, value in _flatten_axes(table):
         path = _axis_path(key)
+        if key in [a.key for a in axes]:  # "a.b" quoted and a.b dotted: one column, twice
+            raise SweepError(source, path, "given twice (as a quoted and as a dotted key)")
         if isinstance(value, dict):
             if not random:
                 raise SweepError(source, path, "expected an array of values, got a table "
@@ -693,11 +699,7 @@ def _set(data: Any, steps: list[str | int], value: Any) -> None:
             data = data[step]
         else:
             data = data.setdefault(step, {})
-    last = steps[-1]
-    if isinstance(last, int):
-        data[last] = value
-    else:
-        data[last] = value
+    data[steps[-1]] = value
 
 
 def _key_paths(obj: Any, prefix: str = "") -> Iterator[str]:
@@ -771,12 +773,12 @@ class SweepTable:
             self.rows.setdefault(self.key_of(row), row)
         tmp = self.path.with_name(TABLE_NAME + ".tmp")
         with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.columns)
+            writer = csv.DictWriter(f, fieldnames=self.columns, lineterminator="\n")
             writer.writeheader()
             writer.writerows(self.rows.values())
         os.replace(tmp, self.path)
         self._file = open(self.path, "a", newline="")  # noqa: SIM115 - held while the sweep runs
-        self._csv = csv.DictWriter(self._file, fieldnames=self.columns)
+        self._csv = csv.DictWriter(self._file, fieldnames=self.columns, lineterminator="\n")
 
     def _read(self) -> list[dict[str, str]]:
         with open(self.path, newline="") as f:
@@ -1003,6 +1005,11 @@ def sweep_summary(sweep: Sweep, rows: list[dict[str, str]],
             return "-"
         return f"{mean:.4g} ± {half:.2g}" if not math.isnan(half) else f"{mean:.4g}"
 
+    lines += ["## All runs", "", "| runs | " + " | ".join(lb for _, lb in SUMMARY_METRICS)
+              + " |", "|---" * (len(SUMMARY_METRICS) + 1) + "|",
+              f"| {len(ok)} | " + " | ".join(fmt(*mean_ci(list(_per_seed(ok, name, seeds)
+                                                                  .values())))
+                                              for name, _ in SUMMARY_METRICS) + " |", ""]
     for i, axis in enumerate(sweep.axes):
         groups = _groups(sweep, i, ok)
         effects[axis.key] = {label: [] for _, label in SUMMARY_METRICS}

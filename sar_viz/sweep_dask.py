@@ -13,10 +13,12 @@ from __future__ import annotations
 import importlib.util
 import logging
 import os
+import queue
+import signal
 import threading
-import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import replace
 from types import TracebackType
 from typing import Any
@@ -30,6 +32,43 @@ RETRIES = 2
 """Dask `retries=` per run: reruns a task whose attempt raised outside the run itself (the
 run's own exceptions are caught by `sweep.guarded` and become its row's error)."""
 CONNECT_TIMEOUT_S = 15.0
+STOP_POLL_S = 0.25
+"""How soon a stop signal is noticed while waiting for runs [s]."""
+LOCAL_CONFIG = {
+    # one run per worker thread at a time, none queued behind it: runs take seconds, and a
+    # run queued on a busy worker while another worker idles costs more than the round trip
+    "distributed.scheduler.worker-saturation": 1.0,
+    # fewer housekeeping wake-ups: with Dask's defaults (20 ms event-loop tick, 500 ms system
+    # monitor, 10 ms profiler, 100 ms memory monitor) an idle worker process and the client
+    # process (scheduler and nannies) each used ~3 % of a core on the loaded 2-core machine;
+    # with these ~1 - 1.5 %
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers: glibc then hands freed
+    # memory back to the OS at once and the tick's many small numpy arrays fault it in again;
+    # a paper_default run took 19 % more CPU than in a plain process (median of 5 paired runs;
+    # 4 % without it: the worker thread)
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
+"""Dask configuration of the LocalCluster (a remote cluster keeps its own; README, Sweeps)."""
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Worker processes started meanwhile ignore SIGINT: a Ctrl-C reaches the whole process
+    group, and the client, not each worker, decides how the sweep stops (else every worker
+    prints a KeyboardInterrupt traceback as it dies). An ignored signal stays ignored across
+    exec, and Python then installs no KeyboardInterrupt handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def on_worker(fn: Callable[[Task], Any], task: Task) -> Outcome:
@@ -54,16 +93,21 @@ class DaskBackend:
         self.n_workers = workers or os.cpu_count() or 1
         self._cluster: Any = None
         self._client: Any = None
+        self._config: Any = None
 
     def __enter__(self) -> DaskBackend:
+        import dask
         from distributed import Client, LocalCluster
 
         if self.scheduler == "local":
-            self._cluster = LocalCluster(
-                n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                host="127.0.0.1", dashboard_address="127.0.0.1:0", env=WORKER_ENV,
-                silence_logs=logging.ERROR,
-            )  # type: ignore[no-untyped-call]
+            self._config = dask.config.set(LOCAL_CONFIG)
+            self._config.__enter__()
+            with _sigint_ignored():
+                self._cluster = LocalCluster(
+                    n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                    host="127.0.0.1", dashboard_address="127.0.0.1:0", env=WORKER_ENV,
+                    silence_logs=logging.ERROR,
+                )  # type: ignore[no-untyped-call]
             self._client = Client(self._cluster)  # type: ignore[no-untyped-call]
         else:
             try:
@@ -85,6 +129,9 @@ class DaskBackend:
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+        if self._config is not None:
+            self._config.__exit__(None, None, None)
+            self._config = None
 
     @property
     def client(self) -> Any:
@@ -127,30 +174,38 @@ class DaskBackend:
         futures = self.client.map(on_worker, [fn] * len(tasks), list(tasks), key=keys,
                                   retries=RETRIES, pure=False)
         pending = set(futures)
-        done = as_completed(futures)  # type: ignore[no-untyped-call]
+        finished: queue.Queue[Any] = queue.Queue()
+
+        def feed() -> None:  # blocks on the cluster so that the caller's thread need not
+            for future in as_completed(futures):  # type: ignore[no-untyped-call]
+                finished.put(future)
+
+        threading.Thread(target=feed, name="sar-viz-sweep-results", daemon=True).start()
         try:
             while pending:
                 if stop.is_set():
                     return
-                batch = done.next_batch(block=False)  # type: ignore[no-untyped-call]
-                if not batch:
-                    time.sleep(0.05)  # polls so that a stop signal is seen within 50 ms
+                try:  # a timeout, so that a stop signal is seen within STOP_POLL_S
+                    future = finished.get(timeout=STOP_POLL_S)
+                except queue.Empty:
                     continue
-                for future in batch:
-                    pending.discard(future)
-                    task = task_of[future.key]
-                    if future.status == "finished":
-                        outcome = future.result()
-                    else:  # KilledWorker after repeated worker deaths, a lost scheduler, ...
-                        try:
-                            exc = future.exception()
-                        except BaseException as lost:  # noqa: BLE001 - cancelled: no result
-                            exc = lost
-                        outcome = Outcome(key=task.key, result=None,
-                                          error=one_line(exc) if exc else future.status,
-                                          worker="", run_s=float("nan"))
-                    future.release()
-                    yield outcome
+                pending.discard(future)
+                yield self._outcome(future, task_of[future.key])
         finally:
             if pending:
                 self.client.cancel(list(pending))
+
+    @staticmethod
+    def _outcome(future: Any, task: Task) -> Outcome:
+        if future.status == "finished":
+            outcome: Outcome = future.result()
+        else:  # KilledWorker after repeated worker deaths, a lost scheduler, ...
+            try:
+                exc = future.exception()
+            except BaseException as lost:  # noqa: BLE001 - cancelled: there is no result
+                exc = lost
+            outcome = Outcome(key=task.key, result=None,
+                              error=one_line(exc) if exc else str(future.status), worker="",
+                              run_s=float("nan"))
+        future.release()
+        return outcome

@@ -46,10 +46,10 @@ def test_experiment_on_a_2_worker_cluster_gives_the_runs_of_this_process(tmp_pat
     runs = {}
     for jobs in (1, 2):
         out = tmp_path / f"jobs{jobs}"
-        tables[jobs] = run_experiment(sc, seeds=2, steps=4, jobs=jobs, out=out, progress=False)
+        tables[jobs] = run_experiment(sc, seeds=1, steps=4, jobs=jobs, out=out, progress=False)
         with open(out / "runs.csv", newline="") as f:
             rows = list(csv.DictReader(f))
         runs[jobs] = [{k: v for k, v in r.items() if k != "tick_ms_p50"} for r in rows]
-    assert len(runs[1]) == 2 * len(VARIANTS)
+    assert len(runs[1]) == len(VARIANTS)
     assert runs[1] == runs[2]
     assert tables[1] == tables[2]

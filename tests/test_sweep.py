@@ -177,6 +177,8 @@ BAD = [
      "axes.\"mpc.horizon\": expected an array of values, got 10"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"mpc.horizon" = [10, 10]',
      "axes.\"mpc.horizon\"[1]: expected distinct values, got 10 twice"),
+    ('scenario = "tiny"\nseeds = [0]\n[axes]\n"mpc.horizon" = [8]\nmpc.horizon = [10]',
+     "axes.\"mpc.horizon\": given twice (as a quoted and as a dotted key)"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"assignment.alpha_b" = [1.0, "x"]',
      "axes.\"assignment.alpha_b\"[1]: the scenario loader refuses it: expected a finite "
      "number, got 'x'"),
@@ -368,6 +370,9 @@ def test_local_cluster_of_2_workers_gives_the_rows_of_this_process(
     with DaskBackend("local", workers=2) as backend:
         assert backend.workers() == 2
         assert "127.0.0.1" in backend.dashboard()
+        env = backend.client.run(lambda: (os.environ.get("OPENBLAS_NUM_THREADS"),
+                                          os.environ.get("MALLOC_TRIM_THRESHOLD_")))
+        assert list(env.values()) == [("1", None)] * 2
         report = run_sweep(sweep, out, backend, progress=False)
     assert report.stats.done == 8 and report.stats.failed == 0
     rows = _rows(out)
