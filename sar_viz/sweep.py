@@ -115,6 +115,7 @@ class Task:
 
     cell: Cell
     seed: int
+    """The mission seed."""
     steps: int
     """Step limit (runs stop earlier once complete, but not before step 200)."""
 
@@ -129,9 +130,11 @@ class RunMetrics:
     """A run's row figures, read from `MissionMetrics` (their one definition)."""
 
     steps_run: int
+    """Steps the run took (it stops when complete, but not before step 200)."""
     mission_complete: bool
     """The mission was complete at some step (`complete_step` is not None)."""
     complete_step: int | None
+    """First step at which the mission was complete."""
     mean_belief_200: float
     """Mean average belief over steps 1..200 (Fig. 5a)."""
     std_reduction_200: float
@@ -239,13 +242,20 @@ class InProcessBackend:
 
 @dataclass
 class ExecuteStats:
+    """What `execute` did."""
+
     submitted: int = 0
+    """Tasks handed to the backend."""
     done: int = 0
+    """Outcomes handed on (one per key), failed ones included."""
     failed: int = 0
+    """Outcomes with an error."""
     duplicates: int = 0
     """Outcomes dropped because their key had been reported already."""
     interrupted: bool = False
+    """Stopped (a stop signal) before every task was done."""
     wall_s: float = 0.0
+    """From the first submission to the last outcome [s]."""
 
 
 class ProgressLine:
@@ -343,6 +353,8 @@ def stop_signals() -> Iterator[Interrupt]:
 
 @dataclass(frozen=True)
 class Axis:
+    """One axis of a sweep file's [axes] table."""
+
     key: str
     """The key as written in the sweep file (the table's column name)."""
     values: tuple[Any, ...]
@@ -353,19 +365,26 @@ class Axis:
 
 @dataclass(frozen=True)
 class Sweep:
+    """A checked sweep file: its cells x its seeds are the runs."""
+
     source: str
     """The sweep file (for messages and the summary)."""
     scenario: Scenario
     """The base scenario, as loaded."""
     seeds: tuple[int, ...]
+    """Every cell runs with each of these mission seeds."""
     steps: int
+    """Step limit of each run."""
     axes: tuple[Axis, ...]
+    """In file order (the table's first columns)."""
     cells: tuple[Cell, ...]
     """Every cell, checked; a random sweep's distinct draws."""
     description: str = ""
+    """Shown in summary.md."""
     random_n: int | None = None
     """Random sweeps: the number of draws (cells may be fewer: equal draws are one cell)."""
     random_seed: int = 0
+    """Seed of the random draws."""
 
     def tasks(self) -> list[Task]:
         """Seed-major (every cell of seed 0, then of seed 1, ...), so an interrupted sweep has
@@ -846,12 +865,16 @@ def write_parquet(out_dir: Path) -> Path | None:
 
 @dataclass
 class SweepReport:
+    """What `run_sweep` did."""
+
     out: Path
+    """The output directory."""
     total: int
     """Runs in the sweep."""
     already: int
     """Runs that were in the table already (`--resume`)."""
     stats: ExecuteStats
+    """This session's runs."""
     written: list[Path]
     """Files written besides runs.csv."""
 

@@ -10,7 +10,10 @@ A 1-worker and a 2-worker LocalCluster are started once and warmed up with a run
 overhead: pairs of (a run bare in this process, the same run through the engine on 1 worker);
 the speed-up: pairs of (two runs on 1 worker, the same two on 2 workers); each pair in
 alternating order, and the figures are medians of the per-pair ratios, so that a machine
-shared with other work compares like with like.
+shared with other work compares like with like. Linux's autogroup scheduler shares the cores
+evenly between busy sessions, so while other sessions are busy a 2-worker cluster gets no more
+CPU than a 1-worker one; the CPU estimate of the speed-up (1-worker CPU over the 2-worker
+batch's client plus busier worker) says what two free cores would give.
 The engine's overhead is given in wall time and in CPU time (this process, which holds the
 client, the schedulers and the nannies, plus the worker process, against the bare runs' CPU),
 which other work on the machine disturbs less.
@@ -47,23 +50,30 @@ def _engine_s(backend: Any, tasks: list[Task]) -> float:
     return stats.wall_s
 
 
-def _cpu_s(backend: Any) -> float:
+def _cpu_each_s(backend: Any) -> list[float]:
     """CPU time so far of this process (the client, and the LocalClusters' schedulers and
-    nannies, which live in it) and of the backend's worker processes."""
+    nannies, which live in it), then of each of the backend's worker processes."""
     import psutil
 
-    total = time.process_time()
-    for pid in backend.client.run(os.getpid).values():
+    each = [time.process_time()]
+    for pid in sorted(backend.client.run(os.getpid).values()):
         times = psutil.Process(pid).cpu_times()
-        total += times.user + times.system
-    return total
+        each.append(times.user + times.system)
+    return each
+
+
+def _engine_detail(backend: Any, tasks: list[Task]) -> tuple[float, list[float]]:
+    """Wall seconds of the tasks on the backend, and the CPU seconds they cost this process
+    and each worker."""
+    cpu0 = _cpu_each_s(backend)
+    wall = _engine_s(backend, tasks)
+    return wall, [b - a for a, b in zip(cpu0, _cpu_each_s(backend), strict=True)]
 
 
 def _engine(backend: Any, tasks: list[Task]) -> tuple[float, float]:
     """(wall, CPU) seconds of the tasks on the backend."""
-    cpu0 = _cpu_s(backend)
-    wall = _engine_s(backend, tasks)
-    return wall, _cpu_s(backend) - cpu0
+    wall, cpu = _engine_detail(backend, tasks)
+    return wall, sum(cpu)
 
 
 def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> dict[str, Any]:
@@ -100,11 +110,19 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
                     w1_cpu.append(cpu)
         b1: list[float] = []
         b2: list[float] = []
+        estimate: list[float] = []
+        loads: list[float] = []
         for i in range(pairs):
             batch = tasks[2 * i: 2 * i + 2]
-            for backend, times in (((one, b1), (two, b2)) if i % 2 == 0 else
-                                   ((two, b2), (one, b1))):
-                times.append(_engine_s(backend, batch))
+            cpu_of: dict[int, list[float]] = {}
+            for n, backend, times in (((1, one, b1), (2, two, b2)) if i % 2 == 0 else
+                                      ((2, two, b2), (1, one, b1))):
+                wall, cpu_of[n] = _engine_detail(backend, batch)
+                times.append(wall)
+            loads.append(os.getloadavg()[0])
+            # on two free cores the batch would take as long as its busier worker (plus the
+            # client): the speed-up the machine's other sessions keep the wall clock from showing
+            estimate.append(sum(cpu_of[1]) / (cpu_of[2][0] + max(cpu_of[2][1:])))
     overhead = [a / b - 1 for a, b in zip(w1, bare, strict=True)]
     cpu_overhead = [a / b - 1 for a, b in zip(w1_cpu, bare_cpu, strict=True)]
     speedup = [a / b for a, b in zip(b1, b2, strict=True)]
@@ -116,6 +134,9 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
         "runs_per_min_2_workers": 2 * 60 / float(np.median(b2)),
         "speedup_2_vs_1_median": float(np.median(speedup)),
         "speedup_2_vs_1_each": speedup,
+        "load_avg_1min_each_pair": loads,
+        "speedup_2_vs_1_cpu_estimate_median": float(np.median(estimate)),
+        "speedup_2_vs_1_cpu_estimate_each": estimate,
         "engine_overhead_wall_median": float(np.median(overhead)),
         "engine_overhead_wall_each": overhead,
         "engine_overhead_cpu_median": float(np.median(cpu_overhead)),
