@@ -111,6 +111,7 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
         b1: list[float] = []
         b2: list[float] = []
         estimate: list[float] = []
+        balanced: list[float] = []
         loads: list[float] = []
         for i in range(pairs):
             batch = tasks[2 * i: 2 * i + 2]
@@ -123,6 +124,8 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
             # on two free cores the batch would take as long as its busier worker (plus the
             # client): the speed-up the machine's other sessions keep the wall clock from showing
             estimate.append(sum(cpu_of[1]) / (cpu_of[2][0] + max(cpu_of[2][1:])))
+            # a long sweep keeps both workers busy to its end: twice the CPU throughput ratio
+            balanced.append(2 * sum(cpu_of[1]) / sum(cpu_of[2]))
     overhead = [a / b - 1 for a, b in zip(w1, bare, strict=True)]
     cpu_overhead = [a / b - 1 for a, b in zip(w1_cpu, bare_cpu, strict=True)]
     speedup = [a / b for a, b in zip(b1, b2, strict=True)]
@@ -137,6 +140,8 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
         "load_avg_1min_each_pair": loads,
         "speedup_2_vs_1_cpu_estimate_median": float(np.median(estimate)),
         "speedup_2_vs_1_cpu_estimate_each": estimate,
+        "speedup_2_vs_1_cpu_balanced_median": float(np.median(balanced)),
+        "speedup_2_vs_1_cpu_balanced_each": balanced,
         "engine_overhead_wall_median": float(np.median(overhead)),
         "engine_overhead_wall_each": overhead,
         "engine_overhead_cpu_median": float(np.median(cpu_overhead)),
