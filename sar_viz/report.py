@@ -393,11 +393,12 @@ def write_experiment(out: Path, scenario_name: str, results: list[Any], table: s
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
-    fig, ax = plt.subplots(figsize=(4, 3))
-    data = [[r.mean_lateral_slope for r in results if r.variant == v]
-            for v in ("full", "no_terrain")]
+    variants = [v for v in ("full", "no_traversability", "no_slope_cost", "no_terrain")
+                if any(r.variant == v for r in results)]
+    fig, ax = plt.subplots(figsize=(5.5, 3))
+    data = [[r.mean_lateral_slope for r in results if r.variant == v] for v in variants]
     ax.boxplot(data)
-    ax.set_xticks([1, 2], ["terrain terms on", "off"])
+    ax.set_xticks(range(1, len(variants) + 1), variants, fontsize=7)
     ax.set_ylabel("mean |lateral slope|")
     fig.tight_layout()
     fig.savefig(out / "lateral_slopes.png", dpi=110)

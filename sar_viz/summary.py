@@ -27,6 +27,7 @@ COMPARISON_STEPS = 200
 @dataclass
 class SubjectOutcome:
     found_step: int | None = None
+    picked_up_step: int | None = None
     rescued_step: int | None = None
     rescued_by: str | None = None
     """`quadrotor` or `biped`."""
@@ -73,6 +74,9 @@ class MissionMetrics(Observer):
             out = self.subjects[s.id]
             if s.status != SubjectStatus.UNKNOWN and out.found_step is None:
                 out.found_step = record.step
+            if s.status in (SubjectStatus.CARRIED, SubjectStatus.RESCUED) \
+                    and out.picked_up_step is None:
+                out.picked_up_step = record.step
             if s.status == SubjectStatus.RESCUED and out.rescued_step is None:
                 out.rescued_step, out.rescued_by = record.step, s.rescued_by
             out.unsatisfiable = s.status == SubjectStatus.UNSATISFIABLE
@@ -130,6 +134,7 @@ class MissionMetrics(Observer):
         return p50_p99(self.tick_ms)
 
     def subject_dicts(self) -> dict[str, dict[str, Any]]:
-        return {sid: {"found_step": o.found_step, "rescued_step": o.rescued_step,
+        return {sid: {"found_step": o.found_step, "picked_up_step": o.picked_up_step,
+                      "rescued_step": o.rescued_step,
                       "rescued_by": o.rescued_by, "unsatisfiable": o.unsatisfiable}
                 for sid, o in self.subjects.items()}

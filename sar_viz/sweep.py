@@ -432,7 +432,7 @@ def sweep_from_dict(data: dict[str, Any], source: str = "<dict>",
     if random_n is not None and not axes:
         raise SweepError(source, "random", "expected at least one axis to draw ([axes]), "
                                            "got none")
-    builder = _CellBuilder(source, scenario)
+    builder = CellBuilder(source, scenario)
     for axis in axes:  # each value on its own first: the message can point at it
         for i, value in enumerate(axis.values):
             builder.check_value(axis, value, f"{_axis_path(axis.key)}[{i}]")
@@ -613,7 +613,7 @@ def _draw(axes: list[Axis], n: int, seed: int) -> list[tuple[Any, ...]]:
 _SEGMENT = re.compile(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)")
 
 
-class _CellBuilder:
+class CellBuilder:
     """Builds a cell's scenario the way the loader builds one from a file: the resolved base
     scenario as a TOML dict, the axis values set at their key paths, `scenario_from_dict`."""
 
@@ -676,6 +676,12 @@ class _CellBuilder:
         where = f"cell {index} ({', '.join(f'{k} = {cell_text(v)}' for k, v in values)})"
         scenario, options = self._build(values, where)
         return Cell(index=index, values=values, scenario=scenario, options=options)
+
+    def scenario_and_options(self, values: tuple[tuple[str, Any], ...],
+                             where: str) -> tuple[Scenario, MissionOptions]:
+        """The scenario and mission options that axis values make (the experiment's variants
+        use this too)."""
+        return self._build(values, where)
 
     def _build(self, values: tuple[tuple[str, Any], ...],
                where: str) -> tuple[Scenario, MissionOptions]:
