@@ -876,3 +876,36 @@ def test_guard_lets_well_formed_scene_clicks_through_and_only_those() -> None:
                        ("modifier", "meta"), ("owner", "x" * 65)):
         assert frame_problem(msgspec.msgpack.encode(good | {field: bad})) is not None, field
     assert frame_problem(msgspec.msgpack.encode({**good, "extra": 1})) is not None
+
+
+def test_terrain_tiles_share_their_borders_and_only_changed_tiles_are_resent():
+    """A 100 m map is cut into ~20 m tiles (issue 11): together they cover every vertex once
+    but for the shared borders, and a refresh re-sends only the tiles whose data changed."""
+    tiles = scene_mod.MissionScene.tile_slices(101, 61, (100.0, 60.0))
+    assert len(tiles) == 5 * 3
+    cover = np.zeros((61, 101), int)
+    for rows, cols in tiles.values():
+        cover[rows, cols] += 1
+    assert cover.min() == 1 and cover.max() == 4  # corners shared by four tiles
+    assert scene_mod.MissionScene.tile_slices(50, 50, (20.0, 20.0)) == {
+        (0, 0): (slice(0, 50), slice(0, 50))}
+
+    import viser
+
+    sc = fm.fake_scenario(size_m=(100.0, 100.0))
+    mission = fm.make_mission(sc, 0)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        scene = scene_mod.MissionScene(server, mission)
+        n_tiles = len(scene.terrain_tiles)
+        assert n_tiles == 25 and scene.tiles_sent == 25
+        assert "/terrain/estimate" in scene.node_names()
+        record = mission.step()  # the fake's estimate changes near the robots only
+        assert scene.refresh_grids(mission, record, force=False, now_s=1e9)
+        changed = scene.tiles_sent - 25
+        assert 1 <= changed < n_tiles // 2, changed
+        assert not scene.refresh_grids(mission, record, now_s=1e9 + 0.1)  # rate limit
+        assert scene.refresh_grids(mission, None, force=True, now_s=1e9 + 10)
+        assert scene.tiles_sent == 25 + changed + 25
+    finally:
+        server.stop()

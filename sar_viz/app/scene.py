@@ -48,8 +48,15 @@ from sar_viz.config import Scenario
 from sar_viz.kinds import profile
 from sar_viz.record import GridView, StepRecord
 
-MAX_MESH_CELLS = 80
-"""The terrain mesh is subsampled to at most this many vertices per axis (bounds GLB size)."""
+MESH_SPACING_M = 0.4
+"""The terrain mesh's vertices are at least this far apart (the display grid is subsampled):
+the 20 m map's 100-point grid becomes a 50 x 50 mesh."""
+MAX_MESH_CELLS = 160
+"""...and at most this many per axis over the whole map (bounds what a browser draws)."""
+TILE_SIDE_M = 20.0
+"""The terrain mesh is cut into square tiles of about this side, one scene node each; a grid
+refresh re-sends only the tiles whose heights or colours changed (issue 11: a 100 x 100 m map
+re-sends the few tiles the robots sensed, not the whole map). A 20 m map is one tile."""
 MAX_TRUTH_CELLS = 24
 """The true terrain's wireframe has at most this many vertices per axis: it only hints at the
 truth under the estimate, and every line costs a software renderer fill time."""
@@ -442,9 +449,13 @@ class MissionScene:
         self.truth_mesh = self._add(sc.add_mesh_simple(
             "/terrain/truth", verts, faces, color=(200, 200, 210), wireframe=True,
             opacity=0.25, visible=self.settings.show_truth))
-        self.terrain_mesh = self._add(sc.add_glb(
-            "/terrain/estimate", glb_data=self._terrain_glb(), cast_shadow=False,
-            receive_shadow=False))
+        self.terrain_tiles: dict[tuple[int, int], Any] = {}
+        """Scene handle of each terrain tile, by (column, row) (`/terrain/estimate[/tile_c_r]`)."""
+        self._tile_sent: dict[tuple[int, int], bytes] = {}
+        """What each tile shows (heights and colours), as last sent."""
+        self.tiles_sent = 0
+        """Tiles (re-)sent so far (a refresh sends only the changed ones)."""
+        self._send_terrain_tiles()
         self._terrain_version = self._terrain.version
         self._belief_version = self._belief.version
         self._mode_shown = self.settings.colour_mode
@@ -672,18 +683,68 @@ class MissionScene:
         values = t.layers[layer][::s, ::s]
         return values
 
-    def _terrain_glb(self) -> bytes:
+    @property
+    def terrain_mesh(self) -> Any:
+        """The terrain estimate's mesh on a one-tile map (its first tile on a larger one)."""
+        return self.terrain_tiles[(0, 0)]
+
+    def _mesh_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(xs, ys, heights, shaded colours) of the whole terrain mesh, subsampled."""
         assert self._terrain is not None
         grid = self._terrain
-        s = max(_stride(len(grid.xs), MAX_MESH_CELLS), _stride(len(grid.ys), MAX_MESH_CELLS))
+        spacing = float(min(np.diff(grid.xs[:2]).min(initial=1.0),
+                            np.diff(grid.ys[:2]).min(initial=1.0)))
+        s = max(_stride(len(grid.xs), MAX_MESH_CELLS), _stride(len(grid.ys), MAX_MESH_CELLS),
+                int(np.ceil(MESH_SPACING_M / max(spacing, 1e-9) - 1e-9)))
         xs, ys = grid.xs[::s], grid.ys[::s]
+        z = grid.layers["mean"][::s, ::s]
         mode = self.settings.colour_mode
         lo, hi = self.colour_range(mode)
         values = self._colour_values(mode, xs, ys, s)
         table = colors.HEAT if mode == "belief" else colors.VIRIDIS
-        rgb = self.shade(colors.ramp(values, table, lo, hi), xs, ys, grid.layers["mean"][::s, ::s])
-        verts, faces = grid_mesh(xs, ys, grid.layers["mean"][::s, ::s])
-        return unlit_glb(verts, faces, rgb)
+        return xs, ys, z, self.shade(colors.ramp(values, table, lo, hi), xs, ys, z)
+
+    @staticmethod
+    def tile_slices(n_x: int, n_y: int, side_m: tuple[float, float]) -> dict[
+            tuple[int, int], tuple[slice, slice]]:
+        """Vertex index ranges (rows, columns) of each tile of an n_y x n_x vertex grid over a
+        map of `side_m`: about `TILE_SIDE_M` square, neighbours sharing their border vertices
+        (the surface is seamless)."""
+        def cuts(n: int, side: float) -> list[int]:
+            k = max(1, int(np.ceil(side / TILE_SIDE_M - 1e-9)))
+            return [round(i * (n - 1) / k) for i in range(k + 1)]
+
+        cx, cy = cuts(n_x, side_m[0]), cuts(n_y, side_m[1])
+        return {(i, j): (slice(cy[j], cy[j + 1] + 1), slice(cx[i], cx[i + 1] + 1))
+                for j in range(len(cy) - 1) for i in range(len(cx) - 1)}
+
+    def _send_terrain_tiles(self, force: bool = False) -> int:
+        """Send the tiles whose heights or colours changed (all of them the first time, or
+        with `force`); returns how many were sent."""
+        xs, ys, z, rgb = self._mesh_arrays()
+        sent = 0
+        tiles = self.tile_slices(len(xs), len(ys), self.scenario.map.size_m)
+        one = len(tiles) == 1
+        if not one and not self.terrain_tiles:  # the tiles' common parent
+            self._add(self.server.scene.add_frame("/terrain/estimate", show_axes=False))
+        for key, (rows, cols) in tiles.items():
+            tz, trgb = z[rows, cols], rgb[rows, cols]
+            shown = np.round(tz, 4).tobytes() + trgb.tobytes()  # 0.1 mm: below anything drawn
+            if not force and self._tile_sent.get(key) == shown:
+                continue
+            verts, faces = grid_mesh(xs[cols], ys[rows], tz)
+            glb = unlit_glb(verts, faces, trgb)
+            handle = self.terrain_tiles.get(key)
+            if handle is None:
+                name = "/terrain/estimate" if one else f"/terrain/estimate/tile_{key[0]}_{key[1]}"
+                self.terrain_tiles[key] = self._add(self.server.scene.add_glb(
+                    name, glb_data=glb, cast_shadow=False, receive_shadow=False))
+            else:
+                handle.glb_data = glb
+            self._tile_sent[key] = shown
+            sent += 1
+        self.tiles_sent += sent
+        return sent
 
     @staticmethod
     def shade(rgb: np.ndarray, xs: np.ndarray, ys: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -736,7 +797,7 @@ class MissionScene:
                                                              and belief_changed)):
             return False
         assert self._terrain is not None
-        self.terrain_mesh.glb_data = self._terrain_glb()
+        self._send_terrain_tiles(force=force)
         self._terrain_version = self._terrain.version
         if self._belief is not None:
             self._belief_version = self._belief.version
