@@ -16,10 +16,12 @@ from __future__ import annotations
 import functools
 import math
 from types import SimpleNamespace
+from typing import Any
 
 import casadi as ca
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from sar_viz.config import BipedConfig, QuadrotorConfig
 
@@ -29,6 +31,16 @@ QUAD_NX = 10
 QUAD_NU = 3
 
 _CASADI_TYPES = (ca.SX, ca.MX, ca.DM)
+
+TwinIn = ArrayLike | ca.SX | ca.MX | ca.DM
+"""What a twin function takes: numpy array-likes (floats, sequences, arrays, with leading batch
+axes) or CasADi expressions; any mix of the two."""
+Twin = Any
+"""What a twin function returns: a float array for numpy arguments, a CasADi expression if any
+argument is one (`_ops`). `Any`, not a union, because the kind follows every argument together
+(a float slope with an SX state gives SX), which an annotation cannot say short of an overload
+per mix, and a union would make each caller narrow what it already knows; the callers fix the
+kind they passed (`np.asarray(...)`, `cast(ca.SX, ...)`)."""
 
 _NUMPY_OPS = SimpleNamespace(
     sin=np.sin,
@@ -53,7 +65,7 @@ def _ops(*args: object) -> SimpleNamespace:
     return _NUMPY_OPS
 
 
-def _as_input(a: object) -> object:
+def _as_input(a: TwinIn) -> Twin:
     return a if isinstance(a, _CASADI_TYPES) else np.asarray(a, dtype=float)
 
 
@@ -68,7 +80,7 @@ def lip_coefficients(biped: BipedConfig, step_s: float) -> tuple[float, float, f
     return math.sinh(b * step_s) / b, math.cosh(b * step_s), b * math.sinh(b * step_s)
 
 
-def local_slopes(grad_x: object, grad_y: object, theta: object) -> tuple[object, object]:
+def local_slopes(grad_x: TwinIn, grad_y: TwinIn, theta: TwinIn) -> tuple[Twin, Twin]:
     """Rotate the terrain gradient into the robot frame (paper Eq. 11): (sagittal, lateral)."""
     ops = _ops(grad_x, grad_y, theta)
     c, s = ops.cos(theta), ops.sin(theta)
@@ -76,8 +88,8 @@ def local_slopes(grad_x: object, grad_y: object, theta: object) -> tuple[object,
 
 
 def lip_step(
-    state: object, u: object, slope_sag: object, biped: BipedConfig, step_s: float
-) -> object:
+    state: TwinIn, u: TwinIn, slope_sag: TwinIn, biped: BipedConfig, step_s: float
+) -> Twin:
     """One walking step of the 3-D LIP (paper Eq. 1).
 
     `u = (u_f, u_dtheta)`: sagittal foot position relative to the CoM [m] and heading change
@@ -118,7 +130,7 @@ def quad_hover_input(quad: QuadrotorConfig) -> np.ndarray:
     return np.array([0.0, 0.0, quad.gravity_mps2 / quad.k_thrust])
 
 
-def quad_dynamics(state: object, u: object, quad: QuadrotorConfig) -> object:
+def quad_dynamics(state: TwinIn, u: TwinIn, quad: QuadrotorConfig) -> Twin:
     """Continuous nonlinear dynamics dx/dt = f(x, u) of the near-hover quadrotor."""
     state, u = _as_input(state), _as_input(u)
     ops = _ops(state, u)
@@ -184,26 +196,26 @@ def quad_discretize(
 
 
 def quad_step_linear(
-    state: object, u: object, a_d: np.ndarray, b_d: np.ndarray, c_d: np.ndarray
-) -> object:
+    state: TwinIn, u: TwinIn, a_d: np.ndarray, b_d: np.ndarray, c_d: np.ndarray
+) -> Twin:
     """One step of the discrete linear model (numpy, batched on leading axes, or CasADi)."""
-    state, u = _as_input(state), _as_input(u)
-    if _ops(state, u) is _CASADI_OPS:
-        return ca.mtimes(ca.DM(a_d), state) + ca.mtimes(ca.DM(b_d), u) + ca.DM(c_d)
-    return state @ a_d.T + u @ b_d.T + c_d
+    x, w = _as_input(state), _as_input(u)
+    if _ops(x, w) is _CASADI_OPS:
+        return ca.mtimes(ca.DM(a_d), x) + ca.mtimes(ca.DM(b_d), w) + ca.DM(c_d)
+    return x @ a_d.T + w @ b_d.T + c_d
 
 
-def quad_step_plant(state: object, u: object, quad: QuadrotorConfig, step_s: float) -> object:
+def quad_step_plant(state: TwinIn, u: TwinIn, quad: QuadrotorConfig, step_s: float) -> Twin:
     """The simulated plant: the nonlinear model over one step D under a zero-order-held input,
     integrated with `quad.plant_substeps` classical RK4 sub-steps.
 
     A single numpy state goes through the same integrator traced once into a CasADi function
     (160 model evaluations in numpy scalars cost ~4 ms a quadrotor a tick; the function ~20 us).
     """
-    state, u = _as_input(state), _as_input(u)
-    if isinstance(state, np.ndarray) and state.shape == (QUAD_NX,) and np.shape(u) == (QUAD_NU,):
-        return np.asarray(_plant_function(quad, step_s)(state, u)).reshape(QUAD_NX)
-    return _rk4_plant(state, u, quad, step_s)
+    x, w = _as_input(state), _as_input(u)
+    if isinstance(x, np.ndarray) and x.shape == (QUAD_NX,) and np.shape(w) == (QUAD_NU,):
+        return np.asarray(_plant_function(quad, step_s)(x, w)).reshape(QUAD_NX)
+    return _rk4_plant(x, w, quad, step_s)
 
 
 @functools.lru_cache(maxsize=16)
@@ -212,7 +224,7 @@ def _plant_function(quad: QuadrotorConfig, step_s: float) -> ca.Function:
     return ca.Function("quad_plant", [x, u], [_rk4_plant(x, u, quad, step_s)])
 
 
-def _rk4_plant(state: object, u: object, quad: QuadrotorConfig, step_s: float) -> object:
+def _rk4_plant(state: Twin, u: Twin, quad: QuadrotorConfig, step_s: float) -> Twin:
     h = step_s / quad.plant_substeps
     x = state
     for _ in range(quad.plant_substeps):

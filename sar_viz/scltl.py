@@ -43,7 +43,7 @@ import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import Any, TypeVar
 
 __all__ = ["Automaton", "ScltlError", "compile_scltl", "parse_scltl"]
 
@@ -354,8 +354,10 @@ def _lex(text: str) -> list[_Token]:
     return tokens
 
 
-# Parse tree: (kind, position, *children); atoms carry their name.
-_Node = tuple
+# Parse tree: (kind, position, *children); atoms carry their name. The elements are
+# heterogeneous (str kind, int position, then child nodes or an atom's name), so the alias leaves
+# them open: the passes below read them by position, as the kind says.
+_Node = tuple[Any, ...]
 
 
 class _Parser:
@@ -534,8 +536,8 @@ def parse_scltl(text: str, known_atoms: Iterable[str] | None = None) -> Formula:
 # ("one more letter"), X, F and U formulas. DONE = {{}} is met by anything, even by no further
 # letter; DEAD = {} by nothing.
 
-Clause = frozenset
-Obligation = frozenset
+Clause = frozenset[Formula]
+Obligation = frozenset[Clause]
 DONE: Obligation = frozenset((frozenset(),))
 DEAD: Obligation = frozenset()
 _NONEMPTY = frozenset((TRUE,))
@@ -859,7 +861,7 @@ def _minimize(trans: list[list[int]], accepting: list[bool]) -> list[int]:
     block = [1 if a else 0 for a in accepting]
     n_blocks = len(set(block))
     while True:
-        sigs: dict[tuple, int] = {}
+        sigs: dict[tuple[int, tuple[int, ...]], int] = {}
         new = []
         for s, row in enumerate(trans):
             sig = (block[s], tuple(block[t] for t in row))

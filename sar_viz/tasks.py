@@ -62,6 +62,10 @@ PERSISTENT_OBSERVATIONS: tuple[str, ...] = ("found",)
 RobotEntry = tuple[str, str, Sequence[float]]
 """(robot_id, kind, position xy [m]) as passed to `TaskAllocator.allocate`."""
 
+_AllocationKey = tuple[int, tuple[tuple[str, str], ...], frozenset[str]]
+"""(version, team as (robot_id, kind) pairs, busy robots): an allocation is recomputed only
+when this changes."""
+
 
 def mapping_target(
     center_xy: Sequence[float], radius_m: float, step_index: int
@@ -252,7 +256,7 @@ class TaskAllocator:
         """Bumped whenever an automaton steps to a new state or what a subject waits for
         changes; allocations are recomputed only then."""
         self._last: Allocation | None = None
-        self._last_key: tuple | None = None
+        self._last_key: _AllocationKey | None = None
 
     # ------------------------------------------------------------------ automata
 
@@ -334,7 +338,9 @@ class TaskAllocator:
         task. Returns the previous allocation unchanged unless `version`, the team or `busy`
         changed since the last call (or `force`).
         """
-        key = (self.version, tuple((r[0], r[1]) for r in robots), frozenset(busy))
+        key: _AllocationKey = (
+            self.version, tuple((r[0], r[1]) for r in robots), frozenset(busy)
+        )
         if not force and self._last is not None and key == self._last_key:
             return self._last
         previous = self._last.tasks if self._last is not None else {}

@@ -262,9 +262,11 @@ def draw_subject_positions(
                 f"{len(points)} belief points"
             )
         mean = np.asarray(points[subject.near_belief].position_m, dtype=float)
-        out[i] = _draw_clear(
-            scenario, lambda mean=mean: np.clip(mean + std * rng.standard_normal(2), 0.0, size),
-            f"subject {subject.id}")
+
+        def draw_near(mean: FloatArray = mean) -> FloatArray:  # bind this subject's mean
+            return np.clip(mean + std * rng.standard_normal(2), 0.0, size)
+
+        out[i] = _draw_clear(scenario, draw_near, f"subject {subject.id}")
     return out
 
 
