@@ -131,7 +131,8 @@ def _paper_default(stand_in: object, seed: int = 0, max_steps: int | None = None
     did not complete within the limit)."""
     sc = load_scenario("paper_default")
     mission = Mission(sc, seed=seed)
-    mission._mpc = stand_in  # type: ignore[assignment]  # measurement only: same calls
+    # measurement only: the stand-in answers the planner's calls (reset, solve) like a TeamMPC
+    mission.planner.mpc = stand_in  # type: ignore[assignment]
     mission.reset(seed)
     limit = max_steps or sc.mission.max_steps
     while mission.step_index < limit and not mission.complete:
