@@ -54,6 +54,7 @@ from sar_viz.app.editing import (
 )
 from sar_viz.app.meshes import mesh_for
 from sar_viz.app.scene import circle_segments, sample_grid
+from sar_viz.app.widgets import set_value
 from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
 from sar_viz.kinds import profile
 from sar_viz.record import AddWindZone, Command, MissionView, RemoveWindZone
@@ -268,8 +269,8 @@ class Editor:
         with self._programmatic():
             self.w_formula.options = options
             if self.w_formula.value not in options:
-                self.w_formula.value = options[0]
-            self.w_file.value = f"{scenario.name}_edited.toml"
+                set_value(self.w_formula, options[0])
+            set_value(self.w_file, f"{scenario.name}_edited.toml")
         self.props = replace(self.props, formula=str(self.w_formula.value))
 
     def handle(self, command: EditCommand) -> Scenario | None:
@@ -447,15 +448,15 @@ class Editor:
     def _set_widgets(self) -> None:
         p = self.props
         with self._programmatic():
-            self.w_place.value = self.place
-            self.w_subject_id.value = p.subject_id
+            set_value(self.w_place, self.place)
+            set_value(self.w_subject_id, p.subject_id)
             if p.formula in self.w_formula.options:
-                self.w_formula.value = p.formula
-            self.w_confidence.value = p.confidence_m
-            self.w_wind_radius.value = p.wind_radius_m
-            self.w_robot_id.value = p.robot_id
-            self.w_robot_kind.value = p.robot_kind
-            self.w_heading.value = float(np.clip(round(p.heading_deg, 3), -180.0, 180.0))
+                set_value(self.w_formula, p.formula)
+            set_value(self.w_confidence, p.confidence_m)
+            set_value(self.w_wind_radius, p.wind_radius_m)
+            set_value(self.w_robot_id, p.robot_id)
+            set_value(self.w_robot_kind, p.robot_kind)
+            set_value(self.w_heading, float(np.clip(round(p.heading_deg, 3), -180.0, 180.0)))
         self._show_place_widgets()
 
     def _show_place_widgets(self) -> None:
@@ -512,7 +513,7 @@ class Editor:
         self.active = False
         self.selected = None
         with self._programmatic():
-            self.w_mode.value = False
+            set_value(self.w_mode, False)
         self._sync_clicks()
         self._refresh_status()
 

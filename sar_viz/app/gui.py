@@ -30,9 +30,17 @@ from sar_viz.app.commands import (
     SetSpeed,
     StepOnce,
 )
+from sar_viz.app.widgets import set_value
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
 from sar_viz.kinds import profile
-from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights, StepRecord
+from sar_viz.record import (
+    Command,
+    SetAblation,
+    SetAlphas,
+    SetEnvironment,
+    SetWeights,
+    StepRecord,
+)
 
 WEIGHT_RANGE = (0.0, MAX_WEIGHT)
 ALPHA_RANGE = (0.0, MAX_WEIGHT)
@@ -104,7 +112,7 @@ class Panels:
             self.plot_metrics = self._build_metrics_plot()
             self.plot_slopes: viser.GuiUplotHandle | None = None
         with gui.add_folder("Weights", expand_by_default=False) as self.weights_folder:
-            self.weights: dict[str, dict[str, viser.GuiSliderHandle]] = {}
+            self.weights: dict[str, dict[str, viser.GuiSliderHandle[float]]] = {}
             for kind in ROBOT_KINDS:
                 w = getattr(scenario.assignment, kind)
                 self.weights[kind] = {
@@ -176,8 +184,12 @@ class Panels:
             lambda _: self._send(LoadScenario(str(self.scenario_dropdown.value),
                                               self._seed_value())))
         for kind, sliders in self.weights.items():
+
+            def send_weights(_: object, kind: str = kind) -> None:  # bind this kind
+                self._send(self.weights_command(kind))
+
             for slider in sliders.values():
-                slider.on_update(lambda _, kind=kind: self._send(self.weights_command(kind)))
+                slider.on_update(send_weights)
         self.alpha_b.on_update(lambda _: self._send(self.alphas_command()))
         self.alpha_t.on_update(lambda _: self._send(self.alphas_command()))
         self.wind.on_update(lambda _: self._send(self.environment_command()))
@@ -224,7 +236,7 @@ class Panels:
                 self.traversability, self.slope_cost, self.reset, self.seed,
                 self.scenario_dropdown]
 
-    def mission_commands(self) -> list[AnyCommand]:
+    def mission_commands(self) -> list[Command]:
         """Everything the GUI currently says, to re-apply after a reset."""
         return [*(self.weights_command(k) for k in self.weights), self.alphas_command(),
                 self.environment_command(), self.ablation_command()]
@@ -239,27 +251,27 @@ class Panels:
             opts = list(self.scenario_dropdown.options)
             if label not in opts:
                 self.scenario_dropdown.options = [label, *opts]
-            self.scenario_dropdown.value = label
+            set_value(self.scenario_dropdown, label)
             for kind, sliders in self.weights.items():
                 w = getattr(a, kind)
                 for name, slider in sliders.items():
-                    slider.value = clamp(getattr(w, name), *WEIGHT_RANGE, 0.0)
-            self.alpha_b.value = clamp(a.alpha_b, *ALPHA_RANGE, 3.0)
-            self.alpha_t.value = clamp(a.alpha_t, *ALPHA_RANGE, 1.0)
-            self.wind.value = False
-            self.untraversable.value = False
-            self.conflict.value = a.conflict_resolution
-            self.traversability.value = a.traversability
-            self.slope_cost.value = scenario.mpc.slope_cost
+                    set_value(slider, clamp(getattr(w, name), *WEIGHT_RANGE, 0.0))
+            set_value(self.alpha_b, clamp(a.alpha_b, *ALPHA_RANGE, 3.0))
+            set_value(self.alpha_t, clamp(a.alpha_t, *ALPHA_RANGE, 1.0))
+            set_value(self.wind, False)
+            set_value(self.untraversable, False)
+            set_value(self.conflict, a.conflict_resolution)
+            set_value(self.traversability, a.traversability)
+            set_value(self.slope_cost, scenario.mpc.slope_cost)
             ids = [AUTO_SCORE_ROBOT, *(r.id for r in scenario.robots)]
             self.score_robot.options = ids
-            self.score_robot.value = ids[0]
+            set_value(self.score_robot, ids[0])
         self.history = _History()
         self._build_slope_plot(scenario)
 
     def revert_scenario_choice(self, label: str) -> None:
         with self.programmatic():
-            self.scenario_dropdown.value = label
+            set_value(self.scenario_dropdown, label)
 
     def show_error(self, message: str | None) -> None:
         if message:

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 import trimesh
+import viser.transforms as tf
 
 from sar_viz.config import Scenario
 
@@ -18,7 +19,18 @@ RGB = tuple[int, int, int]
 
 
 def _paint(mesh: trimesh.Trimesh, color: RGB) -> trimesh.Trimesh:
+    # trimesh.creation's meshes carry ColorVisuals (the Trimesh.visual property is typed as any
+    # visual, or None)
+    assert isinstance(mesh.visual, trimesh.visual.ColorVisuals)
     mesh.visual.face_colors = np.array([*color, 255], dtype=np.uint8)
+    return mesh
+
+
+def _join(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    """One mesh of all the parts (`trimesh.util.concatenate` is typed as returning any Geometry;
+    of meshes it makes a mesh)."""
+    mesh = trimesh.util.concatenate(parts)
+    assert isinstance(mesh, trimesh.Trimesh)
     return mesh
 
 
@@ -51,7 +63,7 @@ def biped_mesh(com_height_m: float = 1.02, color: RGB = (235, 140, 40)) -> trime
     parts.append(_paint(head, color))
     # A "visor" on the front of the head so the heading is visible.
     parts.append(_box((0.04, 0.16, 0.06), (0.1, 0.0, 0.66), dark))
-    return trimesh.util.concatenate(parts)
+    return _join(parts)
 
 
 def quadrotor_mesh(arm_length_m: float = 0.35, color: RGB = (40, 120, 230)) -> trimesh.Trimesh:
@@ -65,7 +77,7 @@ def quadrotor_mesh(arm_length_m: float = 0.35, color: RGB = (40, 120, 230)) -> t
         angle = np.pi / 4.0 + k * np.pi / 2.0
         direction = np.array([np.cos(angle), np.sin(angle), 0.0])
         arm = trimesh.creation.box(extents=(arm_length_m, 0.035, 0.03))
-        rotation = trimesh.transformations.rotation_matrix(angle, (0.0, 0.0, 1.0))
+        rotation = tf.SE3.from_rotation(tf.SO3.from_z_radians(angle)).as_matrix()
         arm.apply_transform(rotation)
         arm.apply_translation(direction * arm_length_m / 2.0)
         parts.append(_paint(arm, dark))
@@ -73,7 +85,7 @@ def quadrotor_mesh(arm_length_m: float = 0.35, color: RGB = (40, 120, 230)) -> t
         rotor.apply_translation(direction * arm_length_m + np.array([0.0, 0.0, 0.04]))
         front = direction[0] > 0.0
         parts.append(_paint(rotor, (220, 60, 50) if front else (170, 170, 175)))
-    return trimesh.util.concatenate(parts)
+    return _join(parts)
 
 
 MESHES: dict[str, Callable[[Scenario], trimesh.Trimesh]] = {

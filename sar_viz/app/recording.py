@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sar_viz.app.widgets import set_value
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
 from sar_viz.report import CommandLogWriter, RunWriter, fresh_run_dir
@@ -206,8 +207,7 @@ class LiveRecording:
     def _uncheck(self) -> None:
         self._local.quiet = True
         try:
-            handle: Any = self.checkbox  # viser declares `value`'s setter apart (mypy: read-only)
-            handle.value = False
+            set_value(self.checkbox, False)
         finally:
             self._local.quiet = False
 

@@ -35,6 +35,7 @@ from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
 from sar_viz.app.commands import LoadScenario, Pause, Play, Reset
 from sar_viz.app.server import ServeError, ViserApp, _stop_on_signals, run_until_stopped
+from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.kinds import profile
 from sar_viz.record import Command, StepRecord
@@ -216,8 +217,7 @@ class ReplayApp(ViserApp):
             return
         self._local.quiet = True
         try:
-            handle: Any = self.step_slider  # viser declares `value`'s setter apart (mypy)
-            handle.value = step
+            set_value(self.step_slider, step)
         finally:
             self._local.quiet = False
 

@@ -23,6 +23,7 @@ from sar_viz.app.automaton_svg import automaton_html
 from sar_viz.app.commands import AnyCommand, SetDisplay
 from sar_viz.app.legend import legend_html
 from sar_viz.app.scene import MissionScene
+from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.kinds import profile
 from sar_viz.record import AutomatonView, MissionView, StepRecord
@@ -98,12 +99,6 @@ def subject_details_html(record: StepRecord, subject_id: str,
             f'data-id="{html.escape(subject_id, True)}" style="font-size:12px;padding:0 10px">'
             f"<b>{html.escape(subject_id)}</b><table style='font-size:12px'>{body}</table>"
             f"{formula}{drawing}</div>")
-
-
-def _assign_value(handle: Any, value: object) -> None:
-    # viser 1.1's `value` setter is declared apart from its getter, so mypy sees a read-only
-    # property; assigning it is the documented way to set a widget.
-    handle.value = value
 
 
 class ScenePanels:
@@ -191,7 +186,7 @@ class ScenePanels:
         ids = [r.id for r in scenario.robots]
         with self.programmatic():
             self.follow.options = [NO_FOLLOW, *ids]
-            _assign_value(self.follow, follow if follow in ids else NO_FOLLOW)
+            set_value(self.follow, follow if follow in ids else NO_FOLLOW)
 
     def _set(self, key: str, handle: Any, content: str) -> None:
         if self._shown.get(key) != content:
