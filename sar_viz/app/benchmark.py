@@ -13,12 +13,26 @@ import contextlib
 import io
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig
-from sar_viz.record import GridView, Metrics, RobotState, StepRecord, SubjectState
+from sar_viz.record import (
+    AutomatonView,
+    GridView,
+    Metrics,
+    MissionView,
+    RobotState,
+    StepRecord,
+    SubjectState,
+)
+
+if TYPE_CHECKING:  # viser is imported only when the benchmark runs
+    import viser
+
+    from sar_viz.app.scene import MissionScene
 
 
 def _scenario() -> Scenario:
@@ -32,7 +46,8 @@ def _scenario() -> Scenario:
 
 
 class _SyntheticMission:
-    """Just enough of the Mission interface for the scene, with fresh grids every step."""
+    """A `MissionView` (what the scene reads of a mission) with fresh grids every step; `step(k)`
+    moves it (no planner, no automata)."""
 
     def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
         self.scenario = scenario
@@ -49,6 +64,16 @@ class _SyntheticMission:
         side = int(np.sqrt(scenario.assignment.n_candidates))
         c = np.linspace(1, sx - 1, side)
         self._candidates = np.stack(np.meshgrid(c, c), -1).reshape(-1, 2)
+        self.step_index = 0
+        self.done = False
+        self.complete = False
+
+    @property
+    def initial_record(self) -> StepRecord:
+        return self._record(0)
+
+    def automata(self) -> dict[str, AutomatonView]:
+        return {}
 
     def terrain_grid(self) -> GridView:
         return GridView(self.xs, self.ys, {"mean": self.truth * 0.9, "std": self.std,
@@ -67,26 +92,36 @@ class _SyntheticMission:
         return {rid: self.rng.normal(size=len(self._candidates)) for rid in self.pos}
 
     def step(self, k: int) -> StepRecord:
-        sc = self.scenario
         self.version += 1
         self.std *= 0.999
+        for r in self.scenario.robots:
+            self.pos[r.id] = np.clip(self.pos[r.id] + self.rng.normal(0, 0.2, 2), 0, 20)
+        self.step_index = k
+        return self._record(k)
+
+    def _record(self, k: int) -> StepRecord:
+        """The record of step `k`: the robots where they are now, the subjects where `_scenario`
+        placed them."""
+        sc = self.scenario
         robots = []
         for r in sc.robots:
-            self.pos[r.id] = np.clip(self.pos[r.id] + self.rng.normal(0, 0.2, 2), 0, 20)
             x, y = self.pos[r.id]
             plan = np.column_stack([np.linspace(x, x + 2, sc.mpc.horizon + 1),
                                     np.full(sc.mpc.horizon + 1, y),
                                     np.full(sc.mpc.horizon + 1, 1.0)])
             robots.append(RobotState(r.id, r.kind, (x, y, 1.0), 0.1 * k, "SEARCH", None,
                                      (x + 2, y), plan))
-        subjects = tuple(SubjectState(s.id, s.position_m, "unknown", s.position_m, 0, "found")
-                         for s in sc.subjects)
-        return StepRecord(step=k, t_s=0.4 * k, robots=tuple(robots), subjects=subjects,
+        subjects = []
+        for s in sc.subjects:
+            assert s.position_m is not None  # `_scenario` places every subject
+            subjects.append(SubjectState(s.id, s.position_m, "unknown", s.position_m, 0, "found"))
+        return StepRecord(step=k, t_s=0.4 * k, robots=tuple(robots), subjects=tuple(subjects),
                           targets=(), events=(), metrics=Metrics(0.1, 0.3, 40, 80),
                           stage_ms={}, mpc_status="ok", terrain_changed=True)
 
 
-def _time_updates(server, scene, mission, steps: int) -> list[float]:
+def _time_updates(server: viser.ViserServer, scene: MissionScene, mission: _SyntheticMission,
+                  steps: int) -> list[float]:
     out = []
     for k in range(1, steps + 1):
         record = mission.step(k)
@@ -100,8 +135,9 @@ def _time_updates(server, scene, mission, steps: int) -> list[float]:
 def _drain_client(url: str, stop: threading.Event, received: list[int]) -> threading.Thread:
     import viser
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
-    ws = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+    ws = connect(url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")], max_size=None)
 
     def run() -> None:
         try:
@@ -120,13 +156,13 @@ def _drain_client(url: str, stop: threading.Event, received: list[int]) -> threa
     return thread
 
 
-def run(quick: bool = False) -> dict:
+def run(quick: bool = False) -> dict[str, float]:
     # viser prints a banner on start and a line on stop; a benchmark prints nothing.
     with contextlib.redirect_stdout(io.StringIO()):
         return _run(quick)
 
 
-def _run(quick: bool) -> dict:
+def _run(quick: bool) -> dict[str, float]:
     import viser
 
     from sar_viz.app.scene import MissionScene, SceneSettings
@@ -135,7 +171,8 @@ def _run(quick: bool) -> dict:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         mission = _SyntheticMission(_scenario(), np.random.default_rng(0))
-        scene = MissionScene(server, mission, SceneSettings())
+        view: MissionView = mission  # the scene is measured on what it reads of a real mission
+        scene = MissionScene(server, view, SceneSettings())
         _time_updates(server, scene, mission, 10)  # warm-up
         no_client = _time_updates(server, scene, mission, steps)
 

@@ -27,7 +27,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import viser
 
@@ -48,9 +48,13 @@ from sar_viz.app.edit_panel import Editor
 from sar_viz.app.editing import EDIT_COMMANDS, EditCommand, OpenScenario, SetEditMode
 from sar_viz.app.scene import MissionScene, SceneSettings
 from sar_viz.app.scene_panels import ScenePanels
+from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.loop import StepObserver, StopRule, advance
 from sar_viz.record import Command, SteerableMission, StepRecord
+
+if TYPE_CHECKING:  # imported when the Record panel is built (it imports this module)
+    from sar_viz.app.recording import LiveRecording
 
 MissionFactory = Callable[[Scenario, "int | None"], SteerableMission]
 """(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface (the
@@ -173,7 +177,7 @@ class ViserApp:
         """Called on the tick thread whenever a mission is (re)installed (start, Reset,
         another scenario): a recording closes the old mission's run and opens the new one's."""
         self.record_root = None if record_root is None else Path(record_root)
-        self.recording: Any = None
+        self.recording: LiveRecording | None = None
         """The `Record` panel (`recording.LiveRecording`), when `record_root` is set."""
         self.scene: MissionScene | None = None
         self.panels: gui_mod.Panels | None = None
@@ -454,7 +458,7 @@ class ViserApp:
 
     # -- reset and scenario switching ---------------------------------------------------------
 
-    def _install(self, mission: Any, record: StepRecord) -> None:
+    def _install(self, mission: SteerableMission, record: StepRecord) -> None:
         """Make `mission` the current one and (re)build the scene for it."""
         assert self.server is not None
         if self.scene is not None:
@@ -481,6 +485,7 @@ class ViserApp:
     def _reset(self, seed: int | None) -> None:
         self.playing = False
         seed = self.seed if seed is None else int(seed)
+        assert self.mission is not None
         record = self.mission.reset(seed)
         self.seed = seed
         self.command_log = []
@@ -532,10 +537,11 @@ class ViserApp:
             self.scenario, self.scenario_label, self.mission, self.seed = old
             self.panels.revert_scenario_choice(self.scenario_label)
             self.command_log = []
+            assert self.mission is not None  # a scenario loads only over a running mission
             self._install(self.mission, self.mission.reset(self.seed))
             raise
         with self.panels.programmatic():
-            self.panels.seed.value = seed
+            set_value(self.panels.seed, seed)
         self._set_error(None)
 
     # -- editing (issue 16) --------------------------------------------------------------------
@@ -592,7 +598,7 @@ class ViserApp:
         self._install(mission, record)
         self.panels.bind_scenario(scenario, label)
         with self.panels.programmatic():
-            self.panels.seed.value = seed
+            set_value(self.panels.seed, seed)
         if other_map and self.scene is not None:
             self.scene.frame_clients()
         self.editor.applied(command, label)
