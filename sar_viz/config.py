@@ -582,7 +582,10 @@ class MPCConfig:
     window_cells: int = field(default=11, metadata=int_range(2, MAX_WINDOW_CELLS))
     """Grid points per axis of that local window."""
     max_iter: int = field(default=30, metadata=int_range(1, MAX_IPOPT_ITER))
-    """IPOPT iteration cap per tick."""
+    """Solver iteration cap per tick."""
+    solver: Literal["fatrop", "ipopt"] = "fatrop"
+    """NLP solver of the MPC blocks: FATROP exploits their stage-wise structure (about twice
+    as fast as IPOPT here, same plans within 0.03 % of a converged solve; README "Speed")."""
 
 
 @dataclass(frozen=True)

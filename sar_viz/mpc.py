@@ -88,7 +88,7 @@ WARM_START_RESUMES = 1
 """A warm start that hits max_iter with an infeasible iterate is resumed this many times."""
 CONSISTENCY_TOL_M = 0.3
 """A previous plan is reused as a fallback only if its step 1 is this close to the new state."""
-DEFAULT_SOLVER = "fatrop"
+DEFAULT_SOLVER = MPCConfig().solver
 """The blocks' solver: FATROP, measured fastest with a converged plan cost (see
 `sar_viz.benchmarks.mpc_solvers` and the README's table)."""
 _FALLBACK_RANK = {None: 0, "shifted": 1, "stop": 2}
@@ -199,14 +199,14 @@ class TeamMPC:
         split: bool = True,
     ):
         """`solver_options` update the nlpsol options of every block (e.g. a tight reference
-        solve); `solver` is one of `SOLVERS`, by default `DEFAULT_SOLVER`, or IPOPT when the
-        options are IPOPT's (`ipopt.*` keys: what they were written for before FATROP became
-        the default); `split=False` plans the whole team as one block (the monolithic NLP: a
+        solve); `solver` is one of `SOLVERS`, by default the scenario's `mpc.solver`, or IPOPT
+        when the options are IPOPT's (`ipopt.*` keys: what they were written for before FATROP
+        became the default); `split=False` plans the whole team as one block (the monolithic NLP: a
         reference for tests and benchmarks)."""
         t0 = time.perf_counter()
         if solver is None:
             ipopt_keys = any(str(k).startswith("ipopt.") for k in (solver_options or {}))
-            solver = "ipopt" if ipopt_keys else DEFAULT_SOLVER
+            solver = "ipopt" if ipopt_keys else scenario.mpc.solver
         if solver not in SOLVERS:
             raise ValueError(f"unknown MPC solver {solver!r}; expected one of {', '.join(SOLVERS)}")
         self.scenario = scenario
