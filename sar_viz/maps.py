@@ -1,14 +1,23 @@
-"""Terrain and belief maps: GPs over the environment with bounded data (paper Sec. III-B, III-C).
+"""Terrain and belief maps: local GPs over the environment (paper Sec. III-B, III-C; SPEC sec. 4).
 
-Both maps keep one observation per grid cell of `cell_m` (SPEC section 4), so the GP size is
-bounded by the number of cells and a tick's cost does not grow over a long mission. The belief
-map keeps the newest observation of a cell, the terrain map the first (`cell_policy`, see
-`_CellBoundedGP`). Replacing a cell's observation removes the old point from the GP and adds the
-new one; both are incremental (see `sar_viz.gp`). Each change increments `version`, so viewers
-and the MPC know when to refresh; `grid()` is cached per version.
+Both maps keep one observation per grid cell of `cell_m` (SPEC section 4), so the data are
+bounded by the number of cells. The belief map keeps the newest observation of a cell, the
+terrain map the first (`cell_policy`). The GP is `sar_viz.localgp.LocalGP`: its update and query
+cost is bounded by the data near the point, independent of the map's size and of the mission's
+length, and it matches the exact `sar_viz.gp.GaussianProcess` to a few millimetres
+(tests/test_localgp.py). Each change increments `version`.
 
-Grid products use an image layout: arrays of shape (len(ys), len(xs)), row = y, column = x, over
-`display_grid` points per axis spanning the map edges inclusive.
+Products for viewers and metrics, all maintained incrementally by the GP (their cost does not
+grow with the data):
+- `grid()`: mean / std / slope on `display_grid` points per axis over the whole map (cached per
+  version; what the current viewer draws).
+- `changed_tiles(since_version)` / `tile_grid(tile)`: the same products on square tiles of
+  `TILE_M` with a point every `TILE_RES_M`, republished only when they changed by more than a
+  millimetre (`sar_viz.localgp.TileLayer`): a viewer of a large map re-sends only those.
+- `average_std()` / `average_mean()`: map-wide averages over the cell centres (one point per
+  `cell_m` cell, the physical resolution the 20 m mission used), tracked incrementally.
+
+Grid products use an image layout: arrays of shape (len(ys), len(xs)), row = y, column = x.
 """
 
 from __future__ import annotations
@@ -21,6 +30,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
 from sar_viz.gp import GaussianProcess, as_points
+from sar_viz.localgp import LocalGP, LocalGPSettings, TileGrid, TileId, TileLayer
+
+TILE_M = 5.0
+"""Side of a display tile [m]."""
+TILE_RES_M = 0.5
+"""Spacing of a display tile's grid points [m] (the cell size: one point per cell)."""
 
 
 @dataclass(frozen=True)
@@ -62,30 +77,42 @@ class BeliefGrid:
 
 
 class _CellBoundedGP:
-    """A GP whose data hold at most one observation per grid cell.
+    """A local GP whose data hold at most one observation per grid cell.
 
     `keep="newest"`: a new sample replaces the cell's one, unless it carries the same value
-    (a second "no subject" in a cleared cell changes nothing worth a downdate).
-    `keep="first"`: samples for an occupied cell are dropped. Removing data is the expensive GP
-    operation (a rank update of the factor, tens of ms at n ~ 1500), so the static terrain keeps
-    its first sample per cell: a second sample of the same 0.5 m cell adds almost nothing.
+    (a second "no subject" in a cleared cell changes nothing); the replacement removes the old
+    point from the GP (a window rebuild, ~20 ms). `keep="newest_value"`: the same, but the cell
+    keeps the position of its first sample and only takes the newest value (at most half a
+    cell, 0.35 m on average, from the newest sample's position, with lengthscales of 1.75-2 m):
+    an exact right-hand-side change of the GP, no rebuild; the belief map uses it.
+    `keep="first"`: samples for an occupied cell are dropped (the static terrain: a second
+    sample of a 0.5 m cell adds almost nothing). After every change the display tiles are
+    refreshed (`TileLayer.refresh`).
     """
 
-    def __init__(self, gp: GaussianProcess, cell_m: float, map_cfg: MapConfig, grid_n: int,
-                 keep: str = "newest"):
+    def __init__(self, gp: LocalGP, cell_m: float, map_cfg: MapConfig, grid_n: int,
+                 keep: str = "newest") -> None:
         if not cell_m > 0.0:
             raise ValueError(f"cell_m must be > 0, got {cell_m}")
         if grid_n < 2:
             raise ValueError(f"display grid must have >= 2 points per axis, got {grid_n}")
+        if keep not in ("first", "newest", "newest_value"):
+            raise ValueError(f"cell policy must be 'first', 'newest' or 'newest_value', "
+                             f"got {keep!r}")
         self.gp = gp
         self.cell_m = float(cell_m)
         self.size_m = (float(map_cfg.size_m[0]), float(map_cfg.size_m[1]))
         self.xs = np.linspace(0.0, self.size_m[0], grid_n)
         self.ys = np.linspace(0.0, self.size_m[1], grid_n)
-        self._cells: list[tuple[int, int]] = []  # cell of each GP data point, storage order
-        self._index: dict[tuple[int, int], int] = {}
+        ncx = max(1, round(self.size_m[0] / self.cell_m))
+        ncy = max(1, round(self.size_m[1] / self.cell_m))
+        self.cell_xs = (np.arange(ncx) + 0.5) * self.size_m[0] / ncx
+        self.cell_ys = (np.arange(ncy) + 0.5) * self.size_m[1] / ncy
+        self._id_of_cell: dict[tuple[int, int], int] = {}
+        self._value: dict[int, float] = {}
         self.keep = keep
         self.version = 0
+        self.tiles = TileLayer(gp, self.size_m, TILE_M, TILE_RES_M)
 
     @property
     def n(self) -> int:
@@ -103,36 +130,67 @@ class _CellBoundedGP:
 
     def put(self, xy: ArrayLike, values: ArrayLike) -> None:
         """Insert samples; a sample replaces the cell's previous one (and earlier ones in xy)."""
-        xy = as_points(xy, "xy")
+        pts = as_points(xy, "xy")
         v = np.asarray(values, dtype=float).reshape(-1)
-        if v.shape != (xy.shape[0],):
-            raise ValueError(f"values must have shape ({xy.shape[0]},), got {v.shape}")
+        if v.shape != (pts.shape[0],):
+            raise ValueError(f"values must have shape ({pts.shape[0]},), got {v.shape}")
         if not np.all(np.isfinite(v)):
             raise ValueError("values contain NaN or infinite values")
-        if xy.shape[0] == 0:
+        if pts.shape[0] == 0:
             return
-        cells = self.cell_of(xy)
+        cells = self.cell_of(pts)
         last: dict[tuple[int, int], int] = {}
         for i, c in enumerate(cells):
             last[c] = i  # within the batch, the newest sample of a cell wins
         take = sorted(last.values())
         if self.keep == "first":
-            take = [i for i in take if cells[i] not in self._index]
+            take = [i for i in take if cells[i] not in self._id_of_cell]
         else:
-            held = self.gp.y if self.gp.n else np.zeros(0)
-            take = [i for i in take
-                    if cells[i] not in self._index or held[self._index[cells[i]]] != v[i]]
+            take = [i for i in take if cells[i] not in self._id_of_cell
+                    or self._value[self._id_of_cell[cells[i]]] != v[i]]
         if not take:
             return
-        stale = [self._index[cells[i]] for i in take if cells[i] in self._index]
-        if stale:
-            self.gp.remove(stale)
-            dead = set(stale)
-            self._cells = [c for j, c in enumerate(self._cells) if j not in dead]
-        self.gp.add(xy[take], v[take])
-        self._cells.extend(cells[i] for i in take)
-        self._index = {c: j for j, c in enumerate(self._cells)}
+        held = [i for i in take if cells[i] in self._id_of_cell]
+        if self.keep == "newest_value":
+            # the cell keeps the position of its first sample and takes the newest value: a
+            # change of the GP's targets only, exact and cheap (no downdate)
+            change = [self._id_of_cell[cells[i]] for i in held]
+            fresh = [i for i in take if cells[i] not in self._id_of_cell]
+            ids = self.gp.update(pts[fresh], v[fresh], np.zeros(0, dtype=np.int64),
+                                 np.asarray(change, dtype=np.int64), v[held])
+            for i, cid in zip(held, change, strict=True):
+                self._value[cid] = float(v[i])
+            take = fresh
+        else:
+            stale = [self._id_of_cell[cells[i]] for i in held]
+            ids = self.gp.update(pts[take], v[take], np.asarray(stale, dtype=np.int64))
+            for sid in stale:
+                del self._value[sid]
+        for i, new_id in zip(take, ids, strict=True):
+            self._id_of_cell[cells[i]] = int(new_id)
+            self._value[int(new_id)] = float(v[i])
         self.version += 1
+        self.tiles.refresh(self.version)
+
+    def rebuild(self, gp: LocalGP) -> None:
+        """Move the data to another GP (new hyperparameters): one bulk solve."""
+        X, y = self.gp.data()
+        ids = self.gp.ids.copy()
+        new_ids = gp.add(X, y) if X.shape[0] else np.zeros(0, dtype=np.int64)
+        remap = {int(a): int(b) for a, b in zip(ids, new_ids, strict=True)}
+        self._id_of_cell = {c: remap[i] for c, i in self._id_of_cell.items()}
+        self._value = {remap[i]: val for i, val in self._value.items()}
+        self.gp = gp
+        self.tiles = TileLayer(gp, self.size_m, TILE_M, TILE_RES_M)
+        self.version += 1
+        self.tiles.refresh(self.version)
+
+
+def _local_gp(lengthscale: float, signal_var: float, noise_var: float,
+              prior_mean: float | str, map_cfg: MapConfig) -> LocalGP:
+    sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
+    return LocalGP(lengthscale, signal_var, noise_var, prior_mean,  # type: ignore[arg-type]
+                   bounds_m=(0.0, 0.0, sx, sy), settings=LocalGPSettings())
 
 
 class TerrainMap:
@@ -140,21 +198,19 @@ class TerrainMap:
 
     def __init__(self, cfg: TerrainGPConfig, map_cfg: MapConfig) -> None:
         self.cfg = cfg
-        gp = GaussianProcess(
-            lengthscale=cfg.lengthscale_m,
-            signal_var=cfg.signal_std_m**2,
-            noise_var=cfg.noise_std_m**2,
-            prior_mean="data",
-        )
+        self.map_cfg = map_cfg
+        gp = _local_gp(cfg.lengthscale_m, cfg.signal_std_m**2, cfg.noise_std_m**2, "data",
+                       map_cfg)
         self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, cfg.display_grid,
                                     keep=cfg.cell_policy)
         self._grid: TerrainGrid | None = None
-        self._slope_grid: tuple[int, NDArray[np.float64]] | None = None
+        self._slope: tuple[int, NDArray[np.float64]] | None = None
         self._slope_xs = np.linspace(0.0, map_cfg.size_m[0], cfg.slope_grid)
         self._slope_ys = np.linspace(0.0, map_cfg.size_m[1], cfg.slope_grid)
+        gp.track_grid(self._slope_xs, self._slope_ys, permanent=True, with_var=False)
 
     @property
-    def gp(self) -> GaussianProcess:
+    def gp(self) -> LocalGP:
         return self._data.gp
 
     @property
@@ -171,23 +227,39 @@ class TerrainMap:
         return self._data.max_points
 
     def initialize(self, xy: ArrayLike, z: ArrayLike) -> None:
-        """Add the initial data set T; fit hyperparameters on it if the config asks for it."""
+        """Add the initial data set T; fit hyperparameters on it if the config asks for it
+        (with the exact GP: the initial set is small)."""
         self.add_samples(xy, z)
         if self.cfg.fit_hyperparameters and self.n >= 2:
-            self.gp.fit_hyperparameters()
-            self._data.version += 1
+            X, y = self.gp.data()
+            exact = GaussianProcess(self.gp.lengthscale, self.gp.signal_var, self.gp.noise_var,
+                                    prior_mean="data").fit(X, y)
+            exact.fit_hyperparameters()
+            gp = _local_gp(exact.lengthscale, exact.signal_var, exact.noise_var, "data",
+                           self.map_cfg)
+            gp.track_grid(self._slope_xs, self._slope_ys, permanent=True, with_var=False)
+            self._data.rebuild(gp)
 
     def add_samples(self, xy: ArrayLike, z: ArrayLike) -> None:
         """Add elevation samples (k, 2), (k,); one kept per cell (`cfg.cell_policy`)."""
         self._data.put(xy, z)
 
+    def data(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The observations held: xy (n, 2), elevations z (n,) (copies)."""
+        return self.gp.data()
+
+    def predict(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Elevation mean and std [m] at xy (k, 2) (same as `elevation`)."""
+        return self.elevation(xy)
+
     def elevation(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Elevation mean and std [m] at xy (k, 2)."""
+        """Elevation mean and std [m] at xy (k, 2); the std is computed from the data near
+        each point (a few ms per 2 l tile): prefer `grid()` / `tile_grid` for many points."""
         mean, var = self.gp.predict(as_points(xy, "xy"))
         return mean, np.sqrt(var)
 
     def elevation_mean(self, xy: ArrayLike) -> NDArray[np.float64]:
-        """Elevation mean [m] at xy (k, 2), without the O(n^2)-per-point variance."""
+        """Elevation mean [m] at xy (k, 2): O(11^2) per point."""
         return self.gp.predict_mean(as_points(xy, "xy"))
 
     def gradient(self, xy: ArrayLike) -> NDArray[np.float64]:
@@ -211,21 +283,26 @@ class TerrainMap:
         return np.linalg.norm(self.gradient(xy), axis=1)
 
     def slope_magnitude_lookup(self, xy: ArrayLike) -> NDArray[np.float64]:
-        """|grad mean| at xy, bilinear from a mean-only gradient grid (`slope_grid` points per
-        axis, rebuilt once per version). The auction evaluates thousands of ellipse samples per
-        assignment; this costs ~0.1 ms instead of an O(n) kernel row per point."""
-        if self._slope_grid is None or self._slope_grid[0] != self.version:
+        """|grad mean| at xy, bilinear from a mean-gradient grid (`slope_grid` points per axis)
+        that the GP keeps up to date where its data change (no rebuild per version). The
+        auction evaluates thousands of ellipse samples per assignment."""
+        if self._slope is None or self._slope[0] != self.version:
             _, gx, gy = self.gp.grid_mean_grad(self._slope_xs, self._slope_ys)
-            self._slope_grid = (self.version, np.hypot(gx, gy))
-        return bilinear(self._slope_xs, self._slope_ys, self._slope_grid[1], as_points(xy, "xy"))
+            self._slope = (self.version, np.hypot(gx, gy))
+        return bilinear(self._slope_xs, self._slope_ys, self._slope[1], as_points(xy, "xy"))
 
-    def average_std(self, xs: ArrayLike, ys: ArrayLike) -> float:
-        """Mean elevation std over the grid xs x ys [m] (a tracked grid: cheap after the first)."""
+    def average_std(self, xs: ArrayLike | None = None, ys: ArrayLike | None = None) -> float:
+        """Mean elevation std over a grid [m]: by default the cell centres (one per `cell_m`
+        cell over the whole map); any grid passed is tracked from its first request on."""
+        if xs is None or ys is None:
+            xs, ys = self._data.cell_xs, self._data.cell_ys
         return float(np.mean(self.gp.grid_products(xs, ys)[1]))
 
     def grid(self) -> TerrainGrid:
         """Grid products on the display grid; recomputed only when `version` changed."""
         if self._grid is None or self._grid.version != self.version:
+            t = self.gp.track_grid(self._data.xs, self._data.ys, permanent=True)
+            del t
             mean, std, gx, gy = self.gp.grid_products(self._data.xs, self._data.ys)
             self._grid = TerrainGrid(
                 version=self.version,
@@ -238,6 +315,19 @@ class TerrainMap:
                 grad_y=gy,
             )
         return self._grid
+
+    @property
+    def tile_ids(self) -> list[TileId]:
+        """Every display tile (i, j): [i TILE_M, (i + 1) TILE_M] x [j TILE_M, (j + 1) TILE_M]."""
+        return self._data.tiles.tiles
+
+    def changed_tiles(self, since_version: int) -> list[TileId]:
+        """Display tiles republished after map version `since_version` (-1: all)."""
+        return self._data.tiles.changed_tiles(since_version)
+
+    def tile_grid(self, tile: TileId) -> TileGrid:
+        """Published mean / std / gradient of one display tile (see `TileLayer`)."""
+        return self._data.tiles.tile_grid(tile)
 
 
 def bilinear(xs: NDArray[np.float64], ys: NDArray[np.float64], values: NDArray[np.float64],
@@ -257,7 +347,9 @@ class BeliefMap:
 
     Initial data: for each belief point (p, c), `samples_per_point` samples s ~ N(p, c^2 I) with
     target exp(-|s - p|^2 / (2 c^2)); then "no subject" observations add target 0. All data,
-    initial included, obey the one-per-cell rule (newest wins).
+    initial included, obey the one-per-cell rule (newest value wins; the cell keeps the position
+    of its first sample, see `_CellBoundedGP`). The prior variance is
+    `cfg.signal_std ** 2` (a config value: the belief prior may change).
     """
 
     def __init__(
@@ -269,13 +361,8 @@ class BeliefMap:
         display_grid: int = 100,
     ) -> None:
         self.cfg = cfg
-        gp = GaussianProcess(
-            lengthscale=cfg.lengthscale_m,
-            signal_var=cfg.signal_std**2,
-            noise_var=cfg.noise_std**2,
-            prior_mean=0.0,
-        )
-        self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, display_grid)
+        gp = _local_gp(cfg.lengthscale_m, cfg.signal_std**2, cfg.noise_std**2, 0.0, map_cfg)
+        self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, display_grid, keep="newest_value")
         self.points = tuple(points)  # drawn by `world.draw_belief_points` when not configured
         xy, target = self.initial_samples(self.points, cfg.samples_per_point, rng)
         self.initial_xy, self.initial_target = xy, target
@@ -299,7 +386,7 @@ class BeliefMap:
         return np.concatenate(xy), np.concatenate(target)
 
     @property
-    def gp(self) -> GaussianProcess:
+    def gp(self) -> LocalGP:
         return self._data.gp
 
     @property
@@ -316,25 +403,53 @@ class BeliefMap:
 
     def add_no_subject(self, xy: ArrayLike) -> None:
         """"No subject here" observations: target 0, replacing whatever the cell held."""
-        xy = as_points(xy, "xy")
-        self._data.put(xy, np.zeros(xy.shape[0]))
+        pts = as_points(xy, "xy")
+        self._data.put(pts, np.zeros(pts.shape[0]))
+
+    def data(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The observations held: xy (n, 2), belief targets (n,) (copies)."""
+        return self.gp.data()
+
+    def predict(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Belief mean and std at xy (same as `mean_std`)."""
+        return self.mean_std(xy)
 
     def mean_std(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Belief mean and std at xy (k, 2), the std from the data near each point."""
         mean, var = self.gp.predict(as_points(xy, "xy"))
         return mean, np.sqrt(var)
 
     def ucb(self, xy: ArrayLike, alpha_b: float) -> NDArray[np.float64]:
-        """Belief score S_b = mean + alpha_b * std (paper Sec. V-A)."""
-        mean, std = self.mean_std(xy)
-        return mean + alpha_b * std
+        """Belief score S_b = mean + alpha_b * std (paper Sec. V-A). The point set (the
+        candidate targets) is tracked from the first call on: later calls read it, O(k)."""
+        mean, var = self.gp.points_mean_var(as_points(xy, "xy"))
+        return mean + alpha_b * np.sqrt(var)
 
-    def average_mean(self, xs: ArrayLike, ys: ArrayLike) -> float:
-        """Mean belief over the grid xs x ys (the paper's "average belief", Fig. 5a)."""
+    def average_mean(self, xs: ArrayLike | None = None, ys: ArrayLike | None = None) -> float:
+        """Mean belief over a grid (the paper's "average belief", Fig. 5a): by default the cell
+        centres over the whole map; tracked incrementally (no variance needed)."""
+        if xs is None or ys is None:
+            xs, ys = self._data.cell_xs, self._data.cell_ys
+        self.gp.track_grid(xs, ys, with_var=False)
         return float(np.mean(self.gp.grid_mean_grad(xs, ys)[0]))
 
     def grid(self) -> BeliefGrid:
         """Mean and std on the display grid; recomputed only when `version` changed."""
         if self._grid is None or self._grid.version != self.version:
+            self.gp.track_grid(self._data.xs, self._data.ys, permanent=True)
             mean, std, _, _ = self.gp.grid_products(self._data.xs, self._data.ys)
             self._grid = BeliefGrid(self.version, self._data.xs, self._data.ys, mean, std)
         return self._grid
+
+    @property
+    def tile_ids(self) -> list[TileId]:
+        """Every display tile (i, j) (see `TerrainMap.tile_ids`)."""
+        return self._data.tiles.tiles
+
+    def changed_tiles(self, since_version: int) -> list[TileId]:
+        """Display tiles republished after map version `since_version` (-1: all)."""
+        return self._data.tiles.changed_tiles(since_version)
+
+    def tile_grid(self, tile: TileId) -> TileGrid:
+        """Published mean / std / gradient of one display tile (see `TileLayer`)."""
+        return self._data.tiles.tile_grid(tile)

@@ -1,4 +1,9 @@
-"""Terrain and belief maps: cell bounding, slopes, belief data, grids."""
+"""Terrain and belief maps: cell bounding, slopes, belief data, grids, tiles, averages.
+
+The maps use the local GP (sar_viz.localgp); its accuracy against the exact GP on mission data
+is tested in tests/test_localgp.py. Here the references are the exact GP on the map's own data
+(`data()`), finite differences, and the formulas of the paper / SPEC.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ import pytest
 
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
 from sar_viz.gp import GaussianProcess
-from sar_viz.maps import BeliefMap, TerrainMap
+from sar_viz.maps import TILE_M, BeliefMap, TerrainMap
 
 MAP = MapConfig(size_m=(20.0, 20.0))
 
@@ -16,14 +21,13 @@ def _terrain(xy):
     return 0.4 * np.sin(xy[:, 0] / 2.0) * np.cos(xy[:, 1] / 3.0) + 0.02 * xy[:, 0]
 
 
-def _batch_like(tm: TerrainMap) -> GaussianProcess:
+def _exact(tm: TerrainMap) -> GaussianProcess:
     g = tm.gp
-    return GaussianProcess(g.lengthscale, g.signal_var, g.noise_var, prior_mean="data").fit(
-        g.X, g.y
-    )
+    X, y = tm.data()
+    return GaussianProcess(g.lengthscale, g.signal_var, g.noise_var, prior_mean="data").fit(X, y)
 
 
-def test_terrain_data_bounded_newest_wins_and_replacement_is_exact():
+def test_terrain_data_bounded_newest_wins_and_matches_the_exact_gp():
     cfg = TerrainGPConfig(cell_m=2.0, display_grid=12, cell_policy="newest")
     tm = TerrainMap(cfg, MAP)
     rng = np.random.default_rng(0)
@@ -37,19 +41,31 @@ def test_terrain_data_bounded_newest_wins_and_replacement_is_exact():
     # newest wins: a sample in an occupied cell replaces it, inside one batch the last one wins
     xy = np.array([[5.3, 7.9], [5.1, 7.2], [5.9, 6.1]])  # all in cell (2, 3)
     tm.add_samples(xy, [1.0, 2.0, 3.0])
-    cells = np.floor(tm.gp.X / cfg.cell_m).astype(int)
+    X, z = tm.data()
+    cells = np.floor(X / cfg.cell_m).astype(int)
     in_cell = np.flatnonzero((cells[:, 0] == 2) & (cells[:, 1] == 3))
     assert in_cell.size == 1
-    np.testing.assert_allclose(tm.gp.X[in_cell[0]], xy[2])
-    assert tm.gp.y[in_cell[0]] == 3.0
+    np.testing.assert_allclose(X[in_cell[0]], xy[2])
+    assert z[in_cell[0]] == 3.0
     assert len({tuple(c) for c in cells}) == tm.n  # one point per cell
-    # after many replacements the incremental GP equals a batch fit of the retained data
-    ref = _batch_like(tm)
+    # after many replacements the local GP still matches the exact GP on the retained data
+    ref = _exact(tm)
     P = rng.uniform(0.0, 20.0, (50, 2))
-    np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=1e-9)
-    np.testing.assert_allclose(tm.elevation(P)[1] ** 2, ref.predict(P)[1], atol=1e-9)
-    np.testing.assert_allclose(tm.gradient(P), ref.grad_mean(P), atol=1e-9)
-    assert ref.mean_value == pytest.approx(tm.gp.y.mean())  # prior mean = data mean
+    np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=5e-3)
+    np.testing.assert_allclose(tm.elevation(P)[1], np.sqrt(ref.predict(P)[1]), atol=5e-3)
+    np.testing.assert_allclose(tm.gradient(P), ref.grad_mean(P), atol=1e-2)  # slopes up to 4
+    assert ref.mean_value == pytest.approx(tm.gp.mean_value)  # prior mean = data mean
+
+
+def test_terrain_first_policy_keeps_the_first_sample():
+    tm = TerrainMap(TerrainGPConfig(cell_m=0.5), MAP)
+    tm.add_samples([[3.1, 3.1]], [0.5])
+    v = tm.version
+    tm.add_samples([[3.2, 3.3]], [0.9])  # same cell: dropped, nothing changes
+    assert tm.version == v and tm.n == 1
+    X, z = tm.data()
+    np.testing.assert_allclose(X, [[3.1, 3.1]])
+    assert z[0] == 0.5
 
 
 def test_terrain_grid_cached_by_version_and_matches_pointwise():
@@ -66,9 +82,13 @@ def test_terrain_grid_cached_by_version_and_matches_pointwise():
     assert g2.mean.shape == (15, 15)
     P = np.stack(np.meshgrid(g2.xs, g2.ys), axis=-1).reshape(-1, 2)
     mean, std = tm.elevation(P)
+    # the grid's mean is the same model evaluated separably; its std is tracked incrementally
+    # while `elevation` computes it from scratch from the data near each point
     np.testing.assert_allclose(g2.mean.ravel(), mean, atol=1e-9)
-    np.testing.assert_allclose(g2.std.ravel(), std, atol=1e-7)
+    np.testing.assert_allclose(g2.std.ravel(), std, atol=3e-3)
     np.testing.assert_allclose(g2.slope_mag.ravel(), tm.slope_magnitude(P), atol=1e-9)
+    ref = _exact(tm)
+    np.testing.assert_allclose(g2.std.ravel(), np.sqrt(ref.predict(P)[1]), atol=3e-3)
     assert g2.std.mean() < g1.std.mean()  # sensing reduces uncertainty
 
 
@@ -84,7 +104,7 @@ def test_sagittal_and_lateral_slopes_are_directional_derivatives():
 
     def ddir(angle):
         d = np.stack([np.cos(angle), np.sin(angle)], axis=1) * h
-        return (tm.elevation(P + d)[0] - tm.elevation(P - d)[0]) / (2 * h)
+        return (tm.elevation_mean(P + d) - tm.elevation_mean(P - d)) / (2 * h)
 
     np.testing.assert_allclose(sag, ddir(th), atol=1e-7)
     np.testing.assert_allclose(lat, ddir(th + np.pi / 2), atol=1e-7)
@@ -92,14 +112,90 @@ def test_sagittal_and_lateral_slopes_are_directional_derivatives():
     assert s1.shape == l1.shape == (1,)
 
 
+def test_slope_lookup_interpolates_the_gradient_grid_and_follows_updates():
+    tm = TerrainMap(TerrainGPConfig(), MAP)
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(0.0, 20.0, (200, 2))
+    tm.initialize(xy, _terrain(xy))
+    P = rng.uniform(1.0, 19.0, (300, 2))
+    np.testing.assert_allclose(tm.slope_magnitude_lookup(P), tm.slope_magnitude(P), atol=0.01)
+    more = rng.uniform(4.0, 8.0, (60, 2))
+    tm.add_samples(more, _terrain(more) + 0.3)  # a new bump: the lookup must see it
+    near = rng.uniform(4.0, 8.0, (100, 2))
+    np.testing.assert_allclose(tm.slope_magnitude_lookup(near), tm.slope_magnitude(near),
+                               atol=0.02)
+
+
 def test_hyperparameter_fit_on_initial_data_when_asked():
     rng = np.random.default_rng(3)
     xy = rng.uniform(0.0, 20.0, (40, 2))
     tm = TerrainMap(TerrainGPConfig(fit_hyperparameters=True), MAP)
     tm.initialize(xy, _terrain(xy))
-    fixed = GaussianProcess(1.75, 0.45**2, 0.02**2, prior_mean="data").fit(tm.gp.X, tm.gp.y)
+    X, z = tm.data()
+    fixed = GaussianProcess(1.75, 0.45**2, 0.02**2, prior_mean="data").fit(X, z)
+    fitted = GaussianProcess(tm.gp.lengthscale, tm.gp.signal_var, tm.gp.noise_var,
+                             prior_mean="data").fit(X, z)
     assert tm.gp.lengthscale != 1.75
-    assert tm.gp.log_marginal_likelihood() > fixed.log_marginal_likelihood()
+    assert fitted.log_marginal_likelihood() > fixed.log_marginal_likelihood()
+    P = rng.uniform(0.0, 20.0, (30, 2))
+    np.testing.assert_allclose(tm.elevation_mean(P), fitted.predict_mean(P), atol=5e-3)
+
+
+def test_average_std_defaults_to_cell_centres_and_falls_with_sensing():
+    tm = TerrainMap(TerrainGPConfig(), MAP)
+    rng = np.random.default_rng(8)
+    xy = rng.uniform(0.0, 20.0, (40, 2))
+    tm.initialize(xy, _terrain(xy))
+    xs = (np.arange(40) + 0.5) * 0.5
+    a0 = tm.average_std()
+    ref = _exact(tm)
+    _, std, _, _ = ref.grid_products(xs, xs)
+    assert a0 == pytest.approx(float(std.mean()), abs=1e-3)
+    assert tm.average_std(xs, xs) == pytest.approx(a0, abs=1e-12)  # the same grid
+    path = np.column_stack([np.linspace(2, 18, 200), np.full(200, 10.0)])
+    tm.add_samples(path + rng.uniform(-1, 1, (200, 2)), _terrain(path))
+    assert tm.average_std() < a0 - 0.01
+
+
+def test_tiles_publish_only_what_changed():
+    tm = TerrainMap(TerrainGPConfig(), MAP)
+    rng = np.random.default_rng(9)
+    xy = rng.uniform(0.0, 20.0, (40, 2))
+    tm.initialize(xy, _terrain(xy))
+    tiles = tm.tile_ids
+    assert len(tiles) == int(20 / TILE_M) ** 2
+    assert sorted(tm.changed_tiles(-1)) == sorted(tiles)  # a new viewer gets every tile
+    v = tm.version
+    assert tm.changed_tiles(v) == []
+    t = tm.tile_grid((0, 0))
+    assert t.xs[0] == 0.0 and t.xs[-1] == TILE_M and t.mean.shape == (t.ys.size, t.xs.size)
+    # the tile's products are the map's (within the publishing tolerance of 1 mm)
+    P = np.stack(np.meshgrid(t.xs, t.ys), axis=-1).reshape(-1, 2)
+    np.testing.assert_allclose(t.mean.ravel(), tm.elevation_mean(P), atol=1e-3)
+    np.testing.assert_allclose(t.std.ravel(), tm.elevation(P)[1], atol=4e-3)
+    # new samples move the data mean (the terrain's prior mean), so unexplored tiles shift a
+    # little too; they are republished once that exceeds the 1 mm tolerance
+    corner = rng.uniform(0.5, 3.0, (30, 2))
+    tm.add_samples(corner, _terrain(corner))
+    assert (0, 0) in set(tm.changed_tiles(v))
+    assert tm.tile_grid((0, 0)).version == tm.version
+    with pytest.raises(ValueError, match="outside"):
+        tm.tile_grid((9, 9))
+
+
+def test_belief_tiles_change_only_near_new_samples():
+    bm, _ = _belief()
+    assert len(bm.changed_tiles(-1)) == 16
+    v = bm.version
+    bm.add_no_subject(np.random.default_rng(3).uniform(4.0, 6.0, (20, 2)))  # near (5, 5)
+    changed = set(bm.changed_tiles(v))
+    assert (1, 1) in changed  # the tile [5, 10] x [5, 10] touches the samples
+    # clearing a belief blob of height ~1 moves the mean a few mm up to ~10 m away (the RBF
+    # GP rings); the corner tile 10-15 m away changes by < 1 mm and is not republished
+    assert (3, 3) not in changed and len(changed) < 16
+    t = bm.tile_grid((1, 1))
+    P = np.stack(np.meshgrid(t.xs, t.ys), axis=-1).reshape(-1, 2)
+    np.testing.assert_allclose(t.mean.ravel(), bm.mean_std(P)[0], atol=1e-3)
 
 
 def _belief(**kw) -> tuple[BeliefMap, BeliefConfig]:
@@ -123,14 +219,18 @@ def test_belief_initial_data_follow_the_formula():
         # the samples really spread like N(p, c^2 I): their mean is near p
         assert np.linalg.norm(xy[blk].mean(axis=0) - p) < 3 * c / np.sqrt(cfg.samples_per_point)
     # the GP holds exactly these data (one per cell, so possibly fewer)
-    assert 0 < bm.n <= xy.shape[0]
-    for x, y in zip(bm.gp.X, bm.gp.y, strict=True):
-        j = np.flatnonzero(np.all(xy == x, axis=1))[-1]
-        assert y == t[j]
+    X, y = bm.data()
+    assert 0 < bm.n <= xy.shape[0] and X.shape[0] == bm.n
+    for x, v in zip(X, y, strict=True):
+        j = np.flatnonzero(np.all(xy == x, axis=1))
+        # one batch: a new cell takes its newest sample (position and value)
+        cell = np.floor(x / cfg.cell_m)
+        same = np.flatnonzero(np.all(np.floor(xy / cfg.cell_m) == cell, axis=1))
+        assert j.size == 1 and j[0] == same[-1] and v == t[same[-1]]
     assert bm.gp.mean_value == 0.0
 
 
-def test_no_subject_lowers_belief_and_replaces_cells():
+def test_no_subject_lowers_belief_and_replaces_cell_values():
     bm, cfg = _belief()
     p = np.array([[5.0, 5.0]])
     before = bm.mean_std(p)[0][0]
@@ -141,26 +241,47 @@ def test_no_subject_lowers_belief_and_replaces_cells():
     assert bm.version == v + 1
     after = bm.mean_std(p)[0][0]
     assert after < before - 0.2
-    cells = np.floor(bm.gp.X / cfg.cell_m).astype(int)
+    X, y = bm.data()
+    cells = np.floor(X / cfg.cell_m).astype(int)
     assert len({tuple(c) for c in cells}) == bm.n  # still one point per cell
     for c in {tuple(c) for c in np.floor(ring / cfg.cell_m).astype(int)}:
         j = np.flatnonzero(np.all(cells == c, axis=1))
-        assert j.size == 1 and bm.gp.y[j[0]] == 0.0  # the no-subject sample replaced it
+        assert j.size == 1 and y[j[0]] == 0.0  # the no-subject value replaced it
+    v = bm.version
+    bm.add_no_subject(ring)  # the same "no subject" again: nothing changes
+    assert bm.version == v
 
 
-def test_ucb_is_mean_plus_alpha_std_and_grid_matches():
+def test_ucb_is_mean_plus_alpha_std_and_matches_the_exact_gp():
     bm, _ = _belief()
     P = np.random.default_rng(6).uniform(0.0, 20.0, (25, 2))
     mean, std = bm.mean_std(P)
-    ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(bm.gp.X, bm.gp.y)
+    X, y = bm.data()
+    ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(X, y)
     m_ref, v_ref = ref.predict(P)
-    np.testing.assert_allclose(mean, m_ref, atol=1e-9)
-    np.testing.assert_allclose(std**2, v_ref, atol=1e-9)
-    np.testing.assert_allclose(bm.ucb(P, 3.0), mean + 3.0 * std)
+    np.testing.assert_allclose(mean, m_ref, atol=3e-3)
+    np.testing.assert_allclose(std, np.sqrt(v_ref), atol=3e-3)
+    np.testing.assert_allclose(bm.ucb(P, 3.0), mean + 3.0 * std, atol=1e-2)
+    bm.add_no_subject(P[:5])  # the tracked candidate set follows the update
+    m2, v2 = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(*bm.data()).predict(P)
+    np.testing.assert_allclose(bm.ucb(P, 3.0), m2 + 3.0 * np.sqrt(v2), atol=1e-2)
     g = bm.grid()
     assert bm.grid() is g and g.mean.shape == (21, 21)
     G = np.stack(np.meshgrid(g.xs, g.ys), axis=-1).reshape(-1, 2)
     np.testing.assert_allclose(g.mean.ravel(), bm.mean_std(G)[0], atol=1e-9)
+
+
+def test_average_belief_is_the_grid_mean_of_the_belief():
+    bm, _ = _belief()
+    xs = (np.arange(40) + 0.5) * 0.5
+    X, y = bm.data()
+    ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(X, y)
+    expect = float(ref.grid_mean_grad(xs, xs)[0].mean())
+    assert bm.average_mean() == pytest.approx(expect, abs=1e-3)
+    assert bm.average_mean(xs, xs) == pytest.approx(expect, abs=1e-3)
+    a0 = bm.average_mean()
+    bm.add_no_subject(np.random.default_rng(1).uniform(3.0, 7.0, (80, 2)))
+    assert bm.average_mean() < a0
 
 
 def test_elevation_mean_equals_the_mean_of_elevation():
@@ -170,3 +291,16 @@ def test_elevation_mean_equals_the_mean_of_elevation():
     tm.initialize(xy, _terrain(xy))
     P = rng.uniform(0.0, 20.0, (25, 2))
     np.testing.assert_allclose(tm.elevation_mean(P), tm.elevation(P)[0], atol=1e-12)
+    np.testing.assert_allclose(tm.predict(P)[0], tm.elevation(P)[0], atol=1e-12)
+
+
+def test_bad_samples_raise_clear_errors():
+    tm = TerrainMap(TerrainGPConfig(), MAP)
+    with pytest.raises(ValueError, match="values must have shape"):
+        tm.add_samples([[1.0, 1.0]], [1.0, 2.0])
+    with pytest.raises(ValueError, match="NaN"):
+        tm.add_samples([[1.0, 1.0]], [np.nan])
+    with pytest.raises(ValueError, match="shape"):
+        tm.add_samples([[1.0, 1.0, 1.0]], [1.0])
+    with pytest.raises(ValueError, match="far outside the map"):
+        tm.add_samples([[1e6, 1.0]], [1.0])
