@@ -118,7 +118,7 @@ class LocalGPSettings:
     max_tracked: int = 6
     """Point sets whose variance and mean are tracked (least recently requested dropped;
     permanent ones are not counted)."""
-    refresh_tol: float = 5e-4
+    refresh_tol: float = 5e-3
     """A hot window is refreshed (one Gauss-Seidel step) before its next update once the weights
     near it changed by more than this (as a bound on the change of the mean)."""
     propagate_tol: float = 5e-3
@@ -126,6 +126,9 @@ class LocalGPSettings:
     steps are taken on the neighbouring windows (see `LocalGP._propagate`)."""
     max_propagation: int = 24
     """At most this many such steps per `update` call."""
+    idle_updates: int = 10
+    """A hot window not used for this many `update` calls is dropped instead of being told
+    about observations near it."""
     max_pending: int = 200
     """A hot window that would have more observations of other windows to fold in is dropped
     (rebuilding it is then cheaper)."""
@@ -239,6 +242,8 @@ class _Window:
     dirt_m: float = math.inf
     """Bound on how far mu_W may be from the exact window solution, as a mean change [target
     units]: weights near the window changed since its last refresh (inf: never solved)."""
+    last_used: int = 0
+    """`update` call in which the window last took points."""
     pending_X: list[FloatArray] = field(default_factory=list)
     """Observations owned by other windows not yet folded into sigma (folded when used)."""
     pending_s: list[FloatArray] = field(default_factory=list)
@@ -733,14 +738,15 @@ class LocalGP:
         lat = self._lat
         lat.ensure(int(ia.min()) - BAND, int(ia.max()) + PATCH + BAND,
                    int(ib.min()) - BAND, int(ib.max()) + PATCH + BAND)
-        pad = np.zeros((PATCH + BAND, PATCH + 2 * BAND))
-        scale = sign * b.c**2 / self.noise_var
-        for i in range(X.shape[0]):
-            phi = np.outer(ex[i], ey[i])
-            pad[:PATCH, BAND : BAND + PATCH] = phi
-            view = sliding_window_view(pad, (BAND + 1, _SW))  # [p, q, da, db + BAND]
+        k = X.shape[0]
+        pad = np.zeros((k, PATCH + BAND, PATCH + 2 * BAND))
+        phi = ex[:, :, None] * ey[:, None, :]  # (k, PATCH, PATCH)
+        pad[:, :PATCH, BAND : BAND + PATCH] = phi
+        view = sliding_window_view(pad, (BAND + 1, _SW), axis=(1, 2))  # [i, p, q, da, db]
+        V = (sign * b.c**2 / self.noise_var) * phi[:, :, :, None, None] * view
+        for i in range(k):
             a, c = int(ia[i]) - lat.a0, int(ib[i]) - lat.b0
-            lat.band[a : a + PATCH, c : c + PATCH] += (scale * phi)[:, :, None, None] * view
+            lat.band[a : a + PATCH, c : c + PATCH] += V[i]
 
     def _gather_P(self, a0: int, b0: int, n: int) -> FloatArray:
         """P_WW = I + (data part) over the window's n x n nodes, from the band."""
@@ -926,16 +932,33 @@ class LocalGP:
         _rank_update(w.sigma, np.linalg.solve(C, Z.T).T, Z)
         self.stats["folds"] += 1
 
-    def _owner(self, ia: int, ib: int) -> _Window:
-        """The hot window that takes a point at node (ia, ib); a new one if none does."""
+    def _owner(self, ia: IntArray, ib: IntArray) -> _Window:
+        """The hot window that takes a cluster of points at nodes (ia, ib): one whose inner
+        region holds the cluster's centre and whose nodes hold every point's patch; a new one
+        centred on the cluster if none does."""
         m = self.settings.inner_margin
+        ca, cb = int(round(float(ia.mean()))), int(round(float(ib.mean())))
         for key in reversed(self._windows):
             w = self._windows[key]
-            if w.inner(np.array([ia]), np.array([ib]), m)[0]:
+            if (w.inner(np.array([ca]), np.array([cb]), m)[0]
+                    and w.inner(ia, ib, HALF + 1).all()):
                 self._windows.move_to_end(key)
                 return w
         n = self.settings.window
-        return self._build_window(ia - n // 2, ib - n // 2)
+        return self._build_window(ca - n // 2, cb - n // 2)
+
+    def _clusters(self, X: FloatArray) -> list[IntArray]:
+        """Greedy clusters of points within a window's inner half-width of a seed point (a
+        robot's footprint is one cluster)."""
+        r = 0.5 * (self.settings.window - 2 * self.settings.inner_margin) * self.basis.h
+        left = np.arange(X.shape[0])
+        out: list[IntArray] = []
+        while left.size:
+            d = np.max(np.abs(X[left] - X[left[0]]), axis=1)
+            take = d <= r
+            out.append(left[take])
+            left = left[~take]
+        return out
 
     def _window_phi(self, w: _Window, X: FloatArray) -> FloatArray:
         """Phi of the points X restricted to the window's nodes, (k, n^2)."""
@@ -1022,6 +1045,8 @@ class LocalGP:
                 & (ib + HALF >= w.b0) & (ib - HALF < w.b0 + w.n))
         if not near.any():
             return True
+        if self._updates - w.last_used > self.settings.idle_updates:
+            return False  # a window left behind: rebuilding it if ever needed is cheaper
         w.pending_X.append(X[near])
         w.pending_s.append(signs[near])
         return w.n_pending <= self.settings.max_pending
@@ -1188,9 +1213,9 @@ class LocalGP:
         b = self.basis
         ia, ib = b.node(X[:, 0]), b.node(X[:, 1])
         groups: dict[tuple[int, int], list[int]] = {}
-        for i in range(X.shape[0]):
-            w = self._owner(int(ia[i]), int(ib[i]))
-            groups.setdefault((w.a0, w.b0), []).append(i)
+        for cl in self._clusters(X):
+            w = self._owner(ia[cl], ib[cl])
+            groups.setdefault((w.a0, w.b0), []).extend(int(i) for i in cl)
         T = self._targets(y)
         for (a0, b0), idx in groups.items():
             sel = np.asarray(idx)
@@ -1213,6 +1238,7 @@ class LocalGP:
             w_or_none = self._windows.get((a0, b0))
             w = w_or_none if w_or_none is not None else self._build_window(a0, b0)
             self._windows.move_to_end((a0, b0))
+            w.last_used = self._updates
             if w.dirt_m > self.settings.refresh_tol:
                 self._refresh(w)
             else:
