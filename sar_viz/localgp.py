@@ -57,9 +57,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -434,14 +432,14 @@ class LocalGP:
         """Right-hand-side columns of targets: (y, 1) for the data prior, (y - m0) otherwise."""
         if self._ncol == 2:
             return np.column_stack([y, np.ones_like(y)])
-        return (y - float(self.prior_mean))[:, None]  # type: ignore[arg-type]
+        return (y - float(self.prior_mean))[:, None]
 
     def _combine(self, f: FloatArray) -> FloatArray:
         """Mean from the per-column fields f[..., ncol]."""
         if self._ncol == 2:
             m = self.mean_value
             return m + f[..., 0] - m * f[..., 1]
-        return float(self.prior_mean) + f[..., 0]  # type: ignore[arg-type]
+        return float(self.prior_mean) + f[..., 0]
 
     def _combine_grad(self, g: FloatArray) -> FloatArray:
         if self._ncol == 2:
@@ -755,9 +753,9 @@ class LocalGP:
         NB = lat.shape[1]
         flat_uv, rel = _window_gather(n, NB)
         base = ((a0 - lat.a0) * NB + (b0 - lat.b0)) * (BAND + 1) * _SW
-        P = np.zeros(n**4)
-        P[flat_uv] = np.take(lat.band.reshape(-1), base + rel)
-        P = P.reshape(n * n, n * n)
+        flat = np.zeros(n**4)
+        flat[flat_uv] = np.take(lat.band.reshape(-1), base + rel)
+        P = flat.reshape(n * n, n * n)
         P[np.diag_indices_from(P)] += 1.0
         return P
 
@@ -857,7 +855,8 @@ class LocalGP:
     def _node_axis(self, n: int) -> FloatArray:
         """Axis factors of the window's own node positions against its nodes (n, n)."""
         if self._node_axis_cache is None or self._node_axis_cache.shape[0] != n:
-            self._node_axis_cache = self.basis.axis(np.arange(n) * self.basis.h, 0, n)
+            nodes = np.arange(n, dtype=np.float64) * self.basis.h
+            self._node_axis_cache = self.basis.axis(nodes, 0, n)
         return self._node_axis_cache
 
     def _propagate(self, a0: int, b0: int, edge: tuple[float, float, float, float]) -> None:
@@ -929,7 +928,8 @@ class LocalGP:
         Phi, s = Phi[keep], s[keep]
         Z = w.sigma @ Phi.T
         C = Phi @ Z + np.diag(s * self.noise_var)
-        _rank_update(w.sigma, np.linalg.solve(C, Z.T).T, Z)
+        G = np.asarray(np.linalg.solve(C, Z.T).T, dtype=np.float64)
+        _rank_update(w.sigma, G, Z)
         self.stats["folds"] += 1
 
     def _owner(self, ia: IntArray, ib: IntArray) -> _Window:
@@ -974,7 +974,7 @@ class LocalGP:
         Z = w.sigma @ Phi.T  # (n^2, k)
         C = Phi @ Z + np.diag(signs * self.noise_var)
         f, _, _ = self._eval_cols(X)
-        Cinv = np.linalg.inv(C)
+        Cinv = np.asarray(np.linalg.inv(C), dtype=np.float64)
         G = Z @ Cinv
         dmu = G @ (T - f)
         self._apply_dmu(w.a0, w.b0, w.n, dmu)
@@ -1366,7 +1366,8 @@ class LocalGP:
                 # weights outside the window keep their prior variance (they are not fixed
                 # for the variance; the data near them are not in the window model)
                 var[grp] = np.einsum("ij,ij->j", V, V) + (full - inside)
-        return np.maximum(var, 0.0)
+        out: FloatArray = np.maximum(var, 0.0)
+        return out
 
     # ------------------------------------------------------------------- diagnostics
 
@@ -1457,8 +1458,8 @@ def _window_pairs(n: int) -> tuple[IntArray, IntArray, IntArray, IntArray, IntAr
     """For an n x n window: flat (row, col) index pairs of P_WW within the band, and where each
     value lives in the half stencil (node a, node b relative to the window, da, db + BAND)."""
     if n not in _PAIRS:
-        a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        a, b = a.ravel(), b.ravel()
+        ga, gb = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        a, b = ga.ravel(), gb.ravel()
         da = a[None, :] - a[:, None]
         db = b[None, :] - b[:, None]
         ok = (np.abs(da) <= BAND) & (np.abs(db) <= BAND)
@@ -1603,5 +1604,6 @@ class TileLayer:
         k = self.k
         sy, sx = slice(j * k, j * k + k + 1), slice(i * k, i * k + k + 1)
         mean, std, gx, gy = (a[sy, sx].copy() for a in self._pub)
-        return TileGrid((i, j), int(self.version[i, j]), self.xs[sx].copy(), self.ys[sy].copy(),
-                        mean, std, gx, gy)
+        xs = np.array(self.xs[sx], dtype=np.float64)
+        ys = np.array(self.ys[sy], dtype=np.float64)
+        return TileGrid((i, j), int(self.version[i, j]), xs, ys, mean, std, gx, gy)

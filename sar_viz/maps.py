@@ -280,7 +280,8 @@ class TerrainMap:
 
     def slope_magnitude(self, xy: ArrayLike) -> NDArray[np.float64]:
         """|grad mean| [m/m] at xy."""
-        return np.linalg.norm(self.gradient(xy), axis=1)
+        out: NDArray[np.float64] = np.linalg.norm(self.gradient(xy), axis=1)
+        return out
 
     def slope_magnitude_lookup(self, xy: ArrayLike) -> NDArray[np.float64]:
         """|grad mean| at xy, bilinear from a mean-gradient grid (`slope_grid` points per axis)
@@ -301,8 +302,7 @@ class TerrainMap:
     def grid(self) -> TerrainGrid:
         """Grid products on the display grid; recomputed only when `version` changed."""
         if self._grid is None or self._grid.version != self.version:
-            t = self.gp.track_grid(self._data.xs, self._data.ys, permanent=True)
-            del t
+            self.gp.track_grid(self._data.xs, self._data.ys, permanent=True)
             mean, std, gx, gy = self.gp.grid_products(self._data.xs, self._data.ys)
             self._grid = TerrainGrid(
                 version=self.version,
@@ -338,8 +338,9 @@ def bilinear(xs: NDArray[np.float64], ys: NDArray[np.float64], values: NDArray[n
     fy = np.clip((xy[:, 1] - ys[0]) / (ys[1] - ys[0]), 0.0, ys.size - 1.000001)
     i, j = fx.astype(int), fy.astype(int)
     tx, ty = fx - i, fy - j
-    return ((1 - ty) * ((1 - tx) * values[j, i] + tx * values[j, i + 1])
-            + ty * ((1 - tx) * values[j + 1, i] + tx * values[j + 1, i + 1]))
+    out: NDArray[np.float64] = ((1 - ty) * ((1 - tx) * values[j, i] + tx * values[j, i + 1])
+                                + ty * ((1 - tx) * values[j + 1, i] + tx * values[j + 1, i + 1]))
+    return out
 
 
 class BeliefMap:

@@ -188,7 +188,7 @@ def test_far_data_do_not_change_local_updates():
     P = rng.uniform(3.0, 12.0, (40, 2))
     a.track_points(P)
     b.track_points(P)
-    for s in range(30):
+    for _ in range(30):
         pts = rng.uniform(5.0, 10.0, (2, 2))
         sa, sb = dict(a.stats), dict(b.stats)
         a.add(pts, np.sin(pts[:, 0]))
