@@ -135,8 +135,13 @@ class GaussianProcess:
         noise_var: float,
         prior_mean: PriorMean = 0.0,
         jitter: float = 0.0,
+        max_tracked_grids: int = _MAX_TRACKED_GRIDS,
     ) -> None:
         self._check_hyper(lengthscale, signal_var, noise_var)
+        if max_tracked_grids < 1:
+            raise ValueError(f"max_tracked_grids must be >= 1, got {max_tracked_grids}")
+        self.max_tracked_grids = int(max_tracked_grids)
+        """Grids whose variance is kept up to date incrementally (least recently used dropped)."""
         if not (prior_mean == "data" or isinstance(prior_mean, int | float)):
             raise ValueError(f"prior_mean must be a float or 'data', got {prior_mean!r}")
         if isinstance(prior_mean, int | float) and not math.isfinite(prior_mean):
@@ -477,7 +482,7 @@ class GaussianProcess:
         else:
             var = self._grid_var_full(xs, ys)
             self._grids[key] = _TrackedGrid(xs.copy(), ys.copy(), var, self.lengthscale)
-            while len(self._grids) > _MAX_TRACKED_GRIDS:
+            while len(self._grids) > self.max_tracked_grids:
                 self._grids.popitem(last=False)
         std = np.sqrt(np.maximum(self._grids[key].var, 0.0))
         mean, grad_x, grad_y = self.grid_mean_grad(xs, ys)

@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -1501,6 +1502,16 @@ class TileGrid:
     """d mean / dy."""
 
 
+class GridSource(Protocol):
+    """What a `TileLayer` needs of a GP (`LocalGP`, or the maps' exact backend)."""
+
+    def track_grid(self, xs: ArrayLike, ys: ArrayLike, permanent: bool = False,
+                   with_var: bool = True) -> object: ...
+
+    def grid_products(self, xs: ArrayLike, ys: ArrayLike
+                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]: ...
+
+
 class TileLayer:
     """Per-tile products for viewers that re-send only what changed.
 
@@ -1519,7 +1530,7 @@ class TileLayer:
     model evaluation (the fields are maintained by the model's updates).
     """
 
-    def __init__(self, gp: LocalGP, size_m: tuple[float, float], tile_m: float = 5.0,
+    def __init__(self, gp: GridSource, size_m: tuple[float, float], tile_m: float = 5.0,
                  res_m: float = 0.5, tol_mean: float = 1e-3, tol_std: float = 1e-3,
                  tol_grad: float = 2e-3) -> None:
         k = round(tile_m / res_m)

@@ -5,7 +5,9 @@ bounded by the number of cells. The belief map keeps the newest observation of a
 terrain map the first (`cell_policy`). The GP is `sar_viz.localgp.LocalGP`: its update and query
 cost is bounded by the data near the point, independent of the map's size and of the mission's
 length, and it matches the exact `sar_viz.gp.GaussianProcess` to a few millimetres
-(tests/test_localgp.py). Each change increments `version`.
+(tests/test_localgp.py). A map with at most `EXACT_MAX_CELLS` cells (paper_default's 20 x 20 m)
+uses the exact GP instead (`backend="auto"`): there its cost is bounded by the cell count and
+lower than the local GP's. Each change increments `version`.
 
 Products for viewers and metrics, all maintained incrementally by the GP (their cost does not
 grow with the data):
@@ -22,6 +24,7 @@ Grid products use an image layout: arrays of shape (len(ys), len(xs)), row = y, 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
-from sar_viz.gp import GaussianProcess, as_points
+from sar_viz.gp import GaussianProcess, PriorMean, as_points
 from sar_viz.localgp import LocalGP, LocalGPSettings, TileGrid, TileId, TileLayer
 
 TILE_M = 5.0
@@ -90,7 +93,7 @@ class _CellBoundedGP:
     refreshed (`TileLayer.refresh`).
     """
 
-    def __init__(self, gp: LocalGP, cell_m: float, map_cfg: MapConfig, grid_n: int,
+    def __init__(self, gp: MapGP, cell_m: float, map_cfg: MapConfig, grid_n: int,
                  keep: str = "newest") -> None:
         if not cell_m > 0.0:
             raise ValueError(f"cell_m must be > 0, got {cell_m}")
@@ -172,11 +175,11 @@ class _CellBoundedGP:
         self.version += 1
         self.tiles.refresh(self.version)
 
-    def rebuild(self, gp: LocalGP) -> None:
+    def rebuild(self, gp: MapGP) -> None:
         """Move the data to another GP (new hyperparameters): one bulk solve."""
         X, y = self.gp.data()
         ids = self.gp.ids.copy()
-        new_ids = gp.add(X, y) if X.shape[0] else np.zeros(0, dtype=np.int64)
+        new_ids = gp.update(X, y, np.zeros(0, dtype=np.int64))
         remap = {int(a): int(b) for a, b in zip(ids, new_ids, strict=True)}
         self._id_of_cell = {c: remap[i] for c, i in self._id_of_cell.items()}
         self._value = {remap[i]: val for i, val in self._value.items()}
@@ -186,21 +189,125 @@ class _CellBoundedGP:
         self.tiles.refresh(self.version)
 
 
-def _local_gp(lengthscale: float, signal_var: float, noise_var: float,
-              prior_mean: float | str, map_cfg: MapConfig) -> LocalGP:
+class ExactBackend:
+    """The exact `GaussianProcess` behind the interface the maps use of `LocalGP`.
+
+    On a map with at most `EXACT_MAX_CELLS` cells the exact GP is cheaper than the local one
+    (its O(n^2) work per update is bounded by the cell count: ~3 ms at 1600 cells against
+    ~10 ms for the local GP's window updates) and needs no approximation, so small maps keep
+    it (`backend="auto"`); the local GP takes over above.
+    """
+
+    def __init__(self, lengthscale: float, signal_var: float, noise_var: float,
+                 prior_mean: PriorMean) -> None:
+        self.exact = GaussianProcess(lengthscale, signal_var, noise_var, prior_mean,
+                                     max_tracked_grids=6)
+        self._ids: list[int] = []
+        self._next = 0
+        self.version = 0
+        self.stats: dict[str, int] = {}
+
+    lengthscale = property(lambda self: self.exact.lengthscale)
+    signal_var = property(lambda self: self.exact.signal_var)
+    noise_var = property(lambda self: self.exact.noise_var)
+    mean_value = property(lambda self: self.exact.mean_value)
+    n = property(lambda self: self.exact.n)
+    n_pending = 0
+
+    @property
+    def ids(self) -> NDArray[np.int64]:
+        return np.asarray(self._ids, dtype=np.int64)
+
+    def data(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return np.array(self.exact.X), np.array(self.exact.y)
+
+    def update(self, X_new: ArrayLike, y_new: ArrayLike, remove_ids: ArrayLike,
+               change_ids: ArrayLike = (), change_y: ArrayLike = ()) -> NDArray[np.int64]:
+        """Remove `remove_ids` (and `change_ids`, re-added with `change_y` at the same place),
+        then add (X_new, y_new); returns the new ids (changed points keep theirs)."""
+        rid = [int(i) for i in np.asarray(remove_ids, dtype=np.int64).ravel()]
+        cid = [int(i) for i in np.asarray(change_ids, dtype=np.int64).ravel()]
+        cy = np.asarray(change_y, dtype=float).ravel()
+        Xn = as_points(X_new, "X_new")
+        yn = np.asarray(y_new, dtype=float).reshape(-1)
+        pos = {i: k for k, i in enumerate(self._ids)}
+        Xc = np.array([self.exact.X[pos[i]] for i in cid]).reshape(-1, 2)
+        drop = [pos[i] for i in rid + cid]
+        if drop:
+            self.exact.remove(drop)
+            gone = set(rid + cid)
+            self._ids = [i for i in self._ids if i not in gone]
+        new = list(range(self._next, self._next + Xn.shape[0]))
+        self._next += Xn.shape[0]
+        X = np.concatenate([Xc, Xn])
+        if X.shape[0]:
+            self.exact.add(X, np.concatenate([cy, yn]))
+            self._ids.extend(cid + new)
+        self.version += 1
+        return np.asarray(new, dtype=np.int64)
+
+    def predict(self, P: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.exact.predict(P)
+
+    def predict_mean(self, P: ArrayLike) -> NDArray[np.float64]:
+        return self.exact.predict_mean(P)
+
+    def grad_mean(self, P: ArrayLike) -> NDArray[np.float64]:
+        return self.exact.grad_mean(P)
+
+    def grid_products(self, xs: ArrayLike, ys: ArrayLike) -> tuple[
+            NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        return self.exact.grid_products(xs, ys)
+
+    def grid_mean_grad(self, xs: ArrayLike, ys: ArrayLike) -> tuple[
+            NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        return self.exact.grid_mean_grad(xs, ys)
+
+    def track_grid(self, xs: ArrayLike, ys: ArrayLike, permanent: bool = False,
+                   with_var: bool = True) -> None:
+        if with_var:
+            self.exact.grid_products(xs, ys)
+
+    def points_mean_var(self, P: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.exact.predict(P)
+
+    def flush(self) -> None:
+        """Nothing is queued."""
+
+    def memory_bytes(self) -> dict[str, int]:
+        return {"factor": int(self.exact._L.nbytes), "data": int(self.exact.n * 24)}
+
+
+MapGP = LocalGP | ExactBackend
+"""What a map's GP is: the local GP, or the exact one on small maps."""
+
+EXACT_MAX_CELLS = 2500
+"""Maps with at most this many cells (25 x 25 m at 0.5 m cells) use the exact GP by default."""
+
+
+def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean: PriorMean,
+            map_cfg: MapConfig, cell_m: float, backend: str) -> MapGP:
     sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
-    return LocalGP(lengthscale, signal_var, noise_var, prior_mean,  # type: ignore[arg-type]
+    if backend not in ("auto", "exact", "local"):
+        raise ValueError(f"backend must be 'auto', 'exact' or 'local', got {backend!r}")
+    cells = math.ceil(sx / cell_m) * math.ceil(sy / cell_m)
+    if backend == "exact" or (backend == "auto" and cells <= EXACT_MAX_CELLS):
+        return ExactBackend(lengthscale, signal_var, noise_var, prior_mean)
+    return LocalGP(lengthscale, signal_var, noise_var, prior_mean,
                    bounds_m=(0.0, 0.0, sx, sy), settings=LocalGPSettings())
 
 
 class TerrainMap:
     """Terrain elevation GP (paper Sec. III-B): prior mean = mean of the data (SPEC section 2)."""
 
-    def __init__(self, cfg: TerrainGPConfig, map_cfg: MapConfig) -> None:
+    def __init__(self, cfg: TerrainGPConfig, map_cfg: MapConfig, backend: str = "auto") -> None:
         self.cfg = cfg
         self.map_cfg = map_cfg
-        gp = _local_gp(cfg.lengthscale_m, cfg.signal_std_m**2, cfg.noise_std_m**2, "data",
-                       map_cfg)
+        self.backend = backend
+        """"auto" (the exact GP up to `EXACT_MAX_CELLS` cells, else the local GP), "exact" or
+        "local"."""
+        gp = _map_gp(cfg.lengthscale_m, cfg.signal_std_m**2, cfg.noise_std_m**2, "data",
+                     map_cfg, cfg.cell_m, backend)
         self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, cfg.display_grid,
                                     keep=cfg.cell_policy)
         self._grid: TerrainGrid | None = None
@@ -210,7 +317,7 @@ class TerrainMap:
         gp.track_grid(self._slope_xs, self._slope_ys, permanent=True, with_var=False)
 
     @property
-    def gp(self) -> LocalGP:
+    def gp(self) -> MapGP:
         return self._data.gp
 
     @property
@@ -231,14 +338,19 @@ class TerrainMap:
         (with the exact GP: the initial set is small)."""
         self.add_samples(xy, z)
         if self.cfg.fit_hyperparameters and self.n >= 2:
-            X, y = self.gp.data()
-            exact = GaussianProcess(self.gp.lengthscale, self.gp.signal_var, self.gp.noise_var,
+            gp = self.gp
+            if isinstance(gp, ExactBackend):
+                gp.exact.fit_hyperparameters()
+                self._data.version += 1
+                return
+            X, y = gp.data()
+            exact = GaussianProcess(gp.lengthscale, gp.signal_var, gp.noise_var,
                                     prior_mean="data").fit(X, y)
             exact.fit_hyperparameters()
-            gp = _local_gp(exact.lengthscale, exact.signal_var, exact.noise_var, "data",
-                           self.map_cfg)
-            gp.track_grid(self._slope_xs, self._slope_ys, permanent=True, with_var=False)
-            self._data.rebuild(gp)
+            new = _map_gp(exact.lengthscale, exact.signal_var, exact.noise_var, "data",
+                          self.map_cfg, self.cfg.cell_m, "local")
+            new.track_grid(self._slope_xs, self._slope_ys, permanent=True, with_var=False)
+            self._data.rebuild(new)
 
     def add_samples(self, xy: ArrayLike, z: ArrayLike) -> None:
         """Add elevation samples (k, 2), (k,); one kept per cell (`cfg.cell_policy`)."""
@@ -360,10 +472,17 @@ class BeliefMap:
         points: Sequence[BeliefPointConfig],
         rng: np.random.Generator,
         display_grid: int = 100,
+        backend: str = "auto",
     ) -> None:
         self.cfg = cfg
-        gp = _local_gp(cfg.lengthscale_m, cfg.signal_std**2, cfg.noise_std**2, 0.0, map_cfg)
-        self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, display_grid, keep="newest_value")
+        self.backend = backend
+        """As `TerrainMap.backend`."""
+        gp = _map_gp(cfg.lengthscale_m, cfg.signal_std**2, cfg.noise_std**2, 0.0, map_cfg,
+                     cfg.cell_m, backend)
+        # the exact GP replaces a cell's point (remove + add, exact); the local GP keeps the
+        # cell's first position and changes its value (no downdate, see _CellBoundedGP)
+        keep = "newest" if isinstance(gp, ExactBackend) else "newest_value"
+        self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, display_grid, keep=keep)
         self.points = tuple(points)  # drawn by `world.draw_belief_points` when not configured
         xy, target = self.initial_samples(self.points, cfg.samples_per_point, rng)
         self.initial_xy, self.initial_target = xy, target
@@ -387,7 +506,7 @@ class BeliefMap:
         return np.concatenate(xy), np.concatenate(target)
 
     @property
-    def gp(self) -> LocalGP:
+    def gp(self) -> MapGP:
         return self._data.gp
 
     @property

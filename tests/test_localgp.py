@@ -9,6 +9,7 @@ its `alpha_` for the exact gradient of the mean, and the procedural ground truth
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -20,6 +21,7 @@ from sklearn.gaussian_process.kernels import ConstantKernel as C
 from sar_viz.config import MapConfig, TerrainGPConfig
 from sar_viz.localgp import LocalGP, LocalGPSettings
 from sar_viz.maps import BeliefMap, TerrainMap
+import sar_viz.mission as mission_mod
 from sar_viz.mission import Mission
 from sar_viz.scenario import load_scenario
 from sar_viz.world import World, draw_belief_points
@@ -219,9 +221,15 @@ def test_bad_inputs_raise_clear_errors():
 
 @pytest.fixture(scope="module")
 def paper_mission():
-    m = Mission(load_scenario("paper_default"), seed=0)
-    while m.step_index < 300 and not m.done:
-        m.step()
+    """paper_default, seed 0, run to its end (~170 steps) with local-GP maps (by default a
+    20 m map uses the exact GP, see sar_viz.maps.EXACT_MAX_CELLS)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(mission_mod, "TerrainMap", functools.partial(TerrainMap, backend="local"))
+        mp.setattr(mission_mod, "BeliefMap", functools.partial(BeliefMap, backend="local"))
+        m = Mission(load_scenario("paper_default"), seed=0)
+        while m.step_index < 300 and not m.done:
+            m.step()
+    assert isinstance(m.terrain.gp, LocalGP) and isinstance(m.belief.gp, LocalGP)
     return m
 
 
@@ -268,6 +276,7 @@ def large_area_maps(steps: int) -> tuple[TerrainMap, BeliefMap, World]:
     tm = TerrainMap(sc.terrain_gp, sc.map)
     tm.initialize(*world.initial_terrain_data(rng))
     bm = BeliefMap(sc.belief, sc.map, points, rng)
+    assert isinstance(tm.gp, LocalGP) and isinstance(bm.gp, LocalGP)  # 100 m: local by default
     size = np.asarray(sc.map.size_m)
     robots = [(r.kind, np.array(r.start[:2], dtype=float)) for r in sc.robots]
     goals = [rng.uniform(5.0, 60.0, 2) for _ in robots]
@@ -341,6 +350,7 @@ def test_large_area_scenario_scales_paper_default():
 def test_map_memory_is_bounded_by_the_area():
     cfg = replace(TerrainGPConfig(), n_initial_samples=0)
     tm = TerrainMap(cfg, MapConfig(size_m=(40.0, 40.0), rescue_xy_m=(39.0, 39.0)))
+    assert isinstance(tm.gp, LocalGP)
     rng = np.random.default_rng(5)
     tm.add_samples(rng.uniform(0.0, 40.0, (400, 2)), rng.normal(size=400))
     before = tm.gp.memory_bytes()

@@ -12,9 +12,12 @@ import pytest
 
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
 from sar_viz.gp import GaussianProcess
-from sar_viz.maps import TILE_M, BeliefMap, TerrainMap
+from sar_viz.localgp import LocalGP
+from sar_viz.maps import EXACT_MAX_CELLS, TILE_M, BeliefMap, ExactBackend, TerrainMap
 
 MAP = MapConfig(size_m=(20.0, 20.0))
+BACKENDS = ["exact", "local"]
+"""The maps' behaviour must not depend on the GP behind them: every test runs on both."""
 
 
 def _terrain(xy):
@@ -27,9 +30,10 @@ def _exact(tm: TerrainMap) -> GaussianProcess:
     return GaussianProcess(g.lengthscale, g.signal_var, g.noise_var, prior_mean="data").fit(X, y)
 
 
-def test_terrain_data_bounded_newest_wins_and_matches_the_exact_gp():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_terrain_data_bounded_newest_wins_and_matches_the_exact_gp(backend):
     cfg = TerrainGPConfig(cell_m=2.0, display_grid=12, cell_policy="newest")
-    tm = TerrainMap(cfg, MAP)
+    tm = TerrainMap(cfg, MAP, backend=backend)
     rng = np.random.default_rng(0)
     assert tm.max_points == 100
     v0 = tm.version
@@ -57,8 +61,9 @@ def test_terrain_data_bounded_newest_wins_and_matches_the_exact_gp():
     assert ref.mean_value == pytest.approx(tm.gp.mean_value)  # prior mean = data mean
 
 
-def test_terrain_first_policy_keeps_the_first_sample():
-    tm = TerrainMap(TerrainGPConfig(cell_m=0.5), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_terrain_first_policy_keeps_the_first_sample(backend):
+    tm = TerrainMap(TerrainGPConfig(cell_m=0.5), MAP, backend=backend)
     tm.add_samples([[3.1, 3.1]], [0.5])
     v = tm.version
     tm.add_samples([[3.2, 3.3]], [0.9])  # same cell: dropped, nothing changes
@@ -68,8 +73,9 @@ def test_terrain_first_policy_keeps_the_first_sample():
     assert z[0] == 0.5
 
 
-def test_terrain_grid_cached_by_version_and_matches_pointwise():
-    tm = TerrainMap(TerrainGPConfig(cell_m=0.5, display_grid=15), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_terrain_grid_cached_by_version_and_matches_pointwise(backend):
+    tm = TerrainMap(TerrainGPConfig(cell_m=0.5, display_grid=15), MAP, backend=backend)
     rng = np.random.default_rng(1)
     xy = rng.uniform(0.0, 20.0, (40, 2))
     tm.initialize(xy, _terrain(xy))
@@ -92,8 +98,9 @@ def test_terrain_grid_cached_by_version_and_matches_pointwise():
     assert g2.std.mean() < g1.std.mean()  # sensing reduces uncertainty
 
 
-def test_sagittal_and_lateral_slopes_are_directional_derivatives():
-    tm = TerrainMap(TerrainGPConfig(), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_sagittal_and_lateral_slopes_are_directional_derivatives(backend):
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
     rng = np.random.default_rng(2)
     xy = rng.uniform(0.0, 20.0, (120, 2))
     tm.add_samples(xy, _terrain(xy))
@@ -112,8 +119,9 @@ def test_sagittal_and_lateral_slopes_are_directional_derivatives():
     assert s1.shape == l1.shape == (1,)
 
 
-def test_slope_lookup_interpolates_the_gradient_grid_and_follows_updates():
-    tm = TerrainMap(TerrainGPConfig(), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_slope_lookup_interpolates_the_gradient_grid_and_follows_updates(backend):
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
     rng = np.random.default_rng(7)
     xy = rng.uniform(0.0, 20.0, (200, 2))
     tm.initialize(xy, _terrain(xy))
@@ -126,10 +134,11 @@ def test_slope_lookup_interpolates_the_gradient_grid_and_follows_updates():
                                atol=0.02)
 
 
-def test_hyperparameter_fit_on_initial_data_when_asked():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_hyperparameter_fit_on_initial_data_when_asked(backend):
     rng = np.random.default_rng(3)
     xy = rng.uniform(0.0, 20.0, (40, 2))
-    tm = TerrainMap(TerrainGPConfig(fit_hyperparameters=True), MAP)
+    tm = TerrainMap(TerrainGPConfig(fit_hyperparameters=True), MAP, backend=backend)
     tm.initialize(xy, _terrain(xy))
     X, z = tm.data()
     fixed = GaussianProcess(1.75, 0.45**2, 0.02**2, prior_mean="data").fit(X, z)
@@ -141,8 +150,9 @@ def test_hyperparameter_fit_on_initial_data_when_asked():
     np.testing.assert_allclose(tm.elevation_mean(P), fitted.predict_mean(P), atol=5e-3)
 
 
-def test_average_std_defaults_to_cell_centres_and_falls_with_sensing():
-    tm = TerrainMap(TerrainGPConfig(), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_average_std_defaults_to_cell_centres_and_falls_with_sensing(backend):
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
     rng = np.random.default_rng(8)
     xy = rng.uniform(0.0, 20.0, (40, 2))
     tm.initialize(xy, _terrain(xy))
@@ -157,8 +167,9 @@ def test_average_std_defaults_to_cell_centres_and_falls_with_sensing():
     assert tm.average_std() < a0 - 0.01
 
 
-def test_tiles_publish_only_what_changed():
-    tm = TerrainMap(TerrainGPConfig(), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_tiles_publish_only_what_changed(backend):
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
     rng = np.random.default_rng(9)
     xy = rng.uniform(0.0, 20.0, (40, 2))
     tm.initialize(xy, _terrain(xy))
@@ -183,32 +194,38 @@ def test_tiles_publish_only_what_changed():
         tm.tile_grid((9, 9))
 
 
-def test_belief_tiles_change_only_near_new_samples():
-    bm, _ = _belief()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_belief_tiles_change_only_near_new_samples(backend):
+    bm, _ = _belief(backend)
     assert len(bm.changed_tiles(-1)) == 16
     v = bm.version
     bm.add_no_subject(np.random.default_rng(3).uniform(4.0, 6.0, (20, 2)))  # near (5, 5)
     changed = set(bm.changed_tiles(v))
     assert (1, 1) in changed  # the tile [5, 10] x [5, 10] touches the samples
-    # clearing a belief blob of height ~1 moves the mean a few mm up to ~10 m away (the RBF
-    # GP rings); the corner tile 10-15 m away changes by < 1 mm and is not republished
-    assert (3, 3) not in changed and len(changed) < 16
-    t = bm.tile_grid((1, 1))
-    P = np.stack(np.meshgrid(t.xs, t.ys), axis=-1).reshape(-1, 2)
-    np.testing.assert_allclose(t.mean.ravel(), bm.mean_std(P)[0], atol=1e-3)
+    # every tile, republished or not, shows the current belief within the 1 mm tolerance
+    # (clearing a blob of height ~1 moves the mean ~1 mm up to ~14 m away: the RBF GP rings)
+    for tile in bm.tile_ids:
+        t = bm.tile_grid(tile)
+        P = np.stack(np.meshgrid(t.xs, t.ys), axis=-1).reshape(-1, 2)
+        assert np.abs(t.mean.ravel() - bm.gp.predict_mean(P)).max() <= 1e-3 + 1e-9
+        assert (t.version > v) == (tile in changed)
+    if backend == "local":
+        assert (3, 3) not in changed and len(changed) < 16
 
 
-def _belief(**kw) -> tuple[BeliefMap, BeliefConfig]:
+def _belief(backend: str = "local", **kw) -> tuple[BeliefMap, BeliefConfig]:
     pts = (
         BeliefPointConfig(position_m=(5.0, 5.0), confidence_m=1.5),
         BeliefPointConfig(position_m=(14.0, 12.0), confidence_m=2.5),
     )
     cfg = BeliefConfig(points=pts, **kw)
-    return BeliefMap(cfg, MAP, cfg.points, np.random.default_rng(4), display_grid=21), cfg
+    return BeliefMap(cfg, MAP, cfg.points, np.random.default_rng(4), display_grid=21,
+                     backend=backend), cfg
 
 
-def test_belief_initial_data_follow_the_formula():
-    bm, cfg = _belief()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_belief_initial_data_follow_the_formula(backend):
+    bm, cfg = _belief(backend)
     xy, t = bm.initial_xy, bm.initial_target
     assert xy.shape == (2 * cfg.samples_per_point, 2)
     for i, bp in enumerate(cfg.points):
@@ -230,8 +247,9 @@ def test_belief_initial_data_follow_the_formula():
     assert bm.gp.mean_value == 0.0
 
 
-def test_no_subject_lowers_belief_and_replaces_cell_values():
-    bm, cfg = _belief()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_no_subject_lowers_belief_and_replaces_cell_values(backend):
+    bm, cfg = _belief(backend)
     p = np.array([[5.0, 5.0]])
     before = bm.mean_std(p)[0][0]
     v = bm.version
@@ -252,8 +270,9 @@ def test_no_subject_lowers_belief_and_replaces_cell_values():
     assert bm.version == v
 
 
-def test_ucb_is_mean_plus_alpha_std_and_matches_the_exact_gp():
-    bm, _ = _belief()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_ucb_is_mean_plus_alpha_std_and_matches_the_exact_gp(backend):
+    bm, _ = _belief(backend)
     P = np.random.default_rng(6).uniform(0.0, 20.0, (25, 2))
     mean, std = bm.mean_std(P)
     X, y = bm.data()
@@ -271,8 +290,9 @@ def test_ucb_is_mean_plus_alpha_std_and_matches_the_exact_gp():
     np.testing.assert_allclose(g.mean.ravel(), bm.mean_std(G)[0], atol=1e-9)
 
 
-def test_average_belief_is_the_grid_mean_of_the_belief():
-    bm, _ = _belief()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_average_belief_is_the_grid_mean_of_the_belief(backend):
+    bm, _ = _belief(backend)
     xs = (np.arange(40) + 0.5) * 0.5
     X, y = bm.data()
     ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(X, y)
@@ -284,8 +304,9 @@ def test_average_belief_is_the_grid_mean_of_the_belief():
     assert bm.average_mean() < a0
 
 
-def test_elevation_mean_equals_the_mean_of_elevation():
-    tm = TerrainMap(TerrainGPConfig(), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_elevation_mean_equals_the_mean_of_elevation(backend):
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
     rng = np.random.default_rng(5)
     xy = rng.uniform(0.0, 20.0, (60, 2))
     tm.initialize(xy, _terrain(xy))
@@ -294,13 +315,25 @@ def test_elevation_mean_equals_the_mean_of_elevation():
     np.testing.assert_allclose(tm.predict(P)[0], tm.elevation(P)[0], atol=1e-12)
 
 
-def test_bad_samples_raise_clear_errors():
-    tm = TerrainMap(TerrainGPConfig(), MAP)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_samples_raise_clear_errors(backend):
+    """(Only the local GP refuses points far outside the map: it keeps a lattice over it.)"""
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
     with pytest.raises(ValueError, match="values must have shape"):
         tm.add_samples([[1.0, 1.0]], [1.0, 2.0])
     with pytest.raises(ValueError, match="NaN"):
         tm.add_samples([[1.0, 1.0]], [np.nan])
     with pytest.raises(ValueError, match="shape"):
         tm.add_samples([[1.0, 1.0, 1.0]], [1.0])
-    with pytest.raises(ValueError, match="far outside the map"):
-        tm.add_samples([[1e6, 1.0]], [1.0])
+    if backend == "local":
+        with pytest.raises(ValueError, match="far outside the map"):
+            tm.add_samples([[1e6, 1.0]], [1.0])
+
+
+def test_small_maps_use_the_exact_gp_large_ones_the_local_gp():
+    assert isinstance(TerrainMap(TerrainGPConfig(), MAP).gp, ExactBackend)  # 1600 cells
+    side = float(np.sqrt(EXACT_MAX_CELLS) * 0.5) + 1.0
+    big = MapConfig(size_m=(side, side), rescue_xy_m=(1.0, 1.0))
+    assert isinstance(TerrainMap(TerrainGPConfig(), big).gp, LocalGP)
+    with pytest.raises(ValueError, match="backend"):
+        TerrainMap(TerrainGPConfig(), MAP, backend="fast")

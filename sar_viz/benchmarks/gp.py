@@ -18,10 +18,9 @@ holding 40000 points (`mem40000`, tracemalloc, with the bytes of each structure)
 from __future__ import annotations
 
 import time
+import tracemalloc
 
 import numpy as np
-
-import tracemalloc
 
 from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import MapConfig, TerrainGPConfig
@@ -55,7 +54,8 @@ def _local_map(size_m: float, n: int, rng: np.random.Generator,
     """A terrain map with n samples, one per cell, uniform over the map except within 2.5 m of
     the points `avoid` (the walk: the robot senses new cells)."""
     cfg = TerrainGPConfig(n_initial_samples=0)
-    tm = TerrainMap(cfg, MapConfig(size_m=(size_m, size_m), rescue_xy_m=(size_m - 1, size_m - 1)))
+    tm = TerrainMap(cfg, MapConfig(size_m=(size_m, size_m), rescue_xy_m=(size_m - 1, size_m - 1)),
+                    backend="local")
     ncell = int(size_m / cfg.cell_m)
     ij = np.stack(np.meshgrid(np.arange(ncell), np.arange(ncell)), axis=-1).reshape(-1, 2)
     centres = (ij + 0.5) * cfg.cell_m
