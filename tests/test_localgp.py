@@ -18,10 +18,10 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 from sklearn.gaussian_process.kernels import ConstantKernel as C
 
+import sar_viz.mission as mission_mod
 from sar_viz.config import MapConfig, TerrainGPConfig
 from sar_viz.localgp import LocalGP, LocalGPSettings
 from sar_viz.maps import BeliefMap, TerrainMap
-import sar_viz.mission as mission_mod
 from sar_viz.mission import Mission
 from sar_viz.scenario import load_scenario
 from sar_viz.world import World, draw_belief_points

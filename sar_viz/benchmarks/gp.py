@@ -34,7 +34,7 @@ SIZE_M = 20.0
 
 
 def _ms(samples_s: list[float]) -> tuple[float, float]:
-    return p50_p99(np.asarray(samples_s) * 1e3)
+    return p50_p99([1e3 * float(v) for v in samples_s])
 
 
 def _terrain(xy: np.ndarray) -> np.ndarray:
@@ -122,7 +122,7 @@ def _memory_figures(n: int) -> dict[str, float]:
             "bytes_per_point_data": parts["data"] / max(tm.n, 1)}
 
 
-def run_local(quick: bool = False) -> dict:
+def run_local(quick: bool = False) -> dict[str, object]:
     reps = 10 if quick else 40
     out: dict[str, object] = {}
     for size, ns in ((20.0, (300, 1200)), (100.0, (300, 3000) if quick else (300, 3000, 30000))):
@@ -134,13 +134,13 @@ def run_local(quick: bool = False) -> dict:
     return out
 
 
-def run(quick: bool = False) -> dict:
-    result = run_exact(quick)
+def run(quick: bool = False) -> dict[str, object]:
+    result: dict[str, object] = run_exact(quick)
     result["local"] = run_local(quick)
     return result
 
 
-def run_exact(quick: bool = False) -> dict:
+def run_exact(quick: bool = False) -> dict[str, object]:
     reps = 5 if quick else 30
     rng = np.random.default_rng(0)
     X = rng.uniform(0.0, SIZE_M, (N_POINTS + 2 * reps * BATCH, 2))
@@ -157,7 +157,10 @@ def run_exact(quick: bool = False) -> dict:
     grid_first_ms = (time.perf_counter() - t0) * 1e3
 
     nxt = N_POINTS
-    add_t, rm_recent_t, rm_random_t, grid_t = [], [], [], []
+    add_t: list[float] = []
+    rm_recent_t: list[float] = []
+    rm_random_t: list[float] = []
+    grid_t: list[float] = []
     for i in range(reps):
         t0 = time.perf_counter()
         gp.add(X[nxt : nxt + BATCH], y[nxt : nxt + BATCH])
