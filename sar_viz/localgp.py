@@ -25,8 +25,11 @@ variances are kept up to date:
   they touch (a covariance downdate is numerically unstable). The RBF kernel with little noise
   screens poorly (a datum's influence decays like exp(-r / 2.6 m) for the terrain GP), hence
   windows ~20 m wide with new data at least 7 steps inside; initial data sets are solved by
-  Gauss-Seidel sweeps over windows tiling them. Weights farther than a window from new data are
-  not updated: tests bound the resulting difference to the exact GP over the whole map.
+  Gauss-Seidel sweeps over windows tiling them. An update that still moves the mean by more
+  than `propagate_tol` near a window's edge (a datum far from what the map predicted) is carried
+  on by Gauss-Seidel steps on the neighbouring windows; otherwise weights farther than a window
+  from new data are not updated. Tests bound the resulting difference to the exact GP over the
+  whole map.
 - Variances are needed on fixed point sets (display grids, metrics grids, candidate targets):
   each is tracked (`track_grid`, `track_points`) and updated with the same rank-k formula,
   var -= diag(Phi_g Z C^-1 Z^T Phi_g^T), Z = Sigma_W Phi_new^T, and recomputed from the window
@@ -47,10 +50,10 @@ of data n or the map's size: adding k points to a hot window O(k W^2 + k 11^4 + 
 window costs O(W^3 + W^2), ~10 ms on the 2-core machine, every few metres a robot moves); mean /
 gradient at a point O(11^2); tracked variance, mean and gradient O(1) per point to read; a
 refresh O(m 30^2 + W^2); variance at an untracked point O(n_t^3) with n_t <= W the data near its
-tile, else O(W^3). Memory: the precision band (half of a 21 x 21 stencil, 2.2 KB per lattice
-node over the map plus a window-wide margin, i.e. ~2 KB per m^2 for l = 1.75 m), 1.3 MB per hot
-window (at most `max_windows`), ~160 bytes per data point, and 8 bytes per field per tracked
-point (4-7 fields).
+tile, else O(W^3). Memory: the precision band (half of a 21 x 21 stencil, 1.8 KB per lattice
+node over the map plus a window-wide margin, i.e. ~1.7 KB per m^2 for l = 1.75 m: 45 MB for
+the 100 x 100 m terrain map), 1.3 MB per hot window (at most `max_windows`), ~160 bytes per
+data point, and 8 bytes per field per tracked point (4-7 fields).
 """
 
 from __future__ import annotations
@@ -99,7 +102,8 @@ class LocalGPSettings:
     """New points are solved in a hot window only if they lie at least this many lattice steps
     inside its edges; otherwise a new window is centred on them."""
     max_windows: int = 32
-    """Hot windows kept (least recently used dropped): at least one per robot that senses."""
+    """Hot windows kept (least recently used dropped): at least one per robot that senses
+    (1.3 MB each)."""
     scratch_radius_lengthscales: float = 6.0
     """A variance computed from scratch uses the data within this many lengthscales of the
     query's tile (the exact GP on them), or the window model when there are many."""
@@ -110,8 +114,9 @@ class LocalGPSettings:
     batch_points: int = 8
     """A region's queued changes are processed as soon as there are this many."""
     bulk_points: int = 300
-    """A batch with more points than this is solved by Gauss-Seidel sweeps over every window
-    it touches instead of hot-window updates (initial data sets)."""
+    """A batch with more points than this (or any batch of more than 20 into an empty model:
+    an initial data set) is solved by Gauss-Seidel sweeps over windows tiling it instead of
+    hot-window updates."""
     bulk_sweeps: int = 3
     """Gauss-Seidel sweeps over the windows of a bulk batch."""
     max_tracked: int = 6
@@ -119,7 +124,7 @@ class LocalGPSettings:
     permanent ones are not counted)."""
     refresh_tol: float = 5e-3
     """A hot window is refreshed (one Gauss-Seidel step) before its next update once the weights
-    near it changed by more than this (as a bound on the change of the mean)."""
+    near it changed by more than this (a bound on the change of the mean, target units)."""
     propagate_tol: float = 5e-3
     """If an update changes the mean by more than this near a window's edge, Gauss-Seidel
     steps are taken on the neighbouring windows (see `LocalGP._propagate`)."""
@@ -1176,7 +1181,6 @@ class LocalGP:
         """Refuse points absurdly far from the map (the lattice would have to grow without
         bound); the limit is generous: four times the initial lattice on each side."""
         b = self.basis
-        lat = self._lat
         na, nb = self._lat_initial
         ia, ib = b.node(X[:, 0]), b.node(X[:, 1])
         far = ((ia < self._lat_origin[0] - 4 * na) | (ia > self._lat_origin[0] + 5 * na)
@@ -1184,7 +1188,6 @@ class LocalGP:
         if far.any():
             p = X[np.flatnonzero(far)[0]]
             raise ValueError(f"point ({p[0]:g}, {p[1]:g}) lies far outside the map")
-        del lat
 
     def _store_changes(self, X: FloatArray, y: FloatArray, ids: IntArray,
                        signs: FloatArray) -> FloatArray:
