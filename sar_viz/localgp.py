@@ -24,7 +24,7 @@ variances are kept up to date:
   Gauss-Seidel step (exact residual from the data near it). Removing points rebuilds the windows
   they touch (a covariance downdate is numerically unstable). The RBF kernel with little noise
   screens poorly (a datum's influence decays like exp(-r / 2.6 m) for the terrain GP), hence
-  windows ~20 m wide with new data at least 7 steps inside; initial data sets are solved by
+  windows ~20 m wide with new data at least 6 steps inside; initial data sets are solved by
   Gauss-Seidel sweeps over windows tiling them. An update that still moves the mean by more
   than `propagate_tol` near a window's edge (a datum far from what the map predicted) is carried
   on by Gauss-Seidel steps on the neighbouring windows; otherwise weights farther than a window
@@ -98,9 +98,13 @@ class LocalGPSettings:
 
     window: int = 20
     """Side of a moving window in lattice steps (21 m for the terrain's l = 1.75 m)."""
-    inner_margin: int = 7
-    """New points are solved in a hot window only if they lie at least this many lattice steps
-    inside its edges; otherwise a new window is centred on them."""
+    inner_margin: int = 6
+    """A cluster of new points (a robot's footprint) is solved in a hot window only if its
+    centre lies at least this many lattice steps inside its edges; otherwise a new window is
+    centred on it."""
+    point_margin: int = 3
+    """Every point of a cluster must also lie at least this many steps inside the window (a
+    footprint straddling the inner region's edge stays in one window)."""
     max_windows: int = 32
     """Hot windows kept (least recently used dropped): at least one per robot that senses
     (1.3 MB each)."""
@@ -947,7 +951,7 @@ class LocalGP:
         for key in reversed(self._windows):
             w = self._windows[key]
             if (w.inner(np.array([ca]), np.array([cb]), m)[0]
-                    and w.inner(ia, ib, HALF + 1).all()):
+                    and w.inner(ia, ib, self.settings.point_margin).all()):
                 self._windows.move_to_end(key)
                 return w
         n = self.settings.window
