@@ -132,7 +132,7 @@ class LocalGPSettings:
     propagate_tol: float = 5e-3
     """If an update changes the mean by more than this near a window's edge, Gauss-Seidel
     steps are taken on the neighbouring windows (see `LocalGP._propagate`)."""
-    max_propagation: int = 24
+    max_propagation: int = 8
     """At most this many such steps per `update` call."""
     idle_updates: int = 10
     """A hot window not used for this many `update` calls is dropped instead of being told
@@ -746,15 +746,18 @@ class LocalGP:
         lat = self._lat
         lat.ensure(int(ia.min()) - BAND, int(ia.max()) + PATCH + BAND,
                    int(ib.min()) - BAND, int(ib.max()) + PATCH + BAND)
-        k = X.shape[0]
-        pad = np.zeros((k, PATCH + BAND, PATCH + 2 * BAND))
-        phi = ex[:, :, None] * ey[:, None, :]  # (k, PATCH, PATCH)
-        pad[:, :PATCH, BAND : BAND + PATCH] = phi
-        view = sliding_window_view(pad, (BAND + 1, _SW), axis=(1, 2))  # [i, p, q, da, db]
-        V = (sign * b.c**2 / self.noise_var) * phi[:, :, :, None, None] * view
-        for i in range(k):
-            a, c = int(ia[i]) - lat.a0, int(ib[i]) - lat.b0
-            lat.band[a : a + PATCH, c : c + PATCH] += V[i]
+        scale = sign * b.c**2 / self.noise_var
+        for s0 in range(0, X.shape[0], 64):  # 64 points: ~14 MB of temporaries
+            sl = slice(s0, s0 + 64)
+            k = ex[sl].shape[0]
+            pad = np.zeros((k, PATCH + BAND, PATCH + 2 * BAND))
+            phi = ex[sl, :, None] * ey[sl, None, :]  # (k, PATCH, PATCH)
+            pad[:, :PATCH, BAND : BAND + PATCH] = phi
+            view = sliding_window_view(pad, (BAND + 1, _SW), axis=(1, 2))  # [i, p, q, da, db]
+            V = scale * phi[:, :, :, None, None] * view
+            for i in range(k):
+                a, c = int(ia[s0 + i]) - lat.a0, int(ib[s0 + i]) - lat.b0
+                lat.band[a : a + PATCH, c : c + PATCH] += V[i]
 
     def _gather_P(self, a0: int, b0: int, n: int) -> FloatArray:
         """P_WW = I + (data part) over the window's n x n nodes, from the band."""
