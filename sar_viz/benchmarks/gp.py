@@ -5,7 +5,7 @@ points, removal of 20 points (recent / random indices, the two ends of the cost 
 `GaussianProcess.remove`), the 100 x 100 grid products (mean, std, slope) on a tracked grid,
 its first from-scratch computation, and pointwise predictions.
 
-Local maps (`sar_viz.maps.TerrainMap` on `sar_viz.localgp.LocalGP`), under "local": for a
+Local maps (`sar_viz.maps.TerrainMap` on `sar_viz.localgp.LocalGP`), keys `local_*`: for a
 20 m map (n = 300 and 1200; its cell bound is 1600) and a 100 m map (n = 300, 3000, 30000),
 the n samples one per 0.5 m cell, uniform over the map except a 2.5 m corridor around a robot
 walking 0.16 m a step: adding 20 samples around the robot (`add20`, a footprint of new cells,
@@ -135,8 +135,13 @@ def run_local(quick: bool = False) -> dict[str, object]:
 
 
 def run(quick: bool = False) -> dict[str, object]:
+    """The exact GP's figures, then the local maps' flattened as `local_<case>_<figure>` (so
+    `sar-viz bench` prints one line each)."""
     result: dict[str, object] = run_exact(quick)
-    result["local"] = run_local(quick)
+    for case, figs in run_local(quick).items():
+        assert isinstance(figs, dict)
+        for k, v in figs.items():
+            result[f"local_{case}_{k}"] = v
     return result
 
 
