@@ -87,6 +87,8 @@ BAND = 2 * HALF
 """Weights more than BAND steps apart (per axis) share no data: P is zero between them."""
 _SW = 2 * BAND + 1
 """Width of the stencil's second offset axis (db in [-BAND, BAND])."""
+_POINT_CACHE = b"point-cache"
+"""Key of the tracked set behind `LocalGP.points_mean_var`."""
 RECOMPUTE_LENGTHSCALES = 1.5
 """Tracked variances within this many lengthscales of new data are recomputed from the
 window model instead of decremented (see `LocalGP._tracked_recompute_near`)."""
@@ -126,10 +128,10 @@ class LocalGPSettings:
     max_tracked: int = 6
     """Point sets whose variance and mean are tracked (least recently requested dropped;
     permanent ones are not counted)."""
-    refresh_tol: float = 5e-3
+    refresh_tol: float = 1e-2
     """A hot window is refreshed (one Gauss-Seidel step) before its next update once the weights
     near it changed by more than this (a bound on the change of the mean, target units)."""
-    propagate_tol: float = 5e-3
+    propagate_tol: float = 1e-2
     """If an update changes the mean by more than this near a window's edge, Gauss-Seidel
     steps are taken on the neighbouring windows (see `LocalGP._propagate`)."""
     max_propagation: int = 8
@@ -389,6 +391,7 @@ class LocalGP:
         self._q_t = np.zeros(0, dtype=np.int64)
         self._updates = 0
         self._tracked: OrderedDict[bytes, _Tracked] = OrderedDict()
+        self._pc_index: dict[tuple[float, float], int] = {}
         self.version = 0
         """Increments on every change of the model's data (processed changes)."""
         self.stats = {"window_builds": 0, "refreshes": 0, "kalman_updates": 0, "bulk_solves": 0,
@@ -665,10 +668,40 @@ class LocalGP:
         return t
 
     def points_mean_var(self, P: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Mean and variance at a point set that is tracked from this call on (for point sets
-        asked for repeatedly, e.g. candidate targets): O(n) to read after the first call."""
-        t = self.track_points(P)
-        return self._combine(t.f), np.maximum(t.var, 0.0)
+        """Mean and variance at points that are tracked from their first request on (points
+        asked for repeatedly, e.g. candidate targets, also as changing subsets): O(1) per point
+        to read; a point never asked before costs a variance from scratch once."""
+        pts = as_points(P, "P")
+        idx = self._point_cache_index(pts)
+        t = self._tracked[_POINT_CACHE]
+        return self._combine(t.f[idx]), np.maximum(t.var[idx], 0.0)
+
+    def _point_cache_index(self, pts: FloatArray) -> IntArray:
+        """Indices of pts in the tracked point cache, adding the missing ones."""
+        t = self._tracked.get(_POINT_CACHE)
+        if t is None:
+            self._pc_index.clear()
+        keys = [(float(a), float(b)) for a, b in pts]
+        missing = [i for i, k in enumerate(keys) if k not in self._pc_index]
+        if missing:
+            new = np.ascontiguousarray(pts[np.unique(missing)])
+            new = np.unique(new, axis=0)
+            f, gx, gy = self._eval_cols(new, deriv=True)
+            var = self._scratch_var(new)
+            if t is None:
+                t = _Tracked(new[:, 0].copy(), new[:, 1].copy(), False, var, f, gx, gy, True,
+                             True, self.basis.node(new[:, 0]), self.basis.node(new[:, 1]))
+            else:
+                t = _Tracked(np.concatenate([t.xs, new[:, 0]]), np.concatenate([t.ys, new[:, 1]]),
+                             False, np.concatenate([t.var, var]), np.concatenate([t.f, f]),
+                             np.concatenate([t.gx, gx]), np.concatenate([t.gy, gy]), True, True,
+                             np.concatenate([t.nodes_x, self.basis.node(new[:, 0])]),
+                             np.concatenate([t.nodes_y, self.basis.node(new[:, 1])]))
+            base = len(self._pc_index)
+            for j, (a, b) in enumerate(new):
+                self._pc_index[(float(a), float(b))] = base + j
+            self._tracked[_POINT_CACHE] = t
+        return np.fromiter((self._pc_index[k] for k in keys), dtype=np.int64, count=len(keys))
 
     def _store_tracked(self, key: bytes, t: _Tracked) -> None:
         self._tracked[key] = t

@@ -284,10 +284,15 @@ MapGP = LocalGP | ExactBackend
 EXACT_MAX_CELLS = 2500
 """Maps with at most this many cells (25 x 25 m at 0.5 m cells) use the exact GP by default."""
 
+DEFAULT_BACKEND = "auto"
+"""The backend of maps constructed without one: "auto", "exact" or "local" (tests set it to
+run a whole mission on local maps)."""
+
 
 def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean: PriorMean,
-            map_cfg: MapConfig, cell_m: float, backend: str) -> MapGP:
+            map_cfg: MapConfig, cell_m: float, backend: str | None) -> MapGP:
     sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
+    backend = backend or DEFAULT_BACKEND
     if backend not in ("auto", "exact", "local"):
         raise ValueError(f"backend must be 'auto', 'exact' or 'local', got {backend!r}")
     cells = math.ceil(sx / cell_m) * math.ceil(sy / cell_m)
@@ -300,12 +305,13 @@ def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean:
 class TerrainMap:
     """Terrain elevation GP (paper Sec. III-B): prior mean = mean of the data (SPEC section 2)."""
 
-    def __init__(self, cfg: TerrainGPConfig, map_cfg: MapConfig, backend: str = "auto") -> None:
+    def __init__(self, cfg: TerrainGPConfig, map_cfg: MapConfig,
+                 backend: str | None = None) -> None:
         self.cfg = cfg
         self.map_cfg = map_cfg
-        self.backend = backend
+        self.backend = backend or DEFAULT_BACKEND
         """"auto" (the exact GP up to `EXACT_MAX_CELLS` cells, else the local GP), "exact" or
-        "local"."""
+        "local" (None: `DEFAULT_BACKEND`)."""
         gp = _map_gp(cfg.lengthscale_m, cfg.signal_std_m**2, cfg.noise_std_m**2, "data",
                      map_cfg, cfg.cell_m, backend)
         self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, cfg.display_grid,
@@ -472,10 +478,10 @@ class BeliefMap:
         points: Sequence[BeliefPointConfig],
         rng: np.random.Generator,
         display_grid: int = 100,
-        backend: str = "auto",
+        backend: str | None = None,
     ) -> None:
         self.cfg = cfg
-        self.backend = backend
+        self.backend = backend or DEFAULT_BACKEND
         """As `TerrainMap.backend`."""
         gp = _map_gp(cfg.lengthscale_m, cfg.signal_std**2, cfg.noise_std**2, 0.0, map_cfg,
                      cfg.cell_m, backend)

@@ -9,7 +9,6 @@ its `alpha_` for the exact gradient of the mean, and the procedural ground truth
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -18,7 +17,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 from sklearn.gaussian_process.kernels import ConstantKernel as C
 
-import sar_viz.mission as mission_mod
+import sar_viz.maps as maps_mod
 from sar_viz.config import MapConfig, TerrainGPConfig
 from sar_viz.localgp import LocalGP, LocalGPSettings
 from sar_viz.maps import BeliefMap, TerrainMap
@@ -224,13 +223,26 @@ def paper_mission():
     """paper_default, seed 0, run to its end (~170 steps) with local-GP maps (by default a
     20 m map uses the exact GP, see sar_viz.maps.EXACT_MAX_CELLS)."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(mission_mod, "TerrainMap", functools.partial(TerrainMap, backend="local"))
-        mp.setattr(mission_mod, "BeliefMap", functools.partial(BeliefMap, backend="local"))
+        mp.setattr(maps_mod, "DEFAULT_BACKEND", "local")
         m = Mission(load_scenario("paper_default"), seed=0)
         while m.step_index < 300 and not m.done:
             m.step()
-    assert isinstance(m.terrain.gp, LocalGP) and isinstance(m.belief.gp, LocalGP)
+    tm, bm = _mission_maps(m)
+    assert isinstance(tm.gp, LocalGP) and isinstance(bm.gp, LocalGP)
     return m
+
+
+def _mission_maps(m: Mission) -> tuple[TerrainMap, BeliefMap]:
+    """The mission's maps (`terrain_map` / `belief_map`; `terrain` / `belief` before them)."""
+    if hasattr(type(m), "terrain_map"):
+        return m.terrain_map, m.belief_map  # type: ignore[attr-defined]
+    return m.terrain, m.belief
+
+
+def _belief_exact(bm: BeliefMap, X, b) -> Exact:
+    c = bm.cfg
+    return Exact.fit(X, b, ell=c.lengthscale_m, s2=c.signal_std**2, noise=c.noise_std**2,
+                     prior=0.0)
 
 
 def _map_products(tm, P):
@@ -239,7 +251,7 @@ def _map_products(tm, P):
 
 
 def test_paper_default_terrain_map_matches_sklearn(paper_mission):
-    tm = paper_mission.terrain
+    tm, _ = _mission_maps(paper_mission)
     tm.gp.flush()
     X, z = tm.data()
     assert X.shape[0] > 400  # the initial 40 plus what the robots sensed
@@ -250,12 +262,12 @@ def test_paper_default_terrain_map_matches_sklearn(paper_mission):
 
 
 def test_paper_default_belief_map_matches_sklearn(paper_mission):
-    bm = paper_mission.belief
+    _, bm = _mission_maps(paper_mission)
     bm.gp.flush()
     X, b = bm.data()
     P = _grid(20.0, 0.25)
     mean, std = bm.predict(P)
-    ex = Exact.fit(X, b, ell=2.0, s2=1.0, noise=0.01, prior=0.0)
+    ex = _belief_exact(bm, X, b)
     r = _compare(mean, std, bm.gp.grad_mean(P), ex, P)
     _assert_issue11_bounds(r)
     # the tracked candidate scores (what the auction reads) too
@@ -331,7 +343,7 @@ def test_large_area_belief_map_matches_sklearn(large_maps):
     assert X.shape[0] > 1500
     P = _grid(100.0, 2.0)
     mean, std = bm.predict(P)
-    ex = Exact.fit(X, b, ell=2.0, s2=1.0, noise=0.01, prior=0.0)
+    ex = _belief_exact(bm, X, b)
     _assert_issue11_bounds(_compare(mean, std, bm.gp.grad_mean(P), ex, P))
 
 

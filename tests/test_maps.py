@@ -213,6 +213,12 @@ def test_belief_tiles_change_only_near_new_samples(backend):
         assert (3, 3) not in changed and len(changed) < 16
 
 
+def _belief_exact(bm: BeliefMap, X, y) -> GaussianProcess:
+    c = bm.cfg
+    return GaussianProcess(c.lengthscale_m, c.signal_std**2, c.noise_std**2,
+                           prior_mean=0.0).fit(X, y)
+
+
 def _belief(backend: str = "local", **kw) -> tuple[BeliefMap, BeliefConfig]:
     pts = (
         BeliefPointConfig(position_m=(5.0, 5.0), confidence_m=1.5),
@@ -276,13 +282,13 @@ def test_ucb_is_mean_plus_alpha_std_and_matches_the_exact_gp(backend):
     P = np.random.default_rng(6).uniform(0.0, 20.0, (25, 2))
     mean, std = bm.mean_std(P)
     X, y = bm.data()
-    ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(X, y)
+    ref = _belief_exact(bm, X, y)
     m_ref, v_ref = ref.predict(P)
     np.testing.assert_allclose(mean, m_ref, atol=3e-3)
     np.testing.assert_allclose(std, np.sqrt(v_ref), atol=3e-3)
     np.testing.assert_allclose(bm.ucb(P, 3.0), mean + 3.0 * std, atol=1e-2)
     bm.add_no_subject(P[:5])  # the tracked candidate set follows the update
-    m2, v2 = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(*bm.data()).predict(P)
+    m2, v2 = _belief_exact(bm, *bm.data()).predict(P)
     np.testing.assert_allclose(bm.ucb(P, 3.0), m2 + 3.0 * np.sqrt(v2), atol=1e-2)
     g = bm.grid()
     assert bm.grid() is g and g.mean.shape == (21, 21)
@@ -295,7 +301,7 @@ def test_average_belief_is_the_grid_mean_of_the_belief(backend):
     bm, _ = _belief(backend)
     xs = (np.arange(40) + 0.5) * 0.5
     X, y = bm.data()
-    ref = GaussianProcess(2.0, 1.0, 0.01, prior_mean=0.0).fit(X, y)
+    ref = _belief_exact(bm, X, y)
     expect = float(ref.grid_mean_grad(xs, xs)[0].mean())
     assert bm.average_mean() == pytest.approx(expect, abs=1e-3)
     assert bm.average_mean(xs, xs) == pytest.approx(expect, abs=1e-3)
