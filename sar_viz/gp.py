@@ -85,7 +85,8 @@ class _TrackedGrid:
     Vx spans it. The update then costs O(n k rx ry) instead of O(n k nx ny).
     """
 
-    def __init__(self, xs, ys, var, lengthscale: float) -> None:
+    def __init__(self, xs: NDArray[np.float64], ys: NDArray[np.float64],
+                 var: NDArray[np.float64], lengthscale: float) -> None:
         self.xs, self.ys, self.var = xs, ys, var
         self.Vx = self._basis(xs, lengthscale)
         self.Vy = self._basis(ys, lengthscale)
@@ -135,8 +136,13 @@ class GaussianProcess:
         noise_var: float,
         prior_mean: PriorMean = 0.0,
         jitter: float = 0.0,
+        max_tracked_grids: int = _MAX_TRACKED_GRIDS,
     ) -> None:
         self._check_hyper(lengthscale, signal_var, noise_var)
+        if max_tracked_grids < 1:
+            raise ValueError(f"max_tracked_grids must be >= 1, got {max_tracked_grids}")
+        self.max_tracked_grids = int(max_tracked_grids)
+        """Grids whose variance is kept up to date incrementally (least recently used dropped)."""
         if not (prior_mean == "data" or isinstance(prior_mean, int | float)):
             raise ValueError(f"prior_mean must be a float or 'data', got {prior_mean!r}")
         if isinstance(prior_mean, int | float) and not math.isfinite(prior_mean):
@@ -226,9 +232,11 @@ class GaussianProcess:
         A = np.asarray(A, dtype=float)
         B = np.asarray(B, dtype=float)
         d2 = (A[:, None, 0] - B[None, :, 0]) ** 2 + (A[:, None, 1] - B[None, :, 1]) ** 2
-        return self.signal_var * np.exp(d2 * (-0.5 / self.lengthscale**2))
+        out: NDArray[np.float64] = self.signal_var * np.exp(d2 * (-0.5 / self.lengthscale**2))
+        return out
 
-    def _axis_factors(self, centres: NDArray[np.float64], grid: NDArray[np.float64]):
+    def _axis_factors(self, centres: NDArray[np.float64],
+                      grid: NDArray[np.float64]) -> NDArray[np.float64]:
         """exp(-(g - c)^2 / 2 l^2) of shape (len(centres), len(grid)); the RBF is separable."""
         return np.exp((grid[None, :] - centres[:, None]) ** 2 * (-0.5 / self.lengthscale**2))
 
@@ -256,7 +264,8 @@ class GaussianProcess:
     @staticmethod
     def _cholesky(K: NDArray[np.float64]) -> NDArray[np.float64]:
         try:
-            return cholesky(K, lower=True, check_finite=False)
+            L: NDArray[np.float64] = cholesky(K, lower=True, check_finite=False)
+            return L
         except np.linalg.LinAlgError as exc:
             raise np.linalg.LinAlgError(
                 "kernel matrix is not positive definite; increase noise_var or jitter"
@@ -406,7 +415,8 @@ class GaussianProcess:
 
     # ----------------------------------------------------------------- grids
 
-    def _grid_var_full(self, xs: NDArray[np.float64], ys: NDArray[np.float64]):
+    def _grid_var_full(self, xs: NDArray[np.float64],
+                       ys: NDArray[np.float64]) -> NDArray[np.float64]:
         """Exact latent variance on the grid from scratch, O(n^2 nx ny); shape (ny, nx)."""
         var = np.full((ys.size, xs.size), self.signal_var)
         if self.n == 0:
@@ -477,7 +487,7 @@ class GaussianProcess:
         else:
             var = self._grid_var_full(xs, ys)
             self._grids[key] = _TrackedGrid(xs.copy(), ys.copy(), var, self.lengthscale)
-            while len(self._grids) > _MAX_TRACKED_GRIDS:
+            while len(self._grids) > self.max_tracked_grids:
                 self._grids.popitem(last=False)
         std = np.sqrt(np.maximum(self._grids[key].var, 0.0))
         mean, grad_x, grad_y = self.grid_mean_grad(xs, ys)
@@ -508,7 +518,8 @@ class GaussianProcess:
     # ------------------------------------------------------ hyperparameters
 
     def _neg_lml(
-        self, log_params: NDArray[np.float64], fit_noise: bool, X, r, d2
+        self, log_params: NDArray[np.float64], fit_noise: bool, X: NDArray[np.float64],
+        r: NDArray[np.float64], d2: NDArray[np.float64],
     ) -> tuple[float, NDArray[np.float64]]:
         ell = math.exp(log_params[0])
         s2 = math.exp(log_params[1])
@@ -547,7 +558,7 @@ class GaussianProcess:
             math.log(signal_var or self.signal_var),
         ]
         fit_noise = noise_var is not None
-        if fit_noise:
+        if noise_var is not None:
             lp.append(math.log(noise_var))
         d2 = np.sum((self._X[:, None, :] - self._X[None, :, :]) ** 2, axis=-1)
         r = self._y - self.mean_value
