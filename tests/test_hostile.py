@@ -791,3 +791,35 @@ def test_save_name_typed_by_a_browser_never_leaves_the_directory(tmp_path, capfd
     finally:
         viser_app.stop()
     assert_no_traceback(capfd.readouterr().err)
+
+
+def test_racing_callbacks_enqueue_the_widgets_last_value() -> None:
+    """viser runs callbacks on 32 threads: the callback of an older update (wind True) may be
+    slow, and the callback of a newer one (False) may run meanwhile. The command enqueued last
+    must be built from the newest value (the flake this caught: the GUI showed the wind off while
+    the mission had it on)."""
+    from sar_viz.app.commands import send_current
+
+    widget = {"wind": True}
+    queue: list[bool] = []
+    reading = threading.Event()
+    release = threading.Event()
+
+    def slow_read() -> bool:  # the older callback, descheduled while it reads
+        value = widget["wind"]
+        reading.set()
+        release.wait(5.0)
+        return value
+
+    older = threading.Thread(target=send_current, args=(queue.append, slow_read))
+    older.start()
+    assert reading.wait(5.0)
+    widget["wind"] = False  # the newer update lands, and its callback runs
+    newer = threading.Thread(target=send_current,
+                             args=(queue.append, lambda: widget["wind"]))
+    newer.start()
+    time.sleep(0.05)
+    release.set()
+    older.join(5.0)
+    newer.join(5.0)
+    assert queue == [True, False]

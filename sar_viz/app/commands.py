@@ -7,12 +7,29 @@ and the scene are only ever touched by one thread.
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Sequence
+import threading
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from sar_viz.app.editing import EditCommand, MoveItem
 from sar_viz.record import Command as MissionCommand
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
+
+GUI_READ_LOCK = threading.Lock()
+"""Held while a callback reads widget values and enqueues the command built from them.
+
+viser runs callbacks on a pool of 32 threads, so the callbacks of two quick updates of one
+widget (True, then False) can race: each reads the widget, and without the lock the one that
+read the older value may enqueue last, leaving the mission on a value the GUI no longer shows.
+With it, the last command enqueued was built after the last update was set."""
+
+
+def send_current(enqueue: Callable[[Any], None], make: Any) -> None:
+    """Build the command (`make`, a command or a thunk reading the widgets) and enqueue it,
+    both under `GUI_READ_LOCK`."""
+    with GUI_READ_LOCK:
+        enqueue(make() if callable(make) else make)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
+from sar_viz.app.commands import send_current
 from sar_viz.app.editing import (
     EDITED_SOURCE,
     MAX_UPLOAD_BYTES,
@@ -190,9 +191,9 @@ class Editor:
         self._refresh_status()
         self._wire()
 
-    def _send(self, command: EditCommand) -> None:
+    def _send(self, command: EditCommand | Callable[[], EditCommand]) -> None:
         if not getattr(self._local, "quiet", False):
-            self._enqueue(command)
+            send_current(self._enqueue, command)
 
     @contextlib.contextmanager
     def _programmatic(self) -> Iterator[None]:
@@ -218,19 +219,21 @@ class Editor:
         def cid(event: Any) -> int:
             return int(event.client_id) if event.client_id is not None else -1
 
-        self.w_mode.on_update(lambda e: self._send(SetEditMode(cid(e), bool(self.w_mode.value))))
-        self.w_live.on_update(lambda e: self._send(SetLiveWind(cid(e), bool(self.w_live.value))))
+        self.w_mode.on_update(lambda e: self._send(
+            lambda: SetEditMode(cid(e), bool(self.w_mode.value))))
+        self.w_live.on_update(lambda e: self._send(
+            lambda: SetLiveWind(cid(e), bool(self.w_live.value))))
         for w in (self.w_place, self.w_subject_id, self.w_formula, self.w_confidence,
                   self.w_wind_radius, self.w_robot_id, self.w_robot_kind, self.w_heading):
-            w.on_update(lambda e: self._send(EditProps(cid(e), str(self.w_place.value),
+            w.on_update(lambda e: self._send(lambda: EditProps(cid(e), str(self.w_place.value),
                                                        self._widget_props())))
-        self.w_delete.on_click(lambda e: self._send(DeleteSelected(cid(e))))
-        self.w_apply.on_click(lambda e: self._send(ApplyEdits(cid(e))))
-        self.w_discard.on_click(lambda e: self._send(DiscardEdits(cid(e))))
-        self.w_save.on_click(lambda e: self._send(SaveScenario(
+        self.w_delete.on_click(lambda e: self._send(lambda: DeleteSelected(cid(e))))
+        self.w_apply.on_click(lambda e: self._send(lambda: ApplyEdits(cid(e))))
+        self.w_discard.on_click(lambda e: self._send(lambda: DiscardEdits(cid(e))))
+        self.w_save.on_click(lambda e: self._send(lambda: SaveScenario(
             cid(e), str(self.w_file.value), bool(self.w_write.value),
             bool(self.w_overwrite.value))))
-        self.w_open.on_upload(lambda e: self._send(OpenScenario(
+        self.w_open.on_upload(lambda e: self._send(lambda: OpenScenario(
             cid(e), str(self.w_open.value.name), bytes(self.w_open.value.content))))
 
     def on_click(self, event: Any) -> None:

@@ -29,6 +29,7 @@ from sar_viz.app.commands import (
     SetDisplay,
     SetSpeed,
     StepOnce,
+    send_current,
 )
 from sar_viz.app.widgets import set_value
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
@@ -156,10 +157,11 @@ class Panels:
 
     # -- callbacks: validate, enqueue, nothing else --------------------------------------------
 
-    def _send(self, command: AnyCommand) -> None:
+    def _send(self, command: AnyCommand | Callable[[], AnyCommand]) -> None:
+        """Enqueue `command` (a thunk: built from the widgets under `GUI_READ_LOCK`)."""
         if getattr(self._local, "quiet", False):
             return
-        self._enqueue(command)
+        send_current(self._enqueue, command)
 
     @contextlib.contextmanager
     def programmatic(self) -> Iterator[None]:
@@ -174,36 +176,36 @@ class Panels:
         return int(clamp(self.seed.value, *SEED_RANGE, 0))
 
     def _wire(self) -> None:
-        self.play.on_click(lambda _: self._send(Play()))
-        self.pause.on_click(lambda _: self._send(Pause()))
-        self.step.on_click(lambda _: self._send(StepOnce()))
-        self.reset.on_click(lambda _: self._send(Reset(self._seed_value())))
+        self.play.on_click(lambda _: self._send(lambda: Play()))
+        self.pause.on_click(lambda _: self._send(lambda: Pause()))
+        self.step.on_click(lambda _: self._send(lambda: StepOnce()))
+        self.reset.on_click(lambda _: self._send(lambda: Reset(self._seed_value())))
         self.speed.on_update(
-            lambda _: self._send(SetSpeed(clamp(self.speed.value, *SPEED_RANGE, 5.0))))
+            lambda _: self._send(lambda: SetSpeed(clamp(self.speed.value, *SPEED_RANGE, 5.0))))
         self.scenario_dropdown.on_update(
-            lambda _: self._send(LoadScenario(str(self.scenario_dropdown.value),
+            lambda _: self._send(lambda: LoadScenario(str(self.scenario_dropdown.value),
                                               self._seed_value())))
         for kind, sliders in self.weights.items():
 
             def send_weights(_: object, kind: str = kind) -> None:  # bind this kind
-                self._send(self.weights_command(kind))
+                self._send(lambda: self.weights_command(kind))
 
             for slider in sliders.values():
                 slider.on_update(send_weights)
-        self.alpha_b.on_update(lambda _: self._send(self.alphas_command()))
-        self.alpha_t.on_update(lambda _: self._send(self.alphas_command()))
-        self.wind.on_update(lambda _: self._send(self.environment_command()))
-        self.untraversable.on_update(lambda _: self._send(self.environment_command()))
+        self.alpha_b.on_update(lambda _: self._send(lambda: self.alphas_command()))
+        self.alpha_t.on_update(lambda _: self._send(lambda: self.alphas_command()))
+        self.wind.on_update(lambda _: self._send(lambda: self.environment_command()))
+        self.untraversable.on_update(lambda _: self._send(lambda: self.environment_command()))
         for box in (self.conflict, self.traversability, self.slope_cost):
-            box.on_update(lambda _: self._send(self.ablation_command()))
-        self.terrain_colour.on_update(lambda _: self._send(
+            box.on_update(lambda _: self._send(lambda: self.ablation_command()))
+        self.terrain_colour.on_update(lambda _: self._send(lambda:
             SetDisplay("terrain_colour", str(self.terrain_colour.value))))
         self.show_truth.on_update(
-            lambda _: self._send(SetDisplay("show_truth", bool(self.show_truth.value))))
+            lambda _: self._send(lambda: SetDisplay("show_truth", bool(self.show_truth.value))))
         self.show_belief.on_update(
-            lambda _: self._send(SetDisplay("show_belief", bool(self.show_belief.value))))
+            lambda _: self._send(lambda: SetDisplay("show_belief", bool(self.show_belief.value))))
         self.score_robot.on_update(
-            lambda _: self._send(SetDisplay("score_robot", str(self.score_robot.value))))
+            lambda _: self._send(lambda: SetDisplay("score_robot", str(self.score_robot.value))))
 
     # -- the GUI's state as mission commands ----------------------------------------------------
 

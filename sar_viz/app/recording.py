@@ -24,10 +24,12 @@ import datetime
 import re
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sar_viz.app.commands import send_current
 from sar_viz.app.widgets import set_value
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
@@ -143,13 +145,14 @@ class LiveRecording:
                 hint="Write this mission as a run directory (what `sar-viz run` writes, plus "
                      "the GUI commands); replay it with `sar-viz replay DIR`")
             self.note = gui.add_markdown(self._idle_text())
-        self.checkbox.on_update(lambda _: self._send(SetRecording(bool(self.checkbox.value))))
+        self.checkbox.on_update(
+            lambda _: self._send(lambda: SetRecording(bool(self.checkbox.value))))
         app.command_handlers[SetRecording] = self._set
         app.install_hooks.append(self._on_install)
 
-    def _send(self, command: SetRecording) -> None:  # only what the checkbox says
-        if not getattr(self._local, "quiet", False):
-            self.app.enqueue(command)
+    def _send(self, command: SetRecording | Callable[[], SetRecording]) -> None:
+        if not getattr(self._local, "quiet", False):  # only what the checkbox says
+            send_current(self.app.enqueue, command)
 
     def _idle_text(self) -> str:
         last = f"\n\nLast run: `{self.last_dir}`" if self.last_dir is not None else ""

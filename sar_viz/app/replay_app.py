@@ -33,7 +33,7 @@ import viser
 
 from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
-from sar_viz.app.commands import LoadScenario, Pause, Play, Reset
+from sar_viz.app.commands import LoadScenario, Pause, Play, Reset, send_current
 from sar_viz.app.server import ServeError, ViserApp, _stop_on_signals, run_until_stopped
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
@@ -178,11 +178,11 @@ class ReplayApp(ViserApp):
                 "Next event", icon=viser.Icon.PLAYER_SKIP_FORWARD,
                 hint="Found, picked up, delivered, task change, environment or GUI command")
             self.note = server.gui.add_markdown(self._note())
-        self.step_slider.on_update(lambda _: self._send(Seek(int(round(
+        self.step_slider.on_update(lambda _: self._send(lambda: Seek(int(round(
             gui_mod.clamp(self.step_slider.value, log.first_step, log.last_step,
                           log.first_step))))))
-        self.previous_event.on_click(lambda _: self._send(SeekEvent(-1)))
-        self.next_event.on_click(lambda _: self._send(SeekEvent(+1)))
+        self.previous_event.on_click(lambda _: self._send(lambda: SeekEvent(-1)))
+        self.next_event.on_click(lambda _: self._send(lambda: SeekEvent(+1)))
         handlers = self.command_handlers
         handlers[Seek] = lambda c: self._request_seek(c.step)
         handlers[SeekEvent] = self._seek_event
@@ -210,7 +210,7 @@ class ReplayApp(ViserApp):
 
     def _send(self, command: Any) -> None:
         if not getattr(self._local, "quiet", False):
-            self.enqueue(command)
+            send_current(self.enqueue, command)
 
     def _sync_slider(self, step: int) -> None:
         if int(self.step_slider.value) == step:

@@ -20,7 +20,7 @@ from typing import Any
 import viser
 
 from sar_viz.app.automaton_svg import automaton_html
-from sar_viz.app.commands import AnyCommand, SetDisplay
+from sar_viz.app.commands import AnyCommand, SetDisplay, send_current
 from sar_viz.app.legend import legend_html
 from sar_viz.app.scene import MissionScene
 from sar_viz.app.widgets import set_value
@@ -138,8 +138,8 @@ class ScenePanels:
         self._to_frame: list[int] = []
         self._framed_lock = threading.Lock()
         server.on_client_connect(self._on_connect)
-        self.clear.on_click(lambda _: self._send(SetDisplay("selected", None)))
-        self.follow.on_update(lambda _: self._send(SetDisplay(
+        self.clear.on_click(lambda _: self._send(lambda: SetDisplay("selected", None)))
+        self.follow.on_update(lambda _: self._send(lambda: SetDisplay(
             "follow", None if self.follow.value == NO_FOLLOW else str(self.follow.value))))
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
@@ -161,10 +161,10 @@ class ScenePanels:
         for client_id in ids:
             scene.frame_clients(client_id)
 
-    def _send(self, command: AnyCommand) -> None:
+    def _send(self, command: AnyCommand | Callable[[], AnyCommand]) -> None:
         if getattr(self._local, "quiet", False):
             return
-        self._enqueue(command)
+        send_current(self._enqueue, command)
 
     @contextlib.contextmanager
     def programmatic(self) -> Iterator[None]:
