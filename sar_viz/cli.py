@@ -95,6 +95,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--no-components", action="store_true",
                    help="skip the GP / MPC / auction / scene micro-benchmarks")
+    b.add_argument("--scaling", action="store_true",
+                   help="instead: the tick and its stages over areas 20/40/100 m and teams "
+                        "4/6/12 (--steps each; a markdown table, or JSON with --json)")
     b.set_defaults(func=_cmd_bench)
 
     e = sub.add_parser("experiment", help="the paper's comparisons over many seeds")
@@ -271,6 +274,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from sar_viz.runner import bench_mission
 
+    if args.scaling:
+        from sar_viz.benchmarks import scaling
+
+        rows = scaling.run(args.steps)
+        print(json.dumps(rows) if args.json else scaling.format_table(rows))
+        return 0
     sc = load_scenario(args.scenario)
     result = bench_mission(sc, steps=args.steps)
     if not args.no_components:

@@ -380,31 +380,19 @@ class World:
         robot_xy: ArrayLike,
         kind: str,
         rng: np.random.Generator,
-        exclude: ArrayLike = (),
-        exclude_radius_m: float | None = None,
     ) -> FloatArray:
-        """Points (k, 2) over the detection footprint where the robot reports "no subject".
+        """Points (k, 2) over the detection footprint where the robot reports "no subject":
+        `no_subject_samples` points uniform over the detection disk, inside the map.
 
-        `no_subject_samples` points are drawn uniform over the detection disk inside the map;
-        those within `exclude_radius_m` (default: the kind's detection radius) of any point in
-        `exclude` are dropped, so k can be smaller. Pass in `exclude` the true positions of the
-        subjects not yet found: a "no subject" sample is a claim about its point, and the belief
-        GP spreads it over a lengthscale, so a sample right next to a subject the robot just
-        failed to see (it lies beyond the detection radius) would push the belief at that
-        subject toward zero, a false negative. This is the simulator's idealization of a sensor
-        that does not report "empty" where it has any return; it only removes samples, never
-        adds information about where subjects are.
+        What a detector can claim: nothing fired within its radius. It never depends on where
+        undetected subjects are (issue 12: an earlier version dropped the samples near hidden
+        subjects, which used the ground truth); a subject inside the disk is detected in the
+        same step (`detect_subjects`), and its belief sample then replaces these in its cell.
         """
         radius = self.detect_radius_m(kind)
-        pts = sample_disk_in_map(
+        return sample_disk_in_map(
             robot_xy, radius, self.sensing.no_subject_samples, self.map.size_m, rng
         )
-        ex = np.asarray(exclude, dtype=float).reshape(-1, 2)
-        if len(ex):
-            r_ex = radius if exclude_radius_m is None else float(exclude_radius_m)
-            d2 = np.sum((pts[:, None, :] - ex[None, :, :]) ** 2, axis=2)
-            pts = pts[np.all(d2 > r_ex**2, axis=1)]
-        return pts
 
     def initial_terrain_data(self, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
         """The a-priori terrain data T (paper Sec. II): n_initial_samples uniform over the map,

@@ -303,8 +303,7 @@ def large_area_maps(steps: int) -> tuple[TerrainMap, BeliefMap, World]:
                 x, z = world.sense_terrain(pos, kind, rng)
                 xs.append(x)
                 zs.append(z)
-            clear.append(world.no_subject_samples(pos, kind, rng,
-                                                  exclude=world.subject_positions))
+            clear.append(world.no_subject_samples(pos, kind, rng))
         centre += 0.16 * np.array([0.6, 0.8])
         for q in range(2):
             ang = 0.2 * t + np.pi * q

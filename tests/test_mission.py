@@ -156,12 +156,18 @@ def test_commands_between_steps_never_crash(tiny):
 
 
 @pytest.mark.parametrize("name", [n for n, _ in list_scenarios()])
-def test_every_bundled_scenario_runs_a_few_steps(name):
+def test_every_bundled_scenario_runs_and_searches_before_it_finds(name):
+    """Issue 12: belief points and subjects keep `belief.min_start_distance_m` from every start,
+    so no bundled scenario finds a subject in its first 10 steps (several seeds; the 100 m map
+    one, it is the slow one)."""
     sc = load_scenario(name)
-    m = Mission(sc, seed=0)
-    records = _run(m, 3)
-    assert len(records) == 3
-    assert {r.id for r in records[-1].robots} == {r.id for r in sc.robots}
+    for seed in range(1 if name == "large_area" else 4):
+        m = Mission(sc, seed=seed)
+        records = _run(m, 10)
+        assert len(records) == 10
+        assert {r.id for r in records[-1].robots} == {r.id for r in sc.robots}
+        found = [(r.step, s.id) for r in records for s in r.subjects if s.status != "unknown"]
+        assert not found, (name, seed, found[:3])
 
 
 def test_a_searching_robot_changes_target_only_when_it_is_due():

@@ -249,18 +249,15 @@ def test_detection_radius_boundaries(world):
         world.detect_subjects(s1, "tank")
 
 
-def test_no_subject_samples_avoid_undiscovered_subjects(world):
+def test_no_subject_samples_cover_the_detection_disk(world):
     rng = np.random.default_rng(11)
     robot = np.array([10.0, 10.0])
-    hidden = robot + [2.5, 0.0]  # just beyond the quadrotor's 2 m detection radius
-    kept = np.vstack(
-        [world.no_subject_samples(robot, "quadrotor", rng, exclude=[hidden]) for _ in range(300)]
-    )
-    assert np.all(np.linalg.norm(kept - robot, axis=1) <= 2.0 + 1e-12)
-    assert np.all(np.linalg.norm(kept - hidden, axis=1) > 2.0)
     free = np.vstack([world.no_subject_samples(robot, "quadrotor", rng) for _ in range(300)])
     assert len(free) == 300 * world.sensing.no_subject_samples
-    assert np.any(np.linalg.norm(free - hidden, axis=1) <= 2.0)  # the exclusion did something
+    r = np.linalg.norm(free - robot, axis=1)
+    assert np.all(r <= 2.0 + 1e-12)  # the quadrotor's detection radius
+    # uniform over the disk: P(r <= 2 / sqrt(2)) = 1/2
+    assert abs(np.mean(r <= 2.0 / np.sqrt(2.0)) - 0.5) < 0.05
     corner = world.no_subject_samples((0.0, 0.0), "biped", rng)
     assert np.all(world.in_map(corner)) and len(corner) == world.sensing.no_subject_samples
 
