@@ -84,10 +84,11 @@ class Interrupt(threading.Event):
 
 
 @contextmanager
-def _interrupt_flag() -> Iterator[Interrupt]:
-    """A stop signal sets a flag that the loop checks between steps, instead of raising wherever
-    it lands: IPOPT catches the interrupt inside a solve and reports a failed solve, which would
-    turn a Ctrl-C into a fallback step and a run that claims it finished."""
+def stop_signals() -> Iterator[Interrupt]:
+    """SIGINT / SIGTERM / SIGHUP set a flag that a loop checks between steps (or a sweep between
+    outcomes), instead of raising wherever it lands: IPOPT catches the interrupt inside a solve
+    and reports a failed solve, which would turn a Ctrl-C into a fallback step and a run that
+    claims it finished. Off the main thread (no signal handlers there) the flag never sets."""
     flag = Interrupt()
     if threading.current_thread() is not threading.main_thread():
         yield flag
@@ -121,10 +122,10 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     schedule is written to `out/commands.jsonl`; a command the mission refuses ends the run
     with a SteeringError."""
     schedule = CommandSchedule(commands)
-    with _interrupt_flag() as interrupted:
+    with stop_signals() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
                            overwrite=overwrite, plots=plots)
-        writers: list[Observer] = [_WriteRows(writer)]
+        writers: list[Observer] = [WriteRows(writer)]
         recorder: StateRecorder | None = None
         try:
             if len(schedule):
@@ -150,8 +151,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     return summary
 
 
-class _WriteRows(Observer):
-    """The run writer's rows; the runner closes it itself, with the stop signal."""
+class WriteRows(Observer):
+    """A run writer's rows, one per step (`run` and the app's Record); its owner closes it."""
 
     def __init__(self, writer: RunWriter) -> None:
         self.writer = writer

@@ -35,17 +35,14 @@ import itertools
 import math
 import os
 import re
-import signal
 import socket
 import sys
 import threading
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 from typing import Any, Protocol
 
 import numpy as np
@@ -54,7 +51,7 @@ from sar_viz.config import Scenario
 from sar_viz.loop import StopRule, drive
 from sar_viz.mission import Mission, MissionOptions
 from sar_viz.report import RunDirError, RunDirLock, write_sweep_plots
-from sar_viz.runner import STOP_SIGNALS, Interrupt
+from sar_viz.runner import stop_signals
 from sar_viz.scenario import ScenarioError, load_scenario, scenario_from_dict, scenario_to_toml
 from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
@@ -322,28 +319,6 @@ def execute(backend: Backend, fn: Callable[[Task], Any], tasks: Sequence[Task],
     if progress is not None:
         progress.update(stats.done, stats.failed, final=True)
     return stats
-
-
-@contextmanager
-def stop_signals() -> Iterator[Interrupt]:
-    """SIGINT / SIGTERM / SIGHUP set a flag the engine checks between outcomes (the runs
-    already in the table stay; `--resume` continues)."""
-    flag = Interrupt()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        if flag.signum is None:
-            flag.signum = signum
-        flag.set()
-
-    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
-    try:
-        yield flag
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 # --------------------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from sar_viz.app.widgets import set_value
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
 from sar_viz.report import CommandLogWriter, RunWriter, fresh_run_dir
+from sar_viz.runner import WriteRows
 from sar_viz.scenario import scenario_to_toml
 from sar_viz.statelog import StateRecorder
 from sar_viz.steering import CommandEvents, CommandSchedule, ScheduledCommand
@@ -54,17 +55,6 @@ def live_run_name(scenario_name: str, seed: int, now: datetime.datetime | None =
     stamp = (now or datetime.datetime.now(datetime.UTC)).strftime("%Y%m%d-%H%M%S")
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario_name) or "scenario"
     return f"live-{safe}-s{seed}-{stamp}"
-
-
-class _Rows(Observer):
-    def __init__(self, writer: RunWriter) -> None:
-        self.writer = writer
-
-    def on_start(self, mission: MissionView, record: StepRecord) -> None:
-        self.writer.write(record)
-
-    def on_step(self, mission: MissionView, record: StepRecord) -> None:
-        self.writer.write(record)
 
 
 class LiveRun(Observer):
@@ -89,7 +79,7 @@ class LiveRun(Observer):
             self.recorder = StateRecorder(out_dir, app.seed, options_dict)
             self.commands = CommandLogWriter(out_dir)
             self._take_commands()
-            self._events = CommandEvents([_Rows(self.writer), self.recorder], self.schedule)
+            self._events = CommandEvents([WriteRows(self.writer), self.recorder], self.schedule)
             self._events.on_start(mission, app.record)
         except BaseException:
             # Whatever was opened is closed, and the directory's lock released.
