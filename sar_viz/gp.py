@@ -477,6 +477,13 @@ class GaussianProcess:
         is tracked incrementally per grid (see the module docstring); the first request for a
         new grid costs O(n^2 nx ny).
         """
+        std = self.grid_std(xs, ys)
+        mean, grad_x, grad_y = self.grid_mean_grad(xs, ys)
+        return mean, std, grad_x, grad_y
+
+    def grid_std(self, xs: ArrayLike, ys: ArrayLike) -> NDArray[np.float64]:
+        """The latent std on the grid xs x ys alone (layout as `grid_products`), read from the
+        grid's tracked variance: O(nx ny) once the grid is tracked."""
         xs = np.ascontiguousarray(np.asarray(xs, dtype=float).ravel())
         ys = np.ascontiguousarray(np.asarray(ys, dtype=float).ravel())
         if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
@@ -489,9 +496,8 @@ class GaussianProcess:
             self._grids[key] = _TrackedGrid(xs.copy(), ys.copy(), var, self.lengthscale)
             while len(self._grids) > self.max_tracked_grids:
                 self._grids.popitem(last=False)
-        std = np.sqrt(np.maximum(self._grids[key].var, 0.0))
-        mean, grad_x, grad_y = self.grid_mean_grad(xs, ys)
-        return mean, std, grad_x, grad_y
+        std: NDArray[np.float64] = np.sqrt(np.maximum(self._grids[key].var, 0.0))
+        return std
 
     def grid_mean_grad(
         self, xs: ArrayLike, ys: ArrayLike
@@ -514,6 +520,18 @@ class GaussianProcess:
         grad_x = a_ey.T @ dex
         grad_y = ((self.signal_var * self.alpha)[:, None] * dey).T @ ex
         return mean, grad_x, grad_y
+
+    def grid_average_mean(self, xs: ArrayLike, ys: ArrayLike) -> float:
+        """Mean of the posterior mean over the grid xs x ys. The RBF is separable, so the grid
+        sum factors per data point: m + sum_i sf^2 alpha_i mean_y(ey_i) mean_x(ex_i),
+        O(n (nx + ny)) instead of the grid's O(n nx ny)."""
+        xs = np.asarray(xs, dtype=float).ravel()
+        ys = np.asarray(ys, dtype=float).ravel()
+        if self.n == 0:
+            return float(self.mean_value)
+        ex = self._axis_factors(self._X[:, 0], xs).mean(axis=1)
+        ey = self._axis_factors(self._X[:, 1], ys).mean(axis=1)
+        return float(self.mean_value + np.sum(self.signal_var * self.alpha * ex * ey))
 
     # ------------------------------------------------------ hyperparameters
 

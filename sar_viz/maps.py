@@ -384,6 +384,20 @@ class TerrainMap:
         """Gradient of the elevation mean (k, 2) [m/m] (paper Eq. 10)."""
         return self.gp.grad_mean(as_points(xy, "xy"))
 
+    def gradient_grid(self, xs: ArrayLike, ys: ArrayLike
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(d/dx, d/dy) of the elevation mean on the grid xs x ys, image layout (len(ys),
+        len(xs)): the exact GP's separable products (O(n (nx + ny) + n nx ny) matmuls instead of
+        nx ny kernel rows), the local GP pointwise (O(1) per point)."""
+        xa = np.asarray(xs, dtype=float).ravel()
+        ya = np.asarray(ys, dtype=float).ravel()
+        if isinstance(self.gp, ExactBackend):
+            _, gx, gy = self.gp.exact.grid_mean_grad(xa, ya)
+            return gx, gy
+        X, Y = np.meshgrid(xa, ya)
+        g = self.gradient(np.stack([X.ravel(), Y.ravel()], axis=-1))
+        return g[:, 0].reshape(ya.size, xa.size), g[:, 1].reshape(ya.size, xa.size)
+
     def slopes(
         self, xy: ArrayLike, heading_rad: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -415,6 +429,8 @@ class TerrainMap:
         cell over the whole map); any grid passed is tracked from its first request on."""
         if xs is None or ys is None:
             xs, ys = self._data.cell_xs, self._data.cell_ys
+        if isinstance(self.gp, ExactBackend):  # the tracked variance alone (paper_default)
+            return float(np.mean(self.gp.exact.grid_std(xs, ys)))
         return float(np.mean(self.gp.grid_products(xs, ys)[1]))
 
     def grid(self) -> TerrainGrid:
@@ -556,6 +572,8 @@ class BeliefMap:
         centres over the whole map; tracked incrementally (no variance needed)."""
         if xs is None or ys is None:
             xs, ys = self._data.cell_xs, self._data.cell_ys
+        if isinstance(self.gp, ExactBackend):  # closed form, no grid (paper_default's maps)
+            return self.gp.exact.grid_average_mean(xs, ys)
         self.gp.track_grid(xs, ys, with_var=False)
         return float(np.mean(self.gp.grid_mean_grad(xs, ys)[0]))
 

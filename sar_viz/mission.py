@@ -224,7 +224,7 @@ class Mission:
         with clock("automata"):
             hidden = sup.hidden()
             sup.report_detections(y.detections, self._subject_xy(), self.world.wind_at,
-                                  self.terrain_map.slope_magnitude_lookup)
+                                  self.terrain_map.slope_magnitude)
             if self.options.wind_mid:
                 self._wind_rising = [sid for sid in hidden - sup.hidden()
                                      if "wind" in self._formula_atoms(sid)]
@@ -275,7 +275,7 @@ class Mission:
     def _update_environment(self, initial: bool = False) -> None:
         self.supervisor.update_environment(
             {sid: s.hide_xy for sid, s in self.simulator.subjects.items()}, self.world.wind_at,
-            self.terrain_map.slope_magnitude_lookup, initial=initial)
+            self.terrain_map.slope_magnitude, initial=initial)
 
     def _allocate(self) -> None:
         robots = [(r.id, r.kind.value, (float(r.xy[0]), float(r.xy[1])))

@@ -21,7 +21,7 @@ from sar_viz.enums import EventKind, SubjectStatus, TaskBehaviour
 from sar_viz.events import EventLog
 from sar_viz.kinds import PROFILES, KindProfile
 from sar_viz.maps import BeliefMap, TerrainMap
-from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_points
+from sar_viz.mpc import Plan, SlopeWindow, TeamMPC, window_spacing_m
 from sar_viz.record import Command, SetAblation, SetAlphas, SetWeights, TargetChoice
 from sar_viz.tasks import mapping_target
 
@@ -227,6 +227,16 @@ class Planner:
             self.retired[:] = False
 
     # -- the team MPC (paper Sec. VI) -----------------------------------------------------------
+    def _window(self, xy: FloatArray, terrain: TerrainMap) -> SlopeWindow:
+        """A biped's terrain window: the map's mean gradient on the window's k x k grid
+        (`window_points` order: row i * k + j is x index i, y index j)."""
+        cfg = self.scenario.mpc
+        k, h = cfg.window_cells, window_spacing_m(cfg)
+        origin = np.asarray(xy, dtype=float) - cfg.window_half_m
+        gx, gy = terrain.gradient_grid(origin[0] + h * np.arange(k), origin[1] + h * np.arange(k))
+        grads = np.stack([gx.T, gy.T], axis=-1).reshape(-1, 2)  # image (y, x) -> (x, y) rows
+        return SlopeWindow.from_gradients(xy, cfg, grads)
+
     def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainMap,
                     carrying_pairs: set[frozenset[str]], events: EventLog) -> Plan:
         """Plan every robot's next N steps toward its target."""
@@ -236,9 +246,7 @@ class Planner:
         ground: dict[str, float] = {}
         for r in robots:
             if r.profile.walks_on_terrain:
-                pts = window_points(r.xy, self.scenario.mpc)
-                windows[r.id] = SlopeWindow.from_gradients(r.xy, self.scenario.mpc,
-                                                           terrain.gradient(pts))
+                windows[r.id] = self._window(r.xy, terrain)
             else:
                 ground[r.id] = float(terrain.elevation_mean(r.xy[None, :])[0])
         plan = self.mpc.solve(states, targets, windows, carrying_pairs=carrying_pairs,

@@ -178,3 +178,23 @@ def test_fit_hyperparameters_finds_sklearn_optimum():
     # the GP was refactorized with the optimum
     ref_mean = ref.predict(X[:5]) + y.mean()
     np.testing.assert_allclose(gp.predict(X[:5])[0], ref_mean, atol=1e-4)
+
+
+def test_grid_average_mean_and_grid_std_equal_pointwise_predictions():
+    """The closed-form grid average (separable kernel) and the tracked std alone agree with
+    the mean / std predicted point by point, through adds and removes."""
+    rng = np.random.default_rng(12)
+    gp = GaussianProcess(1.75, 0.3**2, 0.1**2, prior_mean=0.0)
+    gp.fit(rng.uniform(0, 20, (60, 2)), rng.uniform(0, 1, 60))
+    xs = (np.arange(40) + 0.5) * 0.5
+    ys = (np.arange(30) + 0.5) * 0.5
+    P = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    for step in range(3):
+        mean, var = gp.predict(P)
+        assert gp.grid_average_mean(xs, ys) == pytest.approx(float(mean.mean()), abs=1e-12)
+        np.testing.assert_allclose(gp.grid_std(xs, ys).ravel(), np.sqrt(var), atol=1e-9)
+        gp.add(rng.uniform(0, 20, (7, 2)), rng.uniform(0, 1, 7))
+        if step == 1:
+            gp.remove([0, 5, 9])
+    empty = GaussianProcess(1.75, 1.0, 0.01, prior_mean=0.2)
+    assert empty.grid_average_mean(xs, ys) == 0.2

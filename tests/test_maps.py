@@ -343,3 +343,19 @@ def test_small_maps_use_the_exact_gp_large_ones_the_local_gp():
     assert isinstance(TerrainMap(TerrainGPConfig(), big).gp, LocalGP)
     with pytest.raises(ValueError, match="backend"):
         TerrainMap(TerrainGPConfig(), MAP, backend="fast")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_gradient_grid_equals_the_pointwise_gradient(backend):
+    """The MPC's terrain windows read `gradient_grid` (separable on the exact GP)."""
+    tm = TerrainMap(TerrainGPConfig(), MAP, backend=backend)
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0.0, 20.0, (200, 2))
+    tm.initialize(xy, _terrain(xy))
+    xs, ys = 3.0 + 0.5 * np.arange(11), 12.0 + 0.5 * np.arange(9)
+    gx, gy = tm.gradient_grid(xs, ys)
+    X, Y = np.meshgrid(xs, ys)
+    g = tm.gradient(np.stack([X.ravel(), Y.ravel()], axis=-1))
+    assert gx.shape == gy.shape == (9, 11)
+    np.testing.assert_allclose(gx.ravel(), g[:, 0], atol=1e-9)
+    np.testing.assert_allclose(gy.ravel(), g[:, 1], atol=1e-9)
