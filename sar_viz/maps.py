@@ -302,7 +302,26 @@ def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean:
                    bounds_m=(0.0, 0.0, sx, sy), settings=LocalGPSettings())
 
 
-class TerrainMap:
+class _DisplayTiles:
+    """The display tiles a map publishes (`TileLayer`), for viewers of large maps."""
+
+    _data: _CellBoundedGP
+
+    @property
+    def tile_ids(self) -> list[TileId]:
+        """Every display tile (i, j): [i TILE_M, (i + 1) TILE_M] x [j TILE_M, (j + 1) TILE_M]."""
+        return self._data.tiles.tiles
+
+    def changed_tiles(self, since_version: int) -> list[TileId]:
+        """Display tiles republished after map version `since_version` (-1: all)."""
+        return self._data.tiles.changed_tiles(since_version)
+
+    def tile_grid(self, tile: TileId) -> TileGrid:
+        """Published mean / std / gradient of one display tile (see `TileLayer`)."""
+        return self._data.tiles.tile_grid(tile)
+
+
+class TerrainMap(_DisplayTiles):
     """Terrain elevation GP (paper Sec. III-B): prior mean = mean of the data (SPEC section 2)."""
 
     def __init__(self, cfg: TerrainGPConfig, map_cfg: MapConfig,
@@ -450,19 +469,6 @@ class TerrainMap:
             )
         return self._grid
 
-    @property
-    def tile_ids(self) -> list[TileId]:
-        """Every display tile (i, j): [i TILE_M, (i + 1) TILE_M] x [j TILE_M, (j + 1) TILE_M]."""
-        return self._data.tiles.tiles
-
-    def changed_tiles(self, since_version: int) -> list[TileId]:
-        """Display tiles republished after map version `since_version` (-1: all)."""
-        return self._data.tiles.changed_tiles(since_version)
-
-    def tile_grid(self, tile: TileId) -> TileGrid:
-        """Published mean / std / gradient of one display tile (see `TileLayer`)."""
-        return self._data.tiles.tile_grid(tile)
-
 
 def bilinear(xs: NDArray[np.float64], ys: NDArray[np.float64], values: NDArray[np.float64],
              xy: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -477,7 +483,7 @@ def bilinear(xs: NDArray[np.float64], ys: NDArray[np.float64], values: NDArray[n
     return out
 
 
-class BeliefMap:
+class BeliefMap(_DisplayTiles):
     """Subject-location belief GP (paper Sec. III-C, SPEC section 4), prior mean 0.
 
     Initial data: for each belief point (p, c), `samples_per_point` samples s ~ N(p, c^2 I) with
@@ -585,15 +591,3 @@ class BeliefMap:
             self._grid = BeliefGrid(self.version, self._data.xs, self._data.ys, mean, std)
         return self._grid
 
-    @property
-    def tile_ids(self) -> list[TileId]:
-        """Every display tile (i, j) (see `TerrainMap.tile_ids`)."""
-        return self._data.tiles.tiles
-
-    def changed_tiles(self, since_version: int) -> list[TileId]:
-        """Display tiles republished after map version `since_version` (-1: all)."""
-        return self._data.tiles.changed_tiles(since_version)
-
-    def tile_grid(self, tile: TileId) -> TileGrid:
-        """Published mean / std / gradient of one display tile (see `TileLayer`)."""
-        return self._data.tiles.tile_grid(tile)
