@@ -7,8 +7,9 @@ and the scene are only ever touched by one thread.
 
 from __future__ import annotations
 
+import contextlib
 import threading
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +31,30 @@ def send_current(enqueue: Callable[[Any], None], make: Any) -> None:
     both under `GUI_READ_LOCK`."""
     with GUI_READ_LOCK:
         enqueue(make() if callable(make) else make)
+
+
+class CommandSender:
+    """What every panel's callbacks share: `send` builds a command from the widgets and
+    enqueues it (`send_current`), unless the tick thread is setting the widgets itself
+    (`programmatic`), so that showing a value never echoes back as a command."""
+
+    def __init__(self, enqueue: Callable[[Any], None]) -> None:
+        self._enqueue = enqueue
+        self._local = threading.local()
+
+    def send(self, make: Any) -> None:
+        """`make`: a command, or a thunk that reads the widgets."""
+        if not getattr(self._local, "quiet", False):
+            send_current(self._enqueue, make)
+
+    @contextlib.contextmanager
+    def programmatic(self) -> Iterator[None]:
+        """Widgets set inside (on this thread) enqueue nothing."""
+        self._local.quiet = True
+        try:
+            yield
+        finally:
+            self._local.quiet = False
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -27,7 +26,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from sar_viz.app.commands import send_current
+from sar_viz.app.commands import CommandSender
 from sar_viz.app.editing import (
     EDITED_SOURCE,
     MAX_UPLOAD_BYTES,
@@ -133,7 +132,7 @@ class Editor:
         self._clicks_on = False
         self._renamed: dict[str, str] = {}
         """Keys of items that got a new one in the middle of a drag (a drawn belief point)."""
-        self._local = threading.local()
+        self._sender = CommandSender(enqueue)
         self._build_gui(scenario)
 
     # -- widgets --------------------------------------------------------------------------------
@@ -192,16 +191,10 @@ class Editor:
         self._wire()
 
     def _send(self, command: EditCommand | Callable[[], EditCommand]) -> None:
-        if not getattr(self._local, "quiet", False):
-            send_current(self._enqueue, command)
+        self._sender.send(command)
 
-    @contextlib.contextmanager
-    def _programmatic(self) -> Iterator[None]:
-        self._local.quiet = True
-        try:
-            yield
-        finally:
-            self._local.quiet = False
+    def _programmatic(self) -> contextlib.AbstractContextManager[None]:
+        return self._sender.programmatic()
 
     def _widget_props(self) -> PlaceProps:
         def number(widget: Any, default: float) -> float:

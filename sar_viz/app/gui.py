@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import contextlib
 import math
-import threading
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +21,7 @@ import viser.uplot
 
 from sar_viz.app.commands import (
     AnyCommand,
+    CommandSender,
     LoadScenario,
     Pause,
     Play,
@@ -29,7 +29,6 @@ from sar_viz.app.commands import (
     SetDisplay,
     SetSpeed,
     StepOnce,
-    send_current,
 )
 from sar_viz.app.widgets import set_value
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
@@ -89,7 +88,7 @@ class Panels:
                  seed: int, steps_per_s: float) -> None:
         self.server = server
         self._enqueue = enqueue
-        self._local = threading.local()
+        self._sender = CommandSender(enqueue)
         self.scenario = scenario
         self.history = _History()
         gui = server.gui
@@ -159,18 +158,11 @@ class Panels:
 
     def _send(self, command: AnyCommand | Callable[[], AnyCommand]) -> None:
         """Enqueue `command` (a thunk: built from the widgets under `GUI_READ_LOCK`)."""
-        if getattr(self._local, "quiet", False):
-            return
-        send_current(self._enqueue, command)
+        self._sender.send(command)
 
-    @contextlib.contextmanager
-    def programmatic(self) -> Iterator[None]:
+    def programmatic(self) -> contextlib.AbstractContextManager[None]:
         """Set widgets from the tick thread without their callbacks enqueuing commands."""
-        self._local.quiet = True
-        try:
-            yield
-        finally:
-            self._local.quiet = False
+        return self._sender.programmatic()
 
     def _seed_value(self) -> int:
         return int(clamp(self.seed.value, *SEED_RANGE, 0))

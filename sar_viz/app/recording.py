@@ -23,13 +23,12 @@ from __future__ import annotations
 import datetime
 import re
 import sys
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sar_viz.app.commands import send_current
+from sar_viz.app.commands import CommandSender
 from sar_viz.app.widgets import set_value
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
@@ -125,7 +124,7 @@ class LiveRecording:
         self.app, self.root = app, Path(root)
         self.run: LiveRun | None = None
         self.last_dir: Path | None = None
-        self._local = threading.local()
+        self._sender = CommandSender(app.enqueue)
         gui = app.server.gui
         where = self.root if self.root.is_absolute() else Path.cwd() / self.root
         self.where = where
@@ -141,8 +140,7 @@ class LiveRecording:
         app.install_hooks.append(self._on_install)
 
     def _send(self, command: SetRecording | Callable[[], SetRecording]) -> None:
-        if not getattr(self._local, "quiet", False):  # only what the checkbox says
-            send_current(self.app.enqueue, command)
+        self._sender.send(command)  # only what the checkbox says
 
     def _idle_text(self) -> str:
         last = f"\n\nLast run: `{self.last_dir}`" if self.last_dir is not None else ""
@@ -198,11 +196,8 @@ class LiveRecording:
         return run.out_dir
 
     def _uncheck(self) -> None:
-        self._local.quiet = True
-        try:
+        with self._sender.programmatic():
             set_value(self.checkbox, False)
-        finally:
-            self._local.quiet = False
 
     def _on_install(self) -> None:
         # The recorded mission was reset or replaced: its run ends here, the new one (if Record

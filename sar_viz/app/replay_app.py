@@ -33,7 +33,7 @@ import viser
 
 from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
-from sar_viz.app.commands import LoadScenario, Pause, Play, Reset, send_current
+from sar_viz.app.commands import CommandSender, LoadScenario, Pause, Play, Reset
 from sar_viz.app.server import ServeError, ViserApp, _stop_on_signals, run_until_stopped
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
@@ -136,7 +136,7 @@ class ReplayApp(ViserApp):
         walkers = [r.id for r in scenario.robots if profile(r.kind).walks_on_terrain]
         self._history = _history(self.log, walkers)
         self._pending_seek: int | None = None
-        self._local = threading.local()
+        self._sender = CommandSender(self.enqueue)
 
     # -- the "mission" -----------------------------------------------------------------------
 
@@ -209,17 +209,13 @@ class ReplayApp(ViserApp):
         return "\n\n".join(lines)
 
     def _send(self, command: Any) -> None:
-        if not getattr(self._local, "quiet", False):
-            send_current(self.enqueue, command)
+        self._sender.send(command)
 
     def _sync_slider(self, step: int) -> None:
         if int(self.step_slider.value) == step:
             return
-        self._local.quiet = True
-        try:
+        with self._sender.programmatic():
             set_value(self.step_slider, step)
-        finally:
-            self._local.quiet = False
 
     # -- commands (tick thread) ----------------------------------------------------------------
 

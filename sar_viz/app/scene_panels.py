@@ -14,13 +14,13 @@ import contextlib
 import html
 import math
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import viser
 
 from sar_viz.app.automaton_svg import automaton_html
-from sar_viz.app.commands import AnyCommand, SetDisplay, send_current
+from sar_viz.app.commands import AnyCommand, CommandSender, SetDisplay
 from sar_viz.app.legend import legend_html
 from sar_viz.app.scene import MissionScene
 from sar_viz.app.widgets import set_value
@@ -109,7 +109,7 @@ class ScenePanels:
                  view_folder: viser.GuiFolderHandle | None = None) -> None:
         self.server = server
         self._enqueue = enqueue
-        self._local = threading.local()
+        self._sender = CommandSender(enqueue)
         self._shown: dict[str, str] = {}
         self._automata: dict[str, AutomatonView] = {}
         self._states: dict[str, int] = {}
@@ -162,17 +162,10 @@ class ScenePanels:
             scene.frame_clients(client_id)
 
     def _send(self, command: AnyCommand | Callable[[], AnyCommand]) -> None:
-        if getattr(self._local, "quiet", False):
-            return
-        send_current(self._enqueue, command)
+        self._sender.send(command)
 
-    @contextlib.contextmanager
-    def programmatic(self) -> Iterator[None]:
-        self._local.quiet = True
-        try:
-            yield
-        finally:
-            self._local.quiet = False
+    def programmatic(self) -> contextlib.AbstractContextManager[None]:
+        return self._sender.programmatic()
 
     # -- from the tick thread ----------------------------------------------------------------
 
