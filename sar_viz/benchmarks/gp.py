@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 import tracemalloc
+from collections.abc import Callable
 
 import numpy as np
 
@@ -70,22 +71,31 @@ def _local_map(size_m: float, n: int, rng: np.random.Generator,
     return tm
 
 
+def _time_walk(walk: np.ndarray, rng: np.random.Generator,
+               add: Callable[[np.ndarray, np.ndarray], object],
+               query: Callable[[np.ndarray], object]) -> tuple[list[float], list[float]]:
+    """Along the walk: add 20 samples within 1.5 m of each point, then query 100 points within
+    2 m of it; the wall times [s] of each add and each query."""
+    add_t, q_t = [], []
+    for p in walk:
+        xy = p + rng.uniform(-1.5, 1.5, (20, 2))
+        t0 = time.perf_counter()
+        add(xy, _terrain(xy))
+        add_t.append(time.perf_counter() - t0)
+        Q = p + rng.uniform(-2.0, 2.0, (100, 2))
+        t0 = time.perf_counter()
+        query(Q)
+        q_t.append(time.perf_counter() - t0)
+    return add_t, q_t
+
+
 def _local_figures(size_m: float, n: int, reps: int) -> dict[str, float]:
     rng = np.random.default_rng(1)
     walk = _walk(size_m, reps, rng)
     tm = _local_map(size_m, n, rng, avoid=walk)
     tm.gp.track_grid((np.arange(40) + 0.5) * size_m / 40, (np.arange(40) + 0.5) * size_m / 40)
-    add_t, q_t = [], []
-    for p in walk:
-        xy = p + rng.uniform(-1.5, 1.5, (20, 2))
-        t0 = time.perf_counter()
-        tm.add_samples(xy, _terrain(xy))
-        add_t.append(time.perf_counter() - t0)
-        Q = p + rng.uniform(-2.0, 2.0, (100, 2))
-        t0 = time.perf_counter()
-        tm.elevation_mean(Q)
-        tm.gradient(Q)
-        q_t.append(time.perf_counter() - t0)
+    add_t, q_t = _time_walk(walk, rng, tm.add_samples,
+                            lambda Q: (tm.elevation_mean(Q), tm.gradient(Q)))
     a50, a99 = _ms(add_t)
     q50, q99 = _ms(q_t)
     return {"n": tm.n, "add20_p50_ms": a50, "add20_p99_ms": a99, "query100_p50_ms": q50,
@@ -96,17 +106,8 @@ def _exact_figures(n: int, reps: int) -> dict[str, float]:
     rng = np.random.default_rng(2)
     X = rng.uniform(0.0, 100.0, (n, 2))
     gp = GaussianProcess(1.75, 0.45**2, 0.02**2, prior_mean="data").fit(X, _terrain(X))
-    add_t, q_t = [], []
-    for p in _walk(100.0, reps, rng):
-        xy = p + rng.uniform(-1.5, 1.5, (20, 2))
-        t0 = time.perf_counter()
-        gp.add(xy, _terrain(xy))
-        add_t.append(time.perf_counter() - t0)
-        Q = p + rng.uniform(-2.0, 2.0, (100, 2))
-        t0 = time.perf_counter()
-        gp.predict_mean(Q)
-        gp.grad_mean(Q)
-        q_t.append(time.perf_counter() - t0)
+    add_t, q_t = _time_walk(_walk(100.0, reps, rng), rng, gp.add,
+                            lambda Q: (gp.predict_mean(Q), gp.grad_mean(Q)))
     return {"add20_p50_ms": _ms(add_t)[0], "add20_p99_ms": _ms(add_t)[1],
             "query100_p50_ms": _ms(q_t)[0]}
 
