@@ -13,24 +13,18 @@ import argparse
 import contextlib
 import io
 import json
-import socket
 import time
 from typing import Any
 
+from sar_viz.app.browser_fps import free_port
 from sar_viz.benchmarks.stats import p50_p99_dict
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def run(scenario: str = "large_area", steps: int = 300) -> dict[str, Any]:
     from sar_viz.app.server import ViserApp
 
     with contextlib.redirect_stdout(io.StringIO()):
-        app = ViserApp(scenario, port=_free_port()).start()
+        app = ViserApp(scenario, port=free_port()).start()
     try:
         assert app.scene is not None
         scene = app.scene

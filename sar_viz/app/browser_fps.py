@@ -80,7 +80,8 @@ async (seconds) => {
 """
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 (for a server this module or a benchmark starts)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         port: int = s.getsockname()[1]
@@ -144,7 +145,7 @@ def run(scenario: str = "paper_default", seconds: float = 4.0, repeats: int = 3,
     from sar_viz.app.commands import Pause, Play
     from sar_viz.app.server import ViserApp
 
-    app = ViserApp(scenario, host="127.0.0.1", port=_free_port(), steps_per_s=5.0)
+    app = ViserApp(scenario, host="127.0.0.1", port=free_port(), steps_per_s=5.0)
     app.start()
     results: dict[str, list[dict[str, float]]] = {}
     try:
