@@ -632,6 +632,18 @@ class LocalGP:
         return (self._combine(t.f), np.sqrt(np.maximum(t.var, 0.0)),
                 self._combine_grad(t.gx), self._combine_grad(t.gy))
 
+    def grid_std(self, xs: ArrayLike, ys: ArrayLike) -> FloatArray:
+        """The std alone on the grid xs x ys (tracked from its first request on)."""
+        t = self.track_grid(xs, ys)
+        std: FloatArray = np.sqrt(np.maximum(t.var, 0.0))
+        return std
+
+    def grid_average_mean(self, xs: ArrayLike, ys: ArrayLike) -> float:
+        """Mean of the posterior mean over the grid xs x ys (its mean tracked from its first
+        request on; no variance needed)."""
+        t = self.track_grid(xs, ys, with_var=False)
+        return float(np.mean(self._combine(t.f)))
+
     # ----------------------------------------------------------------- tracked sets
 
     def track_grid(self, xs: ArrayLike, ys: ArrayLike, permanent: bool = False,

@@ -263,6 +263,12 @@ class ExactBackend:
             NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         return self.exact.grid_mean_grad(xs, ys)
 
+    def grid_std(self, xs: ArrayLike, ys: ArrayLike) -> NDArray[np.float64]:
+        return self.exact.grid_std(xs, ys)
+
+    def grid_average_mean(self, xs: ArrayLike, ys: ArrayLike) -> float:
+        return self.exact.grid_average_mean(xs, ys)
+
     def track_grid(self, xs: ArrayLike, ys: ArrayLike, permanent: bool = False,
                    with_var: bool = True) -> None:
         if with_var:
@@ -406,16 +412,10 @@ class TerrainMap(_DisplayTiles):
     def gradient_grid(self, xs: ArrayLike, ys: ArrayLike
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(d/dx, d/dy) of the elevation mean on the grid xs x ys, image layout (len(ys),
-        len(xs)): the exact GP's separable products (O(n (nx + ny) + n nx ny) matmuls instead of
-        nx ny kernel rows), the local GP pointwise (O(1) per point)."""
-        xa = np.asarray(xs, dtype=float).ravel()
-        ya = np.asarray(ys, dtype=float).ravel()
-        if isinstance(self.gp, ExactBackend):
-            _, gx, gy = self.gp.exact.grid_mean_grad(xa, ya)
-            return gx, gy
-        X, Y = np.meshgrid(xa, ya)
-        g = self.gradient(np.stack([X.ravel(), Y.ravel()], axis=-1))
-        return g[:, 0].reshape(ya.size, xa.size), g[:, 1].reshape(ya.size, xa.size)
+        len(xs)), from the GP's separable products (for the exact GP O(n (nx + ny) + n nx ny)
+        matmuls instead of nx ny kernel rows)."""
+        _, gx, gy = self.gp.grid_mean_grad(xs, ys)
+        return gx, gy
 
     def slopes(
         self, xy: ArrayLike, heading_rad: ArrayLike
@@ -448,9 +448,7 @@ class TerrainMap(_DisplayTiles):
         cell over the whole map); any grid passed is tracked from its first request on."""
         if xs is None or ys is None:
             xs, ys = self._data.cell_xs, self._data.cell_ys
-        if isinstance(self.gp, ExactBackend):  # the tracked variance alone (paper_default)
-            return float(np.mean(self.gp.exact.grid_std(xs, ys)))
-        return float(np.mean(self.gp.grid_products(xs, ys)[1]))
+        return float(np.mean(self.gp.grid_std(xs, ys)))
 
     def grid(self) -> TerrainGrid:
         """Grid products on the display grid; recomputed only when `version` changed."""
@@ -578,10 +576,7 @@ class BeliefMap(_DisplayTiles):
         centres over the whole map; tracked incrementally (no variance needed)."""
         if xs is None or ys is None:
             xs, ys = self._data.cell_xs, self._data.cell_ys
-        if isinstance(self.gp, ExactBackend):  # closed form, no grid (paper_default's maps)
-            return self.gp.exact.grid_average_mean(xs, ys)
-        self.gp.track_grid(xs, ys, with_var=False)
-        return float(np.mean(self.gp.grid_mean_grad(xs, ys)[0]))
+        return self.gp.grid_average_mean(xs, ys)
 
     def grid(self) -> BeliefGrid:
         """Mean and std on the display grid; recomputed only when `version` changed."""
