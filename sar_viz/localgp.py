@@ -130,7 +130,8 @@ class LocalGPSettings:
     permanent ones are not counted)."""
     refresh_tol: float = 1e-2
     """A hot window is refreshed (one Gauss-Seidel step) before its next update once the weights
-    near it changed by more than this (a bound on the change of the mean, target units)."""
+    near it changed by more than this (a bound on the change of the mean, target units). A
+    window never solved (new, or rebuilt after a removal) is refreshed whatever this is."""
     propagate_tol: float = 1e-2
     """If an update changes the mean by more than this near a window's edge, Gauss-Seidel
     steps are taken on the neighbouring windows (see `LocalGP._propagate`)."""
@@ -171,7 +172,11 @@ class _Basis:
 
     def axis(self, x: FloatArray, a0: int, n: int) -> FloatArray:
         """Factors of the points x against the nodes a0 .. a0 + n - 1, zero outside each
-        point's patch: shape (len(x), n). The same cut as `patch`, so both agree exactly."""
+        point's patch: shape (len(x), n). The same cut and the same arithmetic as `patch`, so
+        both agree exactly. Up to about two patches wide it is evaluated densely (len(x) * n
+        exponentials, cheaper than scattering the patches); wider, the patches are scattered."""
+        if n <= 2 * PATCH:
+            return self.axis_and_derivative(x, a0, n, derivative=False)[0]
         i0, ex = self.patch(x)
         out = np.zeros((x.size, n + 2 * PATCH))
         # scatter each point's patch into columns (i0 - a0) .. (i0 - a0 + 12), clipped
@@ -180,11 +185,20 @@ class _Basis:
         out[rows, cols[:, None] + np.arange(PATCH)[None, :]] = ex
         return out[:, PATCH : PATCH + n]
 
+    def axis_and_derivative(self, x: FloatArray, a0: int, n: int, derivative: bool = True
+                            ) -> tuple[FloatArray, FloatArray]:
+        """`axis` and (if `derivative`, else an empty array) `daxis` from one dense evaluation."""
+        nodes = a0 + np.arange(n)
+        d = x[:, None] - nodes[None, :] * self.h
+        e: FloatArray = np.exp(-(d**2) / self.lengthscale**2)
+        e[np.abs(nodes[None, :] - self.node(x)[:, None]) > HALF] = 0.0
+        if not derivative:
+            return e, np.zeros((0, 0))
+        return e, e * (-2.0 * d / self.lengthscale**2)
+
     def daxis(self, x: FloatArray, a0: int, n: int) -> FloatArray:
         """d/dx of `axis` (for gradients of the mean)."""
-        a = a0 + np.arange(n)
-        return self.axis(x, a0, n) * (-2.0 * (x[:, None] - a[None, :] * self.h)
-                                      / self.lengthscale**2)
+        return self.axis_and_derivative(x, a0, n)[1]
 
 
 # --------------------------------------------------------------------------- lattice fields
@@ -598,10 +612,8 @@ class LocalGP:
         a_lo, a_hi = int(b.node(xs).min()) - HALF, int(b.node(xs).max()) + HALF + 1
         b_lo, b_hi = int(b.node(ys).min()) - HALF, int(b.node(ys).max()) + HALF + 1
         M = self._lat.mu_block(a_lo, a_hi, b_lo, b_hi)
-        Ex = b.axis(xs, a_lo, a_hi - a_lo)
-        Ey = b.axis(ys, b_lo, b_hi - b_lo)
-        dEx = b.daxis(xs, a_lo, a_hi - a_lo)
-        dEy = b.daxis(ys, b_lo, b_hi - b_lo)
+        Ex, dEx = b.axis_and_derivative(xs, a_lo, a_hi - a_lo)
+        Ey, dEy = b.axis_and_derivative(ys, b_lo, b_hi - b_lo)
         f = np.empty(shape)
         gx = np.empty(shape)
         gy = np.empty(shape)
@@ -736,8 +748,8 @@ class LocalGP:
                 if sx.stop <= sx.start or sy.stop <= sy.start:
                     continue
                 xs, ys = t.xs[sx], t.ys[sy]
-                Ex, Ey = b.axis(xs, a_lo, na), b.axis(ys, b_lo, nb)
-                dEx, dEy = b.daxis(xs, a_lo, na), b.daxis(ys, b_lo, nb)
+                Ex, dEx = b.axis_and_derivative(xs, a_lo, na)
+                Ey, dEy = b.axis_and_derivative(ys, b_lo, nb)
                 for k in range(self._ncol):
                     MEy = dmu[:, :, k] @ Ey.T
                     t.f[sy, sx, k] += b.c * (Ex @ MEy).T
@@ -749,8 +761,8 @@ class LocalGP:
                 if sel.size == 0:
                     continue
                 x, y = t.xs[sel], t.ys[sel]
-                Ex, Ey = b.axis(x, a_lo, na), b.axis(y, b_lo, nb)
-                dEx, dEy = b.daxis(x, a_lo, na), b.daxis(y, b_lo, nb)
+                Ex, dEx = b.axis_and_derivative(x, a_lo, na)
+                Ey, dEy = b.axis_and_derivative(y, b_lo, nb)
                 for k in range(self._ncol):
                     EM = Ex @ dmu[:, :, k]
                     t.f[sel, k] += b.c * np.sum(EM * Ey, axis=1)
@@ -833,7 +845,6 @@ class LocalGP:
         r = -mu_w.reshape(n * n, self._ncol)
         if X.shape[0] == 0:
             return r, 0, np.zeros((0, n)), np.zeros((0, n))
-        # the full mean at these data, separably over the window plus the patch reach
         # the full mean at these data, separably over the window plus twice the patch reach
         M = self._lat.mu_block(a0 - BAND, a0 + n + BAND, b0 - BAND, b0 + n + BAND)
         Fx = b.axis(X[:, 0], a0 - BAND, n + 2 * BAND)
@@ -998,11 +1009,16 @@ class LocalGP:
         region holds the cluster's centre and whose nodes hold every point's patch; a new one
         centred on the cluster if none does."""
         m = self.settings.inner_margin
+        pm = self.settings.point_margin
         ca, cb = int(round(float(ia.mean()))), int(round(float(ib.mean())))
+        a_min, a_max = int(ia.min()), int(ia.max())
+        b_min, b_max = int(ib.min()), int(ib.max())
         for key in reversed(self._windows):
             w = self._windows[key]
-            if (w.inner(np.array([ca]), np.array([cb]), m)[0]
-                    and w.inner(ia, ib, self.settings.point_margin).all()):
+            # the centre inside the inner region, every point at least point_margin inside
+            if (w.a0 + m <= ca < w.a0 + w.n - m and w.b0 + m <= cb < w.b0 + w.n - m
+                    and w.a0 + pm <= a_min and a_max < w.a0 + w.n - pm
+                    and w.b0 + pm <= b_min and b_max < w.b0 + w.n - pm):
                 self._windows.move_to_end(key)
                 return w
         n = self.settings.window
@@ -1095,13 +1111,16 @@ class LocalGP:
                 if sel.size == 0:
                     continue
                 Phi = self._window_phi(w, P)
-                t.var[sel] = np.einsum("ij,jk,ik->i", Phi, w.sigma, Phi)
+                # two operands: BLAS for Phi Sigma (the three-operand einsum loops in C, ~20x)
+                t.var[sel] = np.einsum("ij,ij->i", Phi @ w.sigma, Phi)
 
-    def _defer(self, w: _Window, X: FloatArray, signs: FloatArray) -> bool:
-        """Queue observations owned by another window for w's covariance; False if w should be
-        dropped instead (too many queued)."""
-        b = self.basis
-        ia, ib = b.node(X[:, 0]), b.node(X[:, 1])
+    def _defer(self, w: _Window, X: FloatArray, signs: FloatArray, ia: IntArray,
+               ib: IntArray) -> bool:
+        """Queue observations (at nodes ia, ib) owned by another window for w's covariance;
+        False if w should be dropped instead (too many queued)."""
+        if (int(ia.min()) - HALF >= w.a0 + w.n or int(ia.max()) + HALF < w.a0
+                or int(ib.min()) - HALF >= w.b0 + w.n or int(ib.max()) + HALF < w.b0):
+            return True  # no point's patch reaches the window
         near = ((ia + HALF >= w.a0) & (ia - HALF < w.a0 + w.n)
                 & (ib + HALF >= w.b0) & (ib - HALF < w.b0 + w.n))
         if not near.any():
@@ -1149,6 +1168,7 @@ class LocalGP:
             raise ValueError(f"update: unknown ids {bad[:5]}")
         self._updates += 1
         if Xn.shape[0] == 0 and rid.size == 0 and cid.size == 0:
+            self._process(force=False)  # a call adding nothing still ages the queue
             return np.zeros(0, dtype=np.int64)
         for i, v in zip(cid, cy, strict=True):
             if int(i) in queued_add:  # not in the model yet: change the queued target
@@ -1165,6 +1185,9 @@ class LocalGP:
             keep = ~np.isin(self._q_id, cancel)
             self._q_keep(keep)
         model_rid = np.array([int(i) for i in rid if int(i) in self._where], dtype=np.int64)
+        stale = np.isin(self._q_id, model_rid) & (self._q_s == 0)
+        if stale.any():  # a queued target change of a point removed now
+            self._q_keep(~stale)
         old = [self._lookup(int(i)) for i in model_rid]
         Xr = np.array([o[0] for o in old]).reshape(-1, 2)
         yr = np.array([o[1] for o in old], dtype=float)
@@ -1213,7 +1236,9 @@ class LocalGP:
             ka = self.basis.node(self._q_X[:, 0]) // inner
             kb = self.basis.node(self._q_X[:, 1]) // inner
             key = ka * 1_000_003 + kb
-            ready = np.zeros(m, dtype=bool)
+            # removals enter at once (the cell's replacement may sit in another region: the
+            # model must never hold both), so a map never holds more points than cells
+            ready = self._q_s < 0
             for k in np.unique(key):
                 grp = key == k
                 if (grp.sum() >= st.batch_points
@@ -1298,7 +1323,8 @@ class LocalGP:
             w = w_or_none if w_or_none is not None else self._build_window(a0, b0)
             self._windows.move_to_end((a0, b0))
             w.last_used = self._updates
-            if w.dirt_m > self.settings.refresh_tol:
+            if w.dirt_m == math.inf or w.dirt_m > self.settings.refresh_tol:
+                # a window never solved (new, or rebuilt after a removal) always is
                 self._refresh(w)
             else:
                 self._fold_pending(w)
@@ -1314,8 +1340,9 @@ class LocalGP:
                 continue
             self._store_changes(X[add], y[add], ids[add], signs[add])
             self._band_update(X[add], 1.0)
+            ia_add, ib_add = ia[add], ib[add]
             for key, other in list(self._windows.items()):
-                if other is not w and not self._defer(other, X[add], signs[add]):
+                if other is not w and not self._defer(other, X[add], signs[add], ia_add, ib_add):
                     del self._windows[key]
             self._kalman(w, X[add], T[add], signs[add])
         while self._pending_propagation:

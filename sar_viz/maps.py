@@ -139,8 +139,19 @@ class _CellBoundedGP:
             raise ValueError(f"values must have shape ({pts.shape[0]},), got {v.shape}")
         if not np.all(np.isfinite(v)):
             raise ValueError("values contain NaN or infinite values")
+        version = self.gp.version
+        if not self._put(pts, v) and self.gp.n_pending:
+            # the GP was not called: still age its queue (a queued change enters within the
+            # GP's latency even when the robots sense no new cells)
+            self.gp.update(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64))
+        if self.gp.version != version:
+            self.version += 1
+            self.tiles.refresh(self.version)
+
+    def _put(self, pts: NDArray[np.float64], v: NDArray[np.float64]) -> bool:
+        """The cell policy; True if the GP was given changes."""
         if pts.shape[0] == 0:
-            return
+            return False
         cells = self.cell_of(pts)
         last: dict[tuple[int, int], int] = {}
         for i, c in enumerate(cells):
@@ -152,7 +163,7 @@ class _CellBoundedGP:
             take = [i for i in take if cells[i] not in self._id_of_cell
                     or self._value[self._id_of_cell[cells[i]]] != v[i]]
         if not take:
-            return
+            return False
         held = [i for i in take if cells[i] in self._id_of_cell]
         if self.keep == "newest_value":
             # the cell keeps the position of its first sample and takes the newest value: a
@@ -172,11 +183,11 @@ class _CellBoundedGP:
         for i, new_id in zip(take, ids, strict=True):
             self._id_of_cell[cells[i]] = int(new_id)
             self._value[int(new_id)] = float(v[i])
-        self.version += 1
-        self.tiles.refresh(self.version)
+        return True
 
     def rebuild(self, gp: MapGP) -> None:
         """Move the data to another GP (new hyperparameters): one bulk solve."""
+        self.gp.flush()  # queued samples too
         X, y = self.gp.data()
         ids = self.gp.ids.copy()
         new_ids = gp.update(X, y, np.zeros(0, dtype=np.int64))
@@ -295,6 +306,22 @@ DEFAULT_BACKEND = "auto"
 run a whole mission on local maps)."""
 
 
+LOCAL_MAP_SETTINGS = LocalGPSettings(max_latency_updates=4, batch_points=32,
+                                     refresh_tol=math.inf)
+"""The local GP of a large map batches each region's samples: a sample enters the model at the
+latest 4 steps (1.6 s of walking) after it was sensed, or as soon as its region (a window's
+inner square, ~8 m) holds 32 new samples. The per-update cost of a window is mostly fixed
+(innovations, tracked grids, folding into the other hot windows), so batching 4 steps cuts the
+maps stage about in half on `large_area` (README "Speed"); the robots plan on a map that lags
+their sensors by up to 1.6 s (README "Choices"). Removals enter at once.
+
+Hot windows are not refreshed (one Gauss-Seidel step before an update when the weights around
+them moved): on the mission's terrain map nearly every update found its window "dirty" by the
+(loose) bound, and refreshing cost a third of the stage while the map's difference to the exact
+GP stayed far inside issue 11's bounds without it (`large_area`, 1000 steps: mean max 0.005 m
+of 0.03; tests/test_localgp.py checks the mission's own maps)."""
+
+
 def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean: PriorMean,
             map_cfg: MapConfig, cell_m: float, backend: str | None) -> MapGP:
     sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
@@ -305,7 +332,7 @@ def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean:
     if backend == "exact" or (backend == "auto" and cells <= EXACT_MAX_CELLS):
         return ExactBackend(lengthscale, signal_var, noise_var, prior_mean)
     return LocalGP(lengthscale, signal_var, noise_var, prior_mean,
-                   bounds_m=(0.0, 0.0, sx, sy), settings=LocalGPSettings())
+                   bounds_m=(0.0, 0.0, sx, sy), settings=LOCAL_MAP_SETTINGS)
 
 
 class _DisplayTiles:

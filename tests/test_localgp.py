@@ -343,6 +343,26 @@ def test_large_area_belief_map_matches_sklearn(large_maps):
     _assert_issue11_bounds(_compare(mean, std, bm.gp.grad_mean(P), ex, P))
 
 
+def test_large_area_mission_maps_match_sklearn():
+    """The maps a real large_area mission builds (every robot mapping, batched regions, no
+    window refreshes: `maps.LOCAL_MAP_SETTINGS`), against the exact GP on the same data."""
+    m = Mission(load_scenario("large_area"), seed=0)
+    for _ in range(120):
+        m.step()
+    tm, bm = _mission_maps(m)
+    assert tm.gp.settings == maps_mod.LOCAL_MAP_SETTINGS
+    tm.gp.flush()
+    bm.gp.flush()
+    P = _grid(100.0, 2.5)
+    X, z = tm.data()
+    assert X.shape[0] > 3000
+    _assert_issue11_bounds(_compare(*_map_products(tm, P), Exact.fit(X, z), P,
+                                    m.world.terrain.elevation(P)))
+    Xb, b = bm.data()
+    mean, std = bm.predict(P)
+    _assert_issue11_bounds(_compare(mean, std, bm.gp.grad_mean(P), _belief_exact(bm, Xb, b), P))
+
+
 def test_large_area_scenario_scales_paper_default():
     sc = load_scenario("large_area")
     assert sc.map.size_m == (100.0, 100.0)

@@ -10,14 +10,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import sar_viz.maps as maps_mod
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
 from sar_viz.gp import GaussianProcess
-from sar_viz.localgp import LocalGP
+from sar_viz.localgp import LocalGP, LocalGPSettings
 from sar_viz.maps import EXACT_MAX_CELLS, TILE_M, BeliefMap, ExactBackend, TerrainMap
 
 MAP = MapConfig(size_m=(20.0, 20.0))
 BACKENDS = ["exact", "local"]
 """The maps' behaviour must not depend on the GP behind them: every test runs on both."""
+
+
+@pytest.fixture(autouse=True)
+def _immediate_local_maps(request, monkeypatch):
+    """These tests state the maps' behaviour for samples that enter at once; the batching of
+    large maps (`maps.LOCAL_MAP_SETTINGS`) is tested by the `test_batched_*` tests below."""
+    if not request.node.name.startswith("test_batched"):
+        monkeypatch.setattr(maps_mod, "LOCAL_MAP_SETTINGS", LocalGPSettings())
 
 
 def _terrain(xy):
@@ -359,3 +368,84 @@ def test_gradient_grid_equals_the_pointwise_gradient(backend):
     assert gx.shape == gy.shape == (9, 11)
     np.testing.assert_allclose(gx.ravel(), g[:, 0], atol=1e-9)
     np.testing.assert_allclose(gy.ravel(), g[:, 1], atol=1e-9)
+
+
+# ------------------------------------------------------------- batched local maps (large maps)
+
+
+def _batched_terrain(policy: str = "first", cell_m: float = 0.5) -> TerrainMap:
+    return TerrainMap(TerrainGPConfig(cell_m=cell_m, cell_policy=policy), MAP, backend="local")
+
+
+def test_batched_samples_enter_within_the_latency_even_when_nothing_new_arrives():
+    lat = maps_mod.LOCAL_MAP_SETTINGS.max_latency_updates
+    assert lat > 1  # large maps batch (the point of these tests)
+    tm = _batched_terrain()
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0.0, 20.0, (40, 2))
+    tm.initialize(xy, _terrain(xy))  # an initial data set enters at once (bulk solve)
+    assert tm.n == 40 and tm.gp.n_pending == 0
+    v = tm.version
+    new = np.array([[6.1, 6.2], [6.6, 6.9], [7.3, 6.4]])
+    tm.add_samples(new, _terrain(new))
+    assert tm.gp.n_pending == 3 and tm.n == 40 and tm.version == v  # queued, not yet visible
+    # data() and the predictions describe the same (processed) data meanwhile
+    ref = _exact(tm)
+    P = rng.uniform(0.0, 20.0, (30, 2))
+    np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=5e-3)
+    for _ in range(lat - 1):  # steps that sense nothing new (a robot standing still)
+        tm.add_samples(np.zeros((0, 2)), np.zeros(0))
+    assert tm.gp.n_pending == 0 and tm.n == 43 and tm.version == v + 1
+    assert (1, 1) in set(tm.changed_tiles(v))  # the tiles follow the batch when it enters
+    ref = _exact(tm)
+    np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=5e-3)
+
+
+def test_batched_region_enters_at_once_when_it_holds_enough_samples():
+    tm = _batched_terrain(cell_m=0.25)
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(0.0, 20.0, (40, 2))
+    tm.initialize(xy, _terrain(xy))
+    k = maps_mod.LOCAL_MAP_SETTINGS.batch_points
+    g = 10.1 + 0.3 * np.arange(6)  # 36 distinct cells inside one region (nodes 10-11)
+    burst = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    assert burst.shape[0] >= k
+    tm.add_samples(burst[: k - 1], _terrain(burst[: k - 1]))
+    assert tm.n == 40 and tm.gp.n_pending == k - 1  # fewer than a batch: waits
+    tm.add_samples(burst[k - 1 :], _terrain(burst[k - 1 :]))
+    assert tm.n == 40 + burst.shape[0] and tm.gp.n_pending == 0  # a full batch: enters
+
+
+def test_batched_replacements_never_hold_more_points_than_cells():
+    """A replaced cell's removal enters at once, its new sample maybe later (in another
+    region's batch): the model never holds two points of one cell."""
+    tm = _batched_terrain(policy="newest", cell_m=2.0)
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0.0, 20.0, (60, 2))
+    tm.initialize(xy, _terrain(xy))
+    for _ in range(40):
+        xy = rng.uniform(0.0, 20.0, (7, 2))
+        tm.add_samples(xy, _terrain(xy) + 0.01 * rng.normal(size=7))
+        X, _ = tm.data()
+        cells = {tuple(c) for c in np.floor(X / 2.0).astype(int)}
+        assert len(cells) == X.shape[0] == tm.n <= tm.max_points
+    tm.gp.flush()
+    ref = _exact(tm)
+    P = rng.uniform(0.0, 20.0, (40, 2))
+    np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=5e-3)
+
+
+def test_batched_belief_changes_of_queued_cells_keep_the_newest_value():
+    bm, cfg = _belief("local")
+    n0 = bm.n
+    cell = np.array([[15.2, 3.3]])
+    bm.add_no_subject(cell)  # queued
+    bm.add_no_subject(cell + 0.05)  # the same cell again while queued: one point, value 0
+    lat = maps_mod.LOCAL_MAP_SETTINGS.max_latency_updates
+    for _ in range(lat):
+        bm.add_no_subject(np.zeros((0, 2)))
+    X, b = bm.data()
+    assert bm.n == X.shape[0] == n0 + 1 and bm.gp.n_pending == 0
+    ref = _belief_exact(bm, X, b)
+    P = np.random.default_rng(5).uniform(0.0, 20.0, (40, 2))
+    np.testing.assert_allclose(bm.predict(P)[0], ref.predict(P)[0], atol=5e-3)
