@@ -76,6 +76,8 @@ class Planner:
         """Candidates some robot has reached (`AssignmentConfig.retire_reached`)."""
         self._force_retarget = False
         self._v_max = {k.value: p.v_max_mps(scenario) for k, p in PROFILES.items()}
+        self._carry_sides: dict[str, tuple[str, ...]] = {}
+        """Per subject, its rescue team ordered along the offset normal (see `_carry_offset`)."""
 
     def reset(self, assign_cfg: AssignmentConfig, slope_cost: bool) -> None:
         """A new mission: targets at the robots' starts, a cold MPC."""
@@ -87,6 +89,7 @@ class Planner:
         self.plan = None
         self.retired[:] = False
         self._force_retarget = False
+        self._carry_sides = {}
         self.mpc.reset()
 
     def apply(self, command: Command) -> None:
@@ -126,7 +129,7 @@ class Planner:
                                if r.task == robot.task and r.subject_id == robot.subject_id),
                               key=lambda r: r.id)
                 self.robots[robot.id].target = tuple(
-                    goal + self._carry_offset(robot.id, team, R))
+                    goal + self._carry_offset(robot.id, robot.subject_id, team, R))
             elif robot.behaviour is TaskBehaviour.MAPPING:
                 # the robots rescuing this mapping task's subject (carrying it, or on their way)
                 carriers = [r for r in robots if r.subject_id == robot.subject_id
@@ -137,9 +140,15 @@ class Planner:
                                            self.scenario.mission.mapping_orbit_radius_m, step)
                     self.robots[robot.id].target = self._clip_to_map(orbit)
 
-    def _carry_offset(self, rid: str, team: list[RobotView], R: FloatArray) -> FloatArray:
+    def _carry_offset(self, rid: str, subject_id: str, team: list[RobotView],
+                      R: FloatArray) -> FloatArray:
         """Robots carrying together stand on either side of the subject, a comfortable distance
-        apart inside the band [d_l, d_u]; the offset is perpendicular to the line to R."""
+        apart inside the band [d_l, d_u]; the offset is perpendicular to the line to R.
+
+        Each robot takes the side it is on when the team forms (its order along the normal),
+        and keeps it while the team lasts. Sides by robot id made two bipeds that approached
+        from the "wrong" sides cross each other, which the band's lower edge forbids: they
+        pressed together at d_l - eps and every MPC tick of the pair took 200-500 ms."""
         if len(team) < 2:
             return np.zeros(2)
         mpc = self.scenario.mpc
@@ -149,7 +158,11 @@ class Planner:
             direction = np.array([1.0, 0.0])
         direction = direction / np.linalg.norm(direction)
         normal = np.array([-direction[1], direction[0]])
-        k = [r.id for r in team].index(rid)
+        order = self._carry_sides.get(subject_id)
+        if order is None or sorted(order) != [r.id for r in team]:
+            order = tuple(r.id for r in sorted(team, key=lambda r: float(r.xy @ normal)))
+            self._carry_sides[subject_id] = order
+        k = order.index(rid)
         return normal * spacing * (k - (len(team) - 1) / 2.0)
 
     def _clip_to_map(self, xy: tuple[float, float]) -> tuple[float, float]:

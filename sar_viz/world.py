@@ -89,6 +89,11 @@ class ProceduralTerrain:
 
     def elevation_and_gradient(self, xy: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Elevation (...,) [m] and its gradient (..., 2) [m/m] at points of shape (..., 2)."""
+        return self._evaluate(xy, with_gradient=True)
+
+    def _evaluate(self, xy: ArrayLike, with_gradient: bool) -> tuple[FloatArray, FloatArray]:
+        """The elevation and (if asked; else zeros) its gradient: the sensors read only the
+        elevation, the plants only the gradient, so neither pays for the other's einsums."""
         p, lead = _as_points(xy)
         z = self.config.base_m + p @ self._tilt
         grad = np.broadcast_to(self._tilt, p.shape).copy()
@@ -96,7 +101,8 @@ class ProceduralTerrain:
             diff = p[:, None, :] - self._hill_c[None, :, :]  # (k, H, 2)
             bump = self._hill_h * np.exp(-np.sum(diff**2, axis=2) / (2.0 * self._hill_w2))
             z = z + bump.sum(axis=1)
-            grad -= np.einsum("kh,khd->kd", bump / self._hill_w2, diff)
+            if with_gradient:
+                grad -= np.einsum("kh,khd->kd", bump / self._hill_w2, diff)
         if len(self.ridges):
             rel = p[:, None, :] - self._ridge_a[None, :, :]  # (k, R, 2)
             safe_len2 = np.where(self._ridge_len2 > 0.0, self._ridge_len2, 1.0)
@@ -105,12 +111,13 @@ class ProceduralTerrain:
             diff = rel - t[:, :, None] * self._ridge_ab[None, :, :]  # p - proj(p)
             bump = self._ridge_h * np.exp(-np.sum(diff**2, axis=2) / (2.0 * self._ridge_w2))
             z = z + bump.sum(axis=1)
-            grad -= np.einsum("kr,krd->kd", bump / self._ridge_w2, diff)
+            if with_gradient:
+                grad -= np.einsum("kr,krd->kd", bump / self._ridge_w2, diff)
         return z.reshape(lead), grad.reshape(lead + (2,))
 
     def elevation(self, xy: ArrayLike) -> FloatArray:
         """True elevation [m] at points of shape (..., 2) -> (...)."""
-        return self.elevation_and_gradient(xy)[0]
+        return self._evaluate(xy, with_gradient=False)[0]
 
     def gradient(self, xy: ArrayLike) -> FloatArray:
         """Exact gradient (de/dx, de/dy) [m/m] at points of shape (..., 2) -> (..., 2)."""
