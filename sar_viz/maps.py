@@ -318,8 +318,8 @@ their sensors by up to 1.6 s (README "Choices"). Removals enter at once.
 Hot windows are not refreshed (one Gauss-Seidel step before an update when the weights around
 them moved): on the mission's terrain map nearly every update found its window "dirty" by the
 (loose) bound, and refreshing cost a third of the stage while the map's difference to the exact
-GP stayed far inside issue 11's bounds without it (`large_area`, 1000 steps: mean max 0.005 m
-of 0.03; tests/test_localgp.py checks the mission's own maps)."""
+GP stayed far inside issue 11's bounds without it (`large_area`, 1000 steps, batched: max mean
+difference 0.010 m of 0.03; tests/test_localgp.py checks the mission's own maps)."""
 
 
 def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean: PriorMean,

@@ -92,8 +92,8 @@ class ProceduralTerrain:
         return self._evaluate(xy, with_gradient=True)
 
     def _evaluate(self, xy: ArrayLike, with_gradient: bool) -> tuple[FloatArray, FloatArray]:
-        """The elevation and (if asked; else zeros) its gradient: the sensors read only the
-        elevation, the plants only the gradient, so neither pays for the other's einsums."""
+        """The elevation and, if asked, its gradient (else only the tilt's part, which no
+        caller reads): the sensors read only the elevation and skip the gradient's einsums."""
         p, lead = _as_points(xy)
         z = self.config.base_m + p @ self._tilt
         grad = np.broadcast_to(self._tilt, p.shape).copy()
