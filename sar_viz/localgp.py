@@ -176,7 +176,7 @@ class _Basis:
         both agree exactly. Up to about two patches wide it is evaluated densely (len(x) * n
         exponentials, cheaper than scattering the patches); wider, the patches are scattered."""
         if n <= 2 * PATCH:
-            return self.axis_and_derivative(x, a0, n, derivative=False)[0]
+            return self._dense(x, a0, n)[0]
         i0, ex = self.patch(x)
         out = np.zeros((x.size, n + 2 * PATCH))
         # scatter each point's patch into columns (i0 - a0) .. (i0 - a0 + 12), clipped
@@ -185,15 +185,18 @@ class _Basis:
         out[rows, cols[:, None] + np.arange(PATCH)[None, :]] = ex
         return out[:, PATCH : PATCH + n]
 
-    def axis_and_derivative(self, x: FloatArray, a0: int, n: int, derivative: bool = True
-                            ) -> tuple[FloatArray, FloatArray]:
-        """`axis` and (if `derivative`, else an empty array) `daxis` from one dense evaluation."""
+    def _dense(self, x: FloatArray, a0: int, n: int) -> tuple[FloatArray, FloatArray]:
+        """(factors as `axis`, evaluated densely; offsets x - u of the points from the nodes)."""
         nodes = a0 + np.arange(n)
         d = x[:, None] - nodes[None, :] * self.h
         e: FloatArray = np.exp(-(d**2) / self.lengthscale**2)
         e[np.abs(nodes[None, :] - self.node(x)[:, None]) > HALF] = 0.0
-        if not derivative:
-            return e, np.zeros((0, 0))
+        return e, d
+
+    def axis_and_derivative(self, x: FloatArray, a0: int, n: int
+                            ) -> tuple[FloatArray, FloatArray]:
+        """`axis` and `daxis` from one dense evaluation."""
+        e, d = self._dense(x, a0, n)
         return e, e * (-2.0 * d / self.lengthscale**2)
 
     def daxis(self, x: FloatArray, a0: int, n: int) -> FloatArray:
@@ -277,9 +280,10 @@ class _Window:
     def n_pending(self) -> int:
         return sum(x.shape[0] for x in self.pending_X)
 
-    def inner(self, ia: IntArray, ib: IntArray, margin: int) -> NDArray[np.bool_]:
-        return ((ia >= self.a0 + margin) & (ia < self.a0 + self.n - margin)
-                & (ib >= self.b0 + margin) & (ib < self.b0 + self.n - margin))
+    def holds(self, a_min: int, a_max: int, b_min: int, b_max: int, margin: int) -> bool:
+        """The nodes [a_min, a_max] x [b_min, b_max] lie at least `margin` nodes inside."""
+        return (self.a0 + margin <= a_min and a_max < self.a0 + self.n - margin
+                and self.b0 + margin <= b_min and b_max < self.b0 + self.n - margin)
 
     def touches(self, a_lo: int, a_hi: int, b_lo: int, b_hi: int) -> bool:
         """The node box [a_lo, a_hi) x [b_lo, b_hi) overlaps the window."""
@@ -1015,10 +1019,7 @@ class LocalGP:
         b_min, b_max = int(ib.min()), int(ib.max())
         for key in reversed(self._windows):
             w = self._windows[key]
-            # the centre inside the inner region, every point at least point_margin inside
-            if (w.a0 + m <= ca < w.a0 + w.n - m and w.b0 + m <= cb < w.b0 + w.n - m
-                    and w.a0 + pm <= a_min and a_max < w.a0 + w.n - pm
-                    and w.b0 + pm <= b_min and b_max < w.b0 + w.n - pm):
+            if w.holds(ca, ca, cb, cb, m) and w.holds(a_min, a_max, b_min, b_max, pm):
                 self._windows.move_to_end(key)
                 return w
         n = self.settings.window
@@ -1118,8 +1119,8 @@ class LocalGP:
                ib: IntArray) -> bool:
         """Queue observations (at nodes ia, ib) owned by another window for w's covariance;
         False if w should be dropped instead (too many queued)."""
-        if (int(ia.min()) - HALF >= w.a0 + w.n or int(ia.max()) + HALF < w.a0
-                or int(ib.min()) - HALF >= w.b0 + w.n or int(ib.max()) + HALF < w.b0):
+        if not w.touches(int(ia.min()) - HALF, int(ia.max()) + HALF + 1,
+                         int(ib.min()) - HALF, int(ib.max()) + HALF + 1):
             return True  # no point's patch reaches the window
         near = ((ia + HALF >= w.a0) & (ia - HALF < w.a0 + w.n)
                 & (ib + HALF >= w.b0) & (ib - HALF < w.b0 + w.n))

@@ -89,7 +89,8 @@ class _CellBoundedGP:
     cell, 0.35 m on average, from the newest sample's position, with lengthscales of 1.75-2 m):
     an exact right-hand-side change of the GP, no rebuild; the belief map uses it.
     `keep="first"`: samples for an occupied cell are dropped (the static terrain: a second
-    sample of a 0.5 m cell adds almost nothing). After every change the display tiles are
+    sample of a 0.5 m cell adds almost nothing). Whenever changes enter the GP (at once, or
+    batched on large maps: `LOCAL_MAP_SETTINGS`) the version moves and the display tiles are
     refreshed (`TileLayer.refresh`).
     """
 

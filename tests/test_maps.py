@@ -21,12 +21,21 @@ BACKENDS = ["exact", "local"]
 """The maps' behaviour must not depend on the GP behind them: every test runs on both."""
 
 
+BATCHED_SETTINGS = maps_mod.LOCAL_MAP_SETTINGS
+"""What large maps use: batched regions (tested by the `test_batched_*` tests below)."""
+
+
 @pytest.fixture(autouse=True)
-def _immediate_local_maps(request, monkeypatch):
-    """These tests state the maps' behaviour for samples that enter at once; the batching of
-    large maps (`maps.LOCAL_MAP_SETTINGS`) is tested by the `test_batched_*` tests below."""
-    if not request.node.name.startswith("test_batched"):
-        monkeypatch.setattr(maps_mod, "LOCAL_MAP_SETTINGS", LocalGPSettings())
+def _immediate_local_maps(monkeypatch):
+    """These tests state the maps' behaviour for samples that enter at once."""
+    monkeypatch.setattr(maps_mod, "LOCAL_MAP_SETTINGS", LocalGPSettings())
+
+
+@pytest.fixture
+def batched(monkeypatch):
+    """Local maps as large maps build them (runs after the autouse fixture above)."""
+    monkeypatch.setattr(maps_mod, "LOCAL_MAP_SETTINGS", BATCHED_SETTINGS)
+    return BATCHED_SETTINGS
 
 
 def _terrain(xy):
@@ -377,8 +386,8 @@ def _batched_terrain(policy: str = "first", cell_m: float = 0.5) -> TerrainMap:
     return TerrainMap(TerrainGPConfig(cell_m=cell_m, cell_policy=policy), MAP, backend="local")
 
 
-def test_batched_samples_enter_within_the_latency_even_when_nothing_new_arrives():
-    lat = maps_mod.LOCAL_MAP_SETTINGS.max_latency_updates
+def test_batched_samples_enter_within_the_latency_even_when_nothing_new_arrives(batched):
+    lat = batched.max_latency_updates
     assert lat > 1  # large maps batch (the point of these tests)
     tm = _batched_terrain()
     rng = np.random.default_rng(1)
@@ -401,12 +410,12 @@ def test_batched_samples_enter_within_the_latency_even_when_nothing_new_arrives(
     np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=5e-3)
 
 
-def test_batched_region_enters_at_once_when_it_holds_enough_samples():
+def test_batched_region_enters_at_once_when_it_holds_enough_samples(batched):
     tm = _batched_terrain(cell_m=0.25)
     rng = np.random.default_rng(2)
     xy = rng.uniform(0.0, 20.0, (40, 2))
     tm.initialize(xy, _terrain(xy))
-    k = maps_mod.LOCAL_MAP_SETTINGS.batch_points
+    k = batched.batch_points
     g = 10.1 + 0.3 * np.arange(6)  # 36 distinct cells inside one region (nodes 10-11)
     burst = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     assert burst.shape[0] >= k
@@ -416,7 +425,7 @@ def test_batched_region_enters_at_once_when_it_holds_enough_samples():
     assert tm.n == 40 + burst.shape[0] and tm.gp.n_pending == 0  # a full batch: enters
 
 
-def test_batched_replacements_never_hold_more_points_than_cells():
+def test_batched_replacements_never_hold_more_points_than_cells(batched):
     """A replaced cell's removal enters at once, its new sample maybe later (in another
     region's batch): the model never holds two points of one cell."""
     tm = _batched_terrain(policy="newest", cell_m=2.0)
@@ -435,13 +444,13 @@ def test_batched_replacements_never_hold_more_points_than_cells():
     np.testing.assert_allclose(tm.elevation(P)[0], ref.predict(P)[0], atol=5e-3)
 
 
-def test_batched_belief_changes_of_queued_cells_keep_the_newest_value():
+def test_batched_belief_changes_of_queued_cells_keep_the_newest_value(batched):
     bm, cfg = _belief("local")
     n0 = bm.n
     cell = np.array([[15.2, 3.3]])
     bm.add_no_subject(cell)  # queued
     bm.add_no_subject(cell + 0.05)  # the same cell again while queued: one point, value 0
-    lat = maps_mod.LOCAL_MAP_SETTINGS.max_latency_updates
+    lat = batched.max_latency_updates
     for _ in range(lat):
         bm.add_no_subject(np.zeros((0, 2)))
     X, b = bm.data()
