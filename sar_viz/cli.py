@@ -61,6 +61,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="require a random token, carried by the printed URL")
     s.add_argument("--record-dir", default="runs", metavar="DIR",
                    help="where the Record toggle writes its run directories (runs)")
+    add_mpc_processes_argument(s)
     s.set_defaults(func=_cmd_serve)
 
     r = sub.add_parser("run", help="run one mission headless and write a run directory")
@@ -79,6 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--commands", type=Path, default=None, metavar="FILE",
                    help="steer the run with a recorded session's commands.jsonl (each command "
                         "applied at its step, as the GUI did)")
+    add_mpc_processes_argument(r)
     r.set_defaults(func=_cmd_run)
 
     rp = sub.add_parser("replay", help="scrub a recorded run in the browser")
@@ -98,6 +100,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--scaling", action="store_true",
                    help="instead: the tick and its stages over areas 20/40/100 m and teams "
                         "4/6/12 (--steps each; a markdown table, or JSON with --json)")
+    add_mpc_processes_argument(b)
     b.set_defaults(func=_cmd_bench)
 
     e = sub.add_parser("experiment", help="the paper's comparisons over many seeds")
@@ -196,6 +199,22 @@ def _seed(text: str) -> int:
     return value
 
 
+def add_mpc_processes_argument(p: argparse.ArgumentParser) -> None:
+    """`--mpc-processes` of the commands that run one mission (serve, run, bench)."""
+    p.add_argument("--mpc-processes", type=_mpc_processes, default="auto", metavar="N",
+                   help="processes solving the MPC's blocks: auto (2 where there are 2 cores), "
+                        "1 or 2; the plans are the same either way")
+
+
+def _mpc_processes(text: str) -> int:
+    from sar_viz.mpc_pool import parse_processes
+
+    try:
+        return parse_processes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value <= 0:
@@ -257,7 +276,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = args.out or fresh_run_dir(Path("runs") / f"{sc.name}-s{seed}")
     summary = run_mission(sc, seed, _options(args), out, steps=args.steps,
                           progress=not args.quiet, overwrite=args.overwrite,
-                          record=not args.no_record, commands=commands)
+                          record=not args.no_record, commands=commands,
+                          mpc_processes=args.mpc_processes)
     done = "complete" if summary.mission_complete else "not complete"
     state = f" (interrupted by {summary.stop_signal})" if summary.interrupted else ""
     print(f"{summary.steps_run} steps, mission {done}{state}; wrote {out}")
@@ -277,11 +297,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.scaling:
         from sar_viz.benchmarks import scaling
 
-        rows = scaling.run(args.steps)
+        rows = scaling.run(args.steps, mpc_processes=args.mpc_processes)
         print(json.dumps(rows) if args.json else scaling.format_table(rows))
         return 0
     sc = load_scenario(args.scenario)
-    result = bench_mission(sc, steps=args.steps)
+    result = bench_mission(sc, steps=args.steps, mpc_processes=args.mpc_processes)
     if not args.no_components:
         from sar_viz.benchmarks import run_components
 
@@ -294,7 +314,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"  {'stage':<10} {'p50 ms':>8} {'p99 ms':>8}")
     for name, fig in [*result["stages"].items(), ("tick", result["tick"])]:
         print(f"  {name:<10} {fig['p50_ms']:8.2f} {fig['p99_ms']:8.2f}")
-    for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio", "peak_rss_mb"):
+    print(f"  mpc_processes: {result['mpc_processes']}")
+    for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio", "peak_rss_mb",
+                "helper_peak_rss_mb"):
         if key in result:
             print(f"  {key}: {result[key]:.3f}")
     for comp, figs in result.get("components", {}).items():

@@ -89,16 +89,23 @@ class Mission:
     """A whole mission. Expensive pieces (the team MPC) are built once and survive `reset`."""
 
     def __init__(self, scenario: Scenario, seed: int | None = None,
-                 options: MissionOptions | None = None) -> None:
+                 options: MissionOptions | None = None, *, mpc_processes: int = 1) -> None:
+        """`mpc_processes=2` solves the MPC's blocks on two processes, this one and a helper
+        (the same records as one, to the bit: `sar_viz.mpc_pool`); `close()` stops the helper,
+        as do collecting the mission and leaving the interpreter."""
         self.scenario = scenario
         self.options = options or MissionOptions()
         self.events = EventLog()
-        self.planner = Planner(scenario)
+        self.planner = Planner(scenario, mpc_processes=mpc_processes)
         self._pending: list[Command] = []
         self.seed = scenario.seed if seed is None else seed
         self.reset(self.seed)
 
     # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        """Stop the MPC's helper processes, if any (the mission still steps, in one process)."""
+        self.planner.mpc.close()
+
     def reset(self, seed: int | None = None) -> StepRecord:
         """A new mission with `seed` (None: the current one); returns its step-0 record."""
         sc, opt = self.scenario, self.options

@@ -16,6 +16,9 @@ tick, so a block whose membership changed starts from its members' previous plan
 block falls back alone (its previous plan shifted, else a safe stop); `Plan.fallback` and
 `Plan.status` report the worst block, `Plan.robot_fallback` and `Plan.blocks` each one.
 
+A tick's blocks are dealt to two lanes with their own solvers, run one after the other or, with
+`processes=2`, side by side in two processes (`sar_viz.mpc_pool`): the same plans either way.
+
 The blocks' solver is FATROP (`DEFAULT_SOLVER`), which exploits the stage-wise structure;
 IPOPT and CasADi's SQP methods remain selectable (`sar_viz.benchmarks.mpc_solvers` measures
 them on the same block problems).
@@ -48,14 +51,17 @@ from sar_viz.models import (
 )
 from sar_viz.mpc_block import (
     BAND_PENALTY,
+    FEASIBILITY_TOL,
     SLACK_QUADRATIC,
     SOLVERS,
     BlockModels,
     BlockNLP,
+    row_violation,
     simulate_biped,
     simulate_quad,
 )
 from sar_viz.mpc_partition import biped_blocks
+from sar_viz.mpc_pool import BlockSolverPool, SolveJob, SolveOutcome
 from sar_viz.mpc_window import (
     WINDOW_DEGREE,
     SlopeWindow,
@@ -78,8 +84,6 @@ __all__ = [
     "window_spacing_m",
 ]
 
-FEASIBILITY_TOL = 1e-4
-"""Largest constraint violation of an accepted iterate (same units as the constraints)."""
 VIOLATION_TOL_M = 1e-3
 """A band or state bound exceeded by more than this (after slack) marks a plan infeasible."""
 COLD_START_RESUMES = 2
@@ -197,12 +201,15 @@ class TeamMPC:
         *,
         solver: str | None = None,
         split: bool = True,
+        processes: int = 1,
     ):
         """`solver_options` update the nlpsol options of every block (e.g. a tight reference
         solve); `solver` is one of `SOLVERS`, by default the scenario's `mpc.solver`, or IPOPT
         when the options are IPOPT's (`ipopt.*` keys: what they were written for before FATROP
         became the default); `split=False` plans the whole team as one block (the monolithic NLP: a
-        reference for tests and benchmarks)."""
+        reference for tests and benchmarks); `processes=2` solves the blocks of a tick on two
+        processes (`sar_viz.mpc_pool`: the same plans as one, to the bit; `close()` stops the
+        helper)."""
         t0 = time.perf_counter()
         if solver is None:
             ipopt_keys = any(str(k).startswith("ipopt.") for k in (solver_options or {}))
@@ -238,6 +245,9 @@ class TeamMPC:
         self._warm_pair: dict[frozenset[str], dict[str, dict[str, np.ndarray]]] = {}
         self._executing: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._block_of: dict[str, frozenset[str]] = {}
+        # a helper process, if any, builds the same shapes meanwhile
+        self._pool = BlockSolverPool(self._nlp_for, self.models, self.solver,
+                                     self._solver_options, self._expected_shapes(), processes)
         for shape in self._expected_shapes():
             self._nlp_for(shape)
         self.build_ms = (time.perf_counter() - t0) * 1e3
@@ -262,6 +272,24 @@ class TeamMPC:
             self._nlps[shape] = nlp
             self.builds[shape] += 1
         return nlp
+
+    @property
+    def helper_pid(self) -> int | None:
+        """The helper process's id while it runs (None: one process)."""
+        return self._pool.helper_pid()
+
+    def helper_peak_rss_mb(self) -> float | None:
+        """The helper's peak resident memory so far [MB] (None: no helper runs)."""
+        return self._pool.helper_peak_rss_mb()
+
+    @property
+    def processes(self) -> int:
+        """Processes solving the blocks: this one, and the helper while it runs."""
+        return 1 + self._pool.helpers_running
+
+    def close(self) -> None:
+        """Stop the helper process (a closed MPC solves in this process only)."""
+        self._pool.close()
 
     def prebuild(self, max_group: int | None = None) -> None:
         """Build the shapes of biped groups of up to `max_group` bipeds (default: the whole
@@ -316,15 +344,29 @@ class TeamMPC:
         slope_on = self.cfg.slope_cost if slope_cost is None else bool(slope_cost)
         ground = quad_ground_m or {}
         blocks = [
-            self._solve_block(members, x0, targets, wins, carrying, ground, slope_on)
+            self._prepare_block(members, x0, targets, wins, carrying, ground, slope_on)
             for members in self.partition(x0, carrying)
         ]
+        # every block's start is read before any block's result is stored: the blocks are
+        # independent, so they may be solved in any order and in any process
+        jobs: list[tuple[_Block, SolveJob]] = []
+        for blk in blocks:
+            t1 = time.perf_counter()
+            job = self._job(blk)
+            blk.solve_ms += (time.perf_counter() - t1) * 1e3
+            if job is not None:
+                jobs.append((blk, job))
+        outcomes = self._pool.solve([(blk.robots, job) for blk, job in jobs])
+        for (blk, _), out in zip(jobs, outcomes, strict=True):
+            t1 = time.perf_counter()
+            self._finish(blk, out)
+            blk.solve_ms += out.solve_ms + (time.perf_counter() - t1) * 1e3
         self._block_of = {rid: frozenset(b.robots) for b in blocks for rid in b.robots}
         live_pairs = {frozenset(pair) for b in blocks for pair in _pairs_of(b)}
         self._warm_pair = {k: v for k, v in self._warm_pair.items() if k in live_pairs}
         return self._merge(blocks, x0, carrying, t0)
 
-    def _solve_block(
+    def _prepare_block(
         self,
         members: Sequence[str],
         x0_all: Mapping[str, np.ndarray],
@@ -334,6 +376,8 @@ class TeamMPC:
         ground: Mapping[str, float],
         slope_on: bool,
     ) -> _Block:
+        """The block's instance: its NLP (built on first use of the shape), parameters and
+        the band's upper bounds of its carrying pairs."""
         t0 = time.perf_counter()
         bipeds = tuple(r for r in members if r in wins_all)
         robots = bipeds + tuple(r for r in members if r not in wins_all)
@@ -357,15 +401,14 @@ class TeamMPC:
                 ubg[pair.g["band"][:, 1]] = upper2
         blk = _Block(nlp, robots, x0, {b: wins_all[b] for b in bipeds},
                      {c for c in carrying if c <= set(robots)}, p, ubg)
-        self._run_solver(blk)
         blk.solve_ms = (time.perf_counter() - t0) * 1e3
         return blk
 
-    def _run_solver(self, blk: _Block) -> None:
-        nlp = blk.nlp
+    def _job(self, blk: _Block) -> SolveJob | None:
+        """The block's solve as numbers (None: nothing to solve; the block has fallen back)."""
         if not np.all(np.isfinite(blk.p)):
             self._fallback(blk, "non-finite input")
-            return
+            return None
         cold = any(rid not in self._warm for rid in blk.robots)
         w0, lam_x0, lam_g0 = self._initial_guess(blk)
         rti = self.solver.startswith("rti_")
@@ -376,22 +419,21 @@ class TeamMPC:
             resumes = self.cfg.max_iter if cold else 0
         else:
             resumes = COLD_START_RESUMES if cold else WARM_START_RESUMES
-        iters = 0
-        for _ in range(1 + resumes):
-            try:
-                raw = nlp.solve(w0, lam_x0, lam_g0, blk.p, blk.ubg)
-            except RuntimeError as err:  # IPOPT can throw on NaN evaluations
-                self._forget(blk)
-                self._fallback(blk, f"solver error: {err}", iters)
-                return
-            iters += raw.iterations
-            if not raw.at_max_iter or (rti and raw.converged):
-                break
-            if not cold and not rti and _violation(nlp, raw.g, blk.ubg) <= FEASIBILITY_TOL:
-                break  # a feasible warm iterate is kept as it is
-            w0, lam_x0, lam_g0 = raw.w, raw.lam_x, raw.lam_g
+        return SolveJob((blk.nlp.n_bipeds, blk.nlp.n_quads), w0, lam_x0, lam_g0, blk.p,
+                        blk.ubg, resumes, keep_feasible=not cold and not rti, rti=rti)
+
+    def _finish(self, blk: _Block, out: SolveOutcome) -> None:
+        """The block's plan from its solve: the iterate if it is usable, else a fallback."""
+        nlp = blk.nlp
+        rti = self.solver.startswith("rti_")
+        raw = out.raw
+        if raw is None:
+            self._forget(blk)
+            self._fallback(blk, out.error or "solver error", out.iterations)
+            return
+        iters = out.iterations
         w = raw.w
-        violation = _violation(nlp, raw.g, blk.ubg)
+        violation = row_violation(nlp, raw.g, blk.ubg)
         finite = bool(np.all(np.isfinite(w))) and float(np.max(np.abs(w), initial=0.0)) < 1e6
         # even an unconverged iterate is the best start for the next tick (the robots move
         # little in a step), so a hard instance converges over a few ticks
@@ -420,6 +462,7 @@ class TeamMPC:
     def reset(self) -> None:
         """Forget the previous solutions and plans (the next solve is a cold start)."""
         self._warm, self._warm_pair, self._executing, self._block_of = {}, {}, {}, {}
+        self._pool.reset()
 
     # -- warm starts -------------------------------------------------------------------------------
     def _remember(self, blk: _Block, raw: SimpleNamespace) -> None:
@@ -661,11 +704,6 @@ class TeamMPC:
 # ---------------------------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------------------------
-
-
-def _violation(nlp: BlockNLP, g: np.ndarray, ubg: np.ndarray) -> float:
-    """Largest violation of the block's rows (same units as the rows)."""
-    return max(float(np.max(nlp.lbg - g, initial=0.0)), float(np.max(g - ubg, initial=0.0)))
 
 
 def _severity(blk: _Block) -> tuple[int, bool, bool]:

@@ -55,6 +55,8 @@ IPOPT is about 1.5-2x slower per block; the SQP variants fall back on many biped
 cycles on a singular KKT system, casadi issues #3141 / #2350; osqp's accuracy leaves the
 dynamics violated beyond `FEASIBILITY_TOL`), and one SQP iteration a tick leaves cost gaps of
 up to 30-75 %."""
+FEASIBILITY_TOL = 1e-4
+"""Largest constraint violation of an accepted iterate (same units as the constraints)."""
 MAX_ITER_STATUSES = frozenset({"Maximum_Iterations_Exceeded", "Maximum_Iterations_Reached"})
 """Statuses of an iterate stopped at its iteration cap (IPOPT/FATROP, sqpmethod)."""
 OK_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
@@ -553,6 +555,11 @@ class BlockNLP:
 # ---------------------------------------------------------------------------------------------
 # numpy twins: cold-start guesses and fallback plans (no solver)
 # ---------------------------------------------------------------------------------------------
+
+
+def row_violation(nlp: BlockNLP, g: np.ndarray, ubg: np.ndarray) -> float:
+    """Largest violation of the block's rows (same units as the rows)."""
+    return max(float(np.max(nlp.lbg - g, initial=0.0)), float(np.max(g - ubg, initial=0.0)))
 
 
 def simulate_biped(

@@ -37,7 +37,8 @@ def window_points(center_xy: tuple[float, float] | np.ndarray, cfg: MPCConfig) -
     k, h = cfg.window_cells, window_spacing_m(cfg)
     origin = np.asarray(center_xy, dtype=float) - cfg.window_half_m
     ii, jj = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
-    return origin + h * np.stack([ii.ravel(), jj.ravel()], axis=-1)
+    points: np.ndarray = origin + h * np.stack([ii.ravel(), jj.ravel()], axis=-1)
+    return points
 
 
 @dataclass(frozen=True)

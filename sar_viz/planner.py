@@ -62,9 +62,11 @@ class RobotView:
 class Planner:
     """Search assignment + team MPC. The MPC (CasADi, IPOPT) is built once and survives resets."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, *, mpc_processes: int = 1) -> None:
+        """`mpc_processes=2` solves the MPC's blocks on two processes (the same plans;
+        `sar_viz.mpc_pool`)."""
         self.scenario = scenario
-        self.mpc = TeamMPC(scenario)
+        self.mpc = TeamMPC(scenario, processes=mpc_processes)
         self.candidates = auction.candidate_grid(scenario.map.size_m,
                                                  scenario.assignment.n_candidates)
         self.assign_cfg: AssignmentConfig = scenario.assignment
@@ -163,7 +165,8 @@ class Planner:
             order = tuple(r.id for r in sorted(team, key=lambda r: float(r.xy @ normal)))
             self._carry_sides[subject_id] = order
         k = order.index(rid)
-        return normal * spacing * (k - (len(team) - 1) / 2.0)
+        offset: FloatArray = normal * spacing * (k - (len(team) - 1) / 2.0)
+        return offset
 
     def _clip_to_map(self, xy: tuple[float, float]) -> tuple[float, float]:
         sx, sy = self.scenario.map.size_m

@@ -110,7 +110,8 @@ def stop_signals() -> Iterator[Interrupt]:
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
                 steps: int | None = None, progress: bool = True,
                 plots: bool = True, overwrite: bool = False, record: bool = True,
-                commands: Sequence[ScheduledCommand] = ()) -> RunSummary:
+                commands: Sequence[ScheduledCommand] = (),
+                mpc_processes: int = 1) -> RunSummary:
     """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
     rows (and, with `record`, the state log `statelog.bin` a replay reads) are written as the
     run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after the current step with
@@ -120,13 +121,14 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     `commands` steer the run as a viewer did: each is given to the mission right before its
     step (`steering.ApplyCommands`), appears as a `command` event of that step, and the
     schedule is written to `out/commands.jsonl`; a command the mission refuses ends the run
-    with a SteeringError."""
+    with a SteeringError. `mpc_processes` as in `Mission` (the same rows either way)."""
     schedule = CommandSchedule(commands)
     with stop_signals() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
                            overwrite=overwrite, plots=plots)
         writers: list[Observer] = [WriteRows(writer)]
         recorder: StateRecorder | None = None
+        mission: Mission | None = None
         try:
             if len(schedule):
                 log = CommandLogWriter(out)
@@ -136,7 +138,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
             if record:
                 recorder = StateRecorder(out, seed, options.as_dict())
                 writers.append(recorder)
-            mission = Mission(scenario, seed=seed, options=options)
+            mission = Mission(scenario, seed=seed, options=options,
+                              mpc_processes=mpc_processes)
             rule = StopRule.of(mission, steps)
             observers: list[Observer] = [ApplyCommands(mission, schedule),
                                          CommandEvents(writers, schedule),
@@ -144,6 +147,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
                                                   enabled=progress and sys.stderr.isatty())]
             drive(mission, rule, observers, interrupted)
         finally:
+            if mission is not None:
+                mission.close()  # its MPC helper process, if any
             if recorder is not None:  # already closed by the loop, unless the mission failed
                 recorder.close(interrupted=True)
             summary = writer.close(interrupted=interrupted.is_set() or sys.exc_info()[0]
@@ -179,16 +184,26 @@ class _StageTimes(Observer):
         self.n_points = record.metrics.n_terrain_points
 
 
-def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None) -> dict[str, Any]:
-    """Run `steps` headless and report p50/p99 of each stage and of the whole tick."""
+def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
+                  mpc_processes: int = 1) -> dict[str, Any]:
+    """Run `steps` headless and report p50/p99 of each stage and of the whole tick.
+
+    `peak_rss_mb` is this process's peak resident memory plus the MPC helper's, if any (an
+    upper bound of the two together; each is also reported)."""
     t_start = time.perf_counter()
-    mission = Mission(scenario, seed=seed)
+    mission = Mission(scenario, seed=seed, mpc_processes=mpc_processes)
     build_s = time.perf_counter() - t_start
     times = _StageTimes()
     t_run = time.perf_counter()
-    # Keep stepping after the mission completes (everyone searches): the figures are per tick.
-    drive(mission, StopRule.fixed(steps), [times])
-    run_s = time.perf_counter() - t_run
+    try:
+        # Keep stepping after the mission completes (everyone searches): the figures are per
+        # tick.
+        drive(mission, StopRule.fixed(steps), [times])
+        run_s = time.perf_counter() - t_run
+        processes = mission.planner.mpc.processes
+        helper_rss = mission.planner.mpc.helper_peak_rss_mb() or 0.0
+    finally:
+        mission.close()
     ticks = times.ticks
     result: dict[str, Any] = {
         "scenario": scenario.name,
@@ -207,7 +222,10 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None)
         result["tick_p50_ms_at_100"] = early
         result["tick_p50_ms_at_end"] = late
         result["tick_growth_ratio"] = late / early if early > 0 else float("nan")
-    result["peak_rss_mb"] = peak_rss_mb()
+    result["mpc_processes"] = processes
+    result["main_peak_rss_mb"] = peak_rss_mb()
+    result["helper_peak_rss_mb"] = helper_rss
+    result["peak_rss_mb"] = result["main_peak_rss_mb"] + helper_rss
     return result
 
 

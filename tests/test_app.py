@@ -7,6 +7,7 @@ runs the widget's on_update / on_click callbacks synchronously (viser 1.1.1,
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
 import threading
@@ -23,7 +24,7 @@ from sar_viz.app import ViserApp
 from sar_viz.app import gui as gui_mod
 from sar_viz.app import scene as scene_mod
 from sar_viz.app.meshes import biped_mesh, quadrotor_mesh
-from sar_viz.app.server import serve
+from sar_viz.app.server import default_mission_factory, serve
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
 
 
@@ -909,3 +910,26 @@ def test_terrain_tiles_share_their_borders_and_only_changed_tiles_are_resent():
         assert scene.tiles_sent == 25 + changed + 25
     finally:
         server.stop()
+
+
+def test_replaced_and_stopped_missions_stop_their_mpc_helpers() -> None:
+    """`serve` runs two-process missions (`--mpc-processes auto`): a scenario switch stops
+    the old mission's helper, stopping the server stops the current one's."""
+    factory = functools.partial(default_mission_factory, mpc_processes=2)
+    viser_app = ViserApp("tiny", seed=0, host="127.0.0.1", port=free_port(), steps_per_s=30.0,
+                         mission_factory=factory)
+    viser_app.start()
+    try:
+        first = viser_app.mission
+        first_pid = first.planner.mpc.helper_pid  # type: ignore[union-attr]
+        assert first_pid is not None
+        viser_app.panels.scenario_dropdown.value = "paper_default"
+        assert viser_app.wait_idle(60.0) and viser_app.scenario_label == "paper_default"
+        assert first.planner.mpc.helper_pid is None  # type: ignore[union-attr]
+        current = viser_app.mission
+        assert current.planner.mpc.helper_pid is not None  # type: ignore[union-attr]
+        viser_app.panels.play.value = True
+        assert wait_until(lambda: viser_app.ticks >= 3, 60.0)
+    finally:
+        viser_app.stop()
+    assert current.planner.mpc.helper_pid is None  # type: ignore[union-attr]

@@ -93,12 +93,28 @@ def test_bench_json_has_the_documented_shape():
     assert {"stages", "tick", "n_terrain_points", "steps_per_s"} <= set(result)
     assert {"p50_ms", "p99_ms"} == set(result["tick"])
     assert "mpc" in result["stages"] and result["steps_per_s"] > 0
+    assert result["mpc_processes"] in (1, 2)  # auto: 2 where there are two cores
+    assert result["peak_rss_mb"] == pytest.approx(result["main_peak_rss_mb"]
+                                                  + result["helper_peak_rss_mb"])
+    assert (result["helper_peak_rss_mb"] > 0) == (result["mpc_processes"] == 2)
 
 
-@pytest.mark.parametrize("args", [["run", "--steps", "0"], ["serve", "--port", "70000"]])
+def test_bench_in_one_process_says_so():
+    out = sar_viz("bench", "--scenario", "tiny", "--steps", "3", "--json", "--no-components",
+                  "--mpc-processes", "1")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["mpc_processes"] == 1 and result["helper_peak_rss_mb"] == 0
+
+
+@pytest.mark.parametrize("args", [["run", "--steps", "0"], ["serve", "--port", "70000"],
+                                  ["bench", "--mpc-processes", "3"],
+                                  ["run", "--mpc-processes", "many"]])
 def test_bad_arguments_exit_2_with_a_message(args: list[str]):
     out = sar_viz(*args)
     assert out.returncode == 2 and "Traceback" not in out.stderr
+    if "--mpc-processes" in args:
+        assert "argument --mpc-processes: expected auto or 1 to 2, got" in out.stderr
 
 
 def test_ctrl_c_ends_a_run_after_the_current_step_and_the_summary_says_so(tmp_path: Path):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import queue
 import signal
 import sys
@@ -74,10 +75,19 @@ class ServeError(ValueError):
     """A server that cannot start as asked (host, seed, origins, scenarios): one clear line."""
 
 
-def default_mission_factory(scenario: Scenario, seed: int | None) -> SteerableMission:
+def default_mission_factory(scenario: Scenario, seed: int | None,
+                            mpc_processes: int = 1) -> SteerableMission:
     from sar_viz.mission import Mission
 
-    return Mission(scenario, seed=seed)
+    return Mission(scenario, seed=seed, mpc_processes=mpc_processes)
+
+
+def close_mission(mission: object) -> None:
+    """Stop what a replaced or finished mission still runs (its MPC helper process), if it
+    can say so (`Mission.close`; other factories' missions need not)."""
+    close = getattr(mission, "close", None)
+    if callable(close):
+        close()
 
 
 def _default_load(name_or_path: str) -> Scenario:
@@ -263,6 +273,7 @@ class ViserApp:
             self._thread = None
         if self.recording is not None:  # the tick thread is gone: nothing else writes it
             self.recording.close()
+        close_mission(self.mission)
         if self.server is not None:
             self.server.stop()
 
@@ -539,7 +550,9 @@ class ViserApp:
             self.command_log = []
             assert self.mission is not None  # a scenario loads only over a running mission
             self._install(self.mission, self.mission.reset(self.seed))
+            close_mission(mission)
             raise
+        close_mission(old[2])
         with self.panels.programmatic():
             set_value(self.panels.seed, seed)
         self._set_error(None)
@@ -595,7 +608,9 @@ class ViserApp:
         other_map = scenario.map.size_m != self.scenario.map.size_m
         self.playing = False
         self.scenario, self.scenario_label, self.seed = scenario, label, seed
+        previous = self.mission
         self._install(mission, record)
+        close_mission(previous)
         self.panels.bind_scenario(scenario, label)
         with self.panels.programmatic():
             set_value(self.panels.seed, seed)
@@ -722,6 +737,9 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help="require a random token, carried by the printed URL")
     parser.add_argument("--record-dir", default="runs", metavar="DIR",
                         help="where the Record toggle writes run directories (runs)")
+    from sar_viz.cli import add_mpc_processes_argument
+
+    add_mpc_processes_argument(parser)
 
 
 def seed_arg(text: str) -> int:
@@ -741,6 +759,9 @@ def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None =
     scenarios = args.scenario if isinstance(args.scenario, list) else [args.scenario]
     scenarios = [s for s in scenarios if s] or ["paper_default"]
     files = scenario_files(scenarios, getattr(args, "scenarios_dir", None))
+    if mission_factory is None:
+        processes = getattr(args, "mpc_processes", 1)
+        mission_factory = functools.partial(default_mission_factory, mpc_processes=processes)
     serve(scenarios[0], seed=args.seed, host=args.host, port=args.port,
           mission_factory=mission_factory, extra_scenarios=files,
           allow_origins=getattr(args, "allow_origin", ()), token=getattr(args, "token", False),

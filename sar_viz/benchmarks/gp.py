@@ -39,7 +39,8 @@ def _ms(samples_s: list[float]) -> tuple[float, float]:
 
 
 def _terrain(xy: np.ndarray) -> np.ndarray:
-    return 0.4 * np.sin(xy[:, 0] / 2.0) * np.cos(xy[:, 1] / 3.0) + 0.02 * xy[:, 0]
+    z: np.ndarray = 0.4 * np.sin(xy[:, 0] / 2.0) * np.cos(xy[:, 1] / 3.0) + 0.02 * xy[:, 0]
+    return z
 
 
 def _walk(size_m: float, steps: int, rng: np.random.Generator) -> np.ndarray:
@@ -47,7 +48,8 @@ def _walk(size_m: float, steps: int, rng: np.random.Generator) -> np.ndarray:
     a = np.array([0.3, 0.3]) * size_m
     b = np.array([0.7, 0.6]) * size_m
     t = np.minimum(np.arange(steps) * 0.16 / np.linalg.norm(b - a), 1.0)
-    return a + t[:, None] * (b - a)
+    path: np.ndarray = a + t[:, None] * (b - a)
+    return path
 
 
 def _local_map(size_m: float, n: int, rng: np.random.Generator,

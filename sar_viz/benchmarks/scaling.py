@@ -40,13 +40,15 @@ def row_scenario(label: str, side_m: float, n_bipeds: int, n_quads: int) -> Scen
     return scenario_from_dict(data, source="<scaling>", default_name=label)
 
 
-def run(steps: int = 300) -> list[dict[str, Any]]:
+def run(steps: int = 300, mpc_processes: int = 1) -> list[dict[str, Any]]:
     from sar_viz.runner import bench_mission
 
     out = []
     for label, side, nb, nq in ROWS:
-        result = bench_mission(row_scenario(label, side, nb, nq), steps=steps, seed=0)
-        result.pop("peak_rss_mb", None)  # one process runs every row: not per row
+        result = bench_mission(row_scenario(label, side, nb, nq), steps=steps, seed=0,
+                               mpc_processes=mpc_processes)
+        for key in ("peak_rss_mb", "main_peak_rss_mb"):  # one process runs every row
+            result.pop(key, None)
         out.append({"label": label, "side_m": side, "robots": nb + nq, **result})
     return out
 
