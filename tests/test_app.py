@@ -933,3 +933,25 @@ def test_replaced_and_stopped_missions_stop_their_mpc_helpers() -> None:
     finally:
         viser_app.stop()
     assert current.planner.mpc.helper_pid is None  # type: ignore[union-attr]
+
+
+def test_robot_nodes_follow_the_record(real_app: ViserApp) -> None:
+    """Poses set only where they changed still match the record: heading as viser's own
+    rotation about +z, footprints on the true ground under each robot."""
+    import viser.transforms as vtf
+
+    app = real_app
+    app.panels.play.value = True
+    assert wait_until(lambda: app.ticks >= 5, 60.0)
+    app.panels.pause.value = True
+    assert app.wait_idle(30.0) and app.scene is not None and app.record is not None
+    scene = app.scene
+    for robot in app.record.robots:
+        frame = scene.robot_frames[robot.id]
+        assert np.allclose(frame.position, robot.position_m, atol=1e-6)
+        expected = vtf.SO3.from_z_radians(float(robot.heading_rad)).wxyz
+        assert np.allclose(frame.wxyz, expected, atol=1e-9) or np.allclose(
+            frame.wxyz, -np.asarray(expected), atol=1e-9)
+        ground = scene.ground_height(np.array([robot.position_m[:2]]))[0]
+        assert np.allclose(scene.footprints[robot.id].position,
+                           (*robot.position_m[:2], ground + 0.05), atol=1e-6)

@@ -152,6 +152,17 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
     return np.stack([pts[:-1], pts[1:]], axis=1)
 
 
+def _place(handle: Any, position: Sequence[float] | np.ndarray,
+           wxyz: tuple[float, float, float, float] | None = None) -> None:
+    """Set a node's pose only where it changed: viser's own check (np.allclose on every
+    assignment) cost ~45 us a call, and most markers stand still from one step to the next."""
+    p = tuple(float(v) for v in position)
+    if p != tuple(handle.position.tolist()):
+        handle.position = p
+    if wxyz is not None and wxyz != tuple(handle.wxyz.tolist()):
+        handle.wxyz = wxyz
+
+
 def sample_grid(xs: np.ndarray, ys: np.ndarray, values: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Bilinear interpolation of `values` (len(ys), len(xs)) at points `xy` (M, 2), clamped."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -895,36 +906,37 @@ class MissionScene:
 
         order = [r.id for r in self.scenario.robots]
         by_id = {r.id: r for r in record.robots}
+        robots = [(rid, by_id[rid]) for rid in order if rid in by_id]
+        subjects = [(s, self.subjects[s.id]) for s in record.subjects if s.id in self.subjects]
+        # every height of the step in two grid lookups, not one per node (issue 11: the
+        # lookups were a third of the scene's cost on large_area's 12 robots and 6 subjects)
+        ground_xy = np.array([r.position_m[:2] for _, r in robots]
+                             + [s.position_m for s, _ in subjects], dtype=np.float64)
+        grounds = self.ground_height(ground_xy) if len(ground_xy) else np.zeros(0)
+        targets = np.array([r.target_m for _, r in robots], dtype=np.float64).reshape(-1, 2)
+        target_z = self.estimate_height(targets) + 0.1 if len(targets) else np.zeros(0)
         assign = np.zeros((len(order), 2, 3))
-        for i, rid in enumerate(order):
-            robot = by_id.get(rid)
-            if robot is None:
-                continue
+        for k, (rid, robot) in enumerate(robots):
             pos = np.asarray(robot.position_m, dtype=np.float64)
             frame = self.robot_frames[rid]
-            frame.position = pos
-            frame.wxyz = vtf.SO3.from_z_radians(float(robot.heading_rad)).wxyz
-            ground = float(self.ground_height(pos[None, :2])[0])
-            self.footprints[rid].position = (pos[0], pos[1], ground + 0.05)
+            half = 0.5 * float(robot.heading_rad)  # a rotation about +z as a unit quaternion
+            _place(frame, pos, (math.cos(half), 0.0, 0.0, math.sin(half)))
+            _place(self.footprints[rid], (pos[0], pos[1], float(grounds[k]) + 0.05))
             plan = np.asarray(robot.plan_m, dtype=np.float64).reshape(-1, 3)
             if len(plan):
                 self.plans[rid].points = polyline_segments(plan)
-            target = np.asarray(robot.target_m, dtype=np.float64)
-            tz = float(self.estimate_height(target[None, :])[0]) + 0.1
-            self.target_rings[rid].position = (target[0], target[1], tz)
+            tx, ty, tz = float(targets[k, 0]), float(targets[k, 1]), float(target_z[k])
+            _place(self.target_rings[rid], (tx, ty, tz))
+            i = order.index(rid)
             assign[i, 0] = pos
-            assign[i, 1] = (target[0], target[1], tz)
+            assign[i, 1] = (tx, ty, tz)
         self.assignment_lines.points = assign
         self._update_candidates(record, mission)
 
-        for subject in record.subjects:
-            handle = self.subjects.get(subject.id)
-            if handle is None:
-                continue
+        for j, (subject, handle) in enumerate(subjects):
             x, y = subject.position_m
-            ground = float(self.ground_height(np.array([[x, y]]))[0])
             lift = 1.2 if subject.status == "carried" else self._marker_m(0.3)
-            handle.position = (x, y, ground + lift)
+            _place(handle, (x, y, float(grounds[len(robots) + j]) + lift))
             handle.color = colors.STATUS_RGB.get(subject.status, (255, 0, 255))
         self._update_labels(record)
 
