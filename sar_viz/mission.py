@@ -103,7 +103,7 @@ class Mission:
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
-        """Stop the MPC's helper processes, if any (the mission still steps, in one process)."""
+        """Stop the MPC's helper process, if any (the mission still steps, in one process)."""
         self.planner.mpc.close()
 
     def reset(self, seed: int | None = None) -> StepRecord:
