@@ -239,7 +239,10 @@ class TeamMPC:
         self._solver_options = dict(solver_options or {})
         self._nlps: dict[tuple[int, int], BlockNLP] = {}
         self.builds: Counter[tuple[int, int]] = Counter()
-        """How often each block shape (n_bipeds, n_quads) was built (once each)."""
+        """How often each block shape (n_bipeds, n_quads) was built: once, and again after each
+        `reset` that follows a solve (see `reset`)."""
+        self._solved = False
+        """A block solver has run since the solvers were built."""
         # what every tick starts from: per robot and per biped pair, so blocks may regroup
         self._warm: dict[str, dict[str, dict[str, np.ndarray]]] = {}
         self._warm_pair: dict[frozenset[str], dict[str, dict[str, np.ndarray]]] = {}
@@ -356,6 +359,7 @@ class TeamMPC:
             blk.solve_ms += (time.perf_counter() - t1) * 1e3
             if job is not None:
                 jobs.append((blk, job))
+        self._solved = self._solved or bool(jobs)
         outcomes = self._pool.solve([(blk.robots, job) for blk, job in jobs])
         for (blk, _), out in zip(jobs, outcomes, strict=True):
             t1 = time.perf_counter()
@@ -460,9 +464,18 @@ class TeamMPC:
         self._set_executing(blk)
 
     def reset(self) -> None:
-        """Forget the previous solutions and plans (the next solve is a cold start)."""
+        """Forget the previous solutions and plans (the next solve is a cold start), and the
+        solvers' own state: FATROP keeps some from one solve to the next (`sar_viz.mpc_pool`),
+        so after solves every shape is built afresh (~0.5 s for the three every mission needs;
+        larger groups when they next occur), and a reset mission is the same as a new one."""
         self._warm, self._warm_pair, self._executing, self._block_of = {}, {}, {}, {}
-        self._pool.reset()
+        fresh = self._solved
+        if fresh:
+            self._nlps = {}
+            for shape in self._expected_shapes():
+                self._nlp_for(shape)
+            self._solved = False
+        self._pool.reset(fresh_solvers=fresh)
 
     # -- warm starts -------------------------------------------------------------------------------
     def _remember(self, blk: _Block, raw: SimpleNamespace) -> None:

@@ -160,6 +160,10 @@ def _helper_main(conn: multiprocessing.connection.Connection) -> None:
                 return
             if kind == "solve":
                 conn.send(("solved", [solve_block(nlp_for(job.shape), job) for job in payload]))
+            elif kind == "rebuild":  # a reset: fresh solvers (FATROP keeps state between solves)
+                nlps.clear()
+                for shape in shapes:
+                    nlp_for(shape)
             elif kind == "peak_rss":  # Linux reports ru_maxrss in KiB
                 conn.send(("peak_rss", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
     except (EOFError, OSError, KeyboardInterrupt):
@@ -254,9 +258,15 @@ class BlockSolverPool:
             loads[lane] += expected[i]
         return [sorted(lane) for lane in lanes]
 
-    def reset(self) -> None:
-        """Forget the iteration counts (a new mission: the deal starts from the shapes)."""
+    def reset(self, fresh_solvers: bool) -> None:
+        """A new mission: forget the iteration counts (the deal starts from the shapes) and,
+        with `fresh_solvers`, lane 1's solvers (the helper rebuilds its shapes before it
+        solves again; the caller rebuilds lane 0's)."""
         self._iterations = {}
+        if fresh_solvers:
+            self._lane1 = {}
+            if self._helper is not None and self._helper.alive:
+                self._helper.send(("rebuild", None))
 
     def close(self) -> None:
         """Stop the helper (also done when the pool is collected, and at exit); its lane goes

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -62,6 +63,27 @@ def test_reset_replays_the_same_mission(tiny):
     m.reset(5)
     again = [_fingerprint(r) for r in _run(m, 15)]
     assert first == again
+
+
+def test_a_reset_mission_is_the_same_as_a_new_one_to_the_bit():
+    """FATROP keeps state from one solve to the next: before `reset` rebuilt the block solvers,
+    this large_area mission, reset after 150 steps of another seed, drifted from a new one at
+    step 140. Here the reset one solves on two processes (its helper rebuilds its lane too)."""
+    sc = load_scenario("large_area")
+    new = Mission(sc, seed=0)
+    expected = [pickle.dumps(replace(new.step(), stage_ms={})) for _ in range(145)]
+    reused = Mission(sc, seed=1, mpc_processes=2)
+    try:
+        for _ in range(150):
+            reused.step()
+        reused.reset(0)
+        got = [pickle.dumps(replace(reused.step(), stage_ms={})) for _ in range(145)]
+        assert reused.planner.mpc.processes == 2
+    finally:
+        reused.close()
+    first = next((i + 1 for i, (a, b) in enumerate(zip(expected, got, strict=True)) if a != b),
+                 None)
+    assert first is None, f"the reset mission differs from step {first}"
 
 
 def test_different_seeds_differ(tiny):
