@@ -141,7 +141,11 @@ def parse_processes(text: str) -> int:
 def _helper_main(conn: multiprocessing.connection.Connection) -> None:
     """The helper's loop: take the models, build the shapes, say so, then solve what it is
     sent, in order, until told to stop (or until the pipe closes: the parent is gone)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    # Ctrl-C, and a SIGTERM or SIGHUP sent to the whole process group, are the parent's to
+    # handle: it finishes the step it is in (this lane's half included, so an interrupted run
+    # is a prefix of an uninterrupted one), then closes the pipe, which ends this loop
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
     nlps: dict[Shape, BlockNLP] = {}
     try:
         models, solver, options, shapes = conn.recv()
@@ -326,6 +330,9 @@ class _Helper:
                 [sys.executable, "-m", "sar_viz.mpc_pool", str(theirs.fileno())],
                 pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL, env=env, close_fds=True,
+                # its own session: a terminal's Ctrl-C or a signal to the parent's process
+                # group does not reach it, not even before `_helper_main` ignores them
+                start_new_session=True,
             )
         except OSError as err:
             _log.info("MPC helper process not started (%s): solving in one process", err)

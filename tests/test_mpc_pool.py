@@ -177,3 +177,29 @@ def test_a_script_without_a_main_guard_runs_once(tmp_path: Path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("script ran") == 1 and "processes 2" in out.stdout
     assert "Traceback" not in out.stderr
+
+
+def test_the_helper_leaves_signals_to_its_parent():
+    """A SIGTERM to the process group (a service manager stopping `sar-viz run`) must not cut
+    the helper off mid-step: the parent finishes the step, then closes the pipe."""
+    import signal
+
+    sc = load_scenario("paper_default")
+    one = Mission(sc, seed=0, mpc_processes=1)
+    two = Mission(sc, seed=0, mpc_processes=2)
+    try:
+        for _ in range(3):
+            one.step()
+            two.step()
+        pid = two.planner.mpc.helper_pid
+        assert pid is not None
+        for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
+            os.kill(pid, sig)
+        for _ in range(5):
+            a, b = one.step(), two.step()
+            assert pickle.dumps(replace(a, stage_ms={})) == pickle.dumps(replace(b, stage_ms={}))
+        assert two.planner.mpc.helper_pid == pid and _alive(pid)
+    finally:
+        one.close()
+        two.close()
+    assert not _alive(pid)
