@@ -10,7 +10,8 @@ way (`tests/test_mpc_pool.py` checks whole missions).
 
 What crosses the pipe per tick is numbers: each lane-1 block's start, parameters and bounds
 out, its iterate back (a few kB). The helper is a fresh interpreter (`python -m
-sar_viz.mpc_pool FD`) that ends when the pipe closes, so it never outlives this process.
+sar_viz.mpc_pool FD`) in its own session that leaves signals to this process and ends when the
+pipe closes, so it never outlives this process nor stops in the middle of a step.
 
 The resume rule (`solve_block`) runs wherever the block is solved: a cold start that hits
 `max_iter` is resumed from its iterate, a warm start only while its iterate is infeasible.
