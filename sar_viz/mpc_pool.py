@@ -139,26 +139,38 @@ def parse_processes(text: str) -> int:
 # ---------------------------------------------------------------------------------------------
 
 
+class BlockSolvers:
+    """One lane's solvers: a `BlockNLP` per shape, built on first use from the models."""
+
+    def __init__(self, models: BlockModels, solver: str, options: Mapping[str, object]):
+        self._models, self._solver, self._options = models, solver, dict(options)
+        self._nlps: dict[Shape, BlockNLP] = {}
+
+    def __call__(self, shape: Shape) -> BlockNLP:
+        nlp = self._nlps.get(shape)
+        if nlp is None:
+            nlp = self._nlps[shape] = BlockNLP(*shape, self._models, self._solver, self._options)
+        return nlp
+
+    def fresh(self, shapes: Sequence[Shape] = ()) -> None:
+        """Drop every solver (and FATROP's state with it); build `shapes` now."""
+        self._nlps = {}
+        for shape in shapes:
+            self(shape)
+
+
 def _helper_main(conn: multiprocessing.connection.Connection) -> None:
-    """The helper's loop: take the models, build the shapes, say so, then solve what it is
-    sent, in order, until told to stop (or until the pipe closes: the parent is gone)."""
+    """The helper's loop: take the models, build the shapes, then solve what it is sent, in
+    order, until told to stop (or until the pipe closes: the parent is gone)."""
     # Ctrl-C, and a SIGTERM or SIGHUP sent to the whole process group, are the parent's to
     # handle: it finishes the step it is in (this lane's half included, so an interrupted run
     # is a prefix of an uninterrupted one), then closes the pipe, which ends this loop
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
-    nlps: dict[Shape, BlockNLP] = {}
     try:
         models, solver, options, shapes = conn.recv()
-
-        def nlp_for(shape: Shape) -> BlockNLP:
-            if shape not in nlps:
-                nlps[shape] = BlockNLP(*shape, models, solver, options)
-            return nlps[shape]
-
-        for shape in shapes:
-            nlp_for(shape)
-        conn.send(("ready", tuple(shapes)))
+        nlp_for = BlockSolvers(models, solver, options)
+        nlp_for.fresh(shapes)
         while True:
             kind, payload = conn.recv()
             if kind == "stop":
@@ -166,9 +178,7 @@ def _helper_main(conn: multiprocessing.connection.Connection) -> None:
             if kind == "solve":
                 conn.send(("solved", [solve_block(nlp_for(job.shape), job) for job in payload]))
             elif kind == "rebuild":  # a reset: fresh solvers (FATROP keeps state between solves)
-                nlps.clear()
-                for shape in shapes:
-                    nlp_for(shape)
+                nlp_for.fresh(shapes)
             elif kind == "peak_rss":  # Linux reports ru_maxrss in KiB
                 conn.send(("peak_rss", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
     except (EOFError, OSError, KeyboardInterrupt):
@@ -198,9 +208,8 @@ class BlockSolverPool:
         if not 1 <= processes <= LANES:
             raise ValueError(f"MPC processes must be 1 to {LANES}, got {processes}")
         self._lane0 = lane0
-        self._models, self._solver, self._options = models, solver, dict(options)
-        self._lane1: dict[Shape, BlockNLP] = {}
-        """Lane 1's solvers when this process runs that lane."""
+        self._lane1 = BlockSolvers(models, solver, options)
+        """Lane 1's solvers when this process runs that lane (built on first use)."""
         self.processes = processes
         self._helper = _Helper.start(models, solver, options, shapes) if processes > 1 else None
         self._iterations: dict[Any, int] = {}
@@ -231,19 +240,20 @@ class BlockSolverPool:
         jobs = [job for _, job in keyed_jobs]
         outcomes: dict[int, SolveOutcome] = {}
         helper = self._helper if self._helper is not None and self._helper.alive else None
-        sent = bool(lanes[1]) and helper is not None and helper.send(
-            ("solve", [jobs[i] for i in lanes[1]]))
+        if helper is not None and not (lanes[1] and helper.send(
+                ("solve", [jobs[i] for i in lanes[1]]))):
+            helper = None  # nothing sent: nothing to wait for
         for i in lanes[0]:
             outcomes[i] = solve_block(self._lane0(jobs[i].shape), jobs[i])
         answers: list[SolveOutcome] | None = None
-        if sent and helper is not None:
+        if helper is not None:
             answers = helper.receive("solved", HELPER_TIMEOUT_S)
         if answers is None or len(answers) != len(lanes[1]):
             if self._helper is not None and not self._lane1_moved:
                 _log.warning("MPC lane 1 continues in this process with new solvers: the "
                              "mission's records now differ from an uninterrupted run's")
                 self._lane1_moved = True
-            answers = [solve_block(self._lane1_nlp(jobs[i].shape), jobs[i]) for i in lanes[1]]
+            answers = [solve_block(self._lane1(jobs[i].shape), jobs[i]) for i in lanes[1]]
         outcomes.update(zip(lanes[1], answers, strict=True))
         ordered = [outcomes[i] for i in range(len(jobs))]
         self._iterations = {key: out.iterations for (key, _), out in
@@ -269,7 +279,7 @@ class BlockSolverPool:
         solves again; the caller rebuilds lane 0's)."""
         self._iterations = {}
         if fresh_solvers:
-            self._lane1 = {}
+            self._lane1.fresh()
             if self._helper is not None and self._helper.alive:
                 self._helper.send(("rebuild", None))
 
@@ -277,12 +287,6 @@ class BlockSolverPool:
         """Stop the helper (also done when the pool is collected, and at exit); its lane goes
         on in this process, with new solvers."""
         self._finalizer()
-
-    def _lane1_nlp(self, shape: Shape) -> BlockNLP:
-        nlp = self._lane1.get(shape)
-        if nlp is None:
-            nlp = self._lane1[shape] = BlockNLP(*shape, self._models, self._solver, self._options)
-        return nlp
 
 
 def expected_cost(shape: Shape, iterations: int | None) -> float:
@@ -365,15 +369,11 @@ class _Helper:
     def receive(self, expected: str, timeout_s: float) -> Any:
         """The payload of the answer to the last request, of kind `expected` (None if the
         helper failed: it is stopped)."""
-        deadline = time.monotonic() + timeout_s
         try:
-            while True:  # the first answer may follow the helper's "ready"
-                if not self.conn.poll(max(0.0, deadline - time.monotonic())):
-                    self._fail(f"no answer in {timeout_s:g} s")
-                    return None
-                kind, payload = self.conn.recv()
-                if kind != "ready":
-                    break
+            if not self.conn.poll(timeout_s):
+                self._fail(f"no answer in {timeout_s:g} s")
+                return None
+            kind, payload = self.conn.recv()
         except (EOFError, OSError, ValueError):
             self._fail("its pipe closed")
             return None

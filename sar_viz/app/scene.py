@@ -906,17 +906,17 @@ class MissionScene:
 
         order = [r.id for r in self.scenario.robots]
         by_id = {r.id: r for r in record.robots}
-        robots = [(rid, by_id[rid]) for rid in order if rid in by_id]
+        robots = [(i, rid, by_id[rid]) for i, rid in enumerate(order) if rid in by_id]
         subjects = [(s, self.subjects[s.id]) for s in record.subjects if s.id in self.subjects]
         # every height of the step in two grid lookups, not one per node (issue 11: the
         # lookups were a third of the scene's cost on large_area's 12 robots and 6 subjects)
-        ground_xy = np.array([r.position_m[:2] for _, r in robots]
+        ground_xy = np.array([r.position_m[:2] for _, _, r in robots]
                              + [s.position_m for s, _ in subjects], dtype=np.float64)
         grounds = self.ground_height(ground_xy) if len(ground_xy) else np.zeros(0)
-        targets = np.array([r.target_m for _, r in robots], dtype=np.float64).reshape(-1, 2)
+        targets = np.array([r.target_m for _, _, r in robots], dtype=np.float64).reshape(-1, 2)
         target_z = self.estimate_height(targets) + 0.1 if len(targets) else np.zeros(0)
         assign = np.zeros((len(order), 2, 3))
-        for k, (rid, robot) in enumerate(robots):
+        for k, (i, rid, robot) in enumerate(robots):
             pos = np.asarray(robot.position_m, dtype=np.float64)
             frame = self.robot_frames[rid]
             half = 0.5 * float(robot.heading_rad)  # a rotation about +z as a unit quaternion
@@ -927,7 +927,6 @@ class MissionScene:
                 self.plans[rid].points = polyline_segments(plan)
             tx, ty, tz = float(targets[k, 0]), float(targets[k, 1]), float(target_z[k])
             _place(self.target_rings[rid], (tx, ty, tz))
-            i = order.index(rid)
             assign[i, 0] = pos
             assign[i, 1] = (tx, ty, tz)
         self.assignment_lines.points = assign
