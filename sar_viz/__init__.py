@@ -7,3 +7,7 @@ import os
 # ~10x when another process holds a core. One thread unless the user asked otherwise; this only
 # takes effect when sar_viz is imported before numpy (the CLI, the server, the tests' conftest).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from sar_viz import _moved  # noqa: E402 - after the BLAS setting, which must come first
+
+_moved.install()

@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from sar_viz.config import MAX_SEED
+from sar_viz.runs.statelog import StateLogError
+from sar_viz.runs.steering import SteeringError
 from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
-from sar_viz.statelog import StateLogError
-from sar_viz.steering import SteeringError
 
 if TYPE_CHECKING:
     from sar_viz.mission import MissionOptions
@@ -207,7 +207,7 @@ def add_mpc_processes_argument(p: argparse.ArgumentParser) -> None:
 
 
 def _mpc_processes(text: str) -> int:
-    from sar_viz.mpc_pool import parse_processes
+    from sar_viz.planner.mpc.pool import parse_processes
 
     try:
         return parse_processes(text)
@@ -242,7 +242,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from sar_viz.scltl import compile_scltl
+    from sar_viz.supervisor.scltl import compile_scltl
 
     # load_scenario runs every check `run` and `serve` rely on (field rules and bounds, the
     # relations between fields, every formula compiled): "ok" means the mission will build.
@@ -263,14 +263,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from sar_viz.report import fresh_run_dir
-    from sar_viz.runner import run_mission
+    from sar_viz.runs.report import fresh_run_dir
+    from sar_viz.runs.runner import run_mission
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
     commands = []
     if args.commands is not None:
-        from sar_viz.report import read_commands
+        from sar_viz.runs.report import read_commands
 
         commands = read_commands(args.commands)
     out = args.out or fresh_run_dir(Path("runs") / f"{sc.name}-s{seed}")
@@ -292,7 +292,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from sar_viz.runner import bench_mission
+    from sar_viz.runs.runner import bench_mission
 
     if args.scaling:
         from sar_viz.benchmarks import scaling
@@ -327,8 +327,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
-    from sar_viz.experiment import run_experiment
-    from sar_viz.sweep import ExperimentError
+    from sar_viz.sweeps.experiment import run_experiment
+    from sar_viz.sweeps.sweep import ExperimentError
 
     sc = load_scenario(args.scenario)
     try:
@@ -343,8 +343,8 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from sar_viz.sweep import load_sweep, preflight, run_sweep, stop_signals
-    from sar_viz.sweep_dask import DaskBackend
+    from sar_viz.sweeps.dask_backend import DaskBackend
+    from sar_viz.sweeps.sweep import load_sweep, preflight, run_sweep, stop_signals
 
     sweep = load_sweep(args.sweep)  # every key and cell checked before anything starts
     out = args.out or Path("runs") / args.sweep.stem
@@ -366,13 +366,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from sar_viz.app.replay_app import run_replay
+    from sar_viz.app.replay.replay_app import run_replay
 
     return run_replay(args)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from sar_viz.app.export import run_export
+    from sar_viz.app.replay.export import run_export
 
     return run_export(args)
 
@@ -384,7 +384,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     for name in args.scenario:  # fail early, with a clear message, before starting anything
         load_scenario(name)
     try:
-        return run_serve(args)  # 0 after Ctrl-C, SIGTERM or SIGHUP (README: Commands)
+        return run_serve(args)  # 0 after Ctrl-C, SIGTERM or SIGHUP (docs/commands.md)
     except ServeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

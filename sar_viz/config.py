@@ -14,7 +14,7 @@ nested table has no rule, so a new field cannot silently lack one.
 
 Upper bounds on values whose cost grows with them (the MAX_* constants) were chosen from what
 still runs near real time (one tick per D = 0.4 s), measured with
-`OPENBLAS_NUM_THREADS=1 python -m sar_viz.benchmarks.bounds` (README "Scenario format"), and
+`OPENBLAS_NUM_THREADS=1 python -m sar_viz.benchmarks.bounds` (docs/scenarios.md), and
 admit the large scenarios the project plans (100 x 100 m to 200 x 200 m, 24 robots).
 """
 
@@ -25,8 +25,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import Field, dataclass, field
 from types import MappingProxyType
 from typing import Any, Literal
-
-from sar_viz import scltl
 
 RobotKind = Literal["biped", "quadrotor"]
 ROBOT_KINDS: tuple[str, ...] = ("biped", "quadrotor")
@@ -110,11 +108,6 @@ MAX_TASKS = 32
 """Robot tasks ([[tasks]]) and names per observation: each is searched at every allocation."""
 MAX_FORMULAS = 64
 """Named formulas; each is compiled on load (a few ms each for the paper's)."""
-MAX_FORMULA_CHARS = scltl.MAX_FORMULA_CHARS
-"""Formula text (1000), bounded where the parser is: `sar_viz.scltl`. With MAX_FORMULA_DEPTH
-(64 levels of nesting) and scltl's work bound on building the automaton (MAX_WORK, a few
-seconds at most), `check` never hangs or recurses without bound on a formula."""
-MAX_FORMULA_DEPTH = scltl.MAX_DEPTH
 BELIEF_MARGIN_FRACTION = 0.1
 """Random belief points keep this fraction of the map size away from each edge."""
 MAX_SEED = 2**31 - 1
@@ -151,7 +144,7 @@ class Rule:
     """None when the value is acceptable, else what was expected. Never called with None: an
     optional field left out (`n_max`, `position_m`) has nothing to check."""
     describe: str
-    """The whole rule in words (documentation, the README's bounds table)."""
+    """The whole rule in words (documentation: the bounds table of docs/scenarios.md)."""
     shown: Callable[[Any], str] | None = None
     low: float | None = None
     """Smallest number (or number in an array) the rule admits, for range rules."""
@@ -421,7 +414,7 @@ class BeliefConfig:
     """Belief GP sigma_f: the spread of a belief in [0, 1]. The training targets
     exp(-|s - p|^2 / 2c^2) of samples s ~ N(p, c^2 I) are uniform on (0, 1) (exp(-E), E ~ Exp(1)),
     whose std is 1/sqrt(12) ~ 0.29; with sigma_f = 1 the UCB's std term (alpha_b = 3) outweighed
-    the belief itself (README "Fidelity")."""
+    the belief itself (docs/fidelity.md)."""
     noise_std: float = field(default=0.1, metadata=in_range(1e-3, 10.0))
     """Belief GP observation noise std."""
     cell_m: float = field(default=0.5, metadata=in_range(0.1, 10.0))
@@ -463,7 +456,7 @@ class TerrainGPConfig:
 class SensingConfig:
     """Sensors (SPEC section 2): each robot's range sensor sees a disk of the ground whose radius
     follows from the sensor's height and field of view; a detection sensor sees subjects within
-    a radius. Nothing here was tuned to reproduce a figure (README "Fidelity")."""
+    a radius. Nothing here was tuned to reproduce a figure (docs/fidelity.md)."""
 
     biped_sensor_height_m: float = field(default=1.3, metadata=positive(10.0))
     """Height of a biped's range sensor above the ground (Digit's head sensors) [m]."""
@@ -574,7 +567,7 @@ class MPCConfig:
     """Weight of the squared lateral slope of each biped step (paper Sec. VI)."""
     heading_weight: float = field(default=0.2, metadata=non_negative(MAX_MPC_WEIGHT))
     """Weight of facing the target, |target - position|^2 (1 - cos(heading error)) a step (not
-    in the paper; see `sar_viz.mpc`)."""
+    in the paper; see `sar_viz.planner.mpc.team`)."""
     slope_cost: bool = True
     """Slope minimization on/off (the paper's ablation)."""
     window_half_m: float = field(default=2.5, metadata=positive(50.0))
@@ -585,7 +578,7 @@ class MPCConfig:
     """Solver iteration cap per tick."""
     solver: Literal["fatrop", "ipopt"] = "fatrop"
     """NLP solver of the MPC blocks: FATROP exploits their stage-wise structure (about twice
-    as fast as IPOPT here, same plans within 0.03 % of a converged solve; README "Speed")."""
+    as fast as IPOPT here, same plans within 0.03 % of a converged solve; docs/speed.md)."""
 
 
 @dataclass(frozen=True)
@@ -633,8 +626,8 @@ class AssignmentConfig:
     """A candidate some robot has come within `reach_m` of is no longer a search target, until
     every candidate has been reached (then all return). Not in the paper: without it the time
     score, which with Table I's weights spans ~10x the belief score, makes a robot whose
-    surroundings are explored shuttle between two neighbouring candidates for ever (README
-    "Fidelity")."""
+    surroundings are explored shuttle between two neighbouring candidates for ever
+    (docs/fidelity.md)."""
 
 
 @dataclass(frozen=True)

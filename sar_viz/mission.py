@@ -22,11 +22,12 @@ from numpy.typing import NDArray
 
 from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
 from sar_viz.enums import SubjectStatus
-from sar_viz.estimator import METRICS_GRID, Estimator
+from sar_viz.estimator.estimator import METRICS_GRID, Estimator
+from sar_viz.estimator.maps import BeliefMap, TerrainMap
 from sar_viz.events import EventLog
 from sar_viz.kinds import profile
-from sar_viz.maps import BeliefMap, TerrainMap
-from sar_viz.planner import Planner, RobotView
+from sar_viz.messages import PickUp, RescueTeam
+from sar_viz.planner.planner import Planner, RobotView
 from sar_viz.record import (
     AddWindZone,
     AutomatonView,
@@ -42,11 +43,11 @@ from sar_viz.record import (
     StepRecord,
     SubjectState,
 )
-from sar_viz.scltl import Automaton
-from sar_viz.simulator import PickUp, RescueTeam, Simulator
-from sar_viz.supervisor import UNTRAVERSABLE_HYSTERESIS, Supervisor
+from sar_viz.simulator.simulator import Simulator
+from sar_viz.simulator.world import World, draw_belief_points
+from sar_viz.supervisor.scltl import Automaton
+from sar_viz.supervisor.supervisor import UNTRAVERSABLE_HYSTERESIS, Supervisor
 from sar_viz.timing import StageClock
-from sar_viz.world import World, draw_belief_points
 
 __all__ = ["METRICS_GRID", "STAGES", "UNTRAVERSABLE_HYSTERESIS", "WIND_MID_RADIUS_M", "Mission",
            "MissionOptions", "automaton_view"]
@@ -93,8 +94,8 @@ class Mission:
     def __init__(self, scenario: Scenario, seed: int | None = None,
                  options: MissionOptions | None = None, *, mpc_processes: int = 1) -> None:
         """`mpc_processes=2` solves the MPC's blocks on two processes, this one and a helper
-        (the same records as one, to the bit: `sar_viz.mpc_pool`); `close()` stops the helper,
-        as do collecting the mission and leaving the interpreter."""
+        (the same records as one, to the bit: `sar_viz.planner.mpc.pool`); `close()` stops the
+        helper, as do collecting the mission and leaving the interpreter."""
         self.scenario = scenario
         self.options = options or MissionOptions()
         self.events = EventLog()

@@ -4,7 +4,7 @@ A file only overrides: every key it leaves out keeps the dataclass default in `s
 (SPEC.md section 2, the paper's Table I). TOML key names are exactly the dataclass field names,
 so `sar_viz/config.py` is the reference for every key, its unit and its meaning.
 
-Format (a compact example; `static_scenarios/paper_default.toml` shows every section)::
+Format (a compact example; `sar_viz/scenarios/paper_default.toml` shows every section)::
 
     # One comment line saying what the scenario is for.
     name = "example"                 # optional; defaults to the file stem
@@ -116,13 +116,13 @@ sets it to the file's path.
 
 Every problem raises one `ScenarioError` whose message reads
 `<file>: <key path>: expected <what>, got <value>`, e.g.
-`static_scenarios/x.toml: mpc.horizon: expected a positive integer, got -3`.
+`x.toml: mpc.horizon: expected a positive integer, got -3`.
 
 What is checked: each field against the rule declared beside it in `sar_viz/config.py` (its
 range, including the upper bounds on costly values), then the relations between fields
 (`_check_map_positions` ... `_check_team`), and every formula is compiled by
-`sar_viz.scltl.compile_scltl` as the mission will compile it. A scenario this module returns
-builds a `Mission` and steps: `sar-viz check` saying ok means `run` and `serve` will run it.
+`sar_viz.supervisor.scltl.compile_scltl` as the mission will compile it. A scenario this module
+returns builds a `Mission` and steps: `sar-viz check` saying ok means `run` and `serve` will run it.
 """
 
 from __future__ import annotations
@@ -147,12 +147,11 @@ from sar_viz import config
 from sar_viz.config import (
     BELIEF_MARGIN_FRACTION,
     ENVIRONMENT_OBSERVATIONS,
-    MAX_FORMULA_CHARS,
     ROBOT_OBSERVATIONS,
     Scenario,
     rule_of,
 )
-from sar_viz.scltl import ScltlError, compile_scltl
+from sar_viz.supervisor.scltl import MAX_FORMULA_CHARS, ScltlError, compile_scltl
 
 __all__ = [
     "ScenarioError",
@@ -165,7 +164,8 @@ __all__ = [
     "scenario_to_toml",
 ]
 
-SCENARIO_DIR_NAME = "static_scenarios"
+SCENARIO_DIR_NAME = "scenarios"
+"""The bundled scenarios: `sar_viz/scenarios/*.toml`, package data of the wheel."""
 
 MAX_FILE_BYTES = 4 * 2**20
 """Largest scenario file read: 1000 hills and 250 ridges take ~100 kB."""
@@ -207,23 +207,13 @@ class _Invalid(Exception):
 
 
 def scenario_dirs() -> list[Traversable]:
-    """Folders searched for bundled scenarios, first match wins.
-
-    1. `static_scenarios/` at the repository root next to the `sar_viz` package (a checkout or
-       an editable install), 2. `sar_viz/static_scenarios/` inside the installed package (a
-       wheel; pyproject maps the repo folder there).
-    """
-    dirs: list[Traversable] = []
-    repo = Path(__file__).resolve().parent.parent / SCENARIO_DIR_NAME
-    if repo.is_dir():
-        dirs.append(repo)
+    """Folders searched for bundled scenarios: `sar_viz/scenarios/`, in a checkout, an editable
+    install or a wheel alike (importlib.resources finds package data wherever it is)."""
     try:
         packaged = resources.files("sar_viz").joinpath(SCENARIO_DIR_NAME)
-        if packaged.is_dir() and not (isinstance(packaged, Path) and packaged.resolve() == repo):
-            dirs.append(packaged)
-    except (ModuleNotFoundError, OSError):  # a frozen or unusual install: the repo dir suffices
-        pass
-    return dirs
+    except (ModuleNotFoundError, OSError):  # pragma: no cover - an unusual frozen install
+        return []
+    return [packaged] if packaged.is_dir() else []
 
 
 def _bundled() -> dict[str, Traversable]:
@@ -267,7 +257,7 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
     """Read and check a scenario: a path to a `.toml` file, or a bundled scenario's bare name.
 
     A `str` without a path separator and without a `.toml` suffix that is not an existing file
-    is a bundled name (`paper_default` -> `static_scenarios/paper_default.toml`).
+    is a bundled name (`paper_default` -> `sar_viz/scenarios/paper_default.toml`).
     """
     text: str
     if isinstance(path_or_name, Path) or _looks_like_path(str(path_or_name)):

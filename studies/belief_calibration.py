@@ -1,4 +1,4 @@
-"""Belief-score calibration at step 0 (issue 12, README "Fidelity"): over seeds, how the belief
+"""Belief-score calibration at step 0 (docs: Fidelity): over seeds, how the belief
 score S_b = mu + alpha_b sigma ranks the candidate nearest each subject, how S_b correlates with
 the belief mean mu, and how the spread of each weighted score term compares.
 
@@ -21,8 +21,8 @@ import sys
 
 import numpy as np
 
-from sar_viz import auction
-from sar_viz.gp import GaussianProcess
+from sar_viz.planner import auction
+from sar_viz.estimator.gp import GaussianProcess
 from sar_viz.kinds import profile
 from sar_viz.mission import Mission
 from sar_viz.scenario import load_scenario

@@ -3,7 +3,7 @@
 It is cheap (no GP, no MPC) so app tests can run many ticks quickly, and it is scriptable:
 `fail_next_step` makes the next `step()` raise, and every applied command is kept in `applied`.
 Robots walk straight at their targets; the terrain estimate converges to the truth around the
-robots (its version bumps each step). Each subject's real automaton (`sar_viz.tasks.
+robots (its version bumps each step). Each subject's real automaton (`sar_viz.supervisor.tasks.
 SubjectTracker` on the scenario's formula) steps on `found`, on environment changes and on the
 rescue, and picks the team: S1 goes to a quadrotor without wind and to the two bipeds with wind
 (SPEC section 1), which is all a viewer needs to show.
@@ -47,8 +47,8 @@ from sar_viz.record import (
     SubjectState,
     TargetChoice,
 )
-from sar_viz.scltl import compile_scltl
-from sar_viz.tasks import UNSATISFIABLE, SubjectTracker
+from sar_viz.supervisor.scltl import compile_scltl
+from sar_viz.supervisor.tasks import UNSATISFIABLE, SubjectTracker
 
 
 class ScenarioError(ValueError):

@@ -7,7 +7,7 @@ from fake_mission import FakeMission
 
 from sar_viz.mission import Mission
 from sar_viz.record import MissionView, SteerableMission
-from sar_viz.replay import ReplayMission
+from sar_viz.runs.replay import ReplayMission
 
 
 def fake_is_steerable(m: FakeMission) -> SteerableMission:

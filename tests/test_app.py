@@ -22,8 +22,8 @@ from scipy.spatial.transform import Rotation
 
 from sar_viz.app import ViserApp
 from sar_viz.app import gui as gui_mod
-from sar_viz.app import scene as scene_mod
-from sar_viz.app.meshes import biped_mesh, quadrotor_mesh
+from sar_viz.app.scene import scene as scene_mod
+from sar_viz.app.scene.meshes import biped_mesh, quadrotor_mesh
 from sar_viz.app.server import default_mission_factory, serve
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
 
@@ -300,8 +300,7 @@ def _vertex_rgb(glb: bytes) -> np.ndarray:
 
 
 def test_display_settings_recolour_terrain(app: ViserApp) -> None:
-    from sar_viz.app import colors
-
+    from sar_viz.app.scene import colors
     terrain = app.mission.terrain_grid()
 
     def expected(values: np.ndarray, table, lo: float, hi: float) -> np.ndarray:
@@ -515,14 +514,14 @@ def test_the_mission_and_its_fake_offer_what_viewers_use():
             assert {src for src, _, _ in view.edges} == set(view.states)
 
 
-# -- the scene a person reads at a glance (issue 17) ------------------------------------------
+# -- the scene a person reads at a glance -----------------------------------------------------
 
 
 def _views():
     """Real automata: tiny's S1 / S2 and one with a rejecting sink."""
     from sar_viz.mission import automaton_view
     from sar_viz.scenario import load_scenario
-    from sar_viz.scltl import compile_scltl
+    from sar_viz.supervisor.scltl import compile_scltl
 
     sc = load_scenario("tiny")
     views = [automaton_view(sid, compile_scltl(sc.formulas[sid])) for sid in ("S1", "S2")]
@@ -544,8 +543,7 @@ def _guard_holds(text: str, letter: frozenset[str]) -> bool:
 def test_automaton_svg_has_one_node_per_state_and_marks_the_current_one() -> None:
     import xml.etree.ElementTree as ET
 
-    from sar_viz.app import automaton_svg
-
+    from sar_viz.app.scene import automaton_svg
     views, _ = _views()
     for view in views:
         for current in view.states:
@@ -572,8 +570,7 @@ def test_automaton_drawing_guards_agree_with_the_automaton() -> None:
     import itertools
     import re
 
-    from sar_viz.app import automaton_svg
-
+    from sar_viz.app.scene import automaton_svg
     views, compile_scltl = _views()
     formulas = {"S1": None, "S2": None, "S3": "!wind U (found & X rescued_quad)"}
     for view in views:
@@ -598,8 +595,7 @@ def test_automaton_drawing_guards_agree_with_the_automaton() -> None:
 
 
 def test_automaton_layout_routes_edges_apart() -> None:
-    from sar_viz.app import automaton_svg
-
+    from sar_viz.app.scene import automaton_svg
     views, _ = _views()
     for view in views:
         lay = automaton_svg.layout(view)
@@ -622,8 +618,7 @@ def test_automaton_layout_routes_edges_apart() -> None:
 
 
 def test_automaton_drawing_says_rejected_unsatisfiable_and_accepted() -> None:
-    from sar_viz.app import automaton_svg
-
+    from sar_viz.app.scene import automaton_svg
     views, _ = _views()
     s1, _, s3 = views
     assert "rejected" in automaton_svg.automaton_html(s3, s3.sink, status="found")
@@ -645,8 +640,7 @@ def test_automaton_drawing_says_rejected_unsatisfiable_and_accepted() -> None:
 def test_legend_colour_bar_is_the_scene_colour_map() -> None:
     import re
 
-    from sar_viz.app import colors, legend
-
+    from sar_viz.app.scene import colors, legend
     bar = legend.ColourBar("terrain_std", "Terrain std", "m", colors.VIRIDIS, 0.0, 0.45,
                            0.1, 0.3)
     text = legend.colour_bar_html(bar)
@@ -880,7 +874,7 @@ def test_guard_lets_well_formed_scene_clicks_through_and_only_those() -> None:
 
 
 def test_terrain_tiles_share_their_borders_and_only_changed_tiles_are_resent():
-    """A 100 m map is cut into ~20 m tiles (issue 11): together they cover every vertex once
+    """A 100 m map is cut into ~20 m tiles: together they cover every vertex once
     but for the shared borders, and a refresh re-sends only the tiles whose data changed."""
     tiles = scene_mod.MissionScene.tile_slices(101, 61, (100.0, 60.0))
     assert len(tiles) == 5 * 3

@@ -1,11 +1,11 @@
-"""Tests of sar_viz.auction against independent references.
+"""Tests of sar_viz.planner.auction against independent references.
 
 - score terms: a per-robot, per-candidate loop over the paper's Eq. 12-15;
 - ellipse geometry: the focal-distance definition of an ellipse;
 - segment intersection: an exact rational (fractions.Fraction) parametric test, a different
   algorithm from the orientation test under test;
 - consensus: brute force over every target tuple;
-- the bounded assignment (issue 11): today's algorithm, frozen in tests/auction_reference.py,
+- the bounded assignment: today's algorithm, frozen in tests/auction_reference.py,
   which it must reproduce bit for bit on small T, and brute force on pruned cases.
 """
 
@@ -22,7 +22,8 @@ import auction_reference as today
 import numpy as np
 import pytest
 
-from sar_viz.auction import (
+from sar_viz.config import AssignmentConfig, KindWeights, MapConfig
+from sar_viz.planner.auction import (
     ELLIPSE_MIN_SEMI_MAJOR_M,
     AssignmentBudget,
     _GridIndex,
@@ -37,7 +38,6 @@ from sar_viz.auction import (
     segments_intersect_many,
     unit_disk_samples,
 )
-from sar_viz.config import AssignmentConfig, KindWeights, MapConfig
 
 V_MAX = {"biped": 0.4, "quadrotor": 1.5}
 
@@ -710,7 +710,7 @@ def test_a_kept_target_is_never_moved_and_the_others_plan_around_it():
 
 
 # =========================================================================== bounded work
-# (issue 11) The bounded assignment against today's algorithm (tests/auction_reference.py, a
+# The bounded assignment against today's algorithm (tests/auction_reference.py, a
 # frozen copy of the module before the change) and against brute force.
 
 EVERYTHING = AssignmentBudget(

@@ -303,7 +303,7 @@ def test_token_url_works_and_is_needed(browser) -> None:
         proc.kill()
 
 
-# -- the scene a person reads at a glance (issue 17) ---------------------------------------------
+# -- the scene a person reads at a glance --------------------------------------------------------
 
 SCREEN_JS = """
 (args) => {
@@ -339,7 +339,7 @@ def automaton_marks(page) -> dict[str, dict[str, object]]:
 def expected_states() -> dict[str, int]:
     """Number of states of each subject's minimal automaton, compiled here from the formulas."""
     from sar_viz.config import DEFAULT_FORMULAS
-    from sar_viz.scltl import compile_scltl
+    from sar_viz.supervisor.scltl import compile_scltl
 
     return {sid: len(compile_scltl(DEFAULT_FORMULAS[sid]).states) for sid in ("S1", "S2")}
 
@@ -559,7 +559,7 @@ def test_opening_view_frames_a_100_m_map(browser) -> None:
         big.kill()
 
 
-# -- planning the mission in the browser (issue 16) ---------------------------------------------
+# -- planning the mission in the browser --------------------------------------------------------
 
 
 def scene_nodes(page) -> set[str]:
@@ -644,7 +644,7 @@ def test_edit_place_apply_save_and_check(browser, tmp_path: Path) -> None:
         proc.kill()
 
 
-# -- replay and export (issue 14) -----------------------------------------------------------------
+# -- replay and export --------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -712,7 +712,7 @@ def _go_to_step(page, step: int) -> None:
 
 
 def _recorded_position(run_dir: Path, step: int, robot_id: str) -> tuple[float, ...]:
-    from sar_viz.statelog import read_state_log
+    from sar_viz.runs.statelog import read_state_log
 
     with read_state_log(run_dir) as log:
         return next(r.position_m for r in log.record(step).robots if r.id == robot_id)
@@ -765,8 +765,8 @@ def test_replay_play_advances_the_step(replay_page) -> None:
 
 
 def test_replay_next_event_lands_on_an_event(replay_page, recorded_run: Path) -> None:
-    from sar_viz.app.replay_app import JUMP_KINDS
-    from sar_viz.statelog import read_state_log
+    from sar_viz.app.replay.replay_app import JUMP_KINDS
+    from sar_viz.runs.statelog import read_state_log
 
     with read_state_log(recorded_run) as log:
         events = log.event_steps(JUMP_KINDS)
@@ -811,7 +811,7 @@ def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, br
             "() => window.__viserMutable && window.__viserMutable.nodePoseData"
             " && window.__viserMutable.nodePoseData['/robots/quad_0']", timeout=60_000)
         assert "playbackPath=mission.viser" in page.url
-        from sar_viz.statelog import read_state_log
+        from sar_viz.runs.statelog import read_state_log
 
         with read_state_log(recorded_run) as log:
             recorded = [next(r.position_m for r in log.record(k).robots if r.id == "quad_0")

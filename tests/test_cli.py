@@ -22,7 +22,7 @@ def test_scenarios_lists_every_bundled_file_with_a_description():
     out = sar_viz("scenarios")
     assert out.returncode == 0, out.stderr
     names = {line.split()[0] for line in out.stdout.splitlines() if line.strip()}
-    bundled = {p.stem for p in (ROOT / "static_scenarios").glob("*.toml")}
+    bundled = {p.stem for p in (ROOT / "sar_viz" / "scenarios").glob("*.toml")}
     assert bundled <= names
     assert {"paper_default", "windy", "rugged", "large_team"} <= names
     for line in out.stdout.splitlines():
@@ -147,7 +147,7 @@ def test_ctrl_c_ends_a_run_after_the_current_step_and_the_summary_says_so(tmp_pa
 
 
 def test_steps_may_exceed_the_scenario_step_limit(tmp_path: Path):
-    text = (ROOT / "static_scenarios" / "tiny.toml").read_text()
+    text = (ROOT / "sar_viz" / "scenarios" / "tiny.toml").read_text()
     scenario = tmp_path / "short.toml"
     scenario.write_text(text.replace("max_steps = 300", "max_steps = 3"))
     assert "max_steps = 3" in scenario.read_text()
@@ -245,7 +245,7 @@ def test_an_earlier_run_is_kept_unless_overwrite_and_default_folders_are_fresh(t
         assert f"wrote {Path('runs') / expected}" in out.stdout
 
 
-# --- hostile scenarios: `check` and `run` refuse them in one clean line (issue 13) -------------
+# --- hostile scenarios: `check` and `run` refuse them in one clean line -----------------------
 
 
 def _toml_value(value: object) -> str:
@@ -267,7 +267,7 @@ def _toml_value(value: object) -> str:
 def _paper_default_with(path: str, value: object) -> str:
     import tomllib
 
-    data = tomllib.loads((ROOT / "static_scenarios" / "paper_default.toml").read_text())
+    data = tomllib.loads((ROOT / "sar_viz" / "scenarios" / "paper_default.toml").read_text())
     node = data
     keys = path.split(".")
     for k in keys[:-1]:

@@ -1,4 +1,4 @@
-"""Planning the mission in the browser (issue 16), in-process.
+"""Planning the mission in the browser, in-process.
 
 Clicks are simulated by calling the Edit folder's scene-click callback with a ray, the way
 viser calls it for a browser's `ScenePointerMessage`; widgets are driven by assigning their
@@ -22,7 +22,7 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from sar_viz.app import ViserApp
-from sar_viz.app.editing import (
+from sar_viz.app.edit.editing import (
     PLACE_KINDS,
     EditState,
     PlaceProps,
@@ -34,7 +34,7 @@ from sar_viz.app.editing import (
 from sar_viz.config import RobotConfig, SubjectConfig
 from sar_viz.mission import Mission
 from sar_viz.record import AddWindZone, RemoveWindZone, SetEnvironment
-from sar_viz.report import write_text_in
+from sar_viz.runs.report import write_text_in
 from sar_viz.scenario import ScenarioError, load_scenario, scenario_to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,7 +221,7 @@ def test_select_drag_and_delete(app: ViserApp) -> None:
 
 
 def ed_move(key: str, xy, final: bool):
-    from sar_viz.app.editing import MoveItem
+    from sar_viz.app.edit.editing import MoveItem
 
     return MoveItem(0, key, xy, final)
 
@@ -320,7 +320,7 @@ def test_save_downloads_to_the_asker_and_writes_only_when_asked(app: ViserApp,
 
 
 def save_command(cid: int, name: str, *, write: bool, overwrite: bool = False):
-    from sar_viz.app.editing import SaveScenario
+    from sar_viz.app.edit.editing import SaveScenario
 
     return SaveScenario(cid, name, write, overwrite)
 
@@ -374,7 +374,7 @@ def test_open_scenario_runs_an_uploaded_file_and_refuses_garbage(app: ViserApp) 
 
 
 def open_command(name: str, content: bytes):
-    from sar_viz.app.editing import OpenScenario
+    from sar_viz.app.edit.editing import OpenScenario
 
     return OpenScenario(0, name, content)
 
@@ -413,7 +413,7 @@ def test_two_browsers_share_one_edit_state_and_the_last_apply_wins(app: ViserApp
 
 
 def apply_command(cid: int):
-    from sar_viz.app.editing import ApplyEdits
+    from sar_viz.app.edit.editing import ApplyEdits
 
     return ApplyEdits(cid)
 
@@ -437,7 +437,7 @@ def test_hostile_edit_input_gives_one_message_and_no_traceback(app: ViserApp, ca
         click(app, origin, direction)
     assert len(ed.state.items()) == n_items
     assert "not a ray" in ed.status.problem
-    from sar_viz.app.editing import EditProps
+    from sar_viz.app.edit.editing import EditProps
 
     ed._enqueue(EditProps(0, "dragon", PlaceProps()))  # an unknown kind: ignored
     ed._enqueue(ed_move("robot:999", (1.0, 1.0), final=True))

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sar_viz.experiment import VARIANTS, mean_ci, run_experiment
 from sar_viz.scenario import load_scenario
+from sar_viz.sweeps.experiment import VARIANTS, mean_ci, run_experiment
 
 
 def test_mean_ci_matches_the_textbook_t_interval():

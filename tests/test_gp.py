@@ -8,7 +8,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 from sklearn.gaussian_process.kernels import ConstantKernel as C
 
-from sar_viz.gp import GaussianProcess, _chol_rank_update
+from sar_viz.estimator.gp import GaussianProcess, _chol_rank_update
 
 ELL, S2, NOISE = 1.75, 0.45**2, 0.02**2
 

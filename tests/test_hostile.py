@@ -1,6 +1,6 @@
-"""The server under hostile input (issue 13): what a page, a script or a signal can send it.
+"""The server under hostile input: what a page, a script or a signal can send it.
 
-Clients here are `sar_viz.app.probe.ViserProbe`: they speak viser's websocket protocol as the
+Clients here are `sar_viz.app.bench.probe.ViserProbe`: they speak viser's websocket protocol as the
 browser does (msgpack frames, `GuiUpdateMessage {"uuid", "updates": {"value"}}`) but send what
 no honest browser would. Servers are an in-process `ViserApp` on the fake mission (fast), or a
 real `sar-viz serve` subprocess where the process itself is the subject (signals); all listen on
@@ -31,6 +31,7 @@ import websockets.exceptions
 
 from sar_viz.app import ViserApp
 from sar_viz.app import gui as gui_mod
+from sar_viz.app.bench.probe import BAD_VALUES, ViserProbe
 from sar_viz.app.commands import (
     LoadScenario,
     Pause,
@@ -42,7 +43,6 @@ from sar_viz.app.commands import (
     merge_batch,
 )
 from sar_viz.app.guard import MAX_FRAME_BYTES, OriginPolicy, check_gui_value, parse_authority
-from sar_viz.app.probe import BAD_VALUES, ViserProbe
 from sar_viz.record import SetAblation, SetEnvironment, SetWeights
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -393,7 +393,7 @@ def test_scenarios_dir_files_load_and_errors_stay_on_the_console(capfd, tmp_path
 
     folder = tmp_path / "scenarios"
     folder.mkdir()
-    shutil.copy(ROOT / "static_scenarios" / "tiny.toml", folder / "mine.toml")
+    shutil.copy(ROOT / "sar_viz" / "scenarios" / "tiny.toml", folder / "mine.toml")
     (folder / "broken.toml").write_text(f'name = "broken"\n{SECRET_KEY} = 1\n')
     (folder / "notes.txt").write_text("not a scenario")
     files = scenario_files(["fake_tiny"], str(folder))
@@ -674,7 +674,7 @@ def test_both_serve_parsers_take_the_same_options() -> None:
     assert CLI_SEED_MAX == SEED_MAX
 
 
-# -- the Edit folder's messages (issue 16) ------------------------------------------------------
+# -- the Edit folder's messages ---------------------------------------------------------------
 
 
 def _upload_start(button_uuid: str, transfer: str, size: int, parts: int | None = None,

@@ -1,6 +1,6 @@
 """The local GP against scikit-learn's exact GP, finite differences, and its own locality.
 
-Issue 11's accuracy bounds, over the whole map, on the data the mission's maps hold:
+The large-area accuracy bounds, over the whole map, on the data the mission's maps hold:
 mean RMS difference <= 0.005 m and max <= 0.03 m, std within 0.01 m, slope RMS difference
 <= 0.01, and an RMS error against the true terrain no more than 5 % above the exact GP's.
 The references: sklearn's GaussianProcessRegressor with the same fixed kernel (optimizer=None),
@@ -17,13 +17,13 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 from sklearn.gaussian_process.kernels import ConstantKernel as C
 
-import sar_viz.maps as maps_mod
+import sar_viz.estimator.maps as maps_mod
 from sar_viz.config import MapConfig, TerrainGPConfig
-from sar_viz.localgp import LocalGP, LocalGPSettings
-from sar_viz.maps import BeliefMap, TerrainMap
+from sar_viz.estimator.localgp import LocalGP, LocalGPSettings
+from sar_viz.estimator.maps import BeliefMap, TerrainMap
 from sar_viz.mission import Mission
 from sar_viz.scenario import load_scenario
-from sar_viz.world import World, draw_belief_points
+from sar_viz.simulator.world import World, draw_belief_points
 
 ELL, S2, NOISE = 1.75, 0.45**2, 0.02**2
 
@@ -215,13 +215,13 @@ def test_bad_inputs_raise_clear_errors():
         gp.add([[np.nan, 1.0]], [1.0])
 
 
-# ------------------------------------------------------------- mission data (issue 11 bounds)
+# ---------------------------------------------------------- mission data (large-area bounds)
 
 
 @pytest.fixture(scope="module")
 def paper_mission():
     """paper_default, seed 0, run to its end (~170 steps) with local-GP maps (by default a
-    20 m map uses the exact GP, see sar_viz.maps.EXACT_MAX_CELLS)."""
+    20 m map uses the exact GP, see sar_viz.estimator.maps.EXACT_MAX_CELLS)."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(maps_mod, "DEFAULT_BACKEND", "local")
         m = Mission(load_scenario("paper_default"), seed=0)

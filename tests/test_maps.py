@@ -1,7 +1,7 @@
 """Terrain and belief maps: cell bounding, slopes, belief data, grids, tiles, averages.
 
-The maps use the local GP (sar_viz.localgp); its accuracy against the exact GP on mission data
-is tested in tests/test_localgp.py. Here the references are the exact GP on the map's own data
+The maps use the local GP (sar_viz.estimator.localgp); its accuracy against the exact GP on mission
+data is tested in tests/test_localgp.py. Here the references are the exact GP on the map's own data
 (`data()`), finite differences, and the formulas of the paper / SPEC.
 """
 
@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import sar_viz.maps as maps_mod
+import sar_viz.estimator.maps as maps_mod
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
-from sar_viz.gp import GaussianProcess
-from sar_viz.localgp import LocalGP, LocalGPSettings
-from sar_viz.maps import EXACT_MAX_CELLS, TILE_M, BeliefMap, ExactBackend, TerrainMap
+from sar_viz.estimator.gp import GaussianProcess
+from sar_viz.estimator.localgp import LocalGP, LocalGPSettings
+from sar_viz.estimator.maps import EXACT_MAX_CELLS, TILE_M, BeliefMap, ExactBackend, TerrainMap
 
 MAP = MapConfig(size_m=(20.0, 20.0))
 BACKENDS = ["exact", "local"]

@@ -179,7 +179,7 @@ def test_commands_between_steps_never_crash(tiny):
 
 @pytest.mark.parametrize("name", [n for n, _ in list_scenarios()])
 def test_every_bundled_scenario_runs_and_searches_before_it_finds(name):
-    """Issue 12: belief points and subjects keep `belief.min_start_distance_m` from every start,
+    """Belief points and subjects keep `belief.min_start_distance_m` from every start,
     so no bundled scenario finds a subject in its first 10 steps (several seeds; the 100 m map
     one, it is the slow one)."""
     sc = load_scenario(name)
@@ -225,7 +225,7 @@ def test_a_searching_robot_changes_target_only_when_it_is_due():
 def test_searchers_targets_are_conflict_free_after_every_assignment():
     """The robots that keep their target are fixed points of the consensus, so the team's
     segments after a partial re-assignment are still conflict-free (paper Sec. V-A2)."""
-    from sar_viz.auction import conflict_matrix
+    from sar_viz.planner.auction import conflict_matrix
 
     m = Mission(load_scenario("paper_default"), seed=4)
     previous = m.reset(4)

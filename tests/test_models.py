@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from sar_viz.config import BipedConfig, QuadrotorConfig
-from sar_viz.models import (
+from sar_viz.kinds.dynamics import (
     lip_step,
     lip_stop_foot_m,
     local_slopes,

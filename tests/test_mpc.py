@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig
-from sar_viz.models import lip_step, local_slopes, quad_hover_input, quad_step_plant
-from sar_viz.mpc import BAND_PENALTY, Plan, SlopeWindow, TeamMPC, window_points
-from sar_viz.mpc_partition import horizon_reach_m
+from sar_viz.kinds.dynamics import lip_step, local_slopes, quad_hover_input, quad_step_plant
+from sar_viz.messages import Plan
+from sar_viz.planner.mpc.partition import horizon_reach_m
+from sar_viz.planner.mpc.team import BAND_PENALTY, SlopeWindow, TeamMPC, window_points
 
 REGRESSION = Path(__file__).parent / "data" / "mpc_regression.json"
 TOL = 1e-5  # the solver's constraint tolerance (acceptable_constr_viol_tol)
@@ -376,7 +377,7 @@ def test_heading_term_turns_a_carrier_that_faces_away(heading_away: float):
 
 
 # ---------------------------------------------------------------------------------------------
-# the block split (sar_viz.mpc_partition): exact, collision-safe, built once per shape
+# the block split (sar_viz.planner.mpc.partition): exact, collision-safe, built once per shape
 
 
 def _random_feasible_walk(rng: np.random.Generator, mpc: TeamMPC, v0: float) -> np.ndarray:

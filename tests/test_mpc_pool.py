@@ -1,5 +1,5 @@
-"""The MPC's blocks on two processes (`sar_viz.mpc_pool`): the same records as one process, a
-deal that balances the lanes, and a helper that never outlives or breaks its mission."""
+"""The MPC's blocks on two processes (`sar_viz.planner.mpc.pool`): the same records as one process,
+a deal that balances the lanes, and a helper that never outlives or breaks its mission."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from sar_viz.mission import Mission
-from sar_viz.mpc_pool import (
+from sar_viz.planner.mpc.pool import (
     LANES,
     BlockSolverPool,
     SolveJob,
@@ -128,7 +128,7 @@ def test_a_killed_helper_leaves_the_mission_running_in_one_process(caplog):
         assert pid is not None and mission.planner.mpc.helper_peak_rss_mb() > 50
         mission.planner.mpc._pool._helper.process.kill()  # type: ignore[union-attr]
         mission.planner.mpc._pool._helper.process.wait()  # type: ignore[union-attr]
-        with caplog.at_level(logging.WARNING, logger="sar_viz.mpc_pool"):
+        with caplog.at_level(logging.WARNING, logger="sar_viz.planner.mpc.pool"):
             for _ in range(10):
                 record = mission.step()
         assert mission.planner.mpc.processes == 1 and mission.planner.mpc.helper_pid is None
@@ -159,8 +159,8 @@ def test_close_and_collection_stop_the_helper():
 
 
 def test_a_script_without_a_main_guard_runs_once(tmp_path: Path):
-    """The helper is a fresh `python -m sar_viz.mpc_pool`, not multiprocessing's spawn, which
-    would import the user's script again in the helper."""
+    """The helper is a fresh `python -m sar_viz.planner.mpc.pool`, not multiprocessing's spawn,
+    which would import the user's script again in the helper."""
     script = tmp_path / "plain.py"
     script.write_text(textwrap.dedent("""
         import sar_viz

@@ -2,7 +2,7 @@
 
 The references are independent of the code under test: the poses the *live* server put on its
 scene nodes (captured step by step while it ran the real mission), the state log read back by
-`sar_viz.statelog` itself, the headless rerun of `sar-viz run --commands`, and the .viser file
+`sar_viz.runs.statelog` itself, the headless rerun of `sar-viz run --commands`, and the .viser file
 decoded here by hand (zstd + msgpack, the layout viser documents in `StateSerializer`).
 """
 
@@ -24,15 +24,15 @@ import zstandard
 
 from sar_viz.app import ViserApp
 from sar_viz.app.commands import Pause, Play, Reset, StepOnce
-from sar_viz.app.export import RECORDING_NAME, export_run
 from sar_viz.app.recording import SetRecording, live_run_name
-from sar_viz.app.replay_app import JUMP_KINDS, ReplayApp, Seek, SeekEvent
-from sar_viz.app.replay_bench import bench_jumps
+from sar_viz.app.replay.bench import bench_jumps
+from sar_viz.app.replay.export import RECORDING_NAME, export_run
+from sar_viz.app.replay.replay_app import JUMP_KINDS, ReplayApp, Seek, SeekEvent
 from sar_viz.cli import main as cli_main
 from sar_viz.record import Command, SetAblation, SetAlphas, SetEnvironment, SetWeights
-from sar_viz.report import read_commands
-from sar_viz.statelog import STATE_LOG_NAME, StateLog, read_state_log
-from sar_viz.steering import (
+from sar_viz.runs.report import read_commands
+from sar_viz.runs.statelog import STATE_LOG_NAME, StateLog, read_state_log
+from sar_viz.runs.steering import (
     COMMAND_EVENT,
     ScheduledCommand,
     SteeringError,
@@ -310,7 +310,8 @@ def seek(app: ReplayApp, command: object) -> None:
 def test_replay_puts_the_live_poses_on_the_robots_bit_for_bit(
         live_run: LiveRun, replay_app: ReplayApp) -> None:
     app = replay_app
-    assert type(app.mission).__module__ == "sar_viz.app.replay_app"  # no Mission: no planning
+    # no Mission: no planning
+    assert type(app.mission).__module__ == "sar_viz.app.replay.replay_app"
     log = read_state_log(live_run.run_dir)
     for k in (17, 3, STEPS, 0, 29, 12, 29):
         seek(app, Seek(k))

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from sar_viz.mission import Mission
-from sar_viz.report import RunWriter, metrics_columns
+from sar_viz.runs.report import RunWriter, metrics_columns
 from sar_viz.scenario import load_scenario, scenario_to_toml
 
 

@@ -11,17 +11,18 @@ import pytest
 
 from sar_viz.config import RobotConfig, SubjectConfig
 from sar_viz.enums import RobotKind, SubjectStatus, TaskBehaviour
-from sar_viz.estimator import Estimator
+from sar_viz.estimator.estimator import Estimator
 from sar_viz.events import EventLog
 from sar_viz.kinds import PROFILES, profile
 from sar_viz.loop import Observer, StopRule, advance, drive
+from sar_viz.messages import Delivery, PickUp, RescueTeam
 from sar_viz.mission import Mission
-from sar_viz.planner import Planner, RobotView
+from sar_viz.planner.planner import Planner, RobotView
 from sar_viz.record import StepRecord
 from sar_viz.scenario import load_scenario
-from sar_viz.simulator import Delivery, PickUp, RescueTeam, Simulator
-from sar_viz.supervisor import Supervisor
-from sar_viz.world import World, draw_belief_points
+from sar_viz.simulator.simulator import Simulator
+from sar_viz.simulator.world import World, draw_belief_points
+from sar_viz.supervisor.supervisor import Supervisor
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +72,7 @@ def test_a_biped_on_a_plane_keeps_its_com_height_above_the_true_ground(paper):
     world, _ = _world(sc)
     sim = Simulator(sc, world)
     biped = sim.robots["biped_0"]
-    from sar_viz.mpc import Plan
+    from sar_viz.messages import Plan
 
     for u_f, dtheta in [(0.05, 0.1), (-0.05, -0.2), (0.0, 0.26), (-0.08, 0.0)]:
         before = biped.state.copy()

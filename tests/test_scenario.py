@@ -41,7 +41,7 @@ from sar_viz.scenario import (
 )
 
 BUNDLED = ("paper_default", "windy", "rugged", "large_team", "tiny")
-REPO_SCENARIOS = Path(__file__).resolve().parent.parent / "static_scenarios"
+REPO_SCENARIOS = Path(__file__).resolve().parent.parent / "sar_viz" / "scenarios"
 
 
 def toml_inline(value: Any) -> str:
@@ -96,7 +96,7 @@ def test_bundled_scenario_loads_and_round_trips(name, tmp_path):
     assert text.startswith("#"), "each bundled file starts with a comment"
     assert "description" in tomllib.loads(text)
     s = load_scenario(name)
-    assert s.name == name and s.source.endswith(f"static_scenarios/{name}.toml")
+    assert s.name == name and s.source.endswith(f"sar_viz/scenarios/{name}.toml")
     out = tmp_path / "resolved.toml"
     out.write_text(scenario_to_toml(s))
     back = load_scenario(out)
@@ -177,7 +177,7 @@ def test_a_file_only_overrides_and_ints_are_floats(tmp_path):
 
 
 def test_the_documented_example_loads(tmp_path):
-    """The format example in the module docstring (copied into the README) is a valid file."""
+    """The format example in the module docstring (copied into docs/scenarios.md) is valid."""
     block = scenario_module.__doc__.split("::\n\n", 1)[1].split("\nOther tables", 1)[0]
     path = tmp_path / "example.toml"
     path.write_text(textwrap.dedent(block))
@@ -487,7 +487,7 @@ def test_fuzzed_files_give_only_scenario_errors(tmp_path):
             assert str(exc).startswith(str(path)), exc
 
 
-# --- rules beside the fields (issue 10) --------------------------------------------------------
+# --- rules beside the fields -----------------------------------------------------------------
 
 
 def _config_dataclasses() -> list[type]:
@@ -568,7 +568,7 @@ def test_the_rule_is_read_from_the_field():
     assert not hasattr(scenario_module, "_RULES")
 
 
-# --- upper bounds on costly values, lower bounds against nonsense (issue 13 items 4, 5) -------
+# --- upper bounds on costly values, lower bounds against nonsense -----------------------
 
 
 def _team_area(size_m: tuple[float, float], n_bipeds: int, n_quads: int, n_subjects: int,

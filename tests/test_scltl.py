@@ -11,7 +11,7 @@ import pytest
 from flloat.parser.ltlf import LTLfParser
 
 from sar_viz.config import DEFAULT_FORMULAS, ENVIRONMENT_OBSERVATIONS, ROBOT_OBSERVATIONS
-from sar_viz.scltl import Automaton, ScltlError, compile_scltl, parse_scltl, to_text
+from sar_viz.supervisor.scltl import Automaton, ScltlError, compile_scltl, parse_scltl, to_text
 
 FLLOAT = LTLfParser()
 ATOM_POOL = ("a", "b", "c", "d")
@@ -350,7 +350,7 @@ def test_letters_true_and_trivial_formulas() -> None:
     assert "false" in f.describe(f.initial)
 
 
-# ---------------------------------------------------------------- bounds (issue 13)
+# ---------------------------------------------------------------------------- bounds
 
 
 def _nested(op: str, n: int) -> str:
@@ -358,8 +358,7 @@ def _nested(op: str, n: int) -> str:
 
 
 def test_nesting_is_bounded_without_recursion_errors(monkeypatch: pytest.MonkeyPatch) -> None:
-    from sar_viz import scltl
-
+    from sar_viz.supervisor import scltl
     depth = scltl.MAX_DEPTH
     assert compile_scltl(_nested("F", depth)).accepts([{"found"}])  # at the bound: fine
     with pytest.raises(ScltlError, match=f"nested deeper than {depth} levels"):
@@ -385,8 +384,7 @@ def test_nesting_is_bounded_without_recursion_errors(monkeypatch: pytest.MonkeyP
 
 
 def test_formula_text_is_bounded() -> None:
-    from sar_viz import scltl
-
+    from sar_viz.supervisor import scltl
     limit = scltl.MAX_FORMULA_CHARS
     ok = "F found" + " " * (limit - len("F found"))
     assert len(ok) == limit and compile_scltl(ok).accepts([{"found"}])
@@ -413,8 +411,7 @@ def test_costly_formulas_fail_fast_and_clearly(text: str) -> None:
 def test_many_states_fail_fast() -> None:
     import time
 
-    from sar_viz import scltl
-
+    from sar_viz.supervisor import scltl
     text = " & ".join(f"F({a} & X X X X X X found)" for a in KNOWN[:4])
     t0 = time.perf_counter()
     with pytest.raises(ScltlError, match=f"exceeds {scltl.MAX_STATES} states"):
@@ -431,8 +428,7 @@ def test_the_work_bound_does_not_depend_on_caches_or_hash_seed() -> None:
     import subprocess
     import sys
 
-    from sar_viz import scltl
-
+    from sar_viz.supervisor import scltl
     text = " & ".join(f"F({a} & X X found)" for a in KNOWN[:3]) + " | X X X wind U found"
     costs = []
     for _ in range(2):  # cold, then warm
@@ -440,7 +436,7 @@ def test_the_work_bound_does_not_depend_on_caches_or_hash_seed() -> None:
         compile_scltl(text, known_atoms=KNOWN)
         costs.append(scltl._work.spent - before)
     assert costs[0] == costs[1] > 1000
-    code = ("import sys; from sar_viz import scltl; "
+    code = ("import sys; from sar_viz.supervisor import scltl; "
             "scltl.compile_scltl(sys.argv[1], known_atoms=sys.argv[2].split(',')); "
             "print(scltl._work.spent)")
     for seed in ("1", "2"):

@@ -22,9 +22,8 @@ from sar_viz.cli import main as cli_main
 from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import Mission
 from sar_viz.record import Event, GridView, MissionView, StepRecord
-from sar_viz.replay import ReplayMission
-from sar_viz.scenario import load_scenario
-from sar_viz.statelog import (
+from sar_viz.runs.replay import ReplayMission
+from sar_viz.runs.statelog import (
     EVENT_KINDS,
     FORMAT_VERSION,
     MAGIC,
@@ -33,6 +32,7 @@ from sar_viz.statelog import (
     StateRecorder,
     read_state_log,
 )
+from sar_viz.scenario import load_scenario
 
 TINY_STEPS = 90
 KEYFRAME_EVERY = 5
@@ -302,7 +302,7 @@ def test_replay_does_not_import_the_mission() -> None:
     import subprocess
     import sys
 
-    code = ("import sys, sar_viz.replay, sar_viz.statelog; "
+    code = ("import sys, sar_viz.runs.replay, sar_viz.runs.statelog; "
             "print('sar_viz.mission' in sys.modules, 'casadi' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
@@ -315,8 +315,7 @@ def test_the_scene_draws_a_replay(tiny_run: TinyRun) -> None:
 
     import viser
 
-    from sar_viz.app import scene as scene_mod
-
+    from sar_viz.app.scene import scene as scene_mod
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -337,7 +336,7 @@ def test_the_scene_draws_a_replay(tiny_run: TinyRun) -> None:
 
 
 def test_records_round_trip_extra_and_fields_an_old_log_lacks(tmp_path: Path) -> None:
-    from sar_viz.statelog import _ENCODER, _RECORD_DECODER
+    from sar_viz.runs.statelog import _ENCODER, _RECORD_DECODER
 
     mission = fm.make_mission(fm.fake_scenario(), 0)
     record = dataclasses.replace(mission.step(),

@@ -27,9 +27,9 @@ from scipy import stats
 
 from sar_viz.cli import main
 from sar_viz.mission import MissionOptions
-from sar_viz.report import RunDirError
+from sar_viz.runs.report import RunDirError
 from sar_viz.scenario import ScenarioError, load_scenario
-from sar_viz.sweep import (
+from sar_viz.sweeps.sweep import (
     METRIC_COLUMNS,
     TIMING_COLUMNS,
     InProcessBackend,
@@ -220,7 +220,7 @@ def test_bad_sweep_files_give_one_line_naming_file_and_key(tmp_path: Path, text:
 def test_a_refused_value_carries_the_scenario_loaders_own_message(tmp_path: Path):
     # the reference: the same value in a scenario file, refused by load_scenario
     scenario = tmp_path / "s.toml"
-    scenario.write_text((ROOT / "static_scenarios" / "tiny.toml").read_text()
+    scenario.write_text((ROOT / "sar_viz" / "scenarios" / "tiny.toml").read_text()
                         + "\n[mpc]\nhorizon = -3\n")
     with pytest.raises(ScenarioError) as direct:
         load_scenario(scenario)
@@ -235,7 +235,7 @@ def test_a_refused_value_carries_the_scenario_loaders_own_message(tmp_path: Path
 def test_scenario_path_is_relative_to_the_sweep_file(tmp_path: Path):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "mine.toml").write_text(
-        (ROOT / "static_scenarios" / "tiny.toml").read_text())
+        (ROOT / "sar_viz" / "scenarios" / "tiny.toml").read_text())
     sweep = load_sweep(_write(tmp_path / "sub", 'scenario = "mine.toml"\nseeds = [0]\n'))
     assert sweep.scenario.name == "mine" and len(sweep.cells) == 1
 
@@ -363,7 +363,7 @@ def test_local_cluster_of_2_workers_gives_the_rows_of_this_process(
     """The 2-worker sweep of 8 runs: the table, the summary, the figures of the reference
     (the runs done in this process; the 1-worker LocalCluster gives them too, in
     test_cli_sweep_interrupted_by_sigint_then_resumed)."""
-    from sar_viz.sweep_dask import DaskBackend
+    from sar_viz.sweeps.dask_backend import DaskBackend
 
     sweep = load_sweep(_write(tmp_path, SWEEP))
     out = tmp_path / "out"

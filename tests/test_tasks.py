@@ -10,7 +10,7 @@ import pytest
 
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig, TaskConfig
 from sar_viz.scenario import ScenarioError, check_scenario
-from sar_viz.tasks import UNSATISFIABLE, Allocation, TaskAllocator, mapping_target
+from sar_viz.supervisor.tasks import UNSATISFIABLE, Allocation, TaskAllocator, mapping_target
 
 NO_ENV = {"wind": False, "untraversable": False}
 WIND = {"wind": True, "untraversable": False}

@@ -16,7 +16,7 @@ from sar_viz.config import (
     TerrainConfig,
 )
 from sar_viz.scenario import load_scenario
-from sar_viz.world import (
+from sar_viz.simulator.world import (
     BELIEF_MARGIN_FRACTION,
     ProceduralTerrain,
     World,

@@ -13,7 +13,7 @@ from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sar_viz.app.editing import EditCommand, MoveItem
+from sar_viz.app.edit.editing import EditCommand, MoveItem
 from sar_viz.record import Command as MissionCommand
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
 
@@ -127,7 +127,7 @@ def merge_batch(batch: Sequence[AnyCommand]) -> list[AnyCommand]:
     """`batch` without the commands a later one in it supersedes, in the original order.
 
     A Reset rebuilds the mission and the scene (tens of ms with the real mission), so 200 Reset
-    clicks that arrive together must cost one Reset, not 200 (issue 13). The state after the
+    clicks that arrive together must cost one Reset, not 200. The state after the
     merged batch is the state after the whole one: a dropped command only set what a later
     command of the same key sets again (a Reset re-applies the GUI's current settings, a
     LoadScenario replaces the mission).

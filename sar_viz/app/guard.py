@@ -1,4 +1,4 @@
-"""What the network may do to the app: who may connect, what a client may send (issue 13).
+"""What the network may do to the app: who may connect, what a client may send.
 
 Three checks sit between viser's websocket server and the app, each where its input enters:
 
@@ -387,7 +387,7 @@ ACCEPTED_MESSAGES: Mapping[str, Mapping[str, Callable[[object], bool]]] = {
 """The client messages that reach viser, with a check of each field. Add a type here when the
 app starts using it (`SceneNodeClickMessage`: the scene's clickable robots and subjects;
 `ScenePointerMessage`, the transform-control messages and the two upload messages: the Edit
-folder, issue 16)."""
+folder)."""
 UPLOAD_MESSAGES = frozenset({"FileTransferStartUpload", "FileTransferPart"})
 
 
@@ -656,7 +656,7 @@ class Guard:
                 self.refused[reason] += 1
                 self._say_once(f"refuse:{reason}",
                                f"refused a request from {connection.remote_address[0]}: "
-                               f"{reason} (see --allow-origin in the README)")
+                               f"{reason} (see --allow-origin in docs/network.md)")
                 return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {reason}\n")
             response = inner(connection, request) if inner is not None else None
             if isinstance(response, Awaitable):

@@ -139,7 +139,7 @@ class Panels:
         with gui.add_folder("View") as self.view_folder:
             self.terrain_colour = gui.add_dropdown("Terrain colour", ("std", "slope"))
             # Off by default: the costliest layer for a software renderer (measured with
-            # `python -m sar_viz.app.browser_fps`), and the estimate is what the robots know.
+            # `python -m sar_viz.app.bench.browser_fps`), and the estimate is what the robots know.
             self.show_truth = gui.add_checkbox("Show true terrain", False)
             self.show_belief = gui.add_checkbox(
                 "Colour by belief", True,

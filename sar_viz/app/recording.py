@@ -32,11 +32,11 @@ from sar_viz.app.commands import CommandSender
 from sar_viz.app.widgets import set_value
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
-from sar_viz.report import CommandLogWriter, RunWriter, fresh_run_dir
-from sar_viz.runner import WriteRows
+from sar_viz.runs.report import CommandLogWriter, RunWriter, fresh_run_dir
+from sar_viz.runs.runner import WriteRows
+from sar_viz.runs.statelog import StateRecorder
+from sar_viz.runs.steering import CommandEvents, CommandSchedule, ScheduledCommand
 from sar_viz.scenario import scenario_to_toml
-from sar_viz.statelog import StateRecorder
-from sar_viz.steering import CommandEvents, CommandSchedule, ScheduledCommand
 
 if TYPE_CHECKING:
     from sar_viz.app.server import ViserApp

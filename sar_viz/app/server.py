@@ -45,10 +45,10 @@ from sar_viz.app.commands import (
     StepOnce,
     merge_batch,
 )
-from sar_viz.app.edit_panel import Editor
-from sar_viz.app.editing import EDIT_COMMANDS, EditCommand, OpenScenario, SetEditMode
-from sar_viz.app.scene import MissionScene, SceneSettings
-from sar_viz.app.scene_panels import ScenePanels
+from sar_viz.app.edit.editing import EDIT_COMMANDS, EditCommand, OpenScenario, SetEditMode
+from sar_viz.app.edit.panel import Editor
+from sar_viz.app.scene.panels import ScenePanels
+from sar_viz.app.scene.scene import MissionScene, SceneSettings
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.loop import StepObserver, StopRule, advance
@@ -194,7 +194,7 @@ class ViserApp:
         self.scene_panels: ScenePanels | None = None
         self.save_dir = save_dir
         self.editor: Editor | None = None
-        """The Edit folder and the edit state (issue 16)."""
+        """The Edit folder and the edit state."""
         self.record: StepRecord | None = None
         self.error: str | None = None
         self.ticks = 0
@@ -557,7 +557,7 @@ class ViserApp:
             set_value(self.panels.seed, seed)
         self._set_error(None)
 
-    # -- editing (issue 16) --------------------------------------------------------------------
+    # -- editing -------------------------------------------------------------------------------
 
     def _start_editor(self) -> None:
         assert self.server is not None

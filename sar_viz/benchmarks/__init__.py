@@ -12,7 +12,7 @@ COMPONENTS = {
     "gp": "sar_viz.benchmarks.gp",
     "auction": "sar_viz.benchmarks.auction",
     "mpc": "sar_viz.benchmarks.mpc",
-    "scene": "sar_viz.app.benchmark",  # the app layer is the only one that may import viser
+    "scene": "sar_viz.app.bench.scene",  # the app layer is the only one that may import viser
 }
 
 

@@ -1,4 +1,4 @@
-"""Benchmark of the search assignment (paper Sec. V-A; bounded work per robot, issue 11).
+"""Benchmark of the search assignment (paper Sec. V-A; bounded work per robot).
 
 Paper scale (4 robots x 100 candidates x 15 ellipse samples, keys `spread/<slope>` and
 `contested/<slope>`): ms per `assign` call, p50 / p99, and its scoring and consensus phases,
@@ -30,7 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sar_viz.auction import (
+from sar_viz.benchmarks.stats import p50_p99_dict
+from sar_viz.config import AssignmentConfig, MapConfig
+from sar_viz.estimator.maps import bilinear
+from sar_viz.planner.auction import (
     AssignmentBudget,
     AssignmentResult,
     IntArray,
@@ -39,9 +42,6 @@ from sar_viz.auction import (
     assign,
     candidate_grid,
 )
-from sar_viz.benchmarks.stats import p50_p99_dict
-from sar_viz.config import AssignmentConfig, MapConfig
-from sar_viz.maps import bilinear
 
 FloatArray = np.ndarray
 Figures = dict[str, object]

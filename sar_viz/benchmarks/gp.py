@@ -5,8 +5,9 @@ points, removal of 20 points (recent / random indices, the two ends of the cost 
 `GaussianProcess.remove`), the 100 x 100 grid products (mean, std, slope) on a tracked grid,
 its first from-scratch computation, and pointwise predictions.
 
-Local maps (`sar_viz.maps.TerrainMap` on `sar_viz.localgp.LocalGP`), keys `local_*`: for a
-20 m map (n = 300 and 1200; its cell bound is 1600) and a 100 m map (n = 300, 3000, 30000),
+Local maps (`sar_viz.estimator.maps.TerrainMap` on `sar_viz.estimator.localgp.LocalGP`), keys
+`local_*`: for a 20 m map (n = 300 and 1200; its cell bound is 1600) and a 100 m map (n = 300,
+3000, 30000),
 the n samples one per 0.5 m cell, uniform over the map except a 2.5 m corridor around a robot
 walking 0.16 m a step: adding 20 samples around the robot (`add20`, a footprint of new cells,
 window builds included), and the mean
@@ -25,8 +26,8 @@ import numpy as np
 
 from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import MapConfig, TerrainGPConfig
-from sar_viz.gp import GaussianProcess
-from sar_viz.maps import TerrainMap
+from sar_viz.estimator.gp import GaussianProcess
+from sar_viz.estimator.maps import TerrainMap
 
 N_POINTS = 2000
 BATCH = 20

@@ -16,8 +16,8 @@ import numpy as np
 
 from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig
-from sar_viz.models import lip_step, local_slopes, quad_step_plant
-from sar_viz.mpc import SlopeWindow, TeamMPC, window_points
+from sar_viz.kinds.dynamics import lip_step, local_slopes, quad_step_plant
+from sar_viz.planner.mpc.team import SlopeWindow, TeamMPC, window_points
 
 Gradient = Callable[[np.ndarray], np.ndarray]
 REFERENCE_OPTIONS = {"ipopt.max_iter": 3000, "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-10}

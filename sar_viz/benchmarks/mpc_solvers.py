@@ -35,8 +35,9 @@ from sar_viz.benchmarks.mpc import (
 )
 from sar_viz.benchmarks.stats import p50_p99
 from sar_viz.config import Scenario
+from sar_viz.messages import Plan
 from sar_viz.mission import Mission
-from sar_viz.mpc import Plan, SlopeWindow, TeamMPC
+from sar_viz.planner.mpc.team import SlopeWindow, TeamMPC
 from sar_viz.scenario import load_scenario
 
 VARIANTS: dict[str, tuple[str, dict[str, object]]] = {

@@ -1,4 +1,4 @@
-"""How the tick and each stage grow with the area and the team (issue 11, README "Speed").
+"""How the tick and each stage grow with the area and the team (docs: Speed).
 
 Rows: the team of 4 (2 bipeds + 2 quadrotors) on 20, 40 and 100 m square areas, then 6 and 12
 robots on 100 m. 20 m / 4 is `paper_default` and 100 m / 12 is `large_area` themselves; the
@@ -41,7 +41,7 @@ def row_scenario(label: str, side_m: float, n_bipeds: int, n_quads: int) -> Scen
 
 
 def run(steps: int = 300, mpc_processes: int = 1) -> list[dict[str, Any]]:
-    from sar_viz.runner import bench_mission
+    from sar_viz.runs.runner import bench_mission
 
     out = []
     for label, side, nb, nq in ROWS:

@@ -57,7 +57,7 @@ def record_run(scenario: Scenario, steps: int, out: Path, seed: int | None = Non
     from sar_viz.loop import Observer, StopRule, drive
     from sar_viz.mission import Mission
     from sar_viz.record import MissionView, StepRecord
-    from sar_viz.statelog import StateRecorder
+    from sar_viz.runs.statelog import StateRecorder
 
     mission = Mission(scenario, seed=seed)
     recorder = StateRecorder(out, mission.seed, mission.options.as_dict(),
@@ -103,8 +103,8 @@ def record_run(scenario: Scenario, steps: int, out: Path, seed: int | None = Non
 
 def seek_figures(out: Path, n: int, rng: np.random.Generator) -> dict[str, Any]:
     """Open the log and time random jumps (seek + record + grids + scores)."""
-    from sar_viz.replay import ReplayMission
-    from sar_viz.statelog import read_state_log
+    from sar_viz.runs.replay import ReplayMission
+    from sar_viz.runs.statelog import read_state_log
 
     t0 = time.perf_counter()
     log = read_state_log(out)

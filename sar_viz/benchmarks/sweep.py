@@ -34,7 +34,7 @@ import numpy as np
 
 from sar_viz.mission import MissionOptions
 from sar_viz.scenario import load_scenario
-from sar_viz.sweep import Cell, Sweep, Task, execute, run_cell
+from sar_viz.sweeps.sweep import Cell, Sweep, Task, execute, run_cell
 
 
 def _sweep(scenario_name: str, steps: int, runs: int) -> Sweep:
@@ -80,7 +80,7 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
     """`pairs` x (one run bare, the same run on the 1-worker cluster), in alternating order,
     and `pairs` x (two runs on the 1-worker cluster, the same two on the 2-worker cluster):
     medians of the per-pair ratios."""
-    from sar_viz.sweep_dask import DaskBackend
+    from sar_viz.sweeps.dask_backend import DaskBackend
 
     tasks = _sweep(scenario, steps, 2 * pairs).tasks()
     result: dict[str, Any] = {"scenario": scenario, "steps": steps, "pairs": pairs,
@@ -154,7 +154,7 @@ def run(pairs: int = 6, scenario: str = "paper_default", steps: int = 200) -> di
 def preset(seeds: int, jobs: int = 2, steps: int = 1000,
            scenario: str = "paper_default") -> dict[str, Any]:
     """Wall time of `sar-viz experiment --seeds S --jobs J` (cluster start included)."""
-    from sar_viz.experiment import VARIANTS, run_experiment
+    from sar_viz.sweeps.experiment import VARIANTS, run_experiment
 
     sc = load_scenario(scenario)
     t0 = time.perf_counter()

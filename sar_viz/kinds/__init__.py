@@ -2,9 +2,9 @@
 
 Adding a kind (say a wheeled ground robot) takes: a `RobotKind` member in `sar_viz.enums`, its
 literal in `config.RobotKind`, a config section for its dynamics and its sensing keys, a module
-here with its profile (dynamics from `sar_viz.models`, sensing, limits, weights, mesh name) and
-its row below, an MPC block for its dynamics in `sar_viz.mpc`, and a mesh in `sar_viz.app.meshes`
-(README "Adding a robot kind").
+here with its profile (dynamics from `sar_viz.kinds.dynamics`, sensing, limits, weights, mesh name)
+and its row below, an MPC block for its dynamics in `sar_viz.planner.mpc.team`, and a mesh in
+`sar_viz.app.scene.meshes` (docs/architecture.md).
 """
 
 from __future__ import annotations

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from sar_viz import models
 from sar_viz.config import Scenario
 from sar_viz.enums import RobotKind
+from sar_viz.kinds import dynamics as models
 from sar_viz.kinds.profile import FloatArray, KindProfile, KindSensing, TerrainGradient
 
 

@@ -28,7 +28,7 @@ class KindSensing:
     """A kind's sensors, read from the scenario's `[sensing]` section (SPEC section 2).
 
     The range sensor looks down in a cone: it sees a disk of the ground of radius
-    height * tan(half angle) (README "Fidelity")."""
+    height * tan(half angle) (docs/fidelity.md)."""
 
     sensor_height_m: float
     """Height of the range sensor above the ground: fixed (biped), or nominal (a quadrotor
@@ -61,7 +61,7 @@ class KindProfile:
 
     kind: RobotKind
     state_dim: int
-    """Length of the state vector (biped 5, quadrotor 10; see `sar_viz.models`)."""
+    """Length of the state vector (biped 5, quadrotor 10; see `sar_viz.kinds.dynamics`)."""
     input_dim: int
     """Length of the input vector."""
     rescue_observation: str
@@ -85,6 +85,6 @@ class KindProfile:
     body_height_m: Callable[[Scenario], float]
     """Height of the state's position above the ground at rest [m] (CoM / cruise altitude)."""
     mesh: str
-    """Name of the viewer's mesh for this kind (`sar_viz.app.meshes`)."""
+    """Name of the viewer's mesh for this kind (`sar_viz.app.scene.meshes`)."""
     label_height_m: float
     """Height of a viewer's label above the robot's position [m]."""

@@ -1,0 +1,65 @@
+"""The estimator role: what the team believes about the terrain and the subjects' whereabouts.
+
+Two GP maps (paper Sec. III): the terrain map learns elevation from the range sensors' samples,
+the belief map learns where subjects may be from the initial belief B and the "no subject"
+reports. Nothing here sees the ground truth: only `Measurements` come in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sar_viz.config import BeliefPointConfig, Scenario
+from sar_viz.estimator.maps import BeliefMap, TerrainMap
+from sar_viz.messages import Measurements
+from sar_viz.record import GridView, Metrics
+
+METRICS_GRID = 40
+"""Metrics (average belief / terrain std) are averaged over a 40 x 40 grid of cell centres each
+step: the display grid (100 x 100) is only computed when a viewer asks for it."""
+
+FloatArray = NDArray[np.float64]
+
+
+class Estimator:
+    """The terrain and belief maps of one mission."""
+
+    def __init__(self, scenario: Scenario, initial_terrain: tuple[FloatArray, FloatArray],
+                 belief_points: Sequence[BeliefPointConfig], rng: np.random.Generator) -> None:
+        """`initial_terrain` is the a-priori data T (paper Sec. II), `belief_points` the initial
+        belief B; `rng` draws the belief GP's training samples around B (paper Sec. III-C)."""
+        self.scenario = scenario
+        self.terrain_map = TerrainMap(scenario.terrain_gp, scenario.map)
+        self.terrain_map.initialize(*initial_terrain)
+        self.belief_map = BeliefMap(scenario.belief, scenario.map, belief_points, rng)
+        sx, sy = scenario.map.size_m
+        self._metrics_xs = (np.arange(METRICS_GRID) + 0.5) * sx / METRICS_GRID
+        self._metrics_ys = (np.arange(METRICS_GRID) + 0.5) * sy / METRICS_GRID
+
+    def update(self, y: Measurements) -> bool:
+        """Add one step's measurements; True when the terrain estimate changed."""
+        version = self.terrain_map.version
+        self.terrain_map.add_samples(y.terrain_xy, y.terrain_z)
+        self.belief_map.add_no_subject(y.clear_xy)
+        return self.terrain_map.version != version
+
+    def metrics(self) -> Metrics:
+        """Map-wide averages over a fixed grid of cell centres (the paper's Fig. 5a, d)."""
+        return Metrics(
+            avg_belief=self.belief_map.average_mean(self._metrics_xs, self._metrics_ys),
+            avg_terrain_std=self.terrain_map.average_std(self._metrics_xs, self._metrics_ys),
+            n_terrain_points=self.terrain_map.n,
+            n_belief_points=self.belief_map.n,
+        )
+
+    def terrain_grid(self) -> GridView:
+        g = self.terrain_map.grid()
+        return GridView(g.xs, g.ys, {"mean": g.mean, "std": g.std, "slope": g.slope_mag},
+                        self.terrain_map.version)
+
+    def belief_grid(self) -> GridView:
+        g = self.belief_map.grid()
+        return GridView(g.xs, g.ys, {"mean": g.mean, "std": g.std}, self.belief_map.version)

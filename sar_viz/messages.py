@@ -1,0 +1,126 @@
+"""What the mission's roles hand each other: plain data, no behaviour.
+
+The simulator reports `Measurements` and each subject's `Handover` (a `PickUp` or a `Delivery`),
+the supervisor's allocation reaches the simulator as `RescueTeam`s, and the planner's `Plan`
+drives the plants. The roles import these types from here, never from each other, so each role
+can be read and tested alone (do-mpc's model / controller / simulator / estimator split).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sar_viz.enums import RobotKind
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """What the team's sensors report in one step (SPEC section 2)."""
+
+    terrain_xy: FloatArray
+    """Elevation sample points (k, 2) [m]."""
+    terrain_z: FloatArray
+    """Noisy elevations (k,) [m]."""
+    clear_xy: FloatArray
+    """Points reported "no subject here" (m, 2) [m]."""
+    detections: tuple[tuple[str, str], ...]
+    """(robot id, subject id) of every detection, in robot order."""
+
+
+@dataclass(frozen=True)
+class RescueTeam:
+    """The robots on a subject's rescue task, as the supervisor allocated them."""
+
+    subject_id: str
+    robot_ids: tuple[str, ...]
+    n_min: int
+    """The task's minimum number of robots."""
+    may_pick_up: bool
+    """The team knows where the subject is and may pick it up (it is found)."""
+
+
+@dataclass(frozen=True)
+class PickUp:
+    subject_id: str
+    carriers: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Delivery:
+    subject_id: str
+    kind: RobotKind
+    """Kind of the robots that delivered it."""
+
+
+Handover = PickUp | Delivery
+"""What happened physically to a subject this step."""
+
+
+@dataclass(frozen=True)
+class BlockReport:
+    """How one block of the team was planned this tick."""
+
+    robots: tuple[str, ...]
+    """The block's robots (bipeds first, in scenario order)."""
+    status: str
+    """Solver return status, or why the solver was not used."""
+    ok: bool
+    """The solver produced the block's plan."""
+    fallback: str | None
+    """None, `shifted` or `stop` (see `Plan.fallback`)."""
+    iterations: int
+    """Solver iterations of this block."""
+    solve_ms: float
+    """Wall time of this block's solve, guess and checks included [ms]."""
+
+
+@dataclass
+class Plan:
+    """The team's plan for the horizon, and how it was obtained (merged over the blocks)."""
+
+    states: dict[str, np.ndarray]
+    """Predicted states per robot, shape (N + 1, nx); row 0 is the measured state."""
+    inputs: dict[str, np.ndarray]
+    """Planned inputs per robot, shape (N, nu); row 0 is what to apply now."""
+    costs: dict[str, dict[str, float]]
+    """Cost terms per robot: `target`, `input` and (bipeds) `slope` (weighted as in the cost)."""
+    lateral_slope: dict[str, np.ndarray]
+    """Bipeds: lateral terrain slope of the window polynomial at planned steps 1..N [m/m]."""
+    status: str
+    """Solver return status of the worst block (the one with the most severe fallback, else one
+    the solver did not finish, else any), or why the solver was not used."""
+    ok: bool
+    """True when the solver produced every block's plan (converged, or stopped at `max_iter`
+    with a feasible iterate)."""
+    fallback: str | None
+    """The most severe fallback of any block: None (every block's plan is the solver's),
+    `shifted` (some block's previous plan, shifted one step) or `stop` (some block's safe stop).
+    Per robot: `robot_fallback`."""
+    feasible: bool
+    """Distance band (between every two bipeds of the team) and state bounds hold over the
+    horizon (within `VIOLATION_TOL_M`)."""
+    band_violation_m: float
+    """Largest violation of a biped-pair distance band over the horizon [m] (0 if none)."""
+    iterations: int
+    """Solver iterations of the block that took the most."""
+    solve_ms: float
+    """Wall time of `solve()` [ms]."""
+    total_cost: float = math.nan
+    """Objective value of the plan: the sum of the blocks' objectives (all terms, penalties)."""
+    violations: tuple[str, ...] = field(default_factory=tuple)
+    """What is violated, e.g. `band_lower:biped_0|biped_1`."""
+    robot_fallback: dict[str, str | None] = field(default_factory=dict)
+    """Per robot: the fallback of the block that planned it (None: the solver's plan)."""
+    blocks: tuple[BlockReport, ...] = ()
+    """The blocks solved this tick."""
+
+    def first_input(self, robot_id: str) -> np.ndarray:
+        """The input to apply this tick."""
+        u: np.ndarray = self.inputs[robot_id][0]
+        return u

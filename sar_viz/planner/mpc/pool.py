@@ -1,0 +1,410 @@
+"""The team MPC's blocks solved on two cores.
+
+A tick's blocks are independent problems (`sar_viz.planner.mpc.team`: the band rows between two
+blocks can never be active), but CasADi holds the GIL through a solve, so threads would run them one
+after
+another. The blocks are dealt to two lanes (`BlockSolverPool.deal`); with `processes=2` a
+helper *process* runs lane 1 with its own solvers, built from the same `BlockModels` and
+options, while this process runs lane 0. With `processes=1` this process runs both lanes, one
+after the other, with the same solvers per lane, so the plans are the same to the bit either
+way (`tests/test_mpc_pool.py` checks whole missions).
+
+What crosses the pipe per tick is numbers: each lane-1 block's start, parameters and bounds
+out, its iterate back (a few kB). The helper is a fresh interpreter (`python -m
+sar_viz.planner.mpc.pool FD`) in its own session that leaves signals to this process and ends when
+the pipe closes, so it never outlives this process nor stops in the middle of a step.
+
+The resume rule (`solve_block`) runs wherever the block is solved: a cold start that hits
+`max_iter` is resumed from its iterate, a warm start only while its iterate is infeasible.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing.connection
+import os
+import resource
+import signal
+import socket
+import subprocess
+import sys
+import time
+import weakref
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from sar_viz.planner.mpc.block import FEASIBILITY_TOL, BlockModels, BlockNLP, row_violation
+
+_log = logging.getLogger(__name__)
+
+Shape = tuple[int, int]
+"""A block shape: (n_bipeds, n_quads)."""
+
+LANES = 2
+"""The tick's blocks are always dealt to this many lanes, each with its own solver per shape,
+whether one process runs them all or each lane has a process (see `BlockSolverPool`)."""
+HELPER_TIMEOUT_S = 120.0
+"""A helper that has not answered a tick's blocks after this long is stopped (its blocks are
+solved here, and every later tick runs in this process)."""
+
+
+@dataclass(frozen=True)
+class SolveJob:
+    """One block's solve this tick, as numbers: what `solve_block` needs besides the NLP."""
+
+    shape: Shape
+    w0: np.ndarray
+    lam_x0: np.ndarray
+    lam_g0: np.ndarray
+    p: np.ndarray
+    ubg: np.ndarray
+    resumes: int
+    """How often a solve that stopped at `max_iter` is resumed from its iterate."""
+    keep_feasible: bool
+    """Stop resuming at a feasible iterate (warm starts: it is kept as it is)."""
+    rti: bool
+    """Real-time iteration: a converged iterate ends the resumes."""
+
+
+@dataclass(frozen=True)
+class SolveOutcome:
+    """What `solve_block` returns: the last iterate (None after a solver error)."""
+
+    raw: SimpleNamespace | None
+    iterations: int
+    """Iterations over every resume."""
+    error: str | None
+    """`solver error: ...` when casadi raised (e.g. NaN evaluations); else None."""
+    solve_ms: float
+    """Wall time of the solves, in the process that ran them [ms]."""
+
+
+def solve_block(nlp: BlockNLP, job: SolveJob) -> SolveOutcome:
+    """Solve one block, resuming from the iterate as `job` says."""
+    t0 = time.perf_counter()
+    w0, lam_x0, lam_g0 = job.w0, job.lam_x0, job.lam_g0
+    iters = 0
+    raw: SimpleNamespace | None = None
+    for _ in range(1 + job.resumes):
+        try:
+            raw = nlp.solve(w0, lam_x0, lam_g0, job.p, job.ubg)
+        except RuntimeError as err:  # IPOPT can throw on NaN evaluations
+            return SolveOutcome(None, iters, f"solver error: {err}", _ms_since(t0))
+        iters += raw.iterations
+        if not raw.at_max_iter or (job.rti and raw.converged):
+            break
+        if job.keep_feasible and row_violation(nlp, raw.g, job.ubg) <= FEASIBILITY_TOL:
+            break  # a feasible warm iterate is kept as it is
+        w0, lam_x0, lam_g0 = raw.w, raw.lam_x, raw.lam_g
+    return SolveOutcome(raw, iters, None, _ms_since(t0))
+
+
+def _ms_since(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def default_processes() -> int:
+    """What the commands that run one mission use (`--mpc-processes auto`): a process per
+    lane where there are the cores for it."""
+    return min(LANES, usable_cores())
+
+
+def parse_processes(text: str) -> int:
+    """`--mpc-processes`: `auto` (`default_processes()`) or 1 to `LANES`."""
+    if text.strip().lower() == "auto":
+        return default_processes()
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"expected auto or 1 to {LANES}, got {text!r}") from None
+    if not 1 <= value <= LANES:
+        raise ValueError(f"expected auto or 1 to {LANES}, got {value}")
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# the helper process
+# ---------------------------------------------------------------------------------------------
+
+
+class BlockSolvers:
+    """One lane's solvers: a `BlockNLP` per shape, built on first use from the models."""
+
+    def __init__(self, models: BlockModels, solver: str, options: Mapping[str, object]):
+        self._models, self._solver, self._options = models, solver, dict(options)
+        self._nlps: dict[Shape, BlockNLP] = {}
+
+    def __call__(self, shape: Shape) -> BlockNLP:
+        nlp = self._nlps.get(shape)
+        if nlp is None:
+            nlp = self._nlps[shape] = BlockNLP(*shape, self._models, self._solver, self._options)
+        return nlp
+
+    def fresh(self, shapes: Sequence[Shape] = ()) -> None:
+        """Drop every solver (and FATROP's state with it); build `shapes` now."""
+        self._nlps = {}
+        for shape in shapes:
+            self(shape)
+
+
+def _helper_main(conn: multiprocessing.connection.Connection) -> None:
+    """The helper's loop: take the models, build the shapes, then solve what it is sent, in
+    order, until told to stop (or until the pipe closes: the parent is gone)."""
+    # Ctrl-C, and a SIGTERM or SIGHUP sent to the whole process group, are the parent's to
+    # handle: it finishes the step it is in (this lane's half included, so an interrupted run
+    # is a prefix of an uninterrupted one), then closes the pipe, which ends this loop
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    try:
+        models, solver, options, shapes = conn.recv()
+        nlp_for = BlockSolvers(models, solver, options)
+        nlp_for.fresh(shapes)
+        while True:
+            kind, payload = conn.recv()
+            if kind == "stop":
+                return
+            if kind == "solve":
+                conn.send(("solved", [solve_block(nlp_for(job.shape), job) for job in payload]))
+            elif kind == "rebuild":  # a reset: fresh solvers (FATROP keeps state between solves)
+                nlp_for.fresh(shapes)
+            elif kind == "peak_rss":  # Linux reports ru_maxrss in KiB
+                conn.send(("peak_rss", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+    except (EOFError, OSError, KeyboardInterrupt):
+        return
+
+
+class BlockSolverPool:
+    """The tick's blocks dealt to `LANES` lanes, run by this process and at most one helper.
+
+    FATROP carries state from one solve to the next of the same solver (measured: one carrying
+    pair's block took 10 or 14 iterations depending on which block that solver solved before),
+    so a block's plan depends on what its solver solved earlier. Each lane therefore has its
+    own solver per shape, and the deal is a function of the tick's blocks and of the previous
+    tick's iteration counts (never of wall time): a lane sees the same sequence of problems
+    whichever process runs it, and a mission's records are the same to the bit with one
+    process or two, on any machine.
+
+    `lane0(shape)` gives this process's lane-0 NLP (the `TeamMPC`'s own, built on demand);
+    lane 1's are built on first use here or, with `processes=2`, in the helper from the same
+    `models`, `solver` and `options`. A helper that cannot be started leaves its lane to this
+    process (the same records); one that fails mid-mission too, but the lane's solvers then
+    start afresh, so the mission goes on but no longer matches an uninterrupted run.
+    """
+
+    def __init__(self, lane0: Callable[[Shape], BlockNLP], models: BlockModels, solver: str,
+                 options: Mapping[str, object], shapes: Sequence[Shape], processes: int):
+        if not 1 <= processes <= LANES:
+            raise ValueError(f"MPC processes must be 1 to {LANES}, got {processes}")
+        self._lane0 = lane0
+        self._lane1 = BlockSolvers(models, solver, options)
+        """Lane 1's solvers when this process runs that lane (built on first use)."""
+        self.processes = processes
+        self._helper = _Helper.start(models, solver, options, shapes) if processes > 1 else None
+        self._iterations: dict[Any, int] = {}
+        """Iterations of each block key (its robots) last tick: the deal's cost estimate."""
+        self._lane1_moved = False
+        """Lane 1 was meant for the helper and runs here (said once)."""
+        self._finalizer = weakref.finalize(self, _stop_helper, self._helper)
+
+    @property
+    def helpers_running(self) -> int:
+        """1 while the helper runs lane 1, else 0."""
+        return int(self._helper is not None and self._helper.alive)
+
+    def helper_pid(self) -> int | None:
+        """The helper's process id while it runs."""
+        return self._helper.pid if self._helper is not None and self._helper.alive else None
+
+    def helper_peak_rss_mb(self) -> float | None:
+        """The helper's peak resident memory so far [MB] (None: no helper runs)."""
+        if self._helper is None or not self._helper.alive:
+            return None
+        answer = self._helper.ask(("peak_rss", None), "peak_rss", HELPER_TIMEOUT_S)
+        return None if answer is None else float(answer)
+
+    def solve(self, keyed_jobs: Sequence[tuple[Any, SolveJob]]) -> list[SolveOutcome]:
+        """Every job's outcome, in order; `key` names the block (its robots) for the deal."""
+        lanes = self.deal(keyed_jobs)
+        jobs = [job for _, job in keyed_jobs]
+        outcomes: dict[int, SolveOutcome] = {}
+        helper = self._helper if self._helper is not None and self._helper.alive else None
+        if helper is not None and not (lanes[1] and helper.send(
+                ("solve", [jobs[i] for i in lanes[1]]))):
+            helper = None  # nothing sent: nothing to wait for
+        for i in lanes[0]:
+            outcomes[i] = solve_block(self._lane0(jobs[i].shape), jobs[i])
+        answers: list[SolveOutcome] | None = None
+        if helper is not None:
+            answers = helper.receive("solved", HELPER_TIMEOUT_S)
+        if answers is None or len(answers) != len(lanes[1]):
+            if self._helper is not None and not self._lane1_moved:
+                _log.warning("MPC lane 1 continues in this process with new solvers: the "
+                             "mission's records now differ from an uninterrupted run's")
+                self._lane1_moved = True
+            answers = [solve_block(self._lane1(jobs[i].shape), jobs[i]) for i in lanes[1]]
+        outcomes.update(zip(lanes[1], answers, strict=True))
+        ordered = [outcomes[i] for i in range(len(jobs))]
+        self._iterations = {key: out.iterations for (key, _), out in
+                            zip(keyed_jobs, ordered, strict=True)}
+        return ordered
+
+    def deal(self, keyed_jobs: Sequence[tuple[Any, SolveJob]]) -> list[list[int]]:
+        """Job indices per lane: the costliest expected solve first, each to the lane with the
+        least expected work (ties: lane 0, then the blocks' order). Deterministic: the cost is
+        the previous tick's iterations times a per-iteration cost of the shape."""
+        loads = [0.0] * LANES
+        lanes: list[list[int]] = [[] for _ in range(LANES)]
+        expected = [expected_cost(job.shape, self._iterations.get(key)) for key, job in keyed_jobs]
+        for i in sorted(range(len(keyed_jobs)), key=lambda i: -expected[i]):
+            lane = min(range(LANES), key=lambda k: loads[k])
+            lanes[lane].append(i)
+            loads[lane] += expected[i]
+        return [sorted(lane) for lane in lanes]
+
+    def reset(self, fresh_solvers: bool) -> None:
+        """A new mission: forget the iteration counts (the deal starts from the shapes) and,
+        with `fresh_solvers`, lane 1's solvers (the helper rebuilds its shapes before it
+        solves again; the caller rebuilds lane 0's)."""
+        self._iterations = {}
+        if fresh_solvers:
+            self._lane1.fresh()
+            if self._helper is not None and self._helper.alive:
+                self._helper.send(("rebuild", None))
+
+    def close(self) -> None:
+        """Stop the helper (also done when the pool is collected, and at exit); its lane goes
+        on in this process, with new solvers."""
+        self._finalizer()
+
+
+def expected_cost(shape: Shape, iterations: int | None) -> float:
+    """A block's expected solve time [about ms] for the deal: per iteration ~0.1 ms per
+    quadrotor and 0.15 k + 0.05 k^2 ms for k bipeds (their band rows grow as k^2), plus two
+    iterations' worth of fixed cost (fitted to large_area and paper_default solves, 2-core
+    machine); a block not seen last tick counts 10 iterations."""
+    nb, nq = shape
+    per_iteration = 0.1 * nq + 0.15 * nb + 0.05 * nb * nb
+    return per_iteration * (2 + (10 if iterations is None else iterations))
+
+
+def _stop_helper(helper: _Helper | None) -> None:
+    if helper is not None:
+        helper.stop()
+
+
+class _Helper:
+    """One helper process and its end of the pipe."""
+
+    def __init__(self, process: subprocess.Popen[bytes],
+                 conn: multiprocessing.connection.Connection):
+        self.process = process
+        self.conn = conn
+        self.alive = True
+
+    @property
+    def pid(self) -> int | None:
+        return self.process.pid
+
+    @classmethod
+    def start(cls, models: BlockModels, solver: str, options: Mapping[str, object],
+              shapes: Sequence[Shape]) -> _Helper | None:
+        # a fresh interpreter running this module, not multiprocessing's spawn or fork: spawn
+        # re-imports the parent's main script (an unguarded user script would run again) and
+        # fork would copy the threads of a running server mid-operation
+        ours, theirs = socket.socketpair()
+        # the helper imports this very sar_viz, however the parent found it (sys.path edits)
+        package_root = str(Path(__file__).resolve().parents[1])
+        python_path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH"))
+                                      if p)
+        env = {**os.environ, "PYTHONPATH": python_path,
+               "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
+        try:
+            process = subprocess.Popen(
+                [sys.executable, "-m", "sar_viz.planner.mpc.pool", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, env=env, close_fds=True,
+                # its own session: a terminal's Ctrl-C or a signal to the parent's process
+                # group does not reach it, not even before `_helper_main` ignores them
+                start_new_session=True,
+            )
+        except OSError as err:
+            _log.info("MPC helper process not started (%s): solving in one process", err)
+            ours.close()
+            theirs.close()
+            return None
+        theirs.close()
+        conn = multiprocessing.connection.Connection(ours.detach())
+        helper = cls(process, conn)
+        try:
+            conn.send((models, solver, dict(options), tuple(shapes)))
+        except OSError:
+            helper._fail("its pipe closed at start")
+            return None
+        return helper
+
+    def send(self, message: tuple[str, Any]) -> bool:
+        try:
+            self.conn.send(message)
+            return True
+        except (OSError, ValueError):
+            self._fail("its pipe closed")
+            return False
+
+    def ask(self, message: tuple[str, Any], answer: str, timeout_s: float) -> Any:
+        """Send `message`, return the payload of the `answer` (None if the helper failed)."""
+        return self.receive(answer, timeout_s) if self.send(message) else None
+
+    def receive(self, expected: str, timeout_s: float) -> Any:
+        """The payload of the answer to the last request, of kind `expected` (None if the
+        helper failed: it is stopped)."""
+        try:
+            if not self.conn.poll(timeout_s):
+                self._fail(f"no answer in {timeout_s:g} s")
+                return None
+            kind, payload = self.conn.recv()
+        except (EOFError, OSError, ValueError):
+            self._fail("its pipe closed")
+            return None
+        if kind != expected:
+            self._fail(f"unexpected answer {kind!r}")
+            return None
+        return payload
+
+    def _fail(self, why: str) -> None:
+        if self.alive:
+            _log.warning("MPC helper process %s stopped being used: %s", self.pid, why)
+        self.alive = False
+        self.stop()
+
+    def stop(self) -> None:
+        self.alive = False
+        try:
+            self.conn.send(("stop", None))
+        except (OSError, ValueError):
+            pass
+        try:
+            self.process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait(timeout=2.0)
+        self.conn.close()
+
+
+if __name__ == "__main__":  # the helper: `python -m sar_viz.planner.mpc.pool FD`
+    # run the loop of the imported module, so what it pickles names `sar_viz.planner.mpc.pool.*`,
+    # not `__main__.*` (which the parent could not unpickle)
+    from sar_viz.planner.mpc import pool as mpc_pool
+    mpc_pool._helper_main(multiprocessing.connection.Connection(int(sys.argv[1])))

@@ -1,0 +1,234 @@
+"""Headless runs: one mission into a run directory, and the whole-tick benchmark.
+
+Both drive the mission with the one loop (`sar_viz.loop`); file writing is `sar_viz.runs.report`'s.
+"""
+
+from __future__ import annotations
+
+import resource
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from sar_viz.config import Scenario
+from sar_viz.enums import SubjectStatus
+from sar_viz.loop import Observer, StopRule, drive
+from sar_viz.mission import STAGES, Mission, MissionOptions
+from sar_viz.record import MissionView, StepRecord
+from sar_viz.runs.report import CommandLogWriter, RunSummary, RunWriter
+from sar_viz.scenario import scenario_to_toml
+from sar_viz.runs.statelog import StateRecorder
+from sar_viz.runs.steering import ApplyCommands, CommandEvents, CommandSchedule, ScheduledCommand
+from sar_viz.timing import p50_p99_dict
+
+
+class Progress(Observer):
+    """A one-line progress bar on stderr (only when stderr is a terminal)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total, self.enabled = total, enabled
+        self._t0 = time.perf_counter()
+        self._last = 0.0
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        found = sum(s.status != SubjectStatus.UNKNOWN for s in record.subjects)
+        rescued = sum(s.status == SubjectStatus.RESCUED for s in record.subjects)
+        self.update(record.step, f"found {found} rescued {rescued}")
+
+    def on_end(self, mission: MissionView, interrupted: bool) -> None:
+        self.close()
+
+    def update(self, step: int, note: str = "") -> None:
+        now = time.perf_counter()
+        if not self.enabled or (now - self._last < 0.1 and step < self.total):
+            return
+        self._last = now
+        frac = min(1.0, step / max(1, self.total))
+        bar = "#" * int(30 * frac)
+        rate = step / max(1e-9, now - self._t0)
+        sys.stderr.write(f"\r[{bar:<30}] {step}/{self.total} {rate:5.1f} steps/s {note:<30}")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            self.enabled = False
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""Signals that end a headless run after the current step (Ctrl-C, a scheduler's kill, a closed
+terminal)."""
+
+
+class Interrupt(threading.Event):
+    """Set by a stop signal; remembers which one (for the summary and the exit status)."""
+
+    signum: int | None = None
+
+    @property
+    def signal_name(self) -> str | None:
+        return signal.Signals(self.signum).name if self.signum is not None else None
+
+    @property
+    def exit_status(self) -> int:
+        """128 + the signal's number, the shell's convention (SIGINT 130, SIGTERM 143)."""
+        return 128 + (self.signum or 0)
+
+
+@contextmanager
+def stop_signals() -> Iterator[Interrupt]:
+    """SIGINT / SIGTERM / SIGHUP set a flag that a loop checks between steps (or a sweep between
+    outcomes), instead of raising wherever it lands: IPOPT catches the interrupt inside a solve
+    and reports a failed solve, which would turn a Ctrl-C into a fallback step and a run that
+    claims it finished. Off the main thread (no signal handlers there) the flag never sets."""
+    flag = Interrupt()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if flag.signum is None:
+            flag.signum = signum
+        flag.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
+    try:
+        yield flag
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
+                steps: int | None = None, progress: bool = True,
+                plots: bool = True, overwrite: bool = False, record: bool = True,
+                commands: Sequence[ScheduledCommand] = (),
+                mpc_processes: int = 1) -> RunSummary:
+    """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
+    rows (and, with `record`, the state log `statelog.bin` a replay reads) are written as the
+    run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after the current step with
+    the summary saying so. `out` must not hold an earlier run unless `overwrite`
+    (report.RunDirError).
+
+    `commands` steer the run as a viewer did: each is given to the mission right before its
+    step (`steering.ApplyCommands`), appears as a `command` event of that step, and the
+    schedule is written to `out/commands.jsonl`; a command the mission refuses ends the run
+    with a SteeringError. `mpc_processes` as in `Mission` (the same rows either way)."""
+    schedule = CommandSchedule(commands)
+    with stop_signals() as interrupted:
+        writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
+                           overwrite=overwrite, plots=plots)
+        writers: list[Observer] = [WriteRows(writer)]
+        recorder: StateRecorder | None = None
+        mission: Mission | None = None
+        try:
+            if len(schedule):
+                log = CommandLogWriter(out)
+                for entry in schedule.entries:
+                    log.write(entry)
+                log.close()
+            if record:
+                recorder = StateRecorder(out, seed, options.as_dict())
+                writers.append(recorder)
+            mission = Mission(scenario, seed=seed, options=options,
+                              mpc_processes=mpc_processes)
+            rule = StopRule.of(mission, steps)
+            observers: list[Observer] = [ApplyCommands(mission, schedule),
+                                         CommandEvents(writers, schedule),
+                                         Progress(rule.max_steps,
+                                                  enabled=progress and sys.stderr.isatty())]
+            drive(mission, rule, observers, interrupted)
+        finally:
+            if mission is not None:
+                mission.close()  # its MPC helper process, if any
+            if recorder is not None:  # already closed by the loop, unless the mission failed
+                recorder.close(interrupted=True)
+            summary = writer.close(interrupted=interrupted.is_set() or sys.exc_info()[0]
+                                   is not None, stop_signal=interrupted.signal_name)
+    return summary
+
+
+class WriteRows(Observer):
+    """A run writer's rows, one per step (`run` and the app's Record); its owner closes it."""
+
+    def __init__(self, writer: RunWriter) -> None:
+        self.writer = writer
+
+    def on_start(self, mission: MissionView, record: StepRecord) -> None:
+        self.writer.write(record)
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        self.writer.write(record)
+
+
+class _StageTimes(Observer):
+    """The benchmark's collector: every stage's and the whole tick's wall time."""
+
+    def __init__(self) -> None:
+        self.stages: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.ticks: list[float] = []
+        self.n_points = 0
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        for stage in STAGES:
+            self.stages[stage].append(record.stage_ms.get(stage, 0.0))
+        self.ticks.append(record.stage_ms["tick"])
+        self.n_points = record.metrics.n_terrain_points
+
+
+def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
+                  mpc_processes: int = 1) -> dict[str, Any]:
+    """Run `steps` headless and report p50/p99 of each stage and of the whole tick.
+
+    `peak_rss_mb` is this process's peak resident memory plus the MPC helper's, if any (an
+    upper bound of the two together; each is also reported)."""
+    t_start = time.perf_counter()
+    mission = Mission(scenario, seed=seed, mpc_processes=mpc_processes)
+    build_s = time.perf_counter() - t_start
+    times = _StageTimes()
+    t_run = time.perf_counter()
+    try:
+        # Keep stepping after the mission completes (everyone searches): the figures are per
+        # tick.
+        drive(mission, StopRule.fixed(steps), [times])
+        run_s = time.perf_counter() - t_run
+        processes = mission.planner.mpc.processes
+        helper_rss = mission.planner.mpc.helper_peak_rss_mb() or 0.0
+    finally:
+        mission.close()
+    ticks = times.ticks
+    result: dict[str, Any] = {
+        "scenario": scenario.name,
+        "steps": len(ticks),
+        "build_s": build_s,
+        "stages": {s: p50_p99_dict(v) for s, v in times.stages.items()},
+        "tick": p50_p99_dict(ticks),
+        "n_terrain_points": times.n_points,
+        "steps_per_s": len(ticks) / run_s if run_s > 0 else 0.0,
+        "mission_complete": mission.complete,
+    }
+    if len(ticks) >= 200:
+        # growth with the mission's length: steps 100-200 against the last 100 steps
+        early = float(np.median(ticks[100:200]))
+        late = float(np.median(ticks[-100:]))
+        result["tick_p50_ms_at_100"] = early
+        result["tick_p50_ms_at_end"] = late
+        result["tick_growth_ratio"] = late / early if early > 0 else float("nan")
+    result["mpc_processes"] = processes
+    result["main_peak_rss_mb"] = peak_rss_mb()
+    result["helper_peak_rss_mb"] = helper_rss
+    result["peak_rss_mb"] = result["main_peak_rss_mb"] + helper_rss
+    return result
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far [MB] (Linux reports ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

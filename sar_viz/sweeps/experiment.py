@@ -1,0 +1,247 @@
+"""The paper's comparisons (Sec. VII) over many seeds, with 95 % confidence intervals.
+
+Each seed runs seven variants of the same mission (same terrain, belief and subjects), each one
+switch away from `full`, so each effect is measured on its own:
+  full                everything on, wind from the scenario
+  no_conflict         consensus phase off                        -> average belief (Fig. 5a)
+  no_traversability   traversability score S_t off               -> bipeds' lateral slopes
+  no_slope_cost       the MPC's lateral-slope cost off           -> bipeds' lateral slopes
+  no_terrain          both off (the paper's comparison, Fig. 5b) -> bipeds' lateral slopes
+  paper_slope_weight  the MPC slope term at the paper's unit weight (ours: 10)
+  wind_mid            wind rises at S1 right after it is found    -> the hand-over (Fig. 5e)
+Effects are paired differences over seeds (mean, Student-t 95 % CI).
+
+It is a preset sweep: one cell per variant, run by the sweep engine (`sar_viz.sweeps.sweep`) in this
+process (`jobs = 1`) or on a Dask LocalCluster of `jobs` workers.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from sar_viz.config import Scenario
+from sar_viz.mission import MissionOptions
+from sar_viz.runs.report import write_experiment
+from sar_viz.sweeps.sweep import (
+    Backend,
+    Cell,
+    CellBuilder,
+    ExperimentError,
+    InProcessBackend,
+    Outcome,
+    ProgressLine,
+    Task,
+    execute,
+    measure,
+)
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "full": {},
+    "no_conflict": {"options.conflict_resolution": False},
+    "no_traversability": {"options.traversability": False},
+    "no_slope_cost": {"options.slope_cost": False},
+    "no_terrain": {"options.traversability": False, "options.slope_cost": False},
+    "paper_slope_weight": {"mpc.slope_weight": 1.0},
+    "wind_mid": {"options.wind_mid": True},
+}
+"""Each variant as sweep axis values (`options.<name>` or a scenario key path), applied to the
+experiment's scenario by the sweep's own cell builder (and so checked like a sweep file)."""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    variant: str
+    seed: int
+    steps_run: int
+    complete: bool
+    complete_step: int | None
+    mean_belief_200: float
+    belief_curve: tuple[float, ...]
+    terrain_std_curve: tuple[float, ...]
+    std_reduction_200: float
+    mean_lateral_slope: float
+    s1_rescued_by: str | None
+    tick_ms_p50: float
+    s1_found_step: int | None = None
+    s1_picked_up_step: int | None = None
+    s1_rescued_step: int | None = None
+
+
+def variant(scenario: Scenario, name: str) -> tuple[Scenario, MissionOptions]:
+    """The scenario and mission options of one variant of `scenario`."""
+    builder = CellBuilder(f"experiment variant {name!r}", scenario)
+    return builder.scenario_and_options(tuple(VARIANTS[name].items()), f"variant {name}")
+
+
+def run_one(scenario: Scenario, variant_name: str, seed: int, steps: int) -> RunResult:
+    """One variant of `scenario` with one seed (`scenario` is the experiment's base)."""
+    sc, options = variant(scenario, variant_name)
+    return _result(sc, options, variant_name, seed, steps)
+
+
+def _result(scenario: Scenario, options: MissionOptions, variant_name: str, seed: int,
+            steps: int) -> RunResult:
+    # Steps on past completion (everyone searches) until the 200-step comparisons are
+    # measured, so a variant that finishes early is not frozen at its last values.
+    metrics = measure(scenario, options, seed, steps)
+    s1 = metrics.subjects[scenario.subjects[0].id]
+    return RunResult(
+        variant=variant_name, seed=seed, steps_run=metrics.steps_run,
+        complete=metrics.complete_step is not None, complete_step=metrics.complete_step,
+        mean_belief_200=metrics.mean_belief_comparison(),
+        belief_curve=tuple(metrics.curve(metrics.belief)),
+        terrain_std_curve=tuple(metrics.curve(metrics.terrain_std)),
+        std_reduction_200=metrics.std_reduction_comparison(),
+        mean_lateral_slope=metrics.pooled_lateral_slope(),
+        s1_rescued_by=metrics.rescued_by(scenario.subjects[0].id),
+        tick_ms_p50=metrics.tick_p50_p99()[0],
+        s1_found_step=s1.found_step, s1_picked_up_step=s1.picked_up_step,
+        s1_rescued_step=s1.rescued_step,
+    )
+
+
+def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float]:
+    """Mean and half-width of the Student-t confidence interval."""
+    arr = np.asarray([v for v in values if not math.isnan(v)], float)
+    if len(arr) == 0:
+        return math.nan, math.nan
+    if len(arr) == 1:
+        return float(arr[0]), math.nan
+    half = stats.t.ppf(0.5 + level / 2, len(arr) - 1) * arr.std(ddof=1) / math.sqrt(len(arr))
+    return float(arr.mean()), float(half)
+
+
+def variant_cells(scenario: Scenario) -> list[Cell]:
+    """The preset sweep's cells: one per variant (axis `variant`)."""
+    cells = []
+    for i, name in enumerate(VARIANTS):
+        sc, options = variant(scenario, name)
+        cells.append(Cell(index=i, values=(("variant", name),), scenario=sc, options=options))
+    return cells
+
+
+def run_variant(task: Task) -> RunResult:
+    """The preset's run function (on a worker): the task's variant, already built."""
+    return _result(task.cell.scenario, task.cell.options, str(task.cell.values[0][1]),
+                   task.seed, task.steps)
+
+
+def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: Path,
+                   progress: bool = True, backend: Backend | None = None) -> str:
+    """Every variant x seeds 0..seeds-1 on the sweep engine: in this process (`jobs` 1) or on
+    a Dask LocalCluster of `jobs` workers (or on `backend`); writes table.md, runs.csv and the
+    panels into `out` and returns the table."""
+    tasks = [Task(cell, seed, steps) for seed in range(seeds) for cell in variant_cells(scenario)]
+    results: list[RunResult] = []
+    failures: list[str] = []
+
+    def done(outcome: Outcome) -> None:
+        if outcome.error is not None:
+            failures.append(f"{outcome.key[0][0]} seed {outcome.key[1]}: {outcome.error}")
+            if progress:
+                print(f"run failed: {failures[-1]}", file=sys.stderr, flush=True)
+        else:
+            results.append(outcome.result)
+
+    def run_on(engine: Backend) -> None:
+        if progress:
+            print(f"experiment: {len(tasks)} runs ({engine.describe()})", file=sys.stderr,
+                  flush=True)
+        execute(engine, run_variant, tasks, done,
+                progress=ProgressLine(len(tasks), enabled=progress))
+
+    if backend is not None:
+        run_on(backend)
+    elif jobs > 1:
+        from sar_viz.sweeps.dask_backend import DaskBackend
+
+        with DaskBackend("local", workers=jobs) as dask:
+            run_on(dask)
+    else:
+        run_on(InProcessBackend())
+    # a seed with a failed variant has no paired differences: the table uses whole seeds
+    whole = {s for s in range(seeds)
+             if sum(r.seed == s for r in results) == len(VARIANTS)}
+    results = [r for r in results if r.seed in whole]
+    if not results:
+        raise ExperimentError("every seed had a failed run: " + "; ".join(failures[:3]))
+    results.sort(key=lambda r: (r.seed, list(VARIANTS).index(r.variant)))
+    table = summarize(results)
+    if failures:
+        table += (f"\n\n{len(failures)} run(s) failed; their seeds are left out of the table:\n"
+                  + "\n".join(f"- {f}" for f in failures))
+    write_experiment(out, scenario.name, results, table)
+    return table
+
+
+def summarize(results: list[RunResult]) -> str:
+    """The table: each figure and each effect (paired over seeds) with its 95 % CI."""
+    by = {(r.variant, r.seed): r for r in results}
+    seeds = sorted({r.seed for r in results})
+
+    def paired(a: str, b: str, attr: str) -> tuple[float, float]:
+        return mean_ci([_num(getattr(by[(a, s)], attr)) - _num(getattr(by[(b, s)], attr))
+                        for s in seeds])
+
+    def single(v: str, attr: str) -> tuple[float, float]:
+        return mean_ci([_num(getattr(by[(v, s)], attr)) for s in seeds])
+
+    lines = [f"| quantity ({len(seeds)} seeds) | mean | 95 % CI |", "|---|---|---|"]
+
+    def row(label: str, mc: tuple[float, float], fmt: str = "{:.4f}") -> None:
+        lines.append(f"| {label} | {fmt.format(mc[0])} | ± {fmt.format(mc[1])} |")
+
+    def percent(mc: tuple[float, float]) -> tuple[float, float]:
+        return 100 * mc[0], 100 * mc[1]
+
+    row("terrain-std reduction after 200 steps [%] (full)",
+        percent(single("full", "std_reduction_200")), "{:.1f}")
+    row("mean avg. belief, steps 1-200, with conflict resolution",
+        single("full", "mean_belief_200"))
+    row("  ... without conflict resolution", single("no_conflict", "mean_belief_200"))
+    row("  difference (with - without; < 0: faster belief reduction)",
+        paired("full", "no_conflict", "mean_belief_200"))
+    row("mean bipeds' abs. lateral slope, full", single("full", "mean_lateral_slope"))
+    for other, what in (("no_traversability", "the traversability score S_t"),
+                        ("no_slope_cost", "the MPC slope cost (weight 10)"),
+                        ("no_terrain", "both terms (the paper's comparison)")):
+        row(f"  effect of {what}: full - {other} (< 0: gentler paths)",
+            paired("full", other, "mean_lateral_slope"))
+    row("  effect of the MPC slope cost at the paper's unit weight: paper_slope_weight - "
+        "no_slope_cost", paired("paper_slope_weight", "no_slope_cost", "mean_lateral_slope"))
+    for v in ("full", "wind_mid"):
+        who = [by[(v, s)].s1_rescued_by for s in seeds]
+        counts = {k: who.count(k) for k in ("quadrotor", "biped", None)}
+        lines.append(f"| S1 rescued by, {v} | quadrotor {counts['quadrotor']}, biped "
+                     f"{counts['biped']}, not rescued {counts[None]} | |")
+    # wind_mid raises the wind in the step S1 is found, so every S1 found before its pick-up
+    # (always: it is picked up later) must be handed to the bipeds
+    mid = [by[("wind_mid", s)] for s in seeds]
+    found = [r for r in mid if r.s1_found_step is not None]
+    handed = [r for r in found if r.s1_rescued_by == "biped"]
+    lines.append(f"| wind_mid: S1 found, then handed to the bipeds | {len(handed)} of "
+                 f"{len(found)} seeds where S1 was found | |")
+    both = [s for s in seeds if by[("wind_mid", s)].s1_rescued_step is not None
+            and by[("full", s)].s1_rescued_step is not None]
+    cost = mean_ci([float(by[("wind_mid", s)].s1_rescued_step or 0)
+                    - float(by[("full", s)].s1_rescued_step or 0) for s in both])
+    row(f"  hand-over cost: S1 rescued step, wind_mid - full ({len(both)} seeds) [steps]", cost,
+        "{:.0f}")
+    full = [by[("full", s)] for s in seeds]
+    done = [r.complete_step for r in full if r.complete and r.complete_step is not None]
+    lines.append(f"| missions complete (full) | {len(done)} of {len(full)} | |")
+    if done:
+        lines.append(f"| steps to complete (full), median [min, max] | {int(np.median(done))} "
+                     f"[{min(done)}, {max(done)}] | |")
+    return "\n".join(lines)
+
+
+def _num(value: float | None) -> float:
+    return math.nan if value is None else float(value)
