@@ -1,7 +1,8 @@
 # Two commands do all the set-up on a fresh machine (see README "Quick start"):
 #   make demo   create .venv if needed, install, start the server on the default scenario
 #   make test   create .venv if needed, install with test extras, run ruff, mypy (strict, on
-#               sar_viz/, configured in pyproject.toml) and the full test suite
+#               sar_viz/, configured in pyproject.toml), the layer contract (lint-imports) and the
+#               full test suite
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -21,6 +22,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check sar_viz tests
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports --no-logo
 	$(PY) -m pytest -q -ra
 
 bench: $(STAMP)

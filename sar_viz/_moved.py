@@ -63,9 +63,9 @@ MOVED: dict[str, str] = {
 became a package whose `scene` module is the old one.)"""
 
 
-def _warn(old: str, new: str) -> None:
+def _warn(old: str, new: str, category: type[Warning] = DeprecationWarning) -> None:
     warnings.warn(f"{old} moved to {new}; the old path is deprecated and will be removed in "
-                  "the next release", DeprecationWarning, stacklevel=3)
+                  "the next release", category, stacklevel=3)
 
 
 class _AliasLoader(importlib.abc.Loader):
@@ -85,8 +85,9 @@ class _AliasLoader(importlib.abc.Loader):
         module.__spec__ = self._own_spec
 
     def get_code(self, fullname: str) -> CodeType | None:
-        """What `python -m OLD.PATH` runs: the new module's code (runpy asks for it)."""
-        _warn(self.old, self.new)
+        """What `python -m OLD.PATH` runs: the new module's code (runpy asks for it). Said as
+        a FutureWarning, which Python shows by default: the command line is the user's."""
+        _warn(self.old, self.new, FutureWarning)
         spec = importlib.util.find_spec(self.new)
         assert spec is not None and isinstance(spec.loader, importlib.abc.InspectLoader)
         return spec.loader.get_code(self.new)

@@ -14,16 +14,20 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from sar_viz.config import MAX_SEED
+from sar_viz.arguments import (
+    DEFAULT_SCENARIO,
+    add_listen_arguments,
+    add_mpc_processes_argument,
+    add_serve_arguments,
+    positive_int,
+    seed,
+)
 from sar_viz.runs.statelog import StateLogError
 from sar_viz.runs.steering import SteeringError
 from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
 
 if TYPE_CHECKING:
     from sar_viz.mission import MissionOptions
-
-DEFAULT_SCENARIO = "paper_default"
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
@@ -46,29 +50,14 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("serve", help="start the interactive viser server")
-    s.add_argument("--scenario", action="append", default=None,
-                   help=f"bundled scenario name or path to a .toml file ({DEFAULT_SCENARIO}); "
-                        "repeat it to offer more files in the dropdown (the first is served)")
-    s.add_argument("--scenarios-dir", default=None, metavar="DIR",
-                   help="also offer every *.toml in DIR (listed at start)")
-    s.add_argument("--seed", type=_seed, default=None, help="mission seed (default: scenario's)")
-    s.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
-    s.add_argument("--port", type=_port, default=8080, help="port (8080)")
-    s.add_argument("--allow-origin", action="append", default=[], metavar="URL",
-                   help="also accept pages from this origin, e.g. http://localhost:9000 for an "
-                        "SSH tunnel (repeatable)")
-    s.add_argument("--token", action="store_true",
-                   help="require a random token, carried by the printed URL")
-    s.add_argument("--record-dir", default="runs", metavar="DIR",
-                   help="where the Record toggle writes its run directories (runs)")
-    add_mpc_processes_argument(s)
+    add_serve_arguments(s)
     s.set_defaults(func=_cmd_serve)
 
     r = sub.add_parser("run", help="run one mission headless and write a run directory")
     _scenario_arg(r)
-    r.add_argument("--steps", type=_positive_int, default=None,
+    r.add_argument("--steps", type=positive_int, default=None,
                    help="step limit (default: scenario's mission.max_steps)")
-    r.add_argument("--seed", type=_seed, default=None, help="mission seed (default: scenario's)")
+    r.add_argument("--seed", type=seed, default=None, help="mission seed (default: scenario's)")
     r.add_argument("--out", type=Path, default=None,
                    help="output dir (default: a fresh runs/<scenario>-s<seed>[-N])")
     r.add_argument("--overwrite", action="store_true",
@@ -93,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="print speed figures of the tick and its components")
     _scenario_arg(b)
-    b.add_argument("--steps", type=_positive_int, default=200, help="mission steps (200)")
+    b.add_argument("--steps", type=positive_int, default=200, help="mission steps (200)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--no-components", action="store_true",
                    help="skip the GP / MPC / auction / scene micro-benchmarks")
@@ -105,9 +94,9 @@ def _parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("experiment", help="the paper's comparisons over many seeds")
     _scenario_arg(e)
-    e.add_argument("--seeds", type=_positive_int, default=20, help="number of seeds (20)")
-    e.add_argument("--steps", type=_positive_int, default=1000, help="step limit per run (1000)")
-    e.add_argument("--jobs", type=_positive_int, default=2,
+    e.add_argument("--seeds", type=positive_int, default=20, help="number of seeds (20)")
+    e.add_argument("--steps", type=positive_int, default=1000, help="step limit per run (1000)")
+    e.add_argument("--jobs", type=positive_int, default=2,
                    help="Dask LocalCluster workers (2); 1 runs in this process")
     e.add_argument("--out", type=Path, default=Path("runs/experiment"), help="output dir")
     e.set_defaults(func=_cmd_experiment)
@@ -119,7 +108,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--scheduler", default="local",
                    help="'local' (a LocalCluster on 127.0.0.1) or a scheduler address such as "
                         "tcp://HOST:8786")
-    w.add_argument("--workers", type=_positive_int, default=None,
+    w.add_argument("--workers", type=positive_int, default=None,
                    help="LocalCluster worker processes (default: the cores)")
     w.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out: run only the pairs not in runs.csv")
@@ -138,13 +127,7 @@ def _parser() -> argparse.ArgumentParser:
 def _replay_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", metavar="RUN_DIR",
                    help="a run directory (with statelog.bin) or a state log file")
-    p.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
-    p.add_argument("--port", type=_port, default=8080, help="port (8080; 0 = any free one)")
-    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
-                   help="also accept pages from this origin, e.g. http://localhost:9000 for an "
-                        "SSH tunnel (repeatable)")
-    p.add_argument("--token", action="store_true",
-                   help="require a random token, carried by the printed URL")
+    add_listen_arguments(p)
     p.add_argument("--steps-per-s", type=float, default=10.0,
                    help="initial playback speed in steps per second (10)")
 
@@ -154,10 +137,10 @@ def _export_args(p: argparse.ArgumentParser) -> None:
                    help="a run directory (with statelog.bin) or a state log file")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="the folder to write (new, empty, or an earlier export)")
-    p.add_argument("--every", type=_positive_int, default=1, metavar="K",
+    p.add_argument("--every", type=positive_int, default=1, metavar="K",
                    help="a frame every K steps (1)")
     p.add_argument("--fps", type=float, default=10.0, help="steps per second of playback (10)")
-    p.add_argument("--grid-every", type=_positive_int, default=5, metavar="G",
+    p.add_argument("--grid-every", type=positive_int, default=5, metavar="G",
                    help="refresh the terrain mesh at most every G steps (5: twice a second "
                         "at 10 fps, as the live server does)")
 
@@ -176,50 +159,6 @@ def _ablation_args(p: argparse.ArgumentParser) -> None:
                    help="ablation: drop the lateral-slope cost from the MPC")
     p.add_argument("--wind", choices=("on", "off"), default=None,
                    help="force wind (O_E1) at every subject on or off (default: scenario zones)")
-
-
-def _port(text: str) -> int:
-    value = int(text)
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port must be in 0..65535, got {value}")
-    return value
-
-
-"""Largest seed (`sar_viz.app.gui.SEED_RANGE`; every layer, msgpack and the browser included,
-carries it exactly)."""
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"seed must be in 0..{MAX_SEED}, got {value}")
-    return value
-
-
-def add_mpc_processes_argument(p: argparse.ArgumentParser) -> None:
-    """`--mpc-processes` of the commands that run one mission (serve, run, bench)."""
-    p.add_argument("--mpc-processes", type=_mpc_processes, default="auto", metavar="N",
-                   help="processes solving the MPC's blocks: auto (2 where there are 2 cores), "
-                        "1 or 2; the plans are the same either way")
-
-
-def _mpc_processes(text: str) -> int:
-    from sar_viz.planner.mpc.pool import parse_processes
-
-    try:
-        return parse_processes(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _options(args: argparse.Namespace) -> MissionOptions:
@@ -305,7 +244,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if not args.no_components:
         from sar_viz.benchmarks import run_components
 
-        result["components"] = run_components(quick=False)
+        result["components"] = run_components(quick=False,
+                                               extra={"scene": "sar_viz.app.bench.scene"})
     if args.json:
         print(json.dumps(result))
         return 0

@@ -657,11 +657,13 @@ def test_bad_serve_arguments_are_one_line(args, message) -> None:
     assert message in done.stderr and "Traceback" not in done.stderr, done.stderr
 
 
-def test_both_serve_parsers_take_the_same_options() -> None:
+def test_both_serve_entry_points_take_the_same_options() -> None:
+    """`sar-viz serve` and `python -m sar_viz.app` parse the same options with the same checks
+    (one builder, `sar_viz.arguments.add_serve_arguments`)."""
     import argparse
 
-    from sar_viz.app.server import add_serve_arguments
-    from sar_viz.cli import MAX_SEED as CLI_SEED_MAX
+    from sar_viz.app.__main__ import main as app_main
+    from sar_viz.arguments import add_serve_arguments
     from sar_viz.cli import _parser
 
     argv = ["--scenario", "a", "--scenario", "b.toml", "--scenarios-dir", "d", "--seed", "5",
@@ -671,7 +673,12 @@ def test_both_serve_parsers_take_the_same_options() -> None:
     ours = vars(app_parser.parse_args(argv))
     cli = vars(_parser().parse_args(["serve", *argv]))
     assert all(cli[k] == v for k, v in ours.items()), (ours, cli)
-    assert CLI_SEED_MAX == SEED_MAX
+    for bad in (["--port", "70000"], ["--seed", str(SEED_MAX + 1)], ["--port", "x"]):
+        with pytest.raises(SystemExit) as cli_exit:
+            _parser().parse_args(["serve", *bad])
+        with pytest.raises(SystemExit) as app_exit:
+            app_main(bad)
+        assert cli_exit.value.code == app_exit.value.code == 2
 
 
 # -- the Edit folder's messages ---------------------------------------------------------------

@@ -11,7 +11,8 @@ import argparse
 import importlib
 import sys
 
-from sar_viz.app.server import add_serve_arguments, run_serve
+from sar_viz.app.server import run_serve
+from sar_viz.arguments import add_serve_arguments
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,20 +26,40 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
+
+import viser
 
 from sar_viz.app.commands import CommandSender
 from sar_viz.app.widgets import set_value
-from sar_viz.loop import Observer
-from sar_viz.record import MissionView, StepRecord
+from sar_viz.config import Scenario
+from sar_viz.loop import Observer, StepObserver
+from sar_viz.record import Command, MissionView, SteerableMission, StepRecord
 from sar_viz.runs.report import CommandLogWriter, RunWriter, fresh_run_dir
 from sar_viz.runs.runner import WriteRows
 from sar_viz.runs.statelog import StateRecorder
 from sar_viz.runs.steering import CommandEvents, CommandSchedule, ScheduledCommand
 from sar_viz.scenario import scenario_to_toml
 
-if TYPE_CHECKING:
-    from sar_viz.app.server import ViserApp
+
+class RecordableApp(Protocol):
+    """What the Record panel needs of the app (`sar_viz.app.server.ViserApp` is one): the
+    running mission and what steered it, a place in the GUI, and the hooks it plugs into."""
+
+    server: viser.ViserServer | None
+    mission: SteerableMission | None
+    record: StepRecord | None
+    scenario: Scenario
+    seed: int
+    command_log: list[tuple[int, Command]]
+    """The running mission's commands since its reset, each with the step it stood at."""
+
+    def enqueue(self, command: Any) -> None: ...
+    def on_command(self, command_type: type, handler: Callable[[Any], None]) -> None: ...
+    def on_install(self, hook: Callable[[], None]) -> None: ...
+    def add_observer(self, observer: StepObserver) -> None: ...
+    def remove_observer(self, observer: StepObserver) -> None: ...
+    def show_error(self, message: str | None) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -57,9 +77,9 @@ def live_run_name(scenario_name: str, seed: int, now: datetime.datetime | None =
 
 
 class LiveRun(Observer):
-    """One recorded run of the app's mission (a loop observer in `ViserApp.observers`)."""
+    """One recorded run of the app's mission (a loop observer of the app's tick)."""
 
-    def __init__(self, app: ViserApp, out_dir: Path) -> None:
+    def __init__(self, app: RecordableApp, out_dir: Path) -> None:
         assert app.mission is not None and app.record is not None
         mission = app.mission
         self.app, self.out_dir = app, out_dir
@@ -119,7 +139,7 @@ class LiveRun(Observer):
 class LiveRecording:
     """The Record folder: a checkbox, where it writes, and the run being written."""
 
-    def __init__(self, app: ViserApp, root: Path) -> None:
+    def __init__(self, app: RecordableApp, root: Path) -> None:
         assert app.server is not None
         self.app, self.root = app, Path(root)
         self.run: LiveRun | None = None
@@ -136,8 +156,8 @@ class LiveRecording:
             self.note = gui.add_markdown(self._idle_text())
         self.checkbox.on_update(
             lambda _: self._send(lambda: SetRecording(bool(self.checkbox.value))))
-        app.command_handlers[SetRecording] = self._set
-        app.install_hooks.append(self._on_install)
+        app.on_command(SetRecording, self._set)
+        app.on_install(self._on_install)
 
     def _send(self, command: SetRecording | Callable[[], SetRecording]) -> None:
         self._sender.send(command)  # only what the checkbox says
@@ -172,11 +192,11 @@ class LiveRecording:
         except OSError as exc:  # a directory that cannot be created or is taken
             print(f"sar_viz: cannot record: {exc}", file=sys.stderr, flush=True)
             self._uncheck()
-            app._set_error(f"cannot record ({type(exc).__name__}; the server's console has "
+            app.show_error(f"cannot record ({type(exc).__name__}; the server's console has "
                            "the details)")
             return None
         self.run = run
-        app.observers.append(run)
+        app.add_observer(run)
         print(f"sar_viz: recording to {out}", flush=True)
         self._show()
         return out
@@ -186,8 +206,7 @@ class LiveRecording:
         run, self.run = self.run, None
         if run is None:
             return None
-        if run in self.app.observers:
-            self.app.observers.remove(run)
+        self.app.remove_observer(run)
         run.close(interrupted)
         self.last_dir = run.out_dir
         print(f"sar_viz: recorded steps {run.first_step}..{run.first_step + run.steps_written - 1}"

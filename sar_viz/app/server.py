@@ -28,7 +28,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
@@ -47,15 +47,13 @@ from sar_viz.app.commands import (
 )
 from sar_viz.app.edit.editing import EDIT_COMMANDS, EditCommand, OpenScenario, SetEditMode
 from sar_viz.app.edit.panel import Editor
+from sar_viz.app.recording import LiveRecording
 from sar_viz.app.scene.panels import ScenePanels
 from sar_viz.app.scene.scene import MissionScene, SceneSettings
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.loop import StepObserver, StopRule, advance
 from sar_viz.record import Command, SteerableMission, StepRecord
-
-if TYPE_CHECKING:  # imported when the Record panel is built (it imports this module)
-    from sar_viz.app.recording import LiveRecording
 
 MissionFactory = Callable[[Scenario, "int | None"], SteerableMission]
 """(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface (the
@@ -261,8 +259,6 @@ class ViserApp:
     def _add_panels(self, server: viser.ViserServer) -> None:
         """More panels after the standard ones (a subclass, e.g. the replay, adds its own)."""
         if self.record_root is not None:
-            from sar_viz.app.recording import LiveRecording
-
             self.recording = LiveRecording(self, self.record_root)
 
     def stop(self) -> None:
@@ -286,6 +282,26 @@ class ViserApp:
     def enqueue(self, command: Any) -> None:
         """Queue an `AnyCommand`, or a command a `command_handlers` entry takes."""
         self.commands.put(command)
+
+    # -- hooks for panels that plug in (the Record toggle, the replay's controls) -------------
+
+    def on_command(self, command_type: type, handler: Callable[[Any], None]) -> None:
+        """Run `handler(command)` on the tick thread for every queued `command_type` (it
+        replaces the app's own handling of that type, if any)."""
+        self.command_handlers[command_type] = handler
+
+    def on_install(self, hook: Callable[[], None]) -> None:
+        """Call `hook()` on the tick thread whenever a mission is (re)installed: at start, on a
+        Reset, on another scenario."""
+        self.install_hooks.append(hook)
+
+    def add_observer(self, observer: StepObserver) -> None:
+        """Tell `observer` about every step the tick thread takes (`sar_viz.loop`)."""
+        self.observers.append(observer)
+
+    def remove_observer(self, observer: StepObserver) -> None:
+        if observer in self.observers:
+            self.observers.remove(observer)
 
     def wait_idle(self, timeout_s: float = 10.0) -> bool:
         """Block until the tick thread has applied everything queued so far (tests)."""
@@ -333,7 +349,7 @@ class ViserApp:
             fn(*args)
         except Exception as exc:  # noqa: BLE001 - the loop must survive anything
             self.playing = False
-            self._set_error(f"{type(exc).__name__}: {exc}")
+            self.show_error(f"{type(exc).__name__}: {exc}")
             traceback.print_exc(file=sys.stderr)
 
     def _handle(self, command: AnyCommand) -> None:
@@ -349,10 +365,10 @@ class ViserApp:
             handler(command)
         elif isinstance(command, Play):
             if self.mission is not None and self.mission.done:
-                self._set_error("the mission is complete: press Reset to run it again")
+                self.show_error("the mission is complete: press Reset to run it again")
                 return
             self.playing = True
-            self._set_error(None)
+            self.show_error(None)
         elif isinstance(command, Pause):
             self.playing = False
         elif isinstance(command, StepOnce):
@@ -409,7 +425,7 @@ class ViserApp:
             self.playing = False
             step = self.record.step + 1 if self.record is not None else "?"
             traceback.print_exc(file=sys.stderr)
-            self._set_error(f"mission step {step} failed ({type(exc).__name__}: {exc}); "
+            self.show_error(f"mission step {step} failed ({type(exc).__name__}: {exc}); "
                             "paused. Press Play to try again or Reset.")
             return
         self.ticks += 1
@@ -461,7 +477,8 @@ class ViserApp:
         assert self.server is not None
         return self.server.atomic()
 
-    def _set_error(self, message: str | None) -> None:
+    def show_error(self, message: str | None) -> None:
+        """Show `message` in the GUI's error line (None clears it)."""
         self.error = message
         if self.panels is not None:
             self.panels.show_error(message)
@@ -505,7 +522,7 @@ class ViserApp:
         for command in self.panels.mission_commands():
             self._apply(command)
         self._install(self.mission, record)
-        self._set_error(None)
+        self.show_error(None)
 
     def _load_scenario(self, name: str, seed: int | None) -> None:
         assert self.panels is not None
@@ -515,7 +532,7 @@ class ViserApp:
         if source is None:
             # Never reaches the filesystem: only what was listed at start can be loaded.
             self.panels.revert_scenario_choice(self.scenario_label)
-            self._set_error(f"{name[:80]!r} is not one of the listed scenarios "
+            self.show_error(f"{name[:80]!r} is not one of the listed scenarios "
                             f"(still running {self.scenario_label!r})")
             return
         old = (self.scenario, self.scenario_label, self.mission, self.seed)
@@ -532,7 +549,7 @@ class ViserApp:
             # browser sees a short one.
             print(f"sar_viz: could not load scenario {name!r}: {exc}", file=sys.stderr,
                   flush=True)
-            self._set_error(f"could not load scenario {name!r} ({type(exc).__name__}; the "
+            self.show_error(f"could not load scenario {name!r} ({type(exc).__name__}; the "
                             f"server's console has the details). Still running "
                             f"{self.scenario_label!r}.")
             return
@@ -555,7 +572,7 @@ class ViserApp:
         close_mission(old[2])
         with self.panels.programmatic():
             set_value(self.panels.seed, seed)
-        self._set_error(None)
+        self.show_error(None)
 
     # -- editing -------------------------------------------------------------------------------
 
@@ -571,7 +588,7 @@ class ViserApp:
         """Play and Step wait while Edit mode is on (the mission is paused for editing)."""
         if isinstance(command, (Play, StepOnce)) and self.editor is not None \
                 and self.editor.active:
-            self._set_error("Edit mode is on: apply or discard the edits, or uncheck Edit "
+            self.show_error("Edit mode is on: apply or discard the edits, or uncheck Edit "
                             "mode, to run the mission")
             return True
         return False
@@ -617,7 +634,7 @@ class ViserApp:
         if other_map and self.scene is not None:
             self.scene.frame_clients()
         self.editor.applied(command, label)
-        self._set_error(None)
+        self.show_error(None)
 
     def _choices(self) -> dict[str, str]:
         """Dropdown label -> source: the current scenario, the listed ones, the extra files."""
@@ -718,40 +735,6 @@ def run_until_stopped(app: ViserApp, stop: threading.Event, what: str) -> None:
     finally:
         app.stop()
     print("sar_viz: server stopped", flush=True)
-
-
-def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", action="append", default=None,
-                        help="bundled scenario name or path to a .toml file (paper_default); "
-                             "repeat it to offer more files in the dropdown (the first is "
-                             "served)")
-    parser.add_argument("--scenarios-dir", default=None, metavar="DIR",
-                        help="also offer every *.toml in DIR (listed at start)")
-    parser.add_argument("--seed", type=seed_arg, default=None, help="mission seed (scenario's)")
-    parser.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8080, help="port (8080; 0 = any free one)")
-    parser.add_argument("--allow-origin", action="append", default=[], metavar="URL",
-                        help="also accept pages from this origin, e.g. http://localhost:9000 "
-                             "for an SSH tunnel (repeatable)")
-    parser.add_argument("--token", action="store_true",
-                        help="require a random token, carried by the printed URL")
-    parser.add_argument("--record-dir", default="runs", metavar="DIR",
-                        help="where the Record toggle writes run directories (runs)")
-    from sar_viz.cli import add_mpc_processes_argument
-
-    add_mpc_processes_argument(parser)
-
-
-def seed_arg(text: str) -> int:
-    """argparse type of `--seed`: an integer every layer can carry."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    lo, hi = gui_mod.SEED_RANGE
-    if not lo <= value <= hi:
-        raise argparse.ArgumentTypeError(f"seed must be in {lo}..{hi}, got {value}")
-    return value
 
 
 def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None = None,

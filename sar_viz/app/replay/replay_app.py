@@ -183,15 +183,14 @@ class ReplayApp(ViserApp):
                           log.first_step))))))
         self.previous_event.on_click(lambda _: self._send(lambda: SeekEvent(-1)))
         self.next_event.on_click(lambda _: self._send(lambda: SeekEvent(+1)))
-        handlers = self.command_handlers
-        handlers[Seek] = lambda c: self._request_seek(c.step)
-        handlers[SeekEvent] = self._seek_event
-        handlers[Play] = self._play
-        handlers[Pause] = self._pause
-        handlers[Reset] = self._refuse
-        handlers[LoadScenario] = self._refuse
+        self.on_command(Seek, lambda c: self._request_seek(c.step))
+        self.on_command(SeekEvent, self._seek_event)
+        self.on_command(Play, self._play)
+        self.on_command(Pause, self._pause)
+        self.on_command(Reset, self._refuse)
+        self.on_command(LoadScenario, self._refuse)
         for cls in command_types().values():  # every mission command, also later ones
-            handlers[cls] = self._refuse
+            self.on_command(cls, self._refuse)
 
     def _note(self) -> str:
         log = self.log
@@ -236,7 +235,7 @@ class ReplayApp(ViserApp):
         if driver.step_index >= driver.last_step:  # at the end: play it again
             self.jump(driver.log.first_step)
         self.playing = True
-        self._set_error(None)
+        self.show_error(None)
 
     def _pause(self, command: Pause) -> None:
         self.playing = False

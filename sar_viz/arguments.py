@@ -1,0 +1,93 @@
+"""Command-line arguments shared by `sar-viz` and the app's own entry points: written once.
+
+`serve`'s options are built here for both `sar-viz serve` and `python -m sar_viz.app`, the
+listening options (`--host`, `--port`, `--allow-origin`, `--token`) for `serve` and `replay`,
+and the value types (`seed`, `port`, `positive_int`, `mpc_processes`) for every command, so a
+value is checked the same way wherever it is given. Nothing here starts anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from sar_viz.config import MAX_SEED
+
+DEFAULT_SCENARIO = "paper_default"
+"""The scenario a command runs when none is named (the paper's, Table I)."""
+
+
+def seed(text: str) -> int:
+    """A mission seed: an integer in 0..MAX_SEED, a range every layer (msgpack, JSON, numpy and
+    the browser's seed box) carries exactly."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"seed must be in 0..{MAX_SEED}, got {value}")
+    return value
+
+
+def port(text: str) -> int:
+    """A TCP port to listen on: 0..65535 (0: any free one)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be in 0..65535, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def mpc_processes(text: str) -> int:
+    """`--mpc-processes`: auto, 1 or 2 (`sar_viz.planner.mpc.pool.parse_processes`)."""
+    from sar_viz.planner.mpc.pool import parse_processes  # the MPC (and CasADi) only if asked
+
+    try:
+        return parse_processes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_mpc_processes_argument(parser: argparse.ArgumentParser) -> None:
+    """`--mpc-processes` of the commands that run one mission (serve, run, bench)."""
+    parser.add_argument("--mpc-processes", type=mpc_processes, default="auto", metavar="N",
+                        help="processes solving the MPC's blocks: auto (2 where there are 2 "
+                             "cores), 1 or 2; the plans are the same either way")
+
+
+def add_listen_arguments(parser: argparse.ArgumentParser) -> None:
+    """Where a server listens and who may use it (`serve`, `replay`; docs/network.md)."""
+    parser.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
+    parser.add_argument("--port", type=port, default=8080, help="port (8080; 0 = any free one)")
+    parser.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                        help="also accept pages from this origin, e.g. http://localhost:9000 "
+                             "for an SSH tunnel (repeatable)")
+    parser.add_argument("--token", action="store_true",
+                        help="require a random token, carried by the printed URL")
+
+
+def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
+    """Every option of `serve`."""
+    parser.add_argument("--scenario", action="append", default=None,
+                        help=f"bundled scenario name or path to a .toml file "
+                             f"({DEFAULT_SCENARIO}); repeat it to offer more files in the "
+                             "dropdown (the first is served)")
+    parser.add_argument("--scenarios-dir", default=None, metavar="DIR",
+                        help="also offer every *.toml in DIR (listed at start)")
+    parser.add_argument("--seed", type=seed, default=None,
+                        help="mission seed (default: scenario's)")
+    add_listen_arguments(parser)
+    parser.add_argument("--record-dir", default="runs", metavar="DIR",
+                        help="where the Record toggle writes its run directories (runs)")
+    add_mpc_processes_argument(parser)
