@@ -229,14 +229,28 @@ def test_wind_toggle_shows_in_status(page) -> None:
 
 
 def test_second_browser_sees_the_same_mission(server: ServerProcess, browser, page) -> None:
+    """A second browser shows the mission the first one drives: the same step and every robot
+    at the same place."""
+    page.get_by_text("Pause", exact=True).click()
     other = open_page(browser, server.wait_ready())
     try:
         other.wait_for_function("() => /2 browsers connected/.test(document.body.innerText)",
                                 timeout=30_000, polling=250)
-        other.wait_for_function(
-            "() => window.__viserSceneTree &&"
-            " '/robots/quad_1' in window.__viserSceneTree.getState()", timeout=30_000, polling=250)
-        assert node_position(other, "/robots/quad_1") is not None
+        step = status_step(page) + 1
+        page.get_by_text("Step", exact=True).click()  # one more step, seen by both
+        robots = ("/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1")
+        for view in (page, other):
+            view.wait_for_function(
+                "(n) => { const m = /Step (\\d+)/.exec(document.body.innerText);"
+                " return m !== null && Number(m[1]) === n; }",
+                arg=step, timeout=30_000, polling=250)
+        for name in robots:
+            other.wait_for_function("(name) => !!window.__viserMutable.nodePoseData[name]",
+                                    arg=name, timeout=30_000, polling=250)
+        first = {name: node_position(page, name) for name in robots}
+        second = {name: node_position(other, name) for name in robots}
+        assert all(p is not None for p in first.values()), first
+        assert first == second
     finally:
         other.close()
 

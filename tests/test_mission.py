@@ -166,15 +166,39 @@ def test_untraversable_with_wind_is_reported_and_the_rest_continues(tiny):
     assert final["S2"].status == "rescued"
 
 
-def test_commands_between_steps_never_crash(tiny):
+def test_commands_between_steps_never_crash_and_each_takes_effect(tiny):
     m = Mission(tiny, seed=2)
+    kinds = {r.id: r.kind for r in tiny.robots}
     m.apply(SetWeights("biped", 0.0, 0.0, 0.0))
     m.apply(SetWeights("quadrotor", 1e6, 0.0, 1e-9))
     m.apply(SetAblation(conflict_resolution=False, traversability=False, slope_cost=False))
-    for _ in range(5):
-        m.step()
+    records = [m.step() for _ in range(5)]
+    cfg = m.planner.assign_cfg
+    assert (cfg.conflict_resolution, cfg.traversability, m.planner.slope_cost) == (
+        False, False, False)
+    targets = [t for r in records for t in r.targets]
+    assert targets and all(t.traversability == 0.0 for t in targets)  # S_t is not computed
+    biped = [t for t in targets if kinds[t.robot_id] == "biped"]
+    assert biped and all(t.total == 0.0 for t in biped)  # every biped weight is 0
+    quad = [t for t in targets if kinds[t.robot_id] == "quadrotor"]
+    assert quad and all(abs(t.total - 1e6 * t.belief) < 1e-6 * 1e6 for t in quad)
     m.apply(SetAblation())
     assert m.step().step == 6
+    cfg = m.planner.assign_cfg
+    assert (cfg.conflict_resolution, cfg.traversability, m.planner.slope_cost) == (
+        True, True, True)
+
+
+def test_the_slope_cost_ablation_changes_the_bipeds_plans(tiny):
+    """Without the MPC's lateral-slope term the same seed plans the bipeds' steps differently
+    from the first step on."""
+    with_cost, without = Mission(tiny, seed=2), Mission(tiny, seed=2)
+    with_cost.apply(SetAblation())
+    without.apply(SetAblation(slope_cost=False))
+    a, b = with_cost.step(), without.step()
+    assert [t.target_m for t in a.targets] == [t.target_m for t in b.targets]
+    plans = {r.id: r.plan_m for r in a.robots if r.kind == "biped"}
+    assert any(not np.array_equal(plans[r.id], r.plan_m) for r in b.robots if r.id in plans)
 
 
 @pytest.mark.parametrize("name", [n for n, _ in list_scenarios()])
