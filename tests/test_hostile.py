@@ -388,7 +388,7 @@ def test_dropdown_loads_only_listed_scenarios_and_never_echoes_files(app, capfd,
 
 
 def test_scenarios_dir_files_load_and_errors_stay_on_the_console(capfd, tmp_path) -> None:
-    from sar_viz.app.server import scenario_files
+    from sar_viz.app.catalog import scenario_files
     from sar_viz.scenario import load_scenario
 
     folder = tmp_path / "scenarios"

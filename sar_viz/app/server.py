@@ -24,7 +24,6 @@ import sys
 import threading
 import time
 import traceback
-from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
@@ -34,6 +33,7 @@ import viser
 
 from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
+from sar_viz.app.catalog import CatalogError, ScenarioCatalog, scenario_files
 from sar_viz.app.commands import (
     AnyCommand,
     LoadScenario,
@@ -50,6 +50,7 @@ from sar_viz.app.edit.panel import Editor
 from sar_viz.app.recording import LiveRecording
 from sar_viz.app.scene.panels import ScenePanels
 from sar_viz.app.scene.scene import MissionScene, SceneSettings
+from sar_viz.app.status import StatusBoard
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.loop import StepObserver, StopRule, advance
@@ -60,10 +61,6 @@ MissionFactory = Callable[[Scenario, "int | None"], SteerableMission]
 `SteerableMission` protocol), already reset for that seed (its step-0 record in
 `initial_record`)."""
 
-STATUS_HZ = 4.0
-"""Upper bound on Status-panel refreshes per second."""
-PLOT_HZ = 2.0
-"""Upper bound on live-plot refreshes per second."""
 MAX_COMMANDS_PER_TICK = 500
 """Commands taken per loop pass (then merged); a flood of slider events cannot starve the
 mission."""
@@ -86,18 +83,6 @@ def close_mission(mission: object) -> None:
     close = getattr(mission, "close", None)
     if callable(close):
         close()
-
-
-def _default_load(name_or_path: str) -> Scenario:
-    from sar_viz.scenario import load_scenario
-
-    return load_scenario(name_or_path)
-
-
-def _default_list() -> list[tuple[str, str]]:
-    from sar_viz.scenario import list_scenarios
-
-    return list(list_scenarios())
 
 
 def configure_scene(server: viser.ViserServer) -> None:
@@ -146,19 +131,18 @@ class ViserApp:
                  token: str | None = None, save_dir: Path | None = None,
                  record_root: Path | str | None = None) -> None:
         self._factory = mission_factory or default_mission_factory
-        self._load = load_scenario or _default_load
-        self._list = list_scenarios or _default_list
+        self.catalog = ScenarioCatalog(load_scenario, list_scenarios, extra_scenarios)
+        """The scenarios the dropdown offers, and the only ones the GUI may load."""
         if isinstance(scenario, str):
             self.scenario_label = scenario
-            self.scenario = self._load(scenario)
+            self.scenario = self.catalog.load(scenario)
         else:
             self.scenario_label = scenario.name
             self.scenario = scenario
         self.seed = int(self.scenario.seed if seed is None else seed)
-        if not gui_mod.SEED_RANGE[0] <= self.seed <= gui_mod.SEED_RANGE[1]:
-            raise ServeError(f"seed {self.seed} is outside {gui_mod.SEED_RANGE[0]}.."
-                             f"{gui_mod.SEED_RANGE[1]}")
-        self._extra_scenarios = tuple(extra_scenarios)
+        lo, hi = gui_mod.SEED_RANGE
+        if not lo <= self.seed <= hi:
+            raise ServeError(f"seed {self.seed} is outside {lo}..{hi}")
         self.scenario_choices: dict[str, str] = {}
         """Dropdown label -> what `load_scenario` is given: the only scenarios the GUI loads."""
         try:
@@ -198,16 +182,11 @@ class ViserApp:
         self.ticks = 0
         """Mission steps taken by the tick thread (reset with the mission)."""
         self.commands_applied = 0
-        self.fallbacks = 0
-        self._last_fallback_step: int | None = None
-        self._events: deque[str] = deque(maxlen=6)
+        self.status = StatusBoard()
+        """Fallbacks, recent events and when the Status panel and plots are due."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._step_requested = False
-        self._last_status_s = -1e9
-        self._last_plot_s = -1e9
-        self._status_dirty = True
-        self._plots_dirty = True
         self.idle = threading.Event()
         """Set whenever the tick thread has drained the queue and is waiting (for tests)."""
 
@@ -228,7 +207,7 @@ class ViserApp:
             guard.resolve_listen_host(self.host)
         except ValueError as exc:
             raise ServeError(str(exc)) from None
-        self.scenario_choices = self._choices()
+        self.scenario_choices = self.catalog.choices(self.scenario_label)
         mission = self._factory(self.scenario, self.seed)
         record = mission.initial_record  # the factory reset it: no second world / GP build
         server, self.guard = guard.start_guarded_server(self.host, self._requested_port,
@@ -356,7 +335,7 @@ class ViserApp:
         self.commands_applied += 1
         if isinstance(command, EDIT_COMMANDS):
             self._edit(command)
-            self._status_dirty = True
+            self._mark_status_dirty()
             return
         if self._edit_blocks(command):
             return
@@ -384,8 +363,8 @@ class ViserApp:
             self._set_display(command.field, command.value)
         else:
             self._apply(command)
-            self._events.append(f"applied {type(command).__name__}")
-        self._status_dirty = True
+            self.status.note(f"applied {type(command).__name__}")
+        self._mark_status_dirty()
 
     def _apply(self, command: Command) -> None:
         """Give the mission a command (it takes effect at its next step) and log it."""
@@ -435,43 +414,34 @@ class ViserApp:
 
     def _show(self, record: StepRecord) -> None:
         self.record = record
-        if record.mpc_status != "ok":
-            self.fallbacks += 1
-            self._last_fallback_step = record.step
-        for event in record.events[-3:]:
-            self._events.append(f"step {event.step}: {event.message}")
+        self.status.on_record(record)
         assert self.panels is not None and self.scene is not None and self.mission is not None
         self.panels.record_history(record)
-        self._plots_dirty = True
         with self._atomic():
             self.scene.update(record, self.mission)
             if self.scene_panels is not None:
                 self.scene_panels.update(record, self.scene, self.mission)
-        self._status_dirty = True
 
     def _refresh_panels(self, now: float) -> None:
         if self.panels is None:
             return
         if self.scene_panels is not None and self.scene is not None:
             self.scene_panels.frame_new_clients(self.scene)
-        if self._status_dirty and now - self._last_status_s >= 1.0 / STATUS_HZ:
-            self._last_status_s = now
-            self._status_dirty = False
+        status = self.status
+        if status.status_due(now):
             done = bool(self.mission is not None and self.mission.done)
             self.panels.refresh_status(gui_mod.status_markdown(
                 self.record, playing=self.playing, steps_per_s=self.steps_per_s,
-                scenario_label=self.scenario_label, seed=self.seed, fallbacks=self.fallbacks,
-                last_fallback_step=self._last_fallback_step, done=done,
-                recent_events=list(self._events),
+                scenario_label=self.scenario_label, seed=self.seed, fallbacks=status.fallbacks,
+                last_fallback_step=status.last_fallback_step, done=done,
+                recent_events=list(status.events),
                 n_clients=len(self.server.get_clients()) if self.server is not None else 0))
         # Only when a step added to the history: a paused server sends idle clients nothing.
-        if self._plots_dirty and now - self._last_plot_s >= 1.0 / PLOT_HZ:
-            self._last_plot_s = now
-            self._plots_dirty = False
+        if status.plots_due(now):
             self.panels.refresh_plots()
 
     def _mark_status_dirty(self) -> None:
-        self._status_dirty = True
+        self.status.status_dirty = True
 
     def _atomic(self) -> contextlib.AbstractContextManager[None]:
         assert self.server is not None
@@ -482,7 +452,7 @@ class ViserApp:
         self.error = message
         if self.panels is not None:
             self.panels.show_error(message)
-        self._status_dirty = True
+        self._mark_status_dirty()
 
     # -- reset and scenario switching ---------------------------------------------------------
 
@@ -501,9 +471,7 @@ class ViserApp:
         if self.scene_panels is not None:
             self.scene_panels.bind(mission.scenario, mission, self.settings.follow)
         self.ticks = 0
-        self.fallbacks = 0
-        self._last_fallback_step = None
-        self._events.clear()
+        self.status.clear()
         self._show(record)
         if self.editor is not None:
             self.editor.bind(mission, self.seed)
@@ -535,14 +503,10 @@ class ViserApp:
             self.show_error(f"{name[:80]!r} is not one of the listed scenarios "
                             f"(still running {self.scenario_label!r})")
             return
-        old = (self.scenario, self.scenario_label, self.mission, self.seed)
         try:
-            scenario = self._load(source)
+            scenario = self.catalog.load(source)
             seed = int(scenario.seed if seed is None else seed)
-            if not gui_mod.SEED_RANGE[0] <= seed <= gui_mod.SEED_RANGE[1]:
-                raise ServeError(f"seed {seed} is outside {gui_mod.SEED_RANGE}")
-            mission = self._factory(scenario, seed)
-            record = mission.initial_record
+            mission, record = self._start_mission(scenario, seed)
         except Exception as exc:  # noqa: BLE001 - any failure keeps the running mission
             self.panels.revert_scenario_choice(self.scenario_label)
             # The full message (which may quote the file) only on the server's console; every
@@ -553,14 +517,30 @@ class ViserApp:
                             f"server's console has the details). Still running "
                             f"{self.scenario_label!r}.")
             return
+        self._switch_to(scenario, name, seed, mission, record, frame=True)
+
+    def _start_mission(self, scenario: Scenario, seed: int
+                       ) -> tuple[SteerableMission, StepRecord]:
+        """A mission for (scenario, seed) from the factory, reset, with its step-0 record."""
+        lo, hi = gui_mod.SEED_RANGE
+        if not lo <= seed <= hi:
+            raise ServeError(f"seed {seed} is outside {lo}..{hi}")
+        mission = self._factory(scenario, seed)
+        return mission, mission.initial_record
+
+    def _switch_to(self, scenario: Scenario, label: str, seed: int,
+                   mission: SteerableMission, record: StepRecord, frame: bool) -> None:
+        """Make `mission` (on another scenario) the running one and close the previous one;
+        if installing it fails, the previous mission comes back, reset, and the error rises.
+        `frame`: point every camera at the whole (new) map."""
+        assert self.panels is not None
+        old = (self.scenario, self.scenario_label, self.mission, self.seed)
         self.playing = False
         try:
-            self.scenario, self.scenario_label, self.seed = scenario, name, seed
-            self.command_log = []
+            self.scenario, self.scenario_label, self.seed = scenario, label, seed
+            self.command_log = []  # what a recording of the new mission replays starts here
             self._install(mission, record)
-            self.panels.bind_scenario(scenario, name)
-            if self.scene is not None:
-                self.scene.frame_clients()  # another map: show all of it
+            self.panels.bind_scenario(scenario, label)
         except Exception:
             self.scenario, self.scenario_label, self.mission, self.seed = old
             self.panels.revert_scenario_choice(self.scenario_label)
@@ -572,6 +552,8 @@ class ViserApp:
         close_mission(old[2])
         with self.panels.programmatic():
             set_value(self.panels.seed, seed)
+        if frame and self.scene is not None:
+            self.scene.frame_clients()
         self.show_error(None)
 
     # -- editing -------------------------------------------------------------------------------
@@ -611,10 +593,7 @@ class ViserApp:
             label = self.scenario_label.removesuffix(" (edited)") + " (edited)"
         seed = int(scenario.seed)
         try:
-            if not gui_mod.SEED_RANGE[0] <= seed <= gui_mod.SEED_RANGE[1]:
-                raise ServeError(f"seed {seed} is outside {gui_mod.SEED_RANGE}")
-            mission = self._factory(scenario, seed)
-            record = mission.initial_record
+            mission, record = self._start_mission(scenario, seed)
         except Exception as exc:  # noqa: BLE001 - any failure keeps the running mission
             print(f"sar_viz: could not start the mission on {label!r}: {exc}", file=sys.stderr,
                   flush=True)
@@ -623,32 +602,8 @@ class ViserApp:
                                f"{self.scenario_label!r}")
             return
         other_map = scenario.map.size_m != self.scenario.map.size_m
-        self.playing = False
-        self.scenario, self.scenario_label, self.seed = scenario, label, seed
-        previous = self.mission
-        self._install(mission, record)
-        close_mission(previous)
-        self.panels.bind_scenario(scenario, label)
-        with self.panels.programmatic():
-            set_value(self.panels.seed, seed)
-        if other_map and self.scene is not None:
-            self.scene.frame_clients()
+        self._switch_to(scenario, label, seed, mission, record, frame=other_map)
         self.editor.applied(command, label)
-        self.show_error(None)
-
-    def _choices(self) -> dict[str, str]:
-        """Dropdown label -> source: the current scenario, the listed ones, the extra files."""
-        choices = {self.scenario_label: self.scenario_label}
-        choices |= {name: name for name, _ in self._safe_list()}
-        choices |= {path: path for path in self._extra_scenarios}
-        return choices
-
-    def _safe_list(self) -> list[tuple[str, str]]:
-        try:
-            return list(self._list())
-        except Exception as exc:  # noqa: BLE001 - the dropdown then shows only the current one
-            print(f"warning: could not list scenarios: {exc}", file=sys.stderr)
-            return []
 
 
 # ---------------------------------------------------------------------------------------------
@@ -678,19 +633,6 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
-
-
-def scenario_files(scenarios: Sequence[str] = (), scenarios_dir: str | None = None
-                   ) -> list[str]:
-    """The scenario files the dropdown may load: those named with `--scenario` (paths, not
-    bundled names) and every `*.toml` in `--scenarios-dir` at start (listed, not read)."""
-    files = [s for s in scenarios if "/" in s or s.endswith(".toml")]
-    if scenarios_dir is not None:
-        folder = Path(scenarios_dir)
-        if not folder.is_dir():
-            raise ServeError(f"--scenarios-dir {scenarios_dir!r}: not a directory")
-        files += [str(p) for p in sorted(folder.glob("*.toml")) if p.is_file()]
-    return list(dict.fromkeys(files))
 
 
 def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: str = "127.0.0.1",
@@ -741,7 +683,10 @@ def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None =
               **kwargs: Any) -> int:
     scenarios = args.scenario if isinstance(args.scenario, list) else [args.scenario]
     scenarios = [s for s in scenarios if s] or ["paper_default"]
-    files = scenario_files(scenarios, getattr(args, "scenarios_dir", None))
+    try:
+        files = scenario_files(scenarios, getattr(args, "scenarios_dir", None))
+    except CatalogError as exc:
+        raise ServeError(str(exc)) from None
     if mission_factory is None:
         processes = getattr(args, "mpc_processes", 1)
         mission_factory = functools.partial(default_mission_factory, mpc_processes=processes)

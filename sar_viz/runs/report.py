@@ -21,7 +21,12 @@ from sar_viz.config import Scenario
 from sar_viz.kinds import profile
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
-from sar_viz.runs.steering import ScheduledCommand, SteeringError, command_from_json, command_to_json
+from sar_viz.runs.steering import (
+    ScheduledCommand,
+    SteeringError,
+    command_from_json,
+    command_to_json,
+)
 from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
 
 

@@ -24,9 +24,9 @@ from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.record import MissionView, StepRecord
 from sar_viz.runs.report import CommandLogWriter, RunSummary, RunWriter
-from sar_viz.scenario import scenario_to_toml
 from sar_viz.runs.statelog import StateRecorder
 from sar_viz.runs.steering import ApplyCommands, CommandEvents, CommandSchedule, ScheduledCommand
+from sar_viz.scenario import scenario_to_toml
 from sar_viz.timing import p50_p99_dict
 
 

@@ -35,6 +35,7 @@ from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
 from sar_viz.app.commands import CommandSender, LoadScenario, Pause, Play, Reset
 from sar_viz.app.server import ServeError, ViserApp, _stop_on_signals, run_until_stopped
+from sar_viz.app.status import EVENTS_PER_STEP, RECENT_EVENTS
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.kinds import profile
@@ -45,8 +46,6 @@ from sar_viz.runs.steering import COMMAND_EVENT, command_types
 
 JUMP_KINDS = (*EVENT_KINDS, COMMAND_EVENT)
 """Event kinds the previous / next event buttons stop at."""
-RECENT_EVENTS = 6
-"""Lines of the status panel's event list (as the live server keeps)."""
 
 
 @dataclass(frozen=True)
@@ -219,7 +218,7 @@ class ReplayApp(ViserApp):
     # -- commands (tick thread) ----------------------------------------------------------------
 
     def _refuse(self, command: Any) -> None:
-        self._events.append(f"refused {type(command).__name__}: this is a replay")
+        self.status.note(f"refused {type(command).__name__}: this is a replay")
         if self.server is not None:
             for client in self.server.get_clients().values():
                 client.add_notification("Replay", "This is a recorded run: it cannot be "
@@ -253,7 +252,7 @@ class ReplayApp(ViserApp):
         else:
             target = driver.next_event_step(JUMP_KINDS)
         if target is None:
-            self._events.append("no earlier event" if command.direction < 0 else
+            self.status.note("no earlier event" if command.direction < 0 else
                                 "no later event")
             return
         self.playing = False
@@ -303,8 +302,9 @@ class ReplayApp(ViserApp):
         panels.set_history(h.steps[window].tolist(), h.t_s[window].tolist(),
                            h.belief[window].tolist(), h.terrain_std[window].tolist(),
                            {rid: v[window].tolist() for rid, v in h.slopes.items()})
-        self.fallbacks = int(h.fallbacks[i])
-        self._last_fallback_step = int(h.last_fallback[i]) if h.last_fallback[i] >= 0 else None
+        self.status.fallbacks = int(h.fallbacks[i])
+        self.status.last_fallback_step = (int(h.last_fallback[i]) if h.last_fallback[i] >= 0
+                                          else None)
         self._rebuild_events(k)
         self.record = record
         with self._atomic():
@@ -314,9 +314,8 @@ class ReplayApp(ViserApp):
             if self.scene_panels is not None:
                 self.scene_panels.update(record, scene, driver)
         panels.refresh_plots()
-        self._plots_dirty = False
-        self._last_plot_s = time.monotonic()
-        self._status_dirty = True
+        self.status.plots_drawn(time.monotonic())
+        self.status.status_dirty = True
         self._sync_slider(k)
         self.jump_ms.append(1e3 * (time.perf_counter() - t0))
         return record
@@ -331,11 +330,11 @@ class ReplayApp(ViserApp):
             by_step: dict[int, list[str]] = {}
             for e in log.events_between(lo, step):
                 by_step.setdefault(e.step, []).append(f"step {e.step}: {e.message}")
-            lines = [m for s in sorted(by_step) for m in by_step[s][-3:]]
+            lines = [m for s in sorted(by_step) for m in by_step[s][-EVENTS_PER_STEP:]]
             if len(lines) >= RECENT_EVENTS or lo == log.first_step:
                 break
-        self._events.clear()
-        self._events.extend(lines[-RECENT_EVENTS:])
+        self.status.events.clear()
+        self.status.events.extend(lines[-RECENT_EVENTS:])
 
 
 # ---------------------------------------------------------------------------------------------
