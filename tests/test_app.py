@@ -214,17 +214,22 @@ def test_rapid_input_from_many_threads_never_crashes(app: ViserApp) -> None:
 # -- reset and scenarios -------------------------------------------------------------------------
 
 
-def test_reset_keeps_gui_settings_in_effect(app: ViserApp) -> None:
+def test_reset_gives_the_mission_a_fresh_start_gives(app: ViserApp) -> None:
+    """Reset is a fresh start for the scenario and the seed box's seed: the panels show the
+    scenario's own settings again and no command reaches the reset mission."""
+    default_w_t = app.scenario.assignment.biped.w_t
     app.panels.weights["biped"]["w_t"].value = 5.0
     app.panels.seed.value = 42
     app.panels.step.value = True
     assert wait_until(lambda: app.ticks == 1)
+    assert SetWeights("biped", 3.0, 5.0, 1.0) in app.mission.applied
     n_before = len(node_handles(app))
+    n_applied = len(app.mission.applied)
     app.panels.reset.value = True
     assert app.wait_idle()
     assert app.record.step == 0 and app.seed == 42 and app.mission.seed == 42
-    applied_after_reset = app.mission.applied[-5:]
-    assert SetWeights("biped", 3.0, 5.0, 1.0) in applied_after_reset
+    assert app.mission.applied[n_applied:] == [] and app.command_log == []
+    assert app.panels.weights["biped"]["w_t"].value == default_w_t
     assert len(node_handles(app)) == n_before
 
 

@@ -255,6 +255,41 @@ def test_second_browser_sees_the_same_mission(server: ServerProcess, browser, pa
         other.close()
 
 
+ROBOT_NODES = ("/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1")
+
+
+def step_until(page, target: int) -> None:
+    """Click Step until the Status panel shows step `target` (one step per click)."""
+    while (now := status_step(page)) < target:
+        page.get_by_text("Step", exact=True).click()
+        page.wait_for_function(
+            "(n) => { const m = /Step (\\d+)/.exec(document.body.innerText);"
+            " return m !== null && Number(m[1]) > n; }", arg=now, timeout=30_000, polling=100)
+
+
+def test_reset_gives_the_mission_a_fresh_server_gives(browser) -> None:
+    """Reset after 60 steps, then 60 steps, puts every robot where a fresh server's first 60
+    steps put it, to the bit (a Reset is a fresh start: docs/gui.md)."""
+    steered, fresh = ServerProcess(), ServerProcess()
+    try:
+        a = open_page(browser, steered.wait_ready())
+        b = open_page(browser, fresh.wait_ready())
+        a.get_by_text("Pause", exact=True).click()
+        step_until(a, 60)
+        a.get_by_text("Reset", exact=True).click()
+        a.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)",
+                            timeout=30_000, polling=100)
+        step_until(a, 60)
+        step_until(b, 60)
+        assert status_step(a) == status_step(b) == 60
+        after_reset = {n: node_position(a, n) for n in ROBOT_NODES}
+        assert after_reset == {n: node_position(b, n) for n in ROBOT_NODES}
+        assert all(p is not None for p in after_reset.values())
+    finally:
+        steered.kill()
+        fresh.kill()
+
+
 def test_a_page_from_another_origin_cannot_connect(server: ServerProcess, browser) -> None:
     # A page from another local origin opens a websocket to our server, as a malicious page
     # (or one of the researcher's other local tools) would. It is served from loopback: Chromium

@@ -34,7 +34,6 @@ from sar_viz.app.widgets import set_value
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
 from sar_viz.kinds import profile
 from sar_viz.record import (
-    Command,
     SetAblation,
     SetAlphas,
     SetEnvironment,
@@ -229,11 +228,6 @@ class Panels:
                 self.alpha_b, self.alpha_t, self.wind, self.untraversable, self.conflict,
                 self.traversability, self.slope_cost, self.reset, self.seed,
                 self.scenario_dropdown]
-
-    def mission_commands(self) -> list[Command]:
-        """Everything the GUI currently says, to re-apply after a reset."""
-        return [*(self.weights_command(k) for k in self.weights), self.alphas_command(),
-                self.environment_command(), self.ablation_command()]
 
     # -- updates from the tick thread ------------------------------------------------------------
 

@@ -479,16 +479,17 @@ class ViserApp:
             hook()
 
     def _reset(self, seed: int | None) -> None:
+        """The mission a fresh start gives for this scenario and seed (what `sar-viz run`
+        runs): the panels go back to the scenario's own settings and no command is applied.
+        (Re-applying the panels' values, even unchanged ones, made the first assignment after
+        a reset differ: every command triggers a re-assignment.)"""
         self.playing = False
         seed = self.seed if seed is None else int(seed)
-        assert self.mission is not None
+        assert self.mission is not None and self.panels is not None
         record = self.mission.reset(seed)
         self.seed = seed
         self.command_log = []
-        assert self.panels is not None
-        # The GUI's settings stay in effect across a reset: what the panel shows is what runs.
-        for command in self.panels.mission_commands():
-            self._apply(command)
+        self.panels.bind_scenario(self.scenario, self.scenario_label)
         self._install(self.mission, record)
         self.show_error(None)
 
