@@ -3,6 +3,10 @@
 GUI callbacks run on viser's threads; they only build one of these (or a `record.Command`) and
 put it on the app's queue. The tick thread applies them between mission steps, so the mission
 and the scene are only ever touched by one thread.
+
+Every command the GUI enqueues is defined here, the Edit folder's too (`EditCommand`): this
+module is the bottom of the app, below the scene and GUI panels, the edit package and the server,
+and imports none of them.
 """
 
 from __future__ import annotations
@@ -13,7 +17,6 @@ from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sar_viz.app.edit.editing import EditCommand, MoveItem
 from sar_viz.record import Command as MissionCommand
 from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
 
@@ -95,6 +98,138 @@ class SetDisplay:
 
     field: str
     value: object
+
+
+# ---------------------------------------------------------------------------------------------
+# Commands the Edit folder enqueues (the tick thread applies them: `edit.panel.Editor.handle`)
+
+
+@dataclass(frozen=True)
+class PlaceProps:
+    """The properties the Edit folder gives what a click places (and the selected item)."""
+
+    subject_id: str = "S1"
+    """Id of a placed subject (made unique if taken)."""
+    formula: str = "S1"
+    """Name of the placed subject's formula in the scenario's [formulas]."""
+    confidence_m: float = 1.5
+    """Confidence radius of a placed belief point [m]."""
+    wind_radius_m: float = 2.0
+    """Radius of a placed wind zone [m]."""
+    robot_id: str = "biped_0"
+    """Id of a placed robot (made unique if taken)."""
+    robot_kind: str = "biped"
+    """`biped` or `quadrotor`."""
+    heading_deg: float = 0.0
+    """Start heading of a placed robot [deg]."""
+
+
+@dataclass(frozen=True)
+class SetEditMode:
+    """`Edit mode` was checked or cleared (the app keeps the mission paused while it is on)."""
+
+    client_id: int
+    """The browser that sent it (-1: not known); its notifications go there."""
+    on: bool
+
+
+@dataclass(frozen=True)
+class SetLiveWind:
+    client_id: int
+    on: bool
+    """Clicks drop (or lift) wind zones in the running mission."""
+
+
+@dataclass(frozen=True)
+class EditClick:
+    """A click on the scene: its ray in world coordinates."""
+
+    client_id: int
+    origin: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    """Not necessarily of unit length (the editor checks it is a ray at all)."""
+
+
+@dataclass(frozen=True)
+class MoveItem:
+    """The gizmo of the selected item was dragged to `xy`."""
+
+    client_id: int
+    key: str
+    """The item's key in the edit state (`robot:3`, `rescue`)."""
+    xy: tuple[float, float]
+    """Where it was dragged [m]."""
+    final: bool
+    """The drag ended here (the intermediate poses of a drag supersede each other)."""
+
+
+@dataclass(frozen=True)
+class EditProps:
+    """The Edit folder's widgets changed: what to place next and the selected item's props."""
+
+    client_id: int
+    place: str
+    """The `Place` dropdown (an unknown kind is ignored)."""
+    props: PlaceProps
+
+
+@dataclass(frozen=True)
+class DeleteSelected:
+    client_id: int
+
+
+@dataclass(frozen=True)
+class ApplyEdits:
+    """Start the mission on the edited scenario (validated by the loader first)."""
+
+    client_id: int
+
+
+@dataclass(frozen=True)
+class DiscardEdits:
+    """Back to the running scenario's items."""
+
+    client_id: int
+
+
+@dataclass(frozen=True)
+class SaveScenario:
+    """Download the edited scenario as TOML to the asking browser (and maybe write it)."""
+
+    client_id: int
+    file_name: str
+    """As typed in the browser (checked before anything is written)."""
+    write_on_server: bool
+    """Also write it into the server's save folder."""
+    overwrite: bool
+    """Replace a file of that name there."""
+
+
+@dataclass(frozen=True)
+class OpenScenario:
+    """A scenario file uploaded from a browser, to run once the loader accepts it."""
+
+    client_id: int
+    filename: str
+    """As the browser named it (only shown, never opened)."""
+    content: bytes
+
+
+@dataclass(frozen=True)
+class UploadRefused:
+    """The guard refused an upload (which client sent it is not known there)."""
+
+    reason: str
+
+
+EditCommand = (SetEditMode | SetLiveWind | EditClick | MoveItem | EditProps | DeleteSelected
+               | ApplyEdits | DiscardEdits | SaveScenario | OpenScenario | UploadRefused)
+EDIT_COMMANDS = (SetEditMode, SetLiveWind, EditClick, MoveItem, EditProps, DeleteSelected,
+                 ApplyEdits, DiscardEdits, SaveScenario, OpenScenario, UploadRefused)
+
+
+# ---------------------------------------------------------------------------------------------
+# All of them
 
 
 AppCommand = Play | Pause | StepOnce | Reset | LoadScenario | SetSpeed | SetDisplay

@@ -1,8 +1,8 @@
 """Planning the mission in the browser: the edit state, ray casting, validation glue.
 
-Nothing here imports viser: `edit_panel.py` draws this state and turns clicks and widgets into
-the commands below; the tick thread applies them (`EditController.handle`), so the one edit
-state on the server is what every browser sees, and two browsers editing at once take turns.
+Nothing here imports viser: the `panel.Editor` draws this state and turns clicks and widgets into
+the edit commands of `app.commands`; the tick thread applies them (`Editor.handle`), so the one
+edit state on the server is what every browser sees, and two browsers editing at once take turns.
 
 - `EditState` holds what a scenario file says about where things are: the robots' start poses,
   the subjects (where they hide, or drawn near a belief point), the belief points, the wind
@@ -30,6 +30,22 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from sar_viz.app.commands import (
+    EDIT_COMMANDS,
+    ApplyEdits,
+    DeleteSelected,
+    DiscardEdits,
+    EditClick,
+    EditCommand,
+    EditProps,
+    MoveItem,
+    OpenScenario,
+    PlaceProps,
+    SaveScenario,
+    SetEditMode,
+    SetLiveWind,
+    UploadRefused,
+)
 from sar_viz.config import (
     ROBOT_KINDS,
     BeliefPointConfig,
@@ -175,26 +191,6 @@ def ray_point_distance(origin: Sequence[float], direction: Sequence[float],
 
 # ---------------------------------------------------------------------------------------------
 # The edit state
-
-
-@dataclass(frozen=True)
-class PlaceProps:
-    """The properties the Edit folder gives what a click places (and the selected item)."""
-
-    subject_id: str = "S1"
-    """Id of a placed subject (made unique if taken)."""
-    formula: str = "S1"
-    """Name of the placed subject's formula in the scenario's [formulas]."""
-    confidence_m: float = 1.5
-    """Confidence radius of a placed belief point [m]."""
-    wind_radius_m: float = 2.0
-    """Radius of a placed wind zone [m]."""
-    robot_id: str = "biped_0"
-    """Id of a placed robot (made unique if taken)."""
-    robot_kind: str = "biped"
-    """`biped` or `quadrotor`."""
-    heading_deg: float = 0.0
-    """Start heading of a placed robot [deg]."""
 
 
 @dataclass(frozen=True)
@@ -507,90 +503,13 @@ def scenario_fields_equal(a: Scenario, b: Scenario) -> bool:
     return dataclasses.replace(a, source="") == dataclasses.replace(b, source="")
 
 
-# ---------------------------------------------------------------------------------------------
-# Commands the Edit folder enqueues (the tick thread applies them, `edit_panel.Editor.handle`)
-
-
-@dataclass(frozen=True)
-class SetEditMode:
-    client_id: int
-    on: bool
-
-
-@dataclass(frozen=True)
-class SetLiveWind:
-    client_id: int
-    on: bool
-    """Clicks drop (or lift) wind zones in the running mission."""
-
-
-@dataclass(frozen=True)
-class EditClick:
-    """A click on the scene: its ray in world coordinates."""
-
-    client_id: int
-    origin: tuple[float, float, float]
-    direction: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class MoveItem:
-    """The gizmo of the selected item was dragged to `xy`."""
-
-    client_id: int
-    key: str
-    xy: tuple[float, float]
-    final: bool
-    """The drag ended here."""
-
-
-@dataclass(frozen=True)
-class EditProps:
-    """The Edit folder's widgets changed: what to place next and the selected item's props."""
-
-    client_id: int
-    place: str
-    props: PlaceProps
-
-
-@dataclass(frozen=True)
-class DeleteSelected:
-    client_id: int
-
-
-@dataclass(frozen=True)
-class ApplyEdits:
-    client_id: int
-
-
-@dataclass(frozen=True)
-class DiscardEdits:
-    client_id: int
-
-
-@dataclass(frozen=True)
-class SaveScenario:
-    client_id: int
-    file_name: str
-    write_on_server: bool
-    overwrite: bool
-
-
-@dataclass(frozen=True)
-class OpenScenario:
-    client_id: int
-    filename: str
-    content: bytes
-
-
-@dataclass(frozen=True)
-class UploadRefused:
-    """The guard refused an upload (which client sent it is not known there)."""
-
-    reason: str
-
-
-EditCommand = (SetEditMode | SetLiveWind | EditClick | MoveItem | EditProps | DeleteSelected
-               | ApplyEdits | DiscardEdits | SaveScenario | OpenScenario | UploadRefused)
-EDIT_COMMANDS = (SetEditMode, SetLiveWind, EditClick, MoveItem, EditProps, DeleteSelected,
-                 ApplyEdits, DiscardEdits, SaveScenario, OpenScenario, UploadRefused)
+__all__ = [
+    "BISECTIONS", "EDITED_SOURCE", "MAX_UPLOAD_BYTES", "PICK_RADIUS_M", "PLACE_KINDS",
+    "RAY_STEPS_PER_CELL", "SAVE_NAME", "EditError", "EditState", "ItemView", "PlaceKind",
+    "display_name", "ray_hit_heightfield", "ray_point_distance", "save_name_problem",
+    "scenario_fields_equal", "scenario_from_text", "scenario_from_upload", "validated",
+    # the edit commands, defined with every other GUI command in `app.commands`
+    "EDIT_COMMANDS", "ApplyEdits", "DeleteSelected", "DiscardEdits", "EditClick", "EditCommand",
+    "EditProps", "MoveItem", "OpenScenario", "PlaceProps", "SaveScenario", "SetEditMode",
+    "SetLiveWind", "UploadRefused",
+]

@@ -1,6 +1,6 @@
 """The Edit folder and the planned items in the scene; the state is `editing.py`'s.
 
-Callbacks (viser's threads) only read their widgets and enqueue an `editing.EditCommand`; the
+Callbacks (viser's threads) only read their widgets and enqueue a `commands.EditCommand`; the
 tick thread calls `Editor.handle`, which changes the one server-side `EditState` and redraws
 it for every browser. `handle` returns a validated scenario when the app must start a mission
 on it (`Apply edits`, `Open scenario`); the app reports back with `applied` / `failed`.
