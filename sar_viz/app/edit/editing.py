@@ -54,6 +54,7 @@ from sar_viz.config import (
     SubjectConfig,
     WindZoneConfig,
 )
+from sar_viz.grids import bilinear
 from sar_viz.scenario import ScenarioError, scenario_from_dict, scenario_to_toml
 from sar_viz.simulator.world import draw_belief_points, draw_subject_positions
 
@@ -85,25 +86,11 @@ class EditError(ValueError):
 # Ray casting onto the terrain estimate
 
 
-def _bilinear(xs: FloatArray, ys: FloatArray, z: FloatArray, x: FloatArray, y: FloatArray
-              ) -> FloatArray:
-    """Bilinear interpolation of z (len(ys), len(xs)) at points inside the grid."""
-    fx = np.interp(x, xs, np.arange(len(xs), dtype=np.float64))
-    fy = np.interp(y, ys, np.arange(len(ys), dtype=np.float64))
-    i0 = np.clip(np.floor(fx).astype(np.int64), 0, len(xs) - 2)
-    j0 = np.clip(np.floor(fy).astype(np.int64), 0, len(ys) - 2)
-    tx, ty = fx - i0, fy - j0
-    top = z[j0, i0] * (1 - tx) + z[j0, i0 + 1] * tx
-    bottom = z[j0 + 1, i0] * (1 - tx) + z[j0 + 1, i0 + 1] * tx
-    out: FloatArray = top * (1 - ty) + bottom * ty
-    return out
-
-
 def ray_hit_heightfield(origin: Sequence[float], direction: Sequence[float], xs: FloatArray,
                         ys: FloatArray, z: FloatArray) -> FloatArray | None:
     """Where the ray `origin + t direction` (t >= 0) first meets the height field z(x, y)
-    (bilinear over the grid `xs` x `ys`, `z` of shape (len(ys), len(xs))), or None when it
-    misses it (passes beside the map, above the highest point, or points away).
+    (`grids.bilinear` over the uniform grid `xs` x `ys`, `z` of shape (len(ys), len(xs))), or
+    None when it misses it (passes beside the map, above the highest point, or points away).
 
     The ray is clipped to the grid's box and to the field's height range (slab method), sampled
     `RAY_STEPS_PER_CELL` times a cell, and the first sign change of ray height minus surface
@@ -143,7 +130,7 @@ def ray_hit_heightfield(origin: Sequence[float], direction: Sequence[float], xs:
     n = int(min(max(2, math.ceil((t1 - t0) / step) + 1), 200_000))
     ts = np.linspace(t0, t1, n)
     pts = o + ts[:, None] * d
-    gap = pts[:, 2] - _bilinear(xs, ys, z, pts[:, 0], pts[:, 1])
+    gap = pts[:, 2] - bilinear(xs, ys, z, pts[:, :2])
     above = gap > 0.0
     down = np.nonzero(above[:-1] & ~above[1:])[0]
     if not len(down):
@@ -152,7 +139,7 @@ def ray_hit_heightfield(origin: Sequence[float], direction: Sequence[float], xs:
     for _ in range(BISECTIONS):
         mid = 0.5 * (a + b)
         p = o + mid * d
-        g = p[2] - float(_bilinear(xs, ys, z, p[:1], p[1:2])[0])
+        g = p[2] - float(bilinear(xs, ys, z, p[None, :2])[0])
         if g > 0.0:
             a = mid
         else:

@@ -53,9 +53,10 @@ from sar_viz.app.edit.editing import (
     validated,
 )
 from sar_viz.app.scene.meshes import mesh_for
-from sar_viz.app.scene.scene import circle_segments, sample_grid
+from sar_viz.app.scene.scene import circle_segments
 from sar_viz.app.widgets import set_value
 from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
+from sar_viz.grids import bilinear
 from sar_viz.kinds import profile
 from sar_viz.record import AddWindZone, Command, MissionView, RemoveWindZone
 from sar_viz.scenario import ScenarioError, scenario_to_toml
@@ -348,7 +349,7 @@ class Editor:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         if terrain is None:
             return np.zeros(len(xy))
-        return sample_grid(*terrain, xy)
+        return bilinear(*terrain, xy)
 
     @property
     def map_scale_m(self) -> float:
