@@ -22,15 +22,15 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from sar_viz.app import ViserApp
+from sar_viz.app.commands import PlaceProps
 from sar_viz.app.edit.editing import (
     PLACE_KINDS,
     EditState,
-    PlaceProps,
-    ray_hit_heightfield,
     save_name_problem,
     scenario_from_upload,
     validated,
 )
+from sar_viz.app.edit.picking import ray_hit_heightfield
 from sar_viz.config import RobotConfig, SubjectConfig
 from sar_viz.mission import Mission
 from sar_viz.record import AddWindZone, RemoveWindZone, SetEnvironment
@@ -89,7 +89,7 @@ def set_widget(app: ViserApp, widget, value) -> None:
 
 
 def enter_edit(app: ViserApp) -> None:
-    set_widget(app, app.editor.w_mode, True)
+    set_widget(app, app.editor.widgets.mode, True)
     assert app.editor.active and not app.playing
 
 
@@ -159,13 +159,13 @@ def test_placing_each_kind_and_applying_runs_the_edited_scenario(app: ViserApp) 
     placed = {"subject": (10.0, 15.0), "belief point": (12.0, 4.0), "wind zone": (6.0, 16.0),
               "robot start": (8.0, 2.0), "R": (17.0, 18.0)}
     assert set(placed) == set(PLACE_KINDS)
-    set_widget(app, ed.w_confidence, 2.5)
-    set_widget(app, ed.w_wind_radius, 3.0)
+    set_widget(app, ed.widgets.confidence, 2.5)
+    set_widget(app, ed.widgets.wind_radius, 3.0)
     for kind, (x, y) in placed.items():
-        set_widget(app, ed.w_place, kind)
+        set_widget(app, ed.widgets.place, kind)
         if kind == "robot start":
-            set_widget(app, ed.w_robot_kind, "quadrotor")
-            set_widget(app, ed.w_heading, 90.0)
+            set_widget(app, ed.widgets.robot_kind, "quadrotor")
+            set_widget(app, ed.widgets.heading, 90.0)
         click_at(app, x, y)
         assert ed.status.problem == "", ed.status.problem
     # Every item is drawn for everyone, where it will be used.
@@ -173,7 +173,7 @@ def test_placing_each_kind_and_applying_runs_the_edited_scenario(app: ViserApp) 
     assert any(n.startswith("/edit/items/subject_") for n in names)
     assert any(n.endswith("/disc") for n in names)  # the wind zone as a disc
     assert "/edit/gizmo" in names  # the last placed is selected
-    set_widget(app, ed.w_apply, True)
+    set_widget(app, ed.widgets.apply, True)
     sc = app.mission.scenario
     assert app.scenario_label == "fake_tiny (edited)" and sc is not base
     new_subject = sc.subjects[-1]
@@ -194,7 +194,7 @@ def test_placing_each_kind_and_applying_runs_the_edited_scenario(app: ViserApp) 
     # The rest of the scenario is the running one's.
     assert sc.mpc == base.mpc and sc.terrain == base.terrain and sc.formulas == base.formulas
     assert "/subjects/S3" in app.server.scene._handle_from_node_name
-    assert not ed.active and "applied by client" in ed.w_status.content
+    assert not ed.active and "applied by client" in ed.widgets.status.content
 
 
 def test_select_drag_and_delete(app: ViserApp) -> None:
@@ -204,24 +204,24 @@ def test_select_drag_and_delete(app: ViserApp) -> None:
     x, y, _ = ed.state.robots[robot_key].start
     click_at(app, x, y)  # on the item: selects it, places nothing
     assert ed.selected == robot_key and len(ed.state.robots) == 4
-    assert ed.w_place.value == "robot start" and ed.w_robot_id.value == "quad_0"
+    assert ed.widgets.place.value == "robot start" and ed.widgets.robot_id.value == "quad_0"
     # The gizmo is dragged (viser's callback gets the new position, then the end).
-    gizmo = ed._gizmo
+    gizmo = ed.drawing.gizmo
     assert gizmo is not None
     gizmo.position = (9.0, 7.0, 0.0)
     ed._enqueue(ed_move(robot_key, (9.0, 7.0), final=True))
     assert app.wait_idle()
     assert ed.state.robots[robot_key].start[:2] == (9.0, 7.0)
-    set_widget(app, ed.w_heading, -45.0)  # properties edit the selected item
+    set_widget(app, ed.widgets.heading, -45.0)  # properties edit the selected item
     assert math.isclose(ed.state.robots[robot_key].start[2], math.radians(-45.0))
-    set_widget(app, ed.w_delete, True)
+    set_widget(app, ed.widgets.delete, True)
     assert robot_key not in ed.state.robots and ed.selected is None
-    set_widget(app, ed.w_discard, True)
+    set_widget(app, ed.widgets.discard, True)
     assert not ed.state.changed and len(ed.state.robots) == 4
 
 
 def ed_move(key: str, xy, final: bool):
-    from sar_viz.app.edit.editing import MoveItem
+    from sar_viz.app.commands import MoveItem
 
     return MoveItem(0, key, xy, final)
 
@@ -244,13 +244,13 @@ def test_invalid_edits_show_the_loaders_message_and_keep_the_mission(app: ViserA
     mission = app.mission
     enter_edit(app)
     if case == "outside":
-        set_widget(app, ed.w_place, "wind zone")
+        set_widget(app, ed.widgets.place, "wind zone")
         click_at(app, 10.0, 10.0)
         ed._enqueue(ed_move(ed.selected, (25.0, 10.0), final=True))  # dragged off the map
         assert app.wait_idle()
     elif case == "bipeds_too_close":
-        set_widget(app, ed.w_place, "robot start")
-        set_widget(app, ed.w_robot_kind, "biped")
+        set_widget(app, ed.widgets.place, "robot start")
+        set_widget(app, ed.widgets.robot_kind, "biped")
         click_at(app, 8.0, 8.0)
         assert ed.selected is not None and ed.state.robots[ed.selected].id == "biped_2"
         # dragged to 0.41 m from biped_0 (2, 2): closer than d_l - eps = 0.7 m (a click there
@@ -263,17 +263,17 @@ def test_invalid_edits_show_the_loaders_message_and_keep_the_mission(app: ViserA
             x, y, _ = ed.state.robots[key].start
             click_at(app, x, y)
             assert ed.selected == key
-            set_widget(app, ed.w_delete, True)
+            set_widget(app, ed.widgets.delete, True)
     else:
-        set_widget(app, ed.w_place, "subject")
-        set_widget(app, ed.w_subject_id, "S9")
+        set_widget(app, ed.widgets.place, "subject")
+        set_widget(app, ed.widgets.subject_id, "S9")
         click_at(app, 10.0, 16.0)
-        set_widget(app, ed.w_subject_id, "S1")  # renames the selected subject to a taken id
+        set_widget(app, ed.widgets.subject_id, "S1")  # renames the selected subject to a taken id
     expected = loader_message(ed.state.to_scenario())
-    set_widget(app, ed.w_apply, True)
+    set_widget(app, ed.widgets.apply, True)
     assert app.mission is mission, "the running mission is kept"
     assert ed.status.problem == expected
-    assert expected in ed.w_status.content.replace("&lt;", "<").replace("&gt;", ">")
+    assert expected in ed.widgets.status.content.replace("&lt;", "<").replace("&gt;", ">")
     assert "\n" not in expected and expected.startswith("edited scenario: ")
     words = {"outside": "inside the map", "bipeds_too_close": "apart",
              "no_capable_robots": "n_min", "duplicate_id": "unique"}
@@ -300,9 +300,9 @@ def test_save_downloads_to_the_asker_and_writes_only_when_asked(app: ViserApp,
 
     app.server.get_clients = lambda: {4: Client(4), 5: Client(5)}  # type: ignore[method-assign]
     enter_edit(app)
-    set_widget(app, ed.w_place, "subject")
+    set_widget(app, ed.widgets.place, "subject")
     click_at(app, 11.0, 14.0, client_id=4)
-    set_widget(app, ed.w_file, "planned.toml")
+    set_widget(app, ed.widgets.file_name, "planned.toml")
     ed._enqueue(save_command(4, "planned.toml", write=False))
     assert app.wait_idle()
     assert [(c, n) for c, n, _ in sent] == [(4, "planned.toml")], "only to the client who asked"
@@ -320,7 +320,7 @@ def test_save_downloads_to_the_asker_and_writes_only_when_asked(app: ViserApp,
 
 
 def save_command(cid: int, name: str, *, write: bool, overwrite: bool = False):
-    from sar_viz.app.edit.editing import SaveScenario
+    from sar_viz.app.commands import SaveScenario
 
     return SaveScenario(cid, name, write, overwrite)
 
@@ -374,7 +374,7 @@ def test_open_scenario_runs_an_uploaded_file_and_refuses_garbage(app: ViserApp) 
 
 
 def open_command(name: str, content: bytes):
-    from sar_viz.app.edit.editing import OpenScenario
+    from sar_viz.app.commands import OpenScenario
 
     return OpenScenario(0, name, content)
 
@@ -396,12 +396,12 @@ def test_upload_is_checked_like_a_file_on_disk(tmp_path: Path) -> None:
 def test_two_browsers_share_one_edit_state_and_the_last_apply_wins(app: ViserApp) -> None:
     ed = app.editor
     enter_edit(app)
-    set_widget(app, ed.w_place, "subject")
+    set_widget(app, ed.widgets.place, "subject")
     click_at(app, 10.0, 15.0, client_id=1)
-    set_widget(app, ed.w_apply, True)  # by "client 1" (widgets have no client in-process)
+    set_widget(app, ed.widgets.apply, True)  # by "client 1" (widgets have no client in-process)
     first = app.mission.scenario
     enter_edit(app)
-    set_widget(app, ed.w_place, "wind zone")
+    set_widget(app, ed.widgets.place, "wind zone")
     click_at(app, 5.0, 15.0, client_id=2)  # client 2 sees client 1's subject...
     assert any(s.id == "S3" for s in ed.state.subjects.values())
     ed._enqueue(apply_command(2))
@@ -409,11 +409,11 @@ def test_two_browsers_share_one_edit_state_and_the_last_apply_wins(app: ViserApp
     second = app.mission.scenario
     assert second is not first and len(second.environment.wind_zones) == 1
     assert [s.id for s in second.subjects] == ["S1", "S2", "S3"]  # ...and keeps it
-    assert "applied by client 2" in ed.w_status.content
+    assert "applied by client 2" in ed.widgets.status.content
 
 
 def apply_command(cid: int):
-    from sar_viz.app.edit.editing import ApplyEdits
+    from sar_viz.app.commands import ApplyEdits
 
     return ApplyEdits(cid)
 
@@ -422,7 +422,7 @@ def test_play_waits_while_editing(app: ViserApp) -> None:
     enter_edit(app)
     set_widget(app, app.panels.play, True)
     assert not app.playing and "Edit mode is on" in (app.error or "")
-    set_widget(app, app.editor.w_mode, False)
+    set_widget(app, app.editor.widgets.mode, False)
     set_widget(app, app.panels.play, True)
     assert app.playing
 
@@ -437,7 +437,7 @@ def test_hostile_edit_input_gives_one_message_and_no_traceback(app: ViserApp, ca
         click(app, origin, direction)
     assert len(ed.state.items()) == n_items
     assert "not a ray" in ed.status.problem
-    from sar_viz.app.edit.editing import EditProps
+    from sar_viz.app.commands import EditProps
 
     ed._enqueue(EditProps(0, "dragon", PlaceProps()))  # an unknown kind: ignored
     ed._enqueue(ed_move("robot:999", (1.0, 1.0), final=True))
@@ -491,16 +491,16 @@ def test_live_wind_click_goes_through_mission_apply() -> None:
         ed = viser_app.editor
         set_widget(viser_app, viser_app.panels.step, True)
         assert viser_app.record.step == 1
-        set_widget(viser_app, ed.w_wind_radius, 1.0)
-        set_widget(viser_app, ed.w_live, True)
+        set_widget(viser_app, ed.widgets.wind_radius, 1.0)
+        set_widget(viser_app, ed.widgets.live, True)
         click_at(viser_app, 3.0, 1.0)
-        assert len(ed.live_zones) == 1 and "dropped" in ed.status.note
+        assert len(ed.live.zones) == 1 and "dropped" in ed.status.note
         set_widget(viser_app, viser_app.panels.step, True)
         s1 = next(s for s in viser_app.record.subjects if s.id == "S1")
         assert s1.wind, "O_E1 observed at the found subject the step after the drop"
         assert "/edit/live/wind_0" in ed.node_names()
-        click_at(viser_app, *ed.live_zones[0].center_m)  # inside it: lifted
-        assert not ed.live_zones
+        click_at(viser_app, *ed.live.zones[0].center_m)  # inside it: lifted
+        assert not ed.live.zones
         set_widget(viser_app, viser_app.panels.step, True)
         assert viser_app.mission.world.wind_zones == sc.environment.wind_zones
     finally:

@@ -728,7 +728,7 @@ def test_uploads_are_bounded_per_connection_and_garbage_is_one_message(app, capf
         attacker.send(_upload_start(button, "big", 300 * 1024))  # over the limit...
         attacker.send(_upload_part(button, "big", b"x" * (300 * 1024)))
         settle(app, attacker)  # ...refused with a message, the connection kept
-        assert wait_until(lambda: "at most 256 KiB" in app.editor.w_status.content)
+        assert wait_until(lambda: "at most 256 KiB" in app.editor.widgets.status.content)
         frames = [
             _upload_start(play, "t1", 10),  # a start naming another widget (Play)
             _upload_part(button, "never-started", b"0123456789"),

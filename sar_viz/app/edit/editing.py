@@ -1,4 +1,4 @@
-"""Planning the mission in the browser: the edit state, ray casting, validation glue.
+"""Planning the mission in the browser: the edit state and its validation glue.
 
 Nothing here imports viser: the `panel.Editor` draws this state and turns clicks and widgets into
 the edit commands of `app.commands`; the tick thread applies them (`Editor.handle`), so the one
@@ -7,8 +7,6 @@ edit state on the server is what every browser sees, and two browsers editing at
 - `EditState` holds what a scenario file says about where things are: the robots' start poses,
   the subjects (where they hide, or drawn near a belief point), the belief points, the wind
   zones and R, each under a stable key (`robot:3`); the rest of the scenario is kept as it was.
-- `ray_hit_heightfield` intersects a click's ray with the terrain estimate (the GP-mean height
-  field the scene draws): march along the ray inside the map, then bisect the first crossing.
 - `validated` builds the edited scenario through the scenario loader itself: the scenario is
   written as TOML (`scenario_to_toml`, what `Save scenario` downloads), parsed and checked by
   `scenario_from_dict`, so an invalid edit gets exactly the message `sar-viz check` would print
@@ -28,7 +26,6 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sar_viz.app.commands import (
     EDIT_COMMANDS,
@@ -54,11 +51,8 @@ from sar_viz.config import (
     SubjectConfig,
     WindZoneConfig,
 )
-from sar_viz.grids import bilinear
 from sar_viz.scenario import ScenarioError, scenario_from_dict, scenario_to_toml
 from sar_viz.simulator.world import draw_belief_points, draw_subject_positions
-
-FloatArray = NDArray[np.float64]
 
 PlaceKind = Literal["subject", "belief point", "wind zone", "robot start", "R"]
 PLACE_KINDS: tuple[PlaceKind, ...] = ("subject", "belief point", "wind zone", "robot start", "R")
@@ -67,113 +61,12 @@ EDITED_SOURCE = "edited scenario"
 """`source` of a scenario built from edits: the loader's messages start with it."""
 MAX_UPLOAD_BYTES = 256 * 1024
 """Largest scenario file `Open scenario` takes (the guard refuses larger uploads earlier)."""
-PICK_RADIUS_M = 0.6
-"""A click whose ray passes this close to an item (on a 20 m map; it grows with the map like
-the scene's symbols) selects the item instead of placing a new one [m]."""
-RAY_STEPS_PER_CELL = 2
-"""Ray-marching samples per grid cell: a crossing cannot hide between two samples unless the
-surface folds within half a cell (the GP mean is smooth over its lengthscale, 1.75 m)."""
-BISECTIONS = 50
 SAVE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,95}\.toml")
 """A file name `Save scenario` may write on the server: a bare name in the working directory."""
 
 
 class EditError(ValueError):
     """An edit that cannot be made (one line, shown in the Edit folder)."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Ray casting onto the terrain estimate
-
-
-def ray_hit_heightfield(origin: Sequence[float], direction: Sequence[float], xs: FloatArray,
-                        ys: FloatArray, z: FloatArray) -> FloatArray | None:
-    """Where the ray `origin + t direction` (t >= 0) first meets the height field z(x, y)
-    (`grids.bilinear` over the uniform grid `xs` x `ys`, `z` of shape (len(ys), len(xs))), or
-    None when it misses it (passes beside the map, above the highest point, or points away).
-
-    The ray is clipped to the grid's box and to the field's height range (slab method), sampled
-    `RAY_STEPS_PER_CELL` times a cell, and the first sign change of ray height minus surface
-    height is bisected. A ray that starts below the surface hits where it first comes out
-    above it is never reported: only a downward crossing (from above) counts.
-    """
-    o = np.asarray(origin, dtype=np.float64).reshape(3)
-    d = np.asarray(direction, dtype=np.float64).reshape(3)
-    xs = np.asarray(xs, dtype=np.float64)
-    ys = np.asarray(ys, dtype=np.float64)
-    z = np.asarray(z, dtype=np.float64)
-    if len(xs) < 2 or len(ys) < 2 or z.shape != (len(ys), len(xs)):
-        return None
-    if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d)) and np.all(np.isfinite(z))):
-        return None
-    norm = float(np.linalg.norm(d))
-    if not norm > 0.0 or not math.isfinite(norm):
-        return None
-    d = d / norm
-    # The box around the height field, 1 m higher and lower: a far origin (a camera 1e15 m
-    # away) loses that much precision in o + t d, so the ray is clipped to the box, moved to
-    # where it enters it, and clipped again from there with numbers of the map's size.
-    lo = np.array([xs[0], ys[0], float(z.min()) - 1.0])
-    hi = np.array([xs[-1], ys[-1], float(z.max()) + 1.0])
-    clipped = _clip_to_box(o, d, lo, hi)
-    if clipped is None:
-        return None
-    o = o + clipped[0] * d
-    clipped = _clip_to_box(o, d, lo - 1e-9, hi + 1e-9)
-    if clipped is None:
-        return None
-    t0, t1 = clipped
-    cell = min(float(np.min(np.diff(xs))), float(np.min(np.diff(ys))))
-    horizontal = math.hypot(d[0], d[1])
-    # A step moves at most half a cell sideways; a (nearly) vertical ray needs only two samples.
-    step = cell / RAY_STEPS_PER_CELL / max(horizontal, 1e-9)
-    n = int(min(max(2, math.ceil((t1 - t0) / step) + 1), 200_000))
-    ts = np.linspace(t0, t1, n)
-    pts = o + ts[:, None] * d
-    gap = pts[:, 2] - bilinear(xs, ys, z, pts[:, :2])
-    above = gap > 0.0
-    down = np.nonzero(above[:-1] & ~above[1:])[0]
-    if not len(down):
-        return None
-    a, b = float(ts[down[0]]), float(ts[down[0] + 1])
-    for _ in range(BISECTIONS):
-        mid = 0.5 * (a + b)
-        p = o + mid * d
-        g = p[2] - float(bilinear(xs, ys, z, p[None, :2])[0])
-        if g > 0.0:
-            a = mid
-        else:
-            b = mid
-    hit: FloatArray = o + b * d
-    return hit
-
-
-def _clip_to_box(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
-                 ) -> tuple[float, float] | None:
-    """The ray's parameter interval [t0, t1] (t >= 0) inside the box (slab method)."""
-    t0, t1 = 0.0, math.inf
-    for k in range(3):
-        if abs(d[k]) < 1e-15:
-            if not lo[k] <= o[k] <= hi[k]:
-                return None
-            continue
-        a, b = (lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]
-        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
-    if not t0 <= t1 or not math.isfinite(t1):
-        return None
-    return t0, t1
-
-
-def ray_point_distance(origin: Sequence[float], direction: Sequence[float],
-                       points: FloatArray) -> FloatArray:
-    """Distance from each point (M, 3) to the ray (behind the origin: to the origin)."""
-    o = np.asarray(origin, dtype=np.float64).reshape(3)
-    d = np.asarray(direction, dtype=np.float64).reshape(3)
-    d = d / max(float(np.linalg.norm(d)), 1e-300)
-    rel = np.asarray(points, dtype=np.float64).reshape(-1, 3) - o
-    t = np.maximum(rel @ d, 0.0)
-    out: FloatArray = np.linalg.norm(rel - t[:, None] * d, axis=1)
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -247,6 +140,25 @@ class EditState:
     def changed(self) -> bool:
         """Something differs from the running scenario (run with this seed)."""
         return self.to_scenario() != replace(self.base, seed=self.seed)
+
+    def changed_parts(self) -> list[str]:
+        """What differs from the running scenario: `robots`, `subjects`, `belief`, `wind`, `R`
+        (the changes the Edit folder counts)."""
+        base, now = self.base, self.to_scenario()
+        parts = [name for name in ("robots", "subjects")
+                 if getattr(base, name) != getattr(now, name)]
+        if base.belief != now.belief:
+            parts.append("belief")
+        if base.environment.wind_zones != now.environment.wind_zones:
+            parts.append("wind")
+        if base.map.rescue_xy_m != now.map.rescue_xy_m:
+            parts.append("R")
+        return parts
+
+    @property
+    def map_scale_m(self) -> float:
+        """The map's longer side [m]: markers and the pick radius grow with it."""
+        return float(max(self.base.map.size_m))
 
     def drawn_belief_points(self) -> tuple[BeliefPointConfig, ...]:
         """The belief points the mission will use (drawn from the seed when not explicit)."""
@@ -413,19 +325,6 @@ class EditState:
             self.wind_zones[key] = replace(self.wind_zones[key],
                                            radius_m=float(props.wind_radius_m))
 
-    def pick(self, origin: Sequence[float], direction: Sequence[float],
-             height_at: object, map_scale_m: float) -> str | None:
-        """The item whose marker the ray passes closest to, within the pick radius."""
-        items = self.items()
-        if not items:
-            return None
-        xy = np.array([i.xy for i in items], dtype=np.float64)
-        z = np.asarray(height_at(xy), dtype=np.float64)  # type: ignore[operator]
-        dist = ray_point_distance(origin, direction, np.column_stack([xy, z]))
-        best = int(np.argmin(dist))
-        radius = PICK_RADIUS_M * max(1.0, map_scale_m / 20.0)
-        return items[best].key if dist[best] <= radius else None
-
 
 # ---------------------------------------------------------------------------------------------
 # Through the loader
@@ -491,10 +390,9 @@ def scenario_fields_equal(a: Scenario, b: Scenario) -> bool:
 
 
 __all__ = [
-    "BISECTIONS", "EDITED_SOURCE", "MAX_UPLOAD_BYTES", "PICK_RADIUS_M", "PLACE_KINDS",
-    "RAY_STEPS_PER_CELL", "SAVE_NAME", "EditError", "EditState", "ItemView", "PlaceKind",
-    "display_name", "ray_hit_heightfield", "ray_point_distance", "save_name_problem",
-    "scenario_fields_equal", "scenario_from_text", "scenario_from_upload", "validated",
+    "EDITED_SOURCE", "MAX_UPLOAD_BYTES", "PLACE_KINDS", "SAVE_NAME", "EditError", "EditState",
+    "ItemView", "PlaceKind", "display_name", "save_name_problem", "scenario_fields_equal",
+    "scenario_from_text", "scenario_from_upload", "validated",
     # the edit commands, defined with every other GUI command in `app.commands`
     "EDIT_COMMANDS", "ApplyEdits", "DeleteSelected", "DiscardEdits", "EditClick", "EditCommand",
     "EditProps", "MoveItem", "OpenScenario", "PlaceProps", "SaveScenario", "SetEditMode",
