@@ -1,7 +1,8 @@
 # Two commands do all the set-up on a fresh machine (see README "Quick start"):
 #   make demo   create .venv if needed, install, start the server on the default scenario
-#   make test   create .venv if needed, install with test extras, run ruff, mypy (strict, on
-#               sar_viz/, configured in pyproject.toml) and the full test suite
+#   make test   create .venv if needed, install with the test and docs extras, run ruff, mypy
+#               (strict, on sar_viz/, configured in pyproject.toml), build the docs (strict, into a
+#               scratch directory) and the full test suite
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -12,7 +13,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,docs]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -21,6 +22,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check sar_viz tests
 	$(VENV)/bin/mypy
+	d="$$(mktemp -d)" && trap 'rm -rf "$$d"' EXIT && NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir "$$d"
 	$(PY) -m pytest -q -ra
 
 bench: $(STAMP)
