@@ -17,6 +17,9 @@ theme:
     - content.code.copy
     - toc.follow
 
+extra_css:
+  - stylesheets/extra.css
+
 nav:
   - Overview: index.md
   - Using it:
