@@ -35,17 +35,20 @@ from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
 from sar_viz.app.catalog import CatalogError, ScenarioCatalog, scenario_files
 from sar_viz.app.commands import (
+    EDIT_COMMANDS,
     AnyCommand,
+    EditCommand,
     LoadScenario,
+    OpenScenario,
     Pause,
     Play,
     Reset,
     SetDisplay,
+    SetEditMode,
     SetSpeed,
     StepOnce,
     merge_batch,
 )
-from sar_viz.app.edit.editing import EDIT_COMMANDS, EditCommand, OpenScenario, SetEditMode
 from sar_viz.app.edit.panel import Editor
 from sar_viz.app.recording import LiveRecording
 from sar_viz.app.scene.panels import ScenePanels
