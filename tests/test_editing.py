@@ -195,6 +195,8 @@ def test_placing_each_kind_and_applying_runs_the_edited_scenario(app: ViserApp) 
     assert sc.mpc == base.mpc and sc.terrain == base.terrain and sc.formulas == base.formulas
     assert "/subjects/S3" in app.server.scene._handle_from_node_name
     assert not ed.active and "applied by client" in ed.widgets.status.content
+    # The planned items are the mission's own now: none of them stays drawn beside it.
+    assert not [n for n in ed.node_names() if n.startswith(("/edit/items/", "/edit/gizmo"))]
 
 
 def test_select_drag_and_delete(app: ViserApp) -> None:

@@ -268,7 +268,7 @@ class Editor:
         self.selected = None
         self.widgets.leave_edit_mode()
         self._sync_clicks()
-        self._refresh_status()
+        self._redraw()  # the "(edit)" items are the mission's own now: no second team drawn
 
     def failed(self, command: EditCommand, message: str) -> None:
         self._problem(command, message)
