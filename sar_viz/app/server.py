@@ -106,6 +106,13 @@ def configure_scene(server: viser.ViserServer) -> None:
 class ViserApp:
     """The interactive server. `start()` returns once the server listens and step 0 is shown.
 
+    What a browser sees and does is in collaborators: the scene (`MissionScene`), the panels
+    (`gui.Panels`, `ScenePanels`), the Edit folder (`Editor`), the Record toggle
+    (`LiveRecording`, through the hooks below), the scenario catalog and the status board. What
+    stays here is one state machine: the running mission and its play / pause / step / reset /
+    switch transitions, driven by the one tick thread. It is one class (about 500 lines) so that
+    every transition reads and writes the same state on the same thread.
+
     Args:
         scenario: A loaded `Scenario`, or a bundled name / path for `load_scenario`.
         seed: Mission seed (None: the scenario's).
