@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 from sar_viz.app.scene import colors
 
+LAYER_UNITS = {"std": "m", "slope": "m/m", "belief": "-", "scores": "-"}
+"""Units of each coloured layer, as its colour bar shows them."""
+
 
 @dataclass(frozen=True)
 class ColourBar:
