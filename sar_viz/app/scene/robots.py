@@ -9,7 +9,6 @@ candidate when searching). `/assignments` joins every robot to its target, one s
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -73,16 +72,17 @@ class RobotsLayer:
               on_select: Callable[[str], None] | None) -> RobotsLayer:
         nodes = NodeGroup(server)
         sc = nodes.api
+        headings = np.array([r.start[2] for r in scenario.robots], dtype=np.float64)
+        rotations = vtf.SO3.from_z_radians(headings).wxyz if len(headings) else np.zeros((0, 4))
         robots: dict[str, RobotNodes] = {}
         for i, robot in enumerate(scenario.robots):
             rgb = colors.robot_rgb(i)
-            x, y, heading = robot.start
+            x, y, _ = robot.start
             ground = float(terrain.ground_height(np.array([[x, y]]))[0])
             kind = profile(robot.kind)
             z0 = ground + kind.body_height_m(scenario)
             frame = nodes.add(sc.add_frame(f"/robots/{robot.id}", show_axes=False,
-                                           position=(x, y, z0),
-                                           wxyz=vtf.SO3.from_z_radians(float(heading)).wxyz))
+                                           position=(x, y, z0), wxyz=rotations[i]))
             body = nodes.add(sc.add_glb(f"/robots/{robot.id}/body",
                                         glb_data=glb_bytes(mesh_for(kind.mesh, scenario)),
                                         cast_shadow=False, receive_shadow=False))
@@ -121,11 +121,14 @@ class RobotsLayer:
         grounds = self.terrain.ground_height(xy)
         targets = np.array([r.target_m for _, r, _ in present], dtype=np.float64).reshape(-1, 2)
         target_z = self.terrain.estimate_height(targets) + TARGET_LIFT_M
+        # viser's rotation about +z, one call for the whole team (a call per robot was slow)
+        headings = np.array([r.heading_rad for _, r, _ in present], dtype=np.float64)
+        rotations = vtf.SO3.from_z_radians(headings).wxyz.tolist() if present else []
         assign = np.zeros((len(self.robots), 2, 3), np.float32)  # what viser sends
         for k, (i, robot, nodes) in enumerate(present):
             pos = np.asarray(robot.position_m, dtype=np.float64)
-            half = 0.5 * float(robot.heading_rad)  # a rotation about +z as a unit quaternion
-            place(nodes.frame, pos, (math.cos(half), 0.0, 0.0, math.sin(half)))
+            w, qx, qy, qz = rotations[k]
+            place(nodes.frame, pos, (w, qx, qy, qz))
             place(nodes.footprint, (pos[0], pos[1], float(grounds[k]) + FOOTPRINT_LIFT_M))
             plan = np.asarray(robot.plan_m, dtype=np.float64).reshape(-1, 3)
             if len(plan):
