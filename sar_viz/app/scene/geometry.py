@@ -39,24 +39,6 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
     return np.stack([pts[:-1], pts[1:]], axis=1)
 
 
-def sample_grid(xs: np.ndarray, ys: np.ndarray, values: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of `values` (len(ys), len(xs)) at points `xy` (M, 2), clamped."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    fx = np.interp(xy[:, 0], xs, np.arange(len(xs), dtype=np.float64))
-    fy = np.interp(xy[:, 1], ys, np.arange(len(ys), dtype=np.float64))
-    x0 = np.clip(np.floor(fx).astype(np.int64), 0, max(len(xs) - 2, 0))
-    y0 = np.clip(np.floor(fy).astype(np.int64), 0, max(len(ys) - 2, 0))
-    x1 = np.minimum(x0 + 1, len(xs) - 1)
-    y1 = np.minimum(y0 + 1, len(ys) - 1)
-    tx = np.clip(fx - x0, 0.0, 1.0)
-    ty = np.clip(fy - y0, 0.0, 1.0)
-    v = np.asarray(values, dtype=np.float64)
-    top = v[y0, x0] * (1 - tx) + v[y0, x1] * tx
-    bottom = v[y1, x0] * (1 - tx) + v[y1, x1] * tx
-    out: np.ndarray = top * (1 - ty) + bottom * ty
-    return out
-
-
 def subsample_stride(n: int, cap: int) -> int:
     """The stride that keeps at most `cap` of `n` grid points along an axis."""
     return max(1, int(np.ceil(n / cap)))

@@ -25,7 +25,6 @@ from sar_viz.app.scene import colors
 from sar_viz.app.scene.geometry import (
     grid_mesh,
     polyline_segments,
-    sample_grid,
     shade,
     subsample_stride,
     unlit_glb,
@@ -34,6 +33,7 @@ from sar_viz.app.scene.legend import LAYER_UNITS, ColourBar
 from sar_viz.app.scene.nodes import NodeGroup
 from sar_viz.app.scene.settings import SceneSettings, SceneSource
 from sar_viz.config import Scenario
+from sar_viz.grids import bilinear
 from sar_viz.record import GridView, StepRecord
 
 MESH_SPACING_M = 0.4
@@ -90,7 +90,7 @@ def _colour_values(terrain: GridView, belief: GridView, mode: str, xs: np.ndarra
             return values
         gx, gy = np.meshgrid(xs, ys)
         pts = np.stack([gx.ravel(), gy.ravel()], 1)
-        return sample_grid(b.xs, b.ys, b.layers["mean"], pts).reshape(gx.shape)
+        return bilinear(b.xs, b.ys, b.layers["mean"], pts).reshape(gx.shape)
     layer = "slope" if mode == "slope" and "slope" in terrain.layers else "std"
     values = terrain.layers[layer][::s, ::s]
     return values
@@ -220,12 +220,14 @@ class TerrainLayer:
     def ground_height(self, xy: np.ndarray) -> np.ndarray:
         """True ground elevation at xy (M, 2) [m] (what robots stand on)."""
         g = self.truth
-        return sample_grid(g.xs, g.ys, g.layers["elevation"], xy)
+        return bilinear(g.xs, g.ys, g.layers["elevation"],
+                        np.asarray(xy, dtype=np.float64).reshape(-1, 2))
 
     def estimate_height(self, xy: np.ndarray) -> np.ndarray:
         """Terrain GP mean at xy (M, 2) [m]."""
         g = self.terrain
-        return sample_grid(g.xs, g.ys, g.layers["mean"], xy)
+        return bilinear(g.xs, g.ys, g.layers["mean"],
+                        np.asarray(xy, dtype=np.float64).reshape(-1, 2))
 
     # -- per tick ----------------------------------------------------------------------------
 
