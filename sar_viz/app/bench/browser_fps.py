@@ -119,7 +119,7 @@ def _measure(page: Any, cdp: Any, seconds: float) -> dict[str, float]:
 def _hide(app: Any, prefixes: tuple[str, ...]) -> list[Any]:
     """Hide the scene's visible nodes under `prefixes`; returns them (to show them again)."""
     hidden = []
-    for handle in list(app.scene._handles):
+    for handle in app.scene.handles_under(""):
         name: str = handle.name
         if handle.visible and any(name.startswith(p) or name.rsplit("/", 1)[-1] == p
                                   for p in prefixes):
