@@ -221,9 +221,41 @@ def test_reset_while_recording_closes_the_run_and_opens_a_new_one(tmp_path: Path
     a, b = read_state_log(first.out_dir), read_state_log(second.out_dir)
     assert (a.first_step, a.last_step, a.seed) == (0, 5, 1)
     assert (b.first_step, b.last_step, b.seed) == (0, 3, 2)
-    # The reset re-applied the GUI's settings: commands of the new mission, at step 1.
-    assert {e.step for e in read_commands(second.out_dir)} == {1}
+    # A reset is a fresh start: the new mission got no command.
+    assert read_commands(second.out_dir) == []
     assert "Last run" in app.recording.note.content
+
+
+def test_a_recording_around_a_reset_reruns_headless_to_the_same_rows(tmp_path: Path) -> None:
+    """Record on, steer, Reset, steer again, Record off: each of the two run directories is
+    rerun by `sar-viz run --commands` to the same states, and the one after the Reset is the
+    mission a fresh start gives plus its own commands."""
+    app = ViserApp("tiny", seed=0, host="127.0.0.1", port=free_port(),
+                   record_root=tmp_path / "runs")
+    app.start()
+    try:
+        app.enqueue(SetRecording(True))
+        assert app.wait_idle(30.0)
+        step_app(app, 12, [(4, SetWeights("biped", 2.0, 0.5, 1.0))])
+        assert app.recording is not None and app.recording.run is not None
+        before = app.recording.run.out_dir
+        app.enqueue(Reset(0))
+        assert app.wait_idle(30.0)
+        step_app(app, 15, [(7, SetAlphas(alpha_b=1.5, alpha_t=0.25))])
+        after = app.recording.stop()
+        assert after is not None and after != before
+    finally:
+        app.stop()
+    assert [e.step for e in read_commands(before)] == [5]
+    assert [e.step for e in read_commands(after)] == [8]
+    for run_dir, steps in ((before, 12), (after, 15)):
+        rerun = tmp_path / f"rerun-{run_dir.name}"
+        assert cli_main(["run", "--scenario", str(run_dir / "scenario.toml"), "--seed", "0",
+                         "--commands", str(run_dir / "commands.jsonl"), "--steps", str(steps),
+                         "--out", str(rerun), "--quiet"]) == 0
+        live, again = read_state_log(run_dir), read_state_log(rerun)
+        assert live.steps == again.steps == range(0, steps + 1)
+        assert _compare_runs(live, again, live.steps) == []
 
 
 def test_live_run_names_are_safe_directory_names() -> None:
