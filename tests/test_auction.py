@@ -26,7 +26,8 @@ from sar_viz.config import AssignmentConfig, KindWeights, MapConfig
 from sar_viz.planner.auction import (
     ELLIPSE_MIN_SEMI_MAJOR_M,
     AssignmentBudget,
-    _GridIndex,
+    AssignmentInputs,
+    GridIndex,
     assign,
     candidate_grid,
     conflict_matrix,
@@ -234,14 +235,9 @@ def test_score_terms_match_loop_reference(traversability):
         return slope_fn(points)
 
     res = assign(
-        ["b0", "q0", "b1"],
-        robots,
-        kinds,
-        cands,
-        ucb,
-        counting_slope,
-        cfg,
-        V_MAX,
+        AssignmentInputs(
+            ["b0", "q0", "b1"], robots, kinds, cands, ucb, counting_slope, cfg, V_MAX,
+        ),
         np.random.default_rng(11),
     )
     disk = unit_disk_samples(np.random.default_rng(11), 6)  # assign's one documented draw
@@ -283,17 +279,12 @@ def test_weights_override_and_map_clipping():
 
     override = {"b1": KindWeights(0.0, 0.0, 1.0), "biped": KindWeights(1.0, 1.0, 0.0)}
     res = assign(
-        ["b0", "b1"],
-        robots,
-        ["biped", "biped"],
-        cands,
-        rng.uniform(0, 4, 16),
-        recording_slope,
-        AssignmentConfig(conflict_resolution=False),
-        V_MAX,
+        AssignmentInputs(
+            ["b0", "b1"], robots, ["biped", "biped"], cands, rng.uniform(0, 4, 16),
+            recording_slope, AssignmentConfig(conflict_resolution=False), V_MAX,
+            weights_override=override, map_cfg=MapConfig(size_m=(20.0, 20.0)),
+        ),
         rng,
-        override,
-        map_cfg=MapConfig(size_m=(20.0, 20.0)),
     )
     assert res.weights == (override["biped"], override["b1"])
     # b1 weighs only time: it takes the nearest eligible candidate.
@@ -308,14 +299,9 @@ def test_reach_radius_makes_near_candidates_ineligible():
     robots = np.array([[5.0, 5.0]])  # standing on a candidate with the highest belief
     ucb = _belief_bump(cands, (5.0, 5.0), 1.0)
     res = assign(
-        ["q0"],
-        robots,
-        ["quadrotor"],
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(
+            ["q0"], robots, ["quadrotor"], cands, ucb, slope_fn, AssignmentConfig(), V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert not res.eligible[0, 22]  # the candidate at (5, 5)
@@ -404,7 +390,10 @@ def test_consensus_always_conflict_free_random_instances():
     for trial in range(150):
         n_r = int(rng.integers(2, 7))
         ids, robots, kinds, cands, ucb = _random_instance(rng, n_r, 100)
-        res = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng)
+        res = assign(
+            AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX),
+            rng,
+        )
         n_with_conflicts += bool(res.conflicts)
         assert _final_conflicts_ref(robots, res.target_xy) == [], trial
         assert res.conflict_free and not res.hit_round_limit and res.unresolved == ()
@@ -478,8 +467,12 @@ def _gap_study(n_robots, n_cand, n_trials, seed, budget=None):
     rows = []
     for _ in range(n_trials):
         ids, robots, kinds, cands, ucb = _random_instance(rng, n_robots, n_cand, map_m=12.0)
-        res = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng,
-                     budget=budget)
+        res = assign(
+            AssignmentInputs(
+                ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, budget=budget,
+            ),
+            rng,
+        )
         scores = np.where(res.eligible, res.total_scores, -np.inf)
         bf, _ = _brute_force(robots, cands, scores)
         cons = float(res.total.sum())
@@ -537,25 +530,14 @@ def test_belief_in_one_corner_spreads_robots_only_with_consensus():
     kinds = ["quadrotor"] * 4
     near_corner = lambda xy: np.linalg.norm(xy - corner, axis=1) <= 3.0  # noqa: E731
     on = assign(
-        ids,
-        robots,
-        kinds,
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX),
         np.random.default_rng(0),
     )
     off = assign(
-        ids,
-        robots,
-        kinds,
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(conflict_resolution=False),
-        V_MAX,
+        AssignmentInputs(
+            ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(conflict_resolution=False),
+            V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert np.all(off.target_xy == corner)  # all pile onto the belief peak
@@ -564,14 +546,11 @@ def test_belief_in_one_corner_spreads_robots_only_with_consensus():
     assert not np.all(near_corner(on.target_xy))
     # A mixed team near the corner also ends on distinct, non-crossing targets.
     mixed = assign(
-        ids,
-        np.array([[15.2, 16.4], [16.3, 14.6], [14.0, 14.0], [13.0, 15.5]]),
-        ["biped", "biped", "quadrotor", "quadrotor"],
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(
+            ids, np.array([[15.2, 16.4], [16.3, 14.6], [14.0, 14.0], [13.0, 15.5]]),
+            ["biped", "biped", "quadrotor", "quadrotor"], cands, ucb, slope_fn, AssignmentConfig(),
+            V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert len(set(mixed.target_index.tolist())) == 4 and mixed.conflict_free
@@ -584,27 +563,18 @@ def test_no_robot_and_single_robot():
     cands = candidate_grid((20.0, 20.0), 16)
     ucb = np.linspace(0, 1, 16)
     empty = assign(
-        [],
-        np.zeros((0, 2)),
-        [],
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(
+            [], np.zeros((0, 2)), [], cands, ucb, slope_fn, AssignmentConfig(), V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert empty.target_index.shape == (0,) and empty.total_scores.shape == (0, 16)
     assert empty.conflict_free and empty.rounds_used == 0
     one = assign(
-        ["b0"],
-        np.array([[3.0, 3.0]]),
-        ["biped"],
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(
+            ["b0"], np.array([[3.0, 3.0]]), ["biped"], cands, ucb, slope_fn, AssignmentConfig(),
+            V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert one.target_index[0] == int(np.argmax(one.total_scores[0]))
@@ -615,14 +585,10 @@ def test_robots_on_the_same_spot_are_reported_unresolved():
     cands = candidate_grid((20.0, 20.0), 16)
     robots = np.array([[4.0, 4.0], [4.0, 4.0], [12.0, 3.0]])
     res = assign(
-        ["a", "b", "c"],
-        robots,
-        ["quadrotor"] * 3,
-        cands,
-        np.ones(16),
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(
+            ["a", "b", "c"], robots, ["quadrotor"] * 3, cands, np.ones(16), slope_fn,
+            AssignmentConfig(), V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert ("a", "b") in res.unresolved and not res.conflict_free
@@ -634,27 +600,19 @@ def test_round_limit_is_reported():
     ucb = _belief_bump(cands, (19.0, 19.0), 2.5)
     robots = np.array([[8.0, 8.5], [9.5, 7.0], [7.0, 10.0]])
     res = assign(
-        ["a", "b", "c"],
-        robots,
-        ["quadrotor"] * 3,
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(max_rounds=0),
-        V_MAX,
+        AssignmentInputs(
+            ["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
+            AssignmentConfig(max_rounds=0), V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert res.hit_round_limit and res.rounds_used == 0 and res.conflicts == ()
     assert list(res.target_index) == list(res.auction_target_index)
     ok = assign(
-        ["a", "b", "c"],
-        robots,
-        ["quadrotor"] * 3,
-        cands,
-        ucb,
-        slope_fn,
-        AssignmentConfig(),
-        V_MAX,
+        AssignmentInputs(
+            ["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn, AssignmentConfig(),
+            V_MAX,
+        ),
         np.random.default_rng(0),
     )
     assert not ok.hit_round_limit and ok.conflict_free and ok.rounds_used >= 1
@@ -663,32 +621,30 @@ def test_round_limit_is_reported():
 def test_same_seed_same_result_and_bad_input():
     rng_a, rng_b = np.random.default_rng(12), np.random.default_rng(12)
     ids, robots, kinds, cands, ucb = _random_instance(np.random.default_rng(1), 4, 100)
-    a = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng_a)
-    b = assign(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX, rng_b)
+    a = assign(
+        AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX),
+        rng_a,
+    )
+    b = assign(
+        AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn, AssignmentConfig(), V_MAX),
+        rng_b,
+    )
     assert np.array_equal(a.target_index, b.target_index)
     assert np.array_equal(a.total_scores, b.total_scores)
     with pytest.raises(ValueError, match="unknown kind"):
         assign(
-            ["x"],
-            np.zeros((1, 2)),
-            ["rover"],
-            cands,
-            ucb,
-            slope_fn,
-            AssignmentConfig(),
-            {"rover": 1.0},
+            AssignmentInputs(
+                ["x"], np.zeros((1, 2)), ["rover"], cands, ucb, slope_fn, AssignmentConfig(),
+                {"rover": 1.0},
+            ),
             rng_a,
         )
     with pytest.raises(ValueError, match="belief_ucb"):
         assign(
-            ["x"],
-            np.zeros((1, 2)),
-            ["biped"],
-            cands,
-            ucb[:5],
-            slope_fn,
-            AssignmentConfig(),
-            V_MAX,
+            AssignmentInputs(
+                ["x"], np.zeros((1, 2)), ["biped"], cands, ucb[:5], slope_fn, AssignmentConfig(),
+                V_MAX,
+            ),
             rng_a,
         )
 
@@ -697,12 +653,22 @@ def test_a_kept_target_is_never_moved_and_the_others_plan_around_it():
     cands = candidate_grid((20.0, 20.0), 100)
     ucb = _belief_bump(cands, (19.0, 19.0), 2.5)
     robots = np.array([[8.0, 8.5], [9.5, 7.0], [7.0, 10.0]])
-    free = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
-                  AssignmentConfig(), V_MAX, np.random.default_rng(0))
+    free = assign(
+        AssignmentInputs(
+            ["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn, AssignmentConfig(),
+            V_MAX,
+        ),
+        np.random.default_rng(0),
+    )
     # keep "a" on the target "b" was given: without the constraint they would now clash
     kept = int(free.target_index[1])
-    res = assign(["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn,
-                 AssignmentConfig(), V_MAX, np.random.default_rng(0), keep={"a": kept})
+    res = assign(
+        AssignmentInputs(
+            ["a", "b", "c"], robots, ["quadrotor"] * 3, cands, ucb, slope_fn, AssignmentConfig(),
+            V_MAX, keep={"a": kept},
+        ),
+        np.random.default_rng(0),
+    )
     assert res.target_index[0] == kept
     assert res.conflict_free
     assert not conflict_matrix(robots, cands[res.target_index]).any()
@@ -782,10 +748,10 @@ def test_small_cases_identical_to_todays_algorithm(seed):
         if rng.random() < 0.5:
             ucb, asked = case["belief_ucb"], []
             case["belief_ucb"] = lambda idx, ucb=ucb, asked=asked: (asked.append(idx), ucb[idx])[1]
-            b = assign(**case, rng=rng_b)
+            b = assign(AssignmentInputs(**case), rng_b)
             assert len(asked) == 1 and np.array_equal(asked[0], np.arange(len(ucb)))
         else:
-            b = assign(**case, rng=rng_b)
+            b = assign(AssignmentInputs(**case), rng_b)
         _assert_same(a, b, rng_a, rng_b)
         assert b.work.mode == "full" and bool(b.scored.all())
         modes.add(bool(a.conflicts))
@@ -800,7 +766,7 @@ def test_paper_default_identical_to_todays_algorithm():
         case = _small_case(rng, n_cand=100, n_robots=4, paper=True)
         rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
         a = today.assign(**case, rng=rng_a)
-        b = assign(**case, rng=rng_b)
+        b = assign(AssignmentInputs(**case), rng_b)
         _assert_same(a, b, rng_a, rng_b)
         with_conflicts += bool(a.conflicts)
     assert with_conflicts >= 40
@@ -814,7 +780,7 @@ def test_bounded_path_scoring_everything_is_todays_algorithm():
         case = _small_case(rng)
         rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
         a = today.assign(**case, rng=rng_a)
-        b = assign(**case, rng=rng_b, budget=EVERYTHING)
+        b = assign(AssignmentInputs(**case, budget=EVERYTHING), rng_b)
         assert b.work.mode == "bounded"
         _assert_same(a, b, rng_a, rng_b)
 
@@ -868,7 +834,7 @@ def test_conflicting_pairs_is_the_upper_triangle_of_the_conflict_matrix():
                                          ((100.0, 100.0), 2500), ((5.0, 40.0), 7)])
 def test_grid_index_matches_a_distance_scan(size, n):
     cand = candidate_grid(size, n)
-    grid = _GridIndex.of(cand)
+    grid = GridIndex.of(cand)
     assert grid is not None
     rng = np.random.default_rng(11)
     for _ in range(200):
@@ -881,7 +847,7 @@ def test_grid_index_matches_a_distance_scan(size, n):
         assert 1 <= len(pool) <= max_points and len(set(pool.tolist())) == len(pool)
         assert len(pool) == len(cand) or max_points < len(cand)
     shuffled = cand[np.random.default_rng(0).permutation(len(cand))]
-    assert len(cand) < 3 or _GridIndex.of(shuffled) is None
+    assert len(cand) < 3 or GridIndex.of(shuffled) is None
 
 
 def _two_robot_brute_force(robots, cand, bid):
@@ -906,12 +872,12 @@ def test_bounded_two_robots_on_400_candidates_vs_brute_force():
         ucb = _belief_bump(cand, home + rng.uniform(-6, 6, 2), rng.uniform(1, 3)) + rng.uniform(
             0, 0.3, 400)
         args = (["a", "b"], robots, kinds, cand, ucb, slope_fn, AssignmentConfig(), V_MAX)
-        full = assign(*args, np.random.default_rng(0), budget=EVERYTHING)
+        full = assign(AssignmentInputs(*args, budget=EVERYTHING), np.random.default_rng(0))
         bid = np.where(full.eligible, full.total_scores, -np.inf)
         best = _two_robot_brute_force(robots, cand, bid)
         assert float(full.total.sum()) == pytest.approx(best, abs=1e-9)
         conflicts += bool(full.conflicts)
-        bounded = assign(*args, np.random.default_rng(0), budget=small_k)
+        bounded = assign(AssignmentInputs(*args, budget=small_k), np.random.default_rng(0))
         assert bounded.work.mode == "bounded" and bounded.conflict_free
         exact = float(full.total_scores[[0, 1], bounded.target_index].sum())
         spread = float(np.ptp(full.total_scores, axis=1).sum())
@@ -942,8 +908,10 @@ def test_bounded_many_robots_on_400_candidates_vs_todays_algorithm():
         ids = [f"r{k}" for k in range(n_r)]
         args = (ids, robots, kinds, cand, ucb, slope_fn, AssignmentConfig(), V_MAX)
         ref = today.assign(*args, np.random.default_rng(0), map_cfg=MapConfig((40.0, 40.0)))
-        res = assign(*args, np.random.default_rng(0), map_cfg=MapConfig((40.0, 40.0)),
-                     budget=bounded_budget)
+        res = assign(
+            AssignmentInputs(*args, map_cfg=MapConfig((40.0, 40.0)), budget=bounded_budget),
+            np.random.default_rng(0),
+        )
         assert res.conflict_free == ref.conflict_free
         assert _final_conflicts_ref(robots, res.target_xy) == [] or not ref.conflict_free
         # scored where a score is shown; bids only on scored candidates
@@ -976,9 +944,14 @@ def test_work_per_robot_is_flat_as_the_map_grows():
             asked.append(len(idx))
             return ucb[idx]
 
-        res = assign([f"r{k}" for k in range(12)], robots, kinds, cand, ucb_fn, slope_fn,
-                     AssignmentConfig(), V_MAX, np.random.default_rng(0),
-                     map_cfg=MapConfig((size, size)), budget=AssignmentBudget(full_below=0))
+        res = assign(
+            AssignmentInputs(
+                [f"r{k}" for k in range(12)], robots, kinds, cand, ucb_fn, slope_fn,
+                AssignmentConfig(), V_MAX, map_cfg=MapConfig((size, size)),
+                budget=AssignmentBudget(full_below=0),
+            ),
+            np.random.default_rng(0),
+        )
         w = res.work
         assert len(asked) == 1 and asked[0] == w.ucb_points == int(np.any(res.scored, axis=0).sum())
         assert w.slope_points == sum(w.scored_per_robot[:6]) * AssignmentConfig().n_ellipse_samples
@@ -995,17 +968,32 @@ def test_bounded_keep_and_callable_checks():
     robots = np.array([[10.0, 10.0], [11.0, 10.5], [50.0, 50.0]])
     ucb = _belief_bump(cand, (12.0, 12.0), 2.0)
     far = int(np.argmin(np.linalg.norm(cand - [45.0, 5.0], axis=1)))  # kept, far from a
-    res = assign(["a", "b", "c"], robots, ["biped", "biped", "quadrotor"], cand, ucb, slope_fn,
-                 AssignmentConfig(), V_MAX, np.random.default_rng(0), keep={"a": far})
+    res = assign(
+        AssignmentInputs(
+            ["a", "b", "c"], robots, ["biped", "biped", "quadrotor"], cand, ucb, slope_fn,
+            AssignmentConfig(), V_MAX, keep={"a": far},
+        ),
+        np.random.default_rng(0),
+    )
     assert res.work.mode == "bounded"
     assert res.target_index[0] == far and res.scored[0, far] and res.conflict_free
     assert res.eligible[0].sum() == 1
     with pytest.raises(ValueError, match="belief_ucb returned shape"):
-        assign(["a"], robots[:1], ["biped"], cand, lambda idx: np.zeros(3), slope_fn,
-               AssignmentConfig(), V_MAX, np.random.default_rng(0))
+        assign(
+            AssignmentInputs(
+                ["a"], robots[:1], ["biped"], cand, lambda idx: np.zeros(3), slope_fn,
+                AssignmentConfig(), V_MAX,
+            ),
+            np.random.default_rng(0),
+        )
     with pytest.raises(ValueError, match="keep names robot 'z'"):
-        assign(["a"], robots[:1], ["biped"], cand, ucb, slope_fn, AssignmentConfig(), V_MAX,
-               np.random.default_rng(0), keep={"z": 3})
+        assign(
+            AssignmentInputs(
+                ["a"], robots[:1], ["biped"], cand, ucb, slope_fn, AssignmentConfig(), V_MAX,
+                keep={"z": 3},
+            ),
+            np.random.default_rng(0),
+        )
     with pytest.raises(ValueError, match="AssignmentBudget.pair_k"):
         AssignmentBudget(pair_k=0)
     with pytest.raises(ValueError, match="AssignmentBudget.far_pool"):

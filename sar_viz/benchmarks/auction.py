@@ -35,6 +35,7 @@ from sar_viz.config import AssignmentConfig, MapConfig
 from sar_viz.estimator.maps import bilinear
 from sar_viz.planner.auction import (
     AssignmentBudget,
+    AssignmentInputs,
     AssignmentResult,
     IntArray,
     SlopeFn,
@@ -221,8 +222,12 @@ def _timed(
 ) -> tuple[tuple[float, float], AssignmentResult]:
     """((wall ms, CPU ms), result) of one `assign` call."""
     c0, t0 = time.process_time(), time.perf_counter()
-    res = assign(ids, xy, kinds, cand, ucb, slope, cfg, _V_MAX, rng, map_cfg=map_cfg,
-                 budget=budget)
+    res = assign(
+        AssignmentInputs(
+            ids, xy, kinds, cand, ucb, slope, cfg, _V_MAX, map_cfg=map_cfg, budget=budget,
+        ),
+        rng,
+    )
     return (1e3 * (time.perf_counter() - t0), 1e3 * (time.process_time() - c0)), res
 
 
@@ -364,15 +369,23 @@ def _quality(repeats: int) -> Figures:
             capped = {v: 0 for v in variants}
             for _ in range(repeats):
                 xy, ucb = _instance(rng, world.cand, size_m, layout == "contested", 12, 6, 8.0)
-                ref = assign(_TEAM_IDS, xy, _TEAM_KINDS, world.cand, ucb, world.slope, world.cfg,
-                             _V_MAX, np.random.default_rng(1), map_cfg=world.map_cfg,
-                             budget=_FULL)
+                ref = assign(
+                    AssignmentInputs(
+                        _TEAM_IDS, xy, _TEAM_KINDS, world.cand, ucb, world.slope, world.cfg,
+                        _V_MAX, map_cfg=world.map_cfg, budget=_FULL,
+                    ),
+                    np.random.default_rng(1),
+                )
                 spread = float(np.sum(np.nanmax(ref.total_scores, axis=1)
                                       - np.nanmin(ref.total_scores, axis=1)))
                 for name, budget in variants.items():
-                    res = assign(_TEAM_IDS, xy, _TEAM_KINDS, world.cand, ucb, world.slope,
-                                 world.cfg, _V_MAX, np.random.default_rng(1),
-                                 map_cfg=world.map_cfg, budget=budget)
+                    res = assign(
+                        AssignmentInputs(
+                            _TEAM_IDS, xy, _TEAM_KINDS, world.cand, ucb, world.slope, world.cfg,
+                            _V_MAX, map_cfg=world.map_cfg, budget=budget,
+                        ),
+                        np.random.default_rng(1),
+                    )
                     same[name] += bool(np.array_equal(res.target_index, ref.target_index))
                     exact = ref.total_scores[np.arange(12), res.target_index].sum()
                     gaps[name].append(float(ref.total.sum() - exact) / spread)

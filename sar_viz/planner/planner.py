@@ -198,22 +198,21 @@ class Planner:
         }
         if not due:
             return
-        result = auction.assign(
-            [r.id for r in searchers],
-            np.array([r.xy for r in searchers]),
-            [r.profile.kind.value for r in searchers],
-            self.candidates,
+        result = auction.assign(auction.AssignmentInputs(
+            robot_ids=[r.id for r in searchers],
+            robot_xy=np.array([r.xy for r in searchers]),
+            robot_kinds=[r.profile.kind.value for r in searchers],
+            candidates=self.candidates,
             # only where the auction needs it (bounded mode scores a bounded set per robot)
-            lambda idx: belief.ucb(self.candidates[idx], cfg.alpha_b),
-            terrain.slope_magnitude_lookup,
-            cfg,
-            self._v_max,
-            rng,
+            belief_ucb=lambda idx: belief.ucb(self.candidates[idx], cfg.alpha_b),
+            slope_magnitude=terrain.slope_magnitude_lookup,
+            cfg=cfg,
+            v_max_by_kind=self._v_max,
             map_cfg=self.scenario.map,
             step_s=self.scenario.mpc.step_s,
             retired=self.retired if cfg.retire_reached else None,
             keep={r.id: self.robots[r.id].target_index for r in searchers if r.id not in due},
-        )
+        ), rng)
         # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
         # theirs and the consensus plans around them. Re-auctioning the whole team whenever a
         # fast quadrotor reached its target made slow bipeds turn back and forth.
