@@ -43,7 +43,7 @@ def make_scenario(n_bipeds: int = 2, n_quads: int = 2) -> Scenario:
 
 @pytest.fixture(scope="module")
 def mpc() -> TeamMPC:
-    return TeamMPC(make_scenario())
+    return TeamMPC.for_scenario(make_scenario())
 
 
 @pytest.fixture()
@@ -322,7 +322,7 @@ def test_closed_loop_regression(fresh: TeamMPC) -> None:
 
 
 def test_scales_to_other_team_sizes() -> None:
-    mpc = TeamMPC(make_scenario(n_bipeds=3, n_quads=1))
+    mpc = TeamMPC.for_scenario(make_scenario(n_bipeds=3, n_quads=1))
     assert len(mpc.pairs) == 3
     states = {
         "biped_0": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
@@ -368,8 +368,8 @@ def test_heading_term_turns_a_carrier_that_faces_away(heading_away: float):
     whole carry (a half turn needs 12 steps, the horizon is 10) and the band holds its partner
     to that pace; with it biped_1 turns and the pair walks at full speed."""
     base = make_scenario(n_bipeds=2, n_quads=0)
-    with_term = TeamMPC(base)
-    without = TeamMPC(replace(base, mpc=replace(base.mpc, heading_weight=0.0)))
+    with_term = TeamMPC.for_scenario(base)
+    without = TeamMPC.for_scenario(replace(base, mpc=replace(base.mpc, heading_weight=0.0)))
     d_on, v_on = _carry_toward_r(with_term, heading_away)
     d_off, v_off = _carry_toward_r(without, heading_away)
     assert v_off < 0.0 < 0.3 < v_on
@@ -435,8 +435,8 @@ def test_block_solution_equals_the_monolithic_team_solution() -> None:
     """The split is exact: converged, the blocks' plans are the monolithic NLP's plan."""
     sc, states, targets = _split_case()
     tight = {"ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-10, "ipopt.max_iter": 500}
-    split = TeamMPC(sc, tight, solver="ipopt")
-    mono = TeamMPC(sc, tight, solver="ipopt", split=False)
+    split = TeamMPC.for_scenario(sc, tight, solver="ipopt")
+    mono = TeamMPC.for_scenario(sc, tight, solver="ipopt", split=False)
     carrying = {BAND}
     for _ in range(3):  # a cold start and two warm-started ticks
         windows = windows_for(split, states, wavy_gradient)
@@ -480,7 +480,7 @@ def _head_on(mpc: TeamMPC) -> tuple[list[dict[str, np.ndarray]], list[Plan]]:
 def test_free_bipeds_walking_toward_each_other_never_collide() -> None:
     sc = make_scenario(n_bipeds=2, n_quads=0)
     d_min = sc.mpc.d_lower_m - sc.mpc.eps_m
-    history, plans = _head_on(TeamMPC(sc))
+    history, plans = _head_on(TeamMPC.for_scenario(sc))
     d = [float(np.linalg.norm(s["biped_0"][:2] - s["biped_1"][:2])) for s in history]
     assert min(d) >= d_min - 1e-3
     assert all(p.feasible for p in plans)
@@ -491,7 +491,7 @@ def test_free_bipeds_walking_toward_each_other_never_collide() -> None:
     for rid, goal in (("biped_0", (8.0, 0.3)), ("biped_1", (0.0, 0.0))):
         assert np.linalg.norm(history[-1][rid][:2] - np.array(goal)) < 0.5
     # the test can fail: planned apart all along, they walk through each other
-    history, _ = _head_on(_NeverCoupled(sc))
+    history, _ = _head_on(_NeverCoupled.for_scenario(sc))
     assert min(np.linalg.norm(s["biped_0"][:2] - s["biped_1"][:2]) for s in history) < 0.3
 
 
@@ -499,10 +499,10 @@ def test_block_shapes_are_built_once_over_a_long_run() -> None:
     """200 ticks with carrying pairs that change and bipeds that meet and part: every block
     shape is built once, and the NLPs are the same objects at the end."""
     sc = make_scenario(n_bipeds=4, n_quads=1)
-    mpc = TeamMPC(sc)
+    mpc = TeamMPC.for_scenario(sc)
     built = dict(mpc.builds)
     assert built == {(1, 0): 1, (2, 0): 1, (0, 1): 1}  # the shapes every mission needs
-    nlps = dict(mpc._nlps)
+    nlps = dict(mpc._solvers.built)
     states = {
         "biped_0": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
         "biped_1": np.array([0.0, 1.5, 0.0, 0.0, 0.0]),
@@ -535,7 +535,7 @@ def test_block_shapes_are_built_once_over_a_long_run() -> None:
     assert {1, 2, 4} <= sizes  # free bipeds, pairs and a group of all four occurred
     assert all(n == 1 for n in mpc.builds.values()), mpc.builds
     assert set(mpc.builds) == {(1, 0), (2, 0), (0, 1)} | {(k, 0) for k in sizes if k > 2}
-    assert all(mpc._nlps[shape] is nlp for shape, nlp in nlps.items())
+    assert all(mpc._solvers.built[shape] is nlp for shape, nlp in nlps.items())
     assert sum(p.fallback is None for p in plans) >= 190
 
 
@@ -544,7 +544,7 @@ def test_twelve_robots_solve() -> None:
               for i in range(6)]
     robots += [RobotConfig(f"quad_{i}", "quadrotor", (2.0 + 2.0 * i, 8.0, 0.0)) for i in range(6)]
     sc = Scenario("twelve", "6 + 6", tuple(robots), (SubjectConfig("S1", "S1"),))
-    mpc = TeamMPC(sc)
+    mpc = TeamMPC.for_scenario(sc)
     states = {r.id: (np.array([*r.start[:2], 0.0, 0.0, 0.0]) if r.kind == "biped"
                      else hover_at(*r.start[:2])) for r in robots}
     targets = {rid: (float(x[0]) + 4.0, float(x[1]) + 3.0) for rid, x in states.items()}
@@ -559,7 +559,7 @@ def test_twelve_robots_solve() -> None:
 
 
 def test_prebuilt_group_shapes_are_not_built_again() -> None:
-    mpc = TeamMPC(make_scenario(n_bipeds=3, n_quads=0))
+    mpc = TeamMPC.for_scenario(make_scenario(n_bipeds=3, n_quads=0))
     mpc.prebuild()
     assert dict(mpc.builds) == {(1, 0): 1, (2, 0): 1, (3, 0): 1}
     states = {f"biped_{i}": np.array([0.0, 1.2 * i, 0.0, 0.0, 0.0]) for i in range(3)}

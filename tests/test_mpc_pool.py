@@ -88,7 +88,7 @@ def test_the_deal_is_within_grahams_bound_of_the_best_split(seed: int):
     shapes = [(int(rng.integers(0, 4)), 0) if rng.random() < 0.5 else (0, 1) for _ in range(n)]
     shapes = [s if s != (0, 0) else (1, 0) for s in shapes]
     keyed = _jobs(shapes)
-    pool = BlockSolverPool(lambda shape: None, None, "fatrop", {}, [], 1)  # type: ignore[arg-type, return-value]
+    pool = BlockSolverPool(None, None, "fatrop", {}, [], 1)  # type: ignore[arg-type]
     pool._iterations = {key: int(rng.integers(3, 20)) for key, _ in keyed if rng.random() < 0.8}
     costs = [expected_cost(job.shape, pool._iterations.get(key)) for key, job in keyed]
     lanes = pool.deal(keyed)

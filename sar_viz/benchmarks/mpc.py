@@ -94,23 +94,25 @@ def _targets(
 
 
 def closed_loop(
+    scenario: Scenario,
     mpc: TeamMPC,
     ticks: int,
     grad: Gradient,
     reference: TeamMPC | None = None,
     carrying: set[frozenset[str]] | None = None,
 ) -> dict[str, list[float]]:
-    """Run the team for `ticks` steps (exact LIP on the true terrain, nonlinear quadrotor);
-    new targets halfway. `carrying=None`: every biped pair (0, 1), (2, 3), ... carries."""
+    """Run the scenario's team, planned by `mpc`, for `ticks` steps from its starts (exact LIP on
+    the true terrain, nonlinear quadrotor); new targets halfway. `carrying=None`: every biped
+    pair (0, 1), (2, 3), ... carries."""
     base = getattr(mpc, "mpc", mpc)  # a recording stand-in wraps the TeamMPC
-    sc, cfg = base.scenario, base.cfg
+    cfg = base.cfg
     states: dict[str, np.ndarray] = {}
-    for r in sc.robots:
-        x, y, heading = r.start
+    for r in scenario.robots:
+        start_x, start_y, heading = r.start
         if r.kind == "biped":
-            states[r.id] = np.array([x, y, 0.0, 0.0, heading])
+            states[r.id] = np.array([start_x, start_y, 0.0, 0.0, heading])
         else:
-            states[r.id] = np.array([x, y, 3.0] + [0.0] * 7)
+            states[r.id] = np.array([start_x, start_y, 3.0] + [0.0] * 7)
     if carrying is None:
         ids = base.biped_ids
         carrying = {frozenset(ids[i : i + 2]) for i in range(0, len(ids) - 1, 2)}
@@ -171,12 +173,13 @@ def run(quick: bool = False) -> dict[str, float]:
     rng = np.random.default_rng(0)
     figures: dict[str, float] = {}
 
-    mpc = TeamMPC(team_scenario(2, 2))
-    reference = TeamMPC(team_scenario(2, 2), solver_options=REFERENCE_OPTIONS)
+    team = team_scenario(2, 2)
+    mpc = TeamMPC.for_scenario(team)
+    reference = TeamMPC.for_scenario(team, solver_options=REFERENCE_OPTIONS)
     figures["build_ms"] = mpc.build_ms
     for shape, ms in mpc.block_build_ms.items():
         figures[f"build_block_{shape[0]}b{shape[1]}q_ms"] = ms
-    loop = closed_loop(mpc, ticks, rolling_gradient, reference)
+    loop = closed_loop(team, mpc, ticks, rolling_gradient, reference)
     figures.update(_loop_figures("", loop))
     figures["iterations_p50"] = float(np.median(loop["iterations"][1:]))
     figures["solver_ok_fraction"] = float(np.mean(loop["ok"]))
@@ -189,15 +192,16 @@ def run(quick: bool = False) -> dict[str, float]:
                                     ("carry", team_scenario, None)):
             if quick and (nb, nq) == (3, 3):
                 continue
-            m = TeamMPC(make(nb, nq))
+            sc = make(nb, nq)
+            m = TeamMPC.for_scenario(sc)
             figures[f"build{tag}_{layout}_ms"] = m.build_ms
-            ref = None if quick else TeamMPC(make(nb, nq), solver_options=REFERENCE_OPTIONS)
-            loop = closed_loop(m, ticks // 2, rolling_gradient, ref, carrying=carry)
+            ref = None if quick else TeamMPC.for_scenario(sc, solver_options=REFERENCE_OPTIONS)
+            loop = closed_loop(sc, m, ticks // 2, rolling_gradient, ref, carrying=carry)
             figures.update(_loop_figures(f"{tag}_{layout}", loop))
             if not quick:
-                mono = TeamMPC(make(nb, nq), split=False)
+                mono = TeamMPC.for_scenario(sc, split=False)
                 figures[f"build{tag}_{layout}_monolithic_ms"] = mono.build_ms
-                loop = closed_loop(mono, ticks // 2, rolling_gradient, carrying=carry)
+                loop = closed_loop(sc, mono, ticks // 2, rolling_gradient, carrying=carry)
                 p50, p99 = p50_p99(loop["solve_ms"][1:])
                 figures[f"solve{tag}_{layout}_monolithic_p50_ms"] = p50
                 figures[f"solve{tag}_{layout}_monolithic_p99_ms"] = p99
@@ -212,6 +216,6 @@ def run(quick: bool = False) -> dict[str, float]:
             grad(pts)
         figures[f"window_eval_n{n}_ms"] = (time.perf_counter() - t0) / 5 * 1e3
         mpc.reset()
-        loop = closed_loop(mpc, ticks // 2, grad)
+        loop = closed_loop(team, mpc, ticks // 2, grad)
         figures[f"solve_n{n}_p50_ms"] = float(np.percentile(loop["solve_ms"][1:], 50))
     return figures

@@ -97,7 +97,8 @@ class ComparingMPC:
         self.mpc = _make(scenario, driver)  # what `closed_loop` reads the team from
         self.driver = driver
         self.candidates = {n: (self.mpc if n == driver else _make(scenario, n)) for n in names}
-        self.reference = TeamMPC(scenario, REFERENCE_OPTIONS, solver="ipopt") if reference else None
+        self.reference = (TeamMPC.for_scenario(scenario, REFERENCE_OPTIONS, solver="ipopt")
+                          if reference else None)
         self.records = {n: _Record() for n in self.candidates}
         self._tick = 0
 
@@ -124,7 +125,7 @@ class ComparingMPC:
 
 def _make(scenario: Scenario, name: str) -> TeamMPC:
     solver, options = VARIANTS[name]
-    return TeamMPC(scenario, options, solver=solver)
+    return TeamMPC.for_scenario(scenario, options, solver=solver)
 
 
 def _paper_default(stand_in: object, seed: int = 0, max_steps: int | None = None) -> float:
@@ -141,10 +142,11 @@ def _paper_default(stand_in: object, seed: int = 0, max_steps: int | None = None
     return float(mission.step_index) if mission.complete else float("nan")
 
 
-def _six_six(stand_in: object, ticks: int) -> float:
+def _six_six(scenario: Scenario, stand_in: object, ticks: int) -> float:
     """The 6 + 6 loop; mean distance of the robots to their final targets at the end [m]."""
     carrying = {frozenset(("biped_0", "biped_1")), frozenset(("biped_2", "biped_3"))}
-    out = closed_loop(stand_in, ticks, rolling_gradient, carrying=carrying)  # type: ignore[arg-type]
+    out = closed_loop(scenario, stand_in, ticks, rolling_gradient,  # type: ignore[arg-type]
+                      carrying=carrying)
     return out["final_target_dist_m"][-1]
 
 
@@ -164,7 +166,7 @@ def run(quick: bool = False, names: tuple[str, ...] = tuple(VARIANTS), driver: s
         return _paper_default(m, max_steps=steps)
 
     def six_loop(m: object) -> float:
-        return _six_six(m, ticks)
+        return _six_six(six, m, ticks)
 
     loops: tuple[tuple[str, Scenario, Callable[[object], float]], ...] = (
         ("paper_default", paper, paper_loop), ("team_6_6", six, six_loop))

@@ -67,7 +67,7 @@ class Planner:
         """`mpc_processes=2` solves the MPC's blocks on two processes (the same plans;
         `sar_viz.planner.mpc.pool`)."""
         self.scenario = scenario
-        self.mpc = TeamMPC(scenario, processes=mpc_processes)
+        self.mpc = TeamMPC.for_scenario(scenario, processes=mpc_processes)
         self.candidates = auction.candidate_grid(scenario.map.size_m,
                                                  scenario.assignment.n_candidates)
         self.assign_cfg: AssignmentConfig = scenario.assignment

@@ -36,6 +36,8 @@ from sar_viz.kinds.dynamics import (
     QUAD_NX,
     lip_step,
     local_slopes,
+    quad_discretize,
+    quad_hover_input,
     quad_step_linear,
 )
 from sar_viz.planner.mpc.window import basis, fit_matrix
@@ -84,6 +86,13 @@ class BlockModels:
     """Quadrotor exact-ZOH offset (gravity)."""
     u_hover: np.ndarray
     """Quadrotor hover input."""
+
+    @classmethod
+    def for_team(cls, cfg: MPCConfig, biped: BipedConfig, quad: QuadrotorConfig) -> BlockModels:
+        """The models of a team with these sections: the quadrotor's exact-ZOH discretization
+        over one step and its hover input (`sar_viz.kinds.dynamics`)."""
+        a_d, b_d, c_d = quad_discretize(quad, cfg.step_s)
+        return cls(cfg, biped, quad, a_d, b_d, c_d, quad_hover_input(quad))
 
 
 @dataclass(frozen=True)

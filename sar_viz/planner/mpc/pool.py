@@ -30,7 +30,8 @@ import subprocess
 import sys
 import time
 import weakref
-from collections.abc import Callable, Mapping, Sequence
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -146,12 +147,20 @@ class BlockSolvers:
     def __init__(self, models: BlockModels, solver: str, options: Mapping[str, object]):
         self._models, self._solver, self._options = models, solver, dict(options)
         self._nlps: dict[Shape, BlockNLP] = {}
+        self.builds: Counter[Shape] = Counter()
+        """How often each shape was built (once, and again after each `fresh`)."""
 
     def __call__(self, shape: Shape) -> BlockNLP:
         nlp = self._nlps.get(shape)
         if nlp is None:
             nlp = self._nlps[shape] = BlockNLP(*shape, self._models, self._solver, self._options)
+            self.builds[shape] += 1
         return nlp
+
+    @property
+    def built(self) -> Mapping[Shape, BlockNLP]:
+        """The NLPs built so far, by shape."""
+        return self._nlps
 
     def fresh(self, shapes: Sequence[Shape] = ()) -> None:
         """Drop every solver (and FATROP's state with it); build `shapes` now."""
@@ -197,14 +206,15 @@ class BlockSolverPool:
     whichever process runs it, and a mission's records are the same to the bit with one
     process or two, on any machine.
 
-    `lane0(shape)` gives this process's lane-0 NLP (the `TeamMPC`'s own, built on demand);
-    lane 1's are built on first use here or, with `processes=2`, in the helper from the same
-    `models`, `solver` and `options`. A helper that cannot be started leaves its lane to this
-    process (the same records); one that fails mid-mission too, but the lane's solvers then
-    start afresh, so the mission goes on but no longer matches an uninterrupted run.
+    `lane0` are this process's lane-0 solvers (the `TeamMPC`'s own, which also give every
+    block its layout); lane 1's are built on first use here or, with `processes=2`, in the
+    helper from the same `models`, `solver` and `options`. A helper that cannot be started
+    leaves its lane to this process (the same records); one that fails mid-mission too, but
+    the lane's solvers then start afresh, so the mission goes on but no longer matches an
+    uninterrupted run.
     """
 
-    def __init__(self, lane0: Callable[[Shape], BlockNLP], models: BlockModels, solver: str,
+    def __init__(self, lane0: BlockSolvers, models: BlockModels, solver: str,
                  options: Mapping[str, object], shapes: Sequence[Shape], processes: int):
         if not 1 <= processes <= LANES:
             raise ValueError(f"MPC processes must be 1 to {LANES}, got {processes}")

@@ -25,31 +25,23 @@ IPOPT and CasADi's SQP methods remain selectable (`sar_viz.benchmarks.mpc_solver
 them on the same block problems).
 
 Terrain enters through a local window per biped (`SlopeWindow`, `sar_viz.planner.mpc.window`).
+
+`TeamMPC` is the composition: it partitions, prepares each block's instance
+(`sar_viz.planner.mpc.instance`) and merges the plans; its collaborators keep the warm starts
+(`warm`), the rollouts (`rollouts`), the fallbacks (`fallback`) and the plan checks (`checks`).
+It takes its configuration sections and the team's ids (`TeamMPC.for_scenario` reads them off a
+`Scenario`).
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import numpy as np
-import scipy.linalg
 
 from sar_viz.config import BipedConfig, MPCConfig, QuadrotorConfig, Scenario
-from sar_viz.kinds.dynamics import (
-    BIPED_NU,
-    QUAD_NX,
-    lip_coefficients,
-    lip_step,
-    lip_stop_foot_m,
-    quad_discretize,
-    quad_hover_input,
-    quad_step_linear,
-)
 from sar_viz.messages import BlockReport, Plan
 from sar_viz.planner.mpc.block import (
     BAND_PENALTY,
@@ -57,13 +49,15 @@ from sar_viz.planner.mpc.block import (
     SLACK_QUADRATIC,
     SOLVERS,
     BlockModels,
-    BlockNLP,
     row_violation,
-    simulate_biped,
-    simulate_quad,
 )
+from sar_viz.planner.mpc.checks import VIOLATION_TOL_M, PlanChecks
+from sar_viz.planner.mpc.fallback import CONSISTENCY_TOL_M, Fallbacks
+from sar_viz.planner.mpc.instance import BlockInstance, severity
 from sar_viz.planner.mpc.partition import biped_blocks
-from sar_viz.planner.mpc.pool import BlockSolverPool, SolveJob, SolveOutcome
+from sar_viz.planner.mpc.pool import BlockSolverPool, BlockSolvers, SolveJob, SolveOutcome
+from sar_viz.planner.mpc.rollouts import Rollouts
+from sar_viz.planner.mpc.warm import WarmStarts
 from sar_viz.planner.mpc.window import (
     WINDOW_DEGREE,
     SlopeWindow,
@@ -74,6 +68,7 @@ from sar_viz.planner.mpc.window import (
 
 __all__ = [
     "BAND_PENALTY",
+    "CONSISTENCY_TOL_M",
     "SLACK_QUADRATIC",
     "SOLVERS",
     "WINDOW_DEGREE",
@@ -82,46 +77,18 @@ __all__ = [
     "Plan",
     "SlopeWindow",
     "TeamMPC",
+    "VIOLATION_TOL_M",
     "window_points",
     "window_spacing_m",
 ]
 
-VIOLATION_TOL_M = 1e-3
-"""A band or state bound exceeded by more than this (after slack) marks a plan infeasible."""
 COLD_START_RESUMES = 2
 """A cold start that hits max_iter is resumed from its iterate up to this many times."""
 WARM_START_RESUMES = 1
 """A warm start that hits max_iter with an infeasible iterate is resumed this many times."""
-CONSISTENCY_TOL_M = 0.3
-"""A previous plan is reused as a fallback only if its step 1 is this close to the new state."""
 DEFAULT_SOLVER = MPCConfig().solver
 """The blocks' solver: FATROP, measured fastest with a converged plan cost (see
 `sar_viz.benchmarks.mpc_solvers` and the table in docs/speed.md)."""
-_FALLBACK_RANK = {None: 0, "shifted": 1, "stop": 2}
-
-
-# ---------------------------------------------------------------------------------------------
-# Plan: what one tick returns
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass
-class _Block:
-    """One block's instance this tick: its NLP, robots, parameters and result."""
-
-    nlp: BlockNLP
-    robots: tuple[str, ...]
-    x0: dict[str, np.ndarray]
-    wins: dict[str, SlopeWindow]
-    carrying: set[frozenset[str]]
-    p: np.ndarray
-    ubg: np.ndarray
-    w: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    status: str = ""
-    ok: bool = False
-    fallback: str | None = None
-    iterations: int = 0
-    solve_ms: float = 0.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -134,65 +101,91 @@ class TeamMPC:
 
     def __init__(
         self,
-        scenario: Scenario,
-        solver_options: Mapping[str, object] | None = None,
+        mpc: MPCConfig,
+        biped: BipedConfig,
+        quad: QuadrotorConfig,
         *,
+        biped_ids: Sequence[str],
+        quad_ids: Sequence[str],
+        solver_options: Mapping[str, object] | None = None,
         solver: str | None = None,
         split: bool = True,
         processes: int = 1,
     ):
-        """`solver_options` update the nlpsol options of every block (e.g. a tight reference
-        solve); `solver` is one of `SOLVERS`, by default the scenario's `mpc.solver`, or IPOPT
-        when the options are IPOPT's (`ipopt.*` keys: what they were written for before FATROP
-        became the default); `split=False` plans the whole team as one block (the monolithic NLP: a
+        """The MPC of a team of bipeds `biped_ids` and quadrotors `quad_ids` (the plans'
+        order), with the scenario's `mpc`, `biped` and `quadrotor` sections.
+
+        `solver_options` update the nlpsol options of every block (e.g. a tight reference
+        solve); `solver` is one of `SOLVERS`, by default `mpc.solver`, or IPOPT when the options
+        are IPOPT's (`ipopt.*` keys: what they were written for before FATROP became the
+        default); `split=False` plans the whole team as one block (the monolithic NLP: a
         reference for tests and benchmarks); `processes=2` solves the blocks of a tick on two
         processes (`sar_viz.planner.mpc.pool`: the same plans as one, to the bit; `close()` stops
         the helper)."""
         t0 = time.perf_counter()
         if solver is None:
             ipopt_keys = any(str(k).startswith("ipopt.") for k in (solver_options or {}))
-            solver = "ipopt" if ipopt_keys else scenario.mpc.solver
+            solver = "ipopt" if ipopt_keys else mpc.solver
         if solver not in SOLVERS:
             raise ValueError(f"unknown MPC solver {solver!r}; expected one of {', '.join(SOLVERS)}")
-        self.scenario = scenario
-        self.cfg: MPCConfig = scenario.mpc
-        self.biped: BipedConfig = scenario.biped
-        self.quad: QuadrotorConfig = scenario.quadrotor
+        self.cfg = mpc
+        self.biped = biped
+        self.quad = quad
         self.horizon = self.cfg.horizon
         self.step_s = self.cfg.step_s
         self.solver = solver
         self.split = split
-        self.biped_ids = tuple(r.id for r in scenario.robots_of("biped"))
-        self.quad_ids = tuple(r.id for r in scenario.robots_of("quadrotor"))
+        self.biped_ids = tuple(biped_ids)
+        self.quad_ids = tuple(quad_ids)
         self.pairs = tuple(
             (a, b) for i, a in enumerate(self.biped_ids) for b in self.biped_ids[i + 1 :]
         )
         """Every biped pair (the band's rows, wherever they are solved)."""
-        self.a_d, self.b_d, self.c_d = quad_discretize(self.quad, self.step_s)
-        self.u_hover = quad_hover_input(self.quad)
-        self._hold_gain = _hover_lqr_gain(self.a_d, self.b_d)
-        self.models = BlockModels(
-            self.cfg, self.biped, self.quad, self.a_d, self.b_d, self.c_d, self.u_hover
-        )
+        self.models = BlockModels.for_team(self.cfg, self.biped, self.quad)
+        self.a_d, self.b_d, self.c_d = self.models.a_d, self.models.b_d, self.models.c_d
+        self.u_hover = self.models.u_hover
         self._solver_options = dict(solver_options or {})
-        self._nlps: dict[tuple[int, int], BlockNLP] = {}
-        self.builds: Counter[tuple[int, int]] = Counter()
-        """How often each block shape (n_bipeds, n_quads) was built: once, and again after each
-        `reset` that follows a solve (see `reset`)."""
+        self._solvers = BlockSolvers(self.models, self.solver, self._solver_options)
+        """Lane 0's solvers, built on first use of a shape; they also lay out every block."""
         self._solved = False
         """A block solver has run since the solvers were built."""
-        # what every tick starts from: per robot and per biped pair, so blocks may regroup
-        self._warm: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-        self._warm_pair: dict[frozenset[str], dict[str, dict[str, np.ndarray]]] = {}
-        self._executing: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        rollouts = Rollouts(self.models)
+        self._warm = WarmStarts(rollouts)
+        """What every tick starts from: per robot and per biped pair, so blocks may regroup."""
+        self._checks = PlanChecks(self.cfg, self.biped, self.quad, self.biped_ids, self.quad_ids)
+        self._fallbacks = Fallbacks(rollouts, self._checks)
         self._block_of: dict[str, frozenset[str]] = {}
         # a helper process, if any, builds the same shapes meanwhile
-        self._pool = BlockSolverPool(self._nlp_for, self.models, self.solver,
+        self._pool = BlockSolverPool(self._solvers, self.models, self.solver,
                                      self._solver_options, self._expected_shapes(), processes)
         for shape in self._expected_shapes():
-            self._nlp_for(shape)
+            self._solvers(shape)
         self.build_ms = (time.perf_counter() - t0) * 1e3
         """Wall time of the constructor, which builds the shapes every mission needs [ms]."""
+
+    @classmethod
+    def for_scenario(
+        cls,
+        scenario: Scenario,
+        solver_options: Mapping[str, object] | None = None,
+        *,
+        solver: str | None = None,
+        split: bool = True,
+        processes: int = 1,
+    ) -> TeamMPC:
+        """The MPC of the scenario's team: its sections and its robots' ids, in its order."""
+        return cls(
+            scenario.mpc, scenario.biped, scenario.quadrotor,
+            biped_ids=tuple(r.id for r in scenario.robots_of("biped")),
+            quad_ids=tuple(r.id for r in scenario.robots_of("quadrotor")),
+            solver_options=solver_options, solver=solver, split=split, processes=processes,
+        )
+
+    @property
+    def builds(self) -> Counter[tuple[int, int]]:
+        """How often each block shape (n_bipeds, n_quads) was built: once, and again after each
+        `reset` that follows a solve (see `reset`)."""
+        return self._solvers.builds
 
     # -- blocks ----------------------------------------------------------------------------------
     def _expected_shapes(self) -> list[tuple[int, int]]:
@@ -205,14 +198,6 @@ class TeamMPC:
         shapes += [(2, 0)] if nb >= 2 else []
         shapes += [(0, 1)] if nq else []
         return shapes
-
-    def _nlp_for(self, shape: tuple[int, int]) -> BlockNLP:
-        nlp = self._nlps.get(shape)
-        if nlp is None:
-            nlp = BlockNLP(*shape, self.models, self.solver, self._solver_options)
-            self._nlps[shape] = nlp
-            self.builds[shape] += 1
-        return nlp
 
     @property
     def helper_pid(self) -> int | None:
@@ -240,12 +225,12 @@ class TeamMPC:
             return
         largest = len(self.biped_ids) if max_group is None else min(max_group, len(self.biped_ids))
         for k in range(1, largest + 1):
-            self._nlp_for((k, 0))
+            self._solvers((k, 0))
 
     @property
     def block_build_ms(self) -> dict[tuple[int, int], float]:
         """Build time of each block shape built so far [ms]."""
-        return {shape: nlp.build_ms for shape, nlp in self._nlps.items()}
+        return {shape: nlp.build_ms for shape, nlp in self._solvers.built.items()}
 
     def partition(
         self, states: Mapping[str, np.ndarray], carrying: set[frozenset[str]]
@@ -272,7 +257,7 @@ class TeamMPC:
         """Plan for the horizon from the measured states. Never raises on a bad instance.
 
         Missing targets hold the robot where it is; a missing window is level ground; a missing
-        ground height is 0 m; `slope_cost=None` follows `scenario.mpc.slope_cost`.
+        ground height is 0 m; `slope_cost=None` follows `mpc.slope_cost`.
         """
         t0 = time.perf_counter()
         ids = self.biped_ids + self.quad_ids
@@ -290,7 +275,7 @@ class TeamMPC:
         ]
         # every block's start is read before any block's result is stored: the blocks are
         # independent, so they may be solved in any order and in any process
-        jobs: list[tuple[_Block, SolveJob]] = []
+        jobs: list[tuple[BlockInstance, SolveJob]] = []
         for blk in blocks:
             t1 = time.perf_counter()
             job = self._job(blk)
@@ -304,8 +289,7 @@ class TeamMPC:
             self._finish(blk, out)
             blk.solve_ms += out.solve_ms + (time.perf_counter() - t1) * 1e3
         self._block_of = {rid: frozenset(b.robots) for b in blocks for rid in b.robots}
-        live_pairs = {frozenset(pair) for b in blocks for pair in _pairs_of(b)}
-        self._warm_pair = {k: v for k, v in self._warm_pair.items() if k in live_pairs}
+        self._warm.keep_pairs({frozenset(pair) for b in blocks for pair in b.pairs()})
         return self._merge(blocks, x0, carrying, t0)
 
     def _prepare_block(
@@ -317,13 +301,13 @@ class TeamMPC:
         carrying: set[frozenset[str]],
         ground: Mapping[str, float],
         slope_on: bool,
-    ) -> _Block:
+    ) -> BlockInstance:
         """The block's instance: its NLP (built on first use of the shape), parameters and
         the band's upper bounds of its carrying pairs."""
         t0 = time.perf_counter()
         bipeds = tuple(r for r in members if r in wins_all)
         robots = bipeds + tuple(r for r in members if r not in wins_all)
-        nlp = self._nlp_for((len(bipeds), len(robots) - len(bipeds)))
+        nlp = self._solvers((len(bipeds), len(robots) - len(bipeds)))
         x0 = {rid: x0_all[rid] for rid in robots}
         p = np.zeros(nlp.n_p)
         p[nlp.p_slope_on] = 1.0 if slope_on else 0.0
@@ -341,18 +325,18 @@ class TeamMPC:
         for pair in nlp.pairs:
             if frozenset((robots[pair.a], robots[pair.b])) in carrying:
                 ubg[pair.g["band"][:, 1]] = upper2
-        blk = _Block(nlp, robots, x0, {b: wins_all[b] for b in bipeds},
+        blk = BlockInstance(nlp, robots, x0, {b: wins_all[b] for b in bipeds},
                      {c for c in carrying if c <= set(robots)}, p, ubg)
         blk.solve_ms = (time.perf_counter() - t0) * 1e3
         return blk
 
-    def _job(self, blk: _Block) -> SolveJob | None:
+    def _job(self, blk: BlockInstance) -> SolveJob | None:
         """The block's solve as numbers (None: nothing to solve; the block has fallen back)."""
         if not np.all(np.isfinite(blk.p)):
-            self._fallback(blk, "non-finite input")
+            self._fallbacks.fall_back(blk, "non-finite input")
             return None
-        cold = any(rid not in self._warm for rid in blk.robots)
-        w0, lam_x0, lam_g0 = self._initial_guess(blk)
+        cold = self._warm.is_cold(blk)
+        w0, lam_x0, lam_g0 = self._warm.initial_guess(blk)
         rti = self.solver.startswith("rti_")
         # a cold start may take more than max_iter: resume from the iterate (a warm start);
         # so may a warm start that stopped infeasible (rare: a hard tick of a carrying pair);
@@ -364,14 +348,14 @@ class TeamMPC:
         return SolveJob((blk.nlp.n_bipeds, blk.nlp.n_quads), w0, lam_x0, lam_g0, blk.p,
                         blk.ubg, resumes, keep_feasible=not cold and not rti, rti=rti)
 
-    def _finish(self, blk: _Block, out: SolveOutcome) -> None:
+    def _finish(self, blk: BlockInstance, out: SolveOutcome) -> None:
         """The block's plan from its solve: the iterate if it is usable, else a fallback."""
         nlp = blk.nlp
         rti = self.solver.startswith("rti_")
         raw = out.raw
         if raw is None:
-            self._forget(blk)
-            self._fallback(blk, out.error or "solver error", out.iterations)
+            self._warm.forget(blk)
+            self._fallbacks.fall_back(blk, out.error or "solver error", out.iterations)
             return
         iters = out.iterations
         w = raw.w
@@ -380,26 +364,26 @@ class TeamMPC:
         # even an unconverged iterate is the best start for the next tick (the robots move
         # little in a step), so a hard instance converges over a few ticks
         if finite:
-            self._remember(blk, raw)
+            self._warm.remember(blk, raw)
         else:
-            self._forget(blk)
+            self._warm.forget(blk)
         if rti and finite:
             # one SQP iteration satisfies the dynamics only to first order: the plan is its
             # inputs re-simulated through the models (what the robots will do), checked below
-            w = self._pack(
+            w = self._fallbacks.pack(
                 blk, {rid: w[s.w["u"]] for rid, s in zip(blk.robots, nlp.slots, strict=True)}
             )
             violation = 0.0
         # an iterate stopped at max_iter is kept if feasible: IPOPT's iterates are interior
         converged = raw.converged or raw.at_max_iter
         if not (finite and converged and violation <= FEASIBILITY_TOL):
-            self._fallback(blk, raw.status, iters)
+            self._fallbacks.fall_back(blk, raw.status, iters)
             return
-        if rti and self._block_violations(blk, w):
-            self._fallback(blk, raw.status, iters)
+        if rti and self._checks.block_violations(blk, w):
+            self._fallbacks.fall_back(blk, raw.status, iters)
             return
         blk.w, blk.status, blk.ok, blk.fallback, blk.iterations = w, raw.status, True, None, iters
-        self._set_executing(blk)
+        self._fallbacks.set_executing(blk)
 
     def reset(self) -> None:
         """Forget the previous solutions and plans (the next solve is a cold start), and the
@@ -407,171 +391,19 @@ class TeamMPC:
         (`sar_viz.planner.mpc.pool`),
         so after solves every shape is built afresh (~0.5 s for the three every mission needs;
         larger groups when they next occur), and a reset mission is the same as a new one."""
-        self._warm, self._warm_pair, self._executing, self._block_of = {}, {}, {}, {}
+        self._warm.clear()
+        self._fallbacks.clear()
+        self._block_of = {}
         fresh = self._solved
         if fresh:
-            self._nlps = {}
-            for shape in self._expected_shapes():
-                self._nlp_for(shape)
+            self._solvers.fresh(self._expected_shapes())
             self._solved = False
         self._pool.reset(fresh_solvers=fresh)
-
-    # -- warm starts -------------------------------------------------------------------------------
-    def _remember(self, blk: _Block, raw: SimpleNamespace) -> None:
-        """Store the iterate per robot and per biped pair: primal, bound and row multipliers."""
-        for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True):
-            self._warm[rid] = _take(slot.w, slot.g, raw)
-        for pair in blk.nlp.pairs:
-            key = frozenset((blk.robots[pair.a], blk.robots[pair.b]))
-            self._warm_pair[key] = _take(pair.w, pair.g, raw)
-
-    def _forget(self, blk: _Block) -> None:
-        for rid in blk.robots:
-            self._warm.pop(rid, None)
-        for pair in blk.nlp.pairs:
-            self._warm_pair.pop(frozenset((blk.robots[pair.a], blk.robots[pair.b])), None)
-
-    def _initial_guess(self, blk: _Block) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Each robot's and pair's previous iterate shifted one step (primal and duals), where
-        there is one; else a heuristic rollout (robots) or the slacks it needs (pairs)."""
-        nlp = blk.nlp
-        w0, lam_x0, lam_g0 = np.zeros(nlp.n_w), np.zeros(nlp.n_w), np.zeros(nlp.n_g)
-        later = np.minimum(np.arange(self.horizon) + 1, self.horizon - 1)
-        for rid, slot in zip(blk.robots, nlp.slots, strict=True):
-            warm = self._warm.get(rid)
-            if warm is not None:
-                _put(slot.w, slot.g, warm, later, w0, lam_x0, lam_g0)
-                continue
-            target = blk.p[slot.p_target]
-            if slot.kind == "biped":
-                xs, us = self._biped_rollout(blk.x0[rid], target)
-            else:
-                xs, us = self._quad_rollout(blk.x0[rid], target, float(blk.p[slot.p_extra][0]))
-                speed2 = np.sum(xs[1:, 3:5] ** 2, axis=1)  # slacks that satisfy the bounds
-                w0[slot.w["slack"][:, 0]] = np.maximum(speed2 - self.quad.v_max_mps**2, 0.0)
-            w0[slot.w["x"]] = xs[1:]
-            w0[slot.w["u"]] = us
-        lower2 = (self.cfg.d_lower_m - self.cfg.eps_m) ** 2
-        for pair in nlp.pairs:
-            key = frozenset((blk.robots[pair.a], blk.robots[pair.b]))
-            warm_pair = self._warm_pair.get(key)
-            if warm_pair is not None:
-                _put(pair.w, pair.g, warm_pair, later, w0, lam_x0, lam_g0)
-                continue
-            xa, xb = (w0[nlp.slots[i].w["x"][:, :2]] for i in (pair.a, pair.b))
-            d2 = np.sum((xa - xb) ** 2, axis=1)
-            w0[pair.w["lo"][:, 0]] = np.maximum(lower2 - d2, 0.0)
-            w0[pair.w["hi"][:, 0]] = np.maximum(d2 - blk.ubg[pair.g["band"][:, 1]], 0.0)
-        return w0, lam_x0, lam_g0
-
-    def _biped_rollout(self, x0: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Turn toward the target and walk at 3/4 of v_max (level ground): a cold-start guess."""
-        _, ch, b_sh = lip_coefficients(self.biped, self.step_s)
-        dth = math.radians(self.biped.dtheta_max_deg)
-        v_ref = 0.75 * self.biped.v_max_mps
-        xs, us = [x0], []
-        for _ in range(self.horizon):
-            x = xs[-1]
-            bearing = math.atan2(target[1] - x[1], target[0] - x[0])
-            turn = float(np.clip(_wrap(bearing - x[4]), -dth, dth))
-            u_f = float(
-                np.clip((ch * x[3] - v_ref) / b_sh, self.biped.foot_min_m, self.biped.foot_max_m)
-            )
-            us.append(np.array([u_f, turn]))
-            xs.append(np.asarray(lip_step(x, us[-1], 0.0, self.biped, self.step_s)))
-        return np.array(xs), np.array(us)
-
-    def _quad_rollout(
-        self, x0: np.ndarray, goal_xy: np.ndarray, ground_m: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """LQR toward a hover at goal_xy (error clipped so speeds stay near v_max)."""
-        goal = np.zeros(QUAD_NX)
-        goal[:2] = goal_xy
-        goal[2] = ground_m + self.quad.cruise_altitude_m
-        tilt = self.quad.tilt_max_rad
-        xs, us = [x0], []
-        for _ in range(self.horizon):
-            x = xs[-1]
-            err = x - goal
-            err[:3] = np.clip(err[:3], -1.0, 1.0)
-            u = self.u_hover - self._hold_gain @ err
-            u = np.clip(u, [-tilt, -tilt, 0.0], [tilt, tilt, 2.0 * self.u_hover[2]])
-            us.append(u)
-            xs.append(np.asarray(quad_step_linear(x, u, self.a_d, self.b_d, self.c_d)))
-        return np.array(xs), np.array(us)
-
-    # -- fallbacks ---------------------------------------------------------------------------------
-    def _fallback(self, blk: _Block, status: str, iterations: int = 0) -> None:
-        """The block's plans being executed, shifted one step, if they still fit the measured
-        states and keep the block's band and bounds; else a safe stop of the block.
-
-        Either is re-simulated from the measured states through the numpy twins of the NLP's
-        dynamics, so the plan returned is always dynamically consistent; it becomes the plan
-        being executed, so consecutive failures shift it again. Other blocks are unaffected:
-        any plan of a block keeps its robots within their reach, so the band between blocks
-        still cannot bind.
-        """
-        prev = {rid: self._executing.pop(rid, None) for rid in blk.robots}
-        consistent = all(np.all(np.isfinite(x)) for x in blk.x0.values())
-        blk.x0 = {rid: np.nan_to_num(x) for rid, x in blk.x0.items()}
-        blk.p = np.nan_to_num(blk.p)
-        blk.status, blk.ok, blk.iterations = status, False, iterations
-        if consistent and all(
-            old is not None and np.linalg.norm(old[0][0, :2] - blk.x0[rid][:2]) <= CONSISTENCY_TOL_M
-            for rid, old in prev.items()
-        ):
-            inputs = {
-                rid: np.vstack([old[1][1:], self._stop_inputs(rid, old[0][-1])[:1]])
-                for rid, old in prev.items()
-                if old is not None
-            }
-            w = self._pack(blk, inputs)
-            if not self._block_violations(blk, w):
-                blk.w, blk.fallback = w, "shifted"
-                self._set_executing(blk)
-                return
-        inputs = {rid: self._stop_inputs(rid, blk.x0[rid]) for rid in blk.robots}
-        blk.w, blk.fallback = self._pack(blk, inputs), "stop"
-        self._set_executing(blk)
-
-    def _set_executing(self, blk: _Block) -> None:
-        for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True):
-            self._executing[rid] = (blk.w[slot.w["x"]].copy(), blk.w[slot.w["u"]].copy())
-
-    def _stop_inputs(self, rid: str, x: np.ndarray) -> np.ndarray:
-        """Bipeds: one decelerating foot placement, then standing; quadrotors: hover in place."""
-        if rid in self.biped_ids:
-            us = np.zeros((self.horizon, BIPED_NU))
-            us[0, 0] = lip_stop_foot_m(float(x[3]), self.biped, self.step_s)
-            return us
-        ground = float(x[2]) - self.quad.cruise_altitude_m  # hold the current altitude
-        return self._quad_rollout(x, x[:2], ground)[1]
-
-    def _pack(self, blk: _Block, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Decision vector of inputs rolled out from the block's states through the numpy
-        twins (slacks 0)."""
-        w = np.zeros(blk.nlp.n_w)
-        for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True):
-            us = inputs[rid]
-            if slot.kind == "biped":
-                xs = simulate_biped(blk.x0[rid], us, blk.wins[rid].gradient, self.models)
-            else:
-                xs = simulate_quad(blk.x0[rid], us, self.models)
-            w[slot.w["x"]] = xs
-            w[slot.w["u"]] = us
-        return w
-
-    def _block_violations(self, blk: _Block, w: np.ndarray) -> list[str]:
-        states = {
-            rid: np.vstack([blk.x0[rid][None, :], w[slot.w["x"]]])
-            for rid, slot in zip(blk.robots, blk.nlp.slots, strict=True)
-        }
-        return self._violations(states, blk.carrying)[0]
 
     # -- plan assembly -----------------------------------------------------------------------------
     def _merge(
         self,
-        blocks: list[_Block],
+        blocks: list[BlockInstance],
         x0: Mapping[str, np.ndarray],
         carrying: set[frozenset[str]],
         t0: float,
@@ -597,8 +429,8 @@ class TeamMPC:
                     lateral[rid] = lat[s].copy()
                 robot_fallback[rid] = blk.fallback
         order = self.biped_ids + self.quad_ids
-        violations, band = self._violations(states, carrying)
-        worst = max(blocks, key=_severity)
+        violations, band = self._checks.violations(states, carrying)
+        worst = max(blocks, key=severity)
         return Plan(
             states={rid: states[rid] for rid in order},
             inputs={rid: inputs[rid] for rid in order},
@@ -620,80 +452,9 @@ class TeamMPC:
             ),
         )
 
-    def _violations(
-        self, states: Mapping[str, np.ndarray], carrying: set[frozenset[str]]
-    ) -> tuple[list[str], float]:
-        """Band and state-bound violations of a plan over steps 1..N, checked in numpy, between
-        every two bipeds present in `states` (whatever block planned them)."""
-        cfg, out, worst = self.cfg, [], 0.0
-        bipeds = [b for b in self.biped_ids if b in states]
-        for i, a in enumerate(bipeds):
-            for b in bipeds[i + 1 :]:
-                d = np.linalg.norm(states[a][1:, :2] - states[b][1:, :2], axis=1)
-                lo = float(np.max((cfg.d_lower_m - cfg.eps_m) - d))
-                hi = float(np.max(d - (cfg.d_upper_m + cfg.eps_m)))
-                if lo > VIOLATION_TOL_M:
-                    out.append(f"band_lower:{a}|{b}")
-                if frozenset((a, b)) in carrying and hi > VIOLATION_TOL_M:
-                    out.append(f"band_upper:{a}|{b}")
-                else:
-                    hi = 0.0
-                worst = max(worst, lo, hi)
-        for rid in bipeds:
-            v = states[rid][1:, 3]
-            if np.any(v > self.biped.v_max_mps + VIOLATION_TOL_M) or np.any(
-                v < self.biped.v_min_mps - VIOLATION_TOL_M
-            ):
-                out.append(f"velocity:{rid}")
-        for rid in self.quad_ids:
-            if rid in states:
-                speed = np.linalg.norm(states[rid][1:, 3:5], axis=1)
-                if np.any(speed > self.quad.v_max_mps + VIOLATION_TOL_M):
-                    out.append(f"speed:{rid}")
-        return out, max(worst, 0.0)
-
-
 # ---------------------------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------------------------
-
-
-def _severity(blk: _Block) -> tuple[int, bool, bool]:
-    """Orders blocks for `Plan.status`: worst fallback, then not ok, then not fully solved."""
-    return (_FALLBACK_RANK[blk.fallback], not blk.ok, blk.status != "Solve_Succeeded")
-
-
-def _pairs_of(blk: _Block) -> list[tuple[str, str]]:
-    return [(blk.robots[p.a], blk.robots[p.b]) for p in blk.nlp.pairs]
-
-
-def _take(
-    w_idx: Mapping[str, np.ndarray], g_idx: Mapping[str, np.ndarray], raw: SimpleNamespace
-) -> dict[str, dict[str, np.ndarray]]:
-    """A robot's or pair's slice of an iterate: primal and bound multipliers per variable,
-    row multipliers per row group (each (N, rows))."""
-    return {
-        "w": {n: raw.w[i] for n, i in w_idx.items()},
-        "lam_x": {n: raw.lam_x[i] for n, i in w_idx.items()},
-        "lam_g": {n: raw.lam_g[i] for n, i in g_idx.items()},
-    }
-
-
-def _put(
-    w_idx: Mapping[str, np.ndarray],
-    g_idx: Mapping[str, np.ndarray],
-    warm: Mapping[str, Mapping[str, np.ndarray]],
-    later: np.ndarray,
-    w0: np.ndarray,
-    lam_x0: np.ndarray,
-    lam_g0: np.ndarray,
-) -> None:
-    """Write a stored slice shifted one step: step q takes step q+1, the last one repeats."""
-    for n, i in w_idx.items():
-        w0[i] = warm["w"][n][later]
-        lam_x0[i] = warm["lam_x"][n][later]
-    for n, i in g_idx.items():
-        lam_g0[i] = warm["lam_g"][n][later]
 
 
 def _bearing(xy: np.ndarray, target: np.ndarray, reach_m: float = 0.5) -> np.ndarray:
@@ -701,15 +462,3 @@ def _bearing(xy: np.ndarray, target: np.ndarray, reach_m: float = 0.5) -> np.nda
     d = np.asarray(target, dtype=float) - np.asarray(xy, dtype=float)
     dist = float(np.hypot(d[0], d[1]))
     return np.array([d[0] / dist, d[1] / dist, dist**2]) if dist > reach_m else np.zeros(3)
-
-
-def _hover_lqr_gain(a_d: np.ndarray, b_d: np.ndarray) -> np.ndarray:
-    """Discrete LQR gain of the hover linearization: the fallback position hold."""
-    q = np.diag([1.0, 1.0, 2.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.01, 0.01])
-    r = np.diag([20.0, 20.0, 1.0])
-    s = scipy.linalg.solve_discrete_are(a_d, b_d, q, r)
-    return np.linalg.solve(r + b_d.T @ s @ b_d, b_d.T @ s @ a_d)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
