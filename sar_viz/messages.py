@@ -2,17 +2,21 @@
 
 The simulator reports `Measurements` and each subject's `Handover` (a `PickUp` or a `Delivery`),
 the supervisor's allocation reaches the simulator as `RescueTeam`s, and the planner's `Plan`
-drives the plants. The roles import these types from here, never from each other, so each role
-can be read and tested alone (do-mpc's model / controller / simulator / estimator split).
+drives the plants. What the planner reads of the estimator's maps is a `TerrainEstimate` and a
+`BeliefEstimate` (typing Protocols: the estimator's `TerrainMap` and `BeliefMap` satisfy them,
+and so may any map a search policy is handed). The roles import these types from here, never
+from each other, so each role can be read and tested alone (do-mpc's model / controller /
+simulator / estimator split).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from sar_viz.enums import RobotKind
 
@@ -60,6 +64,33 @@ class Delivery:
 
 Handover = PickUp | Delivery
 """What happened physically to a subject this step."""
+
+
+class TerrainEstimate(Protocol):
+    """What the planner reads of the terrain estimate mu_e (paper Sec. III-B): slopes for the
+    auction's traversability score (Eq. 13), gradients for the MPC's terrain windows (Sec. VI),
+    elevations for the quadrotors' cruise altitude."""
+
+    def slope_magnitude_lookup(self, xy: ArrayLike) -> FloatArray:
+        """|grad mu_e| at points xy (k, 2) -> (k,)."""
+        ...
+
+    def gradient_grid(self, xs: ArrayLike, ys: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(d mu_e/dx, d mu_e/dy) on the grid xs x ys, image layout (len(ys), len(xs))."""
+        ...
+
+    def elevation_mean(self, xy: ArrayLike) -> FloatArray:
+        """mu_e at points xy (k, 2) -> (k,) [m]."""
+        ...
+
+
+class BeliefEstimate(Protocol):
+    """What the planner reads of the subject-location belief (paper Sec. III-C)."""
+
+    def ucb(self, xy: ArrayLike, alpha_b: float) -> FloatArray:
+        """The belief score S_b = mu_b + alpha_b sigma_b at points xy (k, 2) -> (k,)
+        (paper Eq. 12)."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from sar_viz.kinds import PROFILES, profile
 from sar_viz.loop import Observer, StopRule, advance, drive
 from sar_viz.messages import Delivery, PickUp, RescueTeam
 from sar_viz.mission import Mission
+from sar_viz.planner.orbit import mapping_target
 from sar_viz.planner.planner import Planner, RobotView
 from sar_viz.record import StepRecord
 from sar_viz.scenario import load_scenario
@@ -265,6 +266,19 @@ def test_carriers_stand_either_side_of_the_subject_across_the_line_to_r(paper):
     expect = centre + sc.mission.mapping_orbit_radius_m * np.array([math.cos(angle),
                                                                     math.sin(angle)])
     assert planner.robots["quad_0"].target == pytest.approx(tuple(np.clip(expect, 0, 20)))
+
+
+def test_mapping_target_orbits_at_radius_with_paper_angle_schedule() -> None:
+    c, r = (4.0, -2.0), 3.0
+    assert mapping_target(c, r, 0) == pytest.approx((7.0, -2.0))
+    prev = None
+    for s in range(1, 30):
+        x, y = mapping_target(c, r, s)
+        assert math.dist((x, y), c) == pytest.approx(r)
+        angle = math.atan2(y - c[1], x - c[0])
+        if prev is not None:
+            assert (angle - prev) % (2 * math.pi) == pytest.approx(2 / math.pi)
+        prev = angle
 
 
 # -- the loop ---------------------------------------------------------------------------------

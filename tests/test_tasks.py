@@ -10,7 +10,7 @@ import pytest
 
 from sar_viz.config import RobotConfig, Scenario, SubjectConfig, TaskConfig
 from sar_viz.scenario import ScenarioError, check_scenario
-from sar_viz.supervisor.tasks import UNSATISFIABLE, Allocation, TaskAllocator, mapping_target
+from sar_viz.supervisor.tasks import UNSATISFIABLE, Allocation, TaskAllocator
 
 NO_ENV = {"wind": False, "untraversable": False}
 WIND = {"wind": True, "untraversable": False}
@@ -324,16 +324,3 @@ def test_scenario_errors() -> None:
         alloc.observe("S1", None, {"rain": True})
     with pytest.raises(ValueError, match="unknown robot observation"):
         alloc.observe("S1", "wind", NO_ENV)
-
-
-def test_mapping_target_orbits_at_radius_with_paper_angle_schedule() -> None:
-    c, r = (4.0, -2.0), 3.0
-    assert mapping_target(c, r, 0) == pytest.approx((7.0, -2.0))
-    prev = None
-    for s in range(1, 30):
-        x, y = mapping_target(c, r, s)
-        assert math.dist((x, y), c) == pytest.approx(r)
-        angle = math.atan2(y - c[1], x - c[0])
-        if prev is not None:
-            assert (angle - prev) % (2 * math.pi) == pytest.approx(2 / math.pi)
-        prev = angle

@@ -17,14 +17,13 @@ from numpy.typing import NDArray
 
 from sar_viz.config import AssignmentConfig, KindWeights, Scenario
 from sar_viz.enums import EventKind, SubjectStatus, TaskBehaviour
-from sar_viz.estimator.maps import BeliefMap, TerrainMap
 from sar_viz.events import EventLog
 from sar_viz.kinds import PROFILES, KindProfile
-from sar_viz.messages import Plan
+from sar_viz.messages import BeliefEstimate, Plan, TerrainEstimate
 from sar_viz.planner import auction
 from sar_viz.planner.mpc.team import SlopeWindow, TeamMPC, window_spacing_m
+from sar_viz.planner.orbit import mapping_target
 from sar_viz.record import Command, SetAblation, SetAlphas, SetWeights, TargetChoice
-from sar_viz.supervisor.tasks import mapping_target
 
 FloatArray = NDArray[np.float64]
 NEW_TARGET_NOW = 10**9
@@ -174,8 +173,8 @@ class Planner:
         return (float(np.clip(xy[0], 0.0, sx)), float(np.clip(xy[1], 0.0, sy)))
 
     # -- search assignment (paper Sec. V-A) -----------------------------------------------------
-    def assign_search_targets(self, robots: Sequence[RobotView], belief: BeliefMap,
-                              terrain: TerrainMap, rng: np.random.Generator,
+    def assign_search_targets(self, robots: Sequence[RobotView], belief: BeliefEstimate,
+                              terrain: TerrainEstimate, rng: np.random.Generator,
                               force: bool = False) -> None:
         """Consensus-based auction when a searching robot reached its target, changed task, or
         has held its target for `retarget_every_steps` (SPEC 2)."""
@@ -243,7 +242,7 @@ class Planner:
             self.retired[:] = False
 
     # -- the team MPC (paper Sec. VI) -----------------------------------------------------------
-    def _window(self, xy: FloatArray, terrain: TerrainMap) -> SlopeWindow:
+    def _window(self, xy: FloatArray, terrain: TerrainEstimate) -> SlopeWindow:
         """A biped's terrain window: the map's mean gradient on the window's k x k grid
         (`window_points` order: row i * k + j is x index i, y index j)."""
         cfg = self.scenario.mpc
@@ -253,7 +252,7 @@ class Planner:
         grads = np.stack([gx.T, gy.T], axis=-1).reshape(-1, 2)  # image (y, x) -> (x, y) rows
         return SlopeWindow.from_gradients(xy, cfg, grads)
 
-    def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainMap,
+    def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainEstimate,
                     carrying_pairs: set[frozenset[str]], events: EventLog) -> Plan:
         """Plan every robot's next N steps toward its target."""
         states = {r.id: r.state for r in robots}

@@ -50,7 +50,6 @@ __all__ = [
     "SubjectTracker",
     "TaskAllocator",
     "TaskWait",
-    "mapping_target",
 ]
 
 UNSATISFIABLE = "unsatisfiable"
@@ -65,21 +64,6 @@ RobotEntry = tuple[str, str, Sequence[float]]
 _AllocationKey = tuple[int, tuple[tuple[str, str], ...], frozenset[str]]
 """(version, team as (robot_id, kind) pairs, busy robots): an allocation is recomputed only
 when this changes."""
-
-
-def mapping_target(
-    center_xy: Sequence[float], radius_m: float, step_index: int
-) -> tuple[float, float]:
-    """Orbit target of the mapping quadrotor around the carrying bipeds (paper Sec. V-C).
-
-    t = c + r (cos(2 s / pi), sin(2 s / pi)), s the step index. The angle schedule 2 s / pi
-    (about 0.64 rad a step, so roughly ten steps a lap) is the paper's as written.
-    """
-    angle = 2.0 * step_index / math.pi
-    return (
-        float(center_xy[0]) + radius_m * math.cos(angle),
-        float(center_xy[1]) + radius_m * math.sin(angle),
-    )
 
 
 @dataclass(frozen=True)
