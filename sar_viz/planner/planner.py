@@ -4,6 +4,10 @@ Each tick it gives every robot a target (paper Sec. V: the consensus-based aucti
 searchers, the subject or R for rescuers, an orbit around the carriers for the mapper) and
 plans the team's next N steps with the terrain-aware MPC (paper Sec. VI), building each walking
 robot's terrain window from the terrain estimate. It reads the maps, never the ground truth.
+
+`Planner` is the role's composition root: it takes the `Scenario` and hands each part its own
+sections (the auction its `AssignmentConfig` and `MapConfig`, the MPC its `MPCConfig`, kind
+sections and the team's ids through `TeamMPC.for_scenario`).
 """
 
 from __future__ import annotations

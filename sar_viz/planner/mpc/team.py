@@ -326,7 +326,7 @@ class TeamMPC:
             if frozenset((robots[pair.a], robots[pair.b])) in carrying:
                 ubg[pair.g["band"][:, 1]] = upper2
         blk = BlockInstance(nlp, robots, x0, {b: wins_all[b] for b in bipeds},
-                     {c for c in carrying if c <= set(robots)}, p, ubg)
+                            {c for c in carrying if c <= set(robots)}, p, ubg)
         blk.solve_ms = (time.perf_counter() - t0) * 1e3
         return blk
 
@@ -388,9 +388,9 @@ class TeamMPC:
     def reset(self) -> None:
         """Forget the previous solutions and plans (the next solve is a cold start), and the
         solvers' own state: FATROP keeps some from one solve to the next
-        (`sar_viz.planner.mpc.pool`),
-        so after solves every shape is built afresh (~0.5 s for the three every mission needs;
-        larger groups when they next occur), and a reset mission is the same as a new one."""
+        (`sar_viz.planner.mpc.pool`), so after solves every shape is built afresh (~0.5 s for
+        the three every mission needs; larger groups when they next occur), and a reset mission
+        is the same as a new one."""
         self._warm.clear()
         self._fallbacks.clear()
         self._block_of = {}
