@@ -4,6 +4,10 @@ Each tick it gives every robot a target (paper Sec. V: the consensus-based aucti
 searchers, the subject or R for rescuers, an orbit around the carriers for the mapper) and
 plans the team's next N steps with the terrain-aware MPC (paper Sec. VI), building each walking
 robot's terrain window from the terrain estimate. It reads the maps, never the ground truth.
+
+`Planner` is the role's composition root: it takes the `Scenario` and hands each part its own
+sections (the auction its `AssignmentConfig` and `MapConfig`, the MPC its `MPCConfig`, kind
+sections and the team's ids through `TeamMPC.for_scenario`).
 """
 
 from __future__ import annotations
@@ -17,14 +21,13 @@ from numpy.typing import NDArray
 
 from sar_viz.config import AssignmentConfig, KindWeights, Scenario
 from sar_viz.enums import EventKind, SubjectStatus, TaskBehaviour
-from sar_viz.estimator.maps import BeliefMap, TerrainMap
 from sar_viz.events import EventLog
 from sar_viz.kinds import PROFILES, KindProfile
-from sar_viz.messages import Plan
+from sar_viz.messages import BeliefEstimate, Plan, TerrainEstimate
 from sar_viz.planner import auction
 from sar_viz.planner.mpc.team import SlopeWindow, TeamMPC, window_spacing_m
+from sar_viz.planner.orbit import mapping_target
 from sar_viz.record import Command, SetAblation, SetAlphas, SetWeights, TargetChoice
-from sar_viz.supervisor.tasks import mapping_target
 
 FloatArray = NDArray[np.float64]
 NEW_TARGET_NOW = 10**9
@@ -67,7 +70,7 @@ class Planner:
         """`mpc_processes=2` solves the MPC's blocks on two processes (the same plans;
         `sar_viz.planner.mpc.pool`)."""
         self.scenario = scenario
-        self.mpc = TeamMPC(scenario, processes=mpc_processes)
+        self.mpc = TeamMPC.for_scenario(scenario, processes=mpc_processes)
         self.candidates = auction.candidate_grid(scenario.map.size_m,
                                                  scenario.assignment.n_candidates)
         self.assign_cfg: AssignmentConfig = scenario.assignment
@@ -174,8 +177,8 @@ class Planner:
         return (float(np.clip(xy[0], 0.0, sx)), float(np.clip(xy[1], 0.0, sy)))
 
     # -- search assignment (paper Sec. V-A) -----------------------------------------------------
-    def assign_search_targets(self, robots: Sequence[RobotView], belief: BeliefMap,
-                              terrain: TerrainMap, rng: np.random.Generator,
+    def assign_search_targets(self, robots: Sequence[RobotView], belief: BeliefEstimate,
+                              terrain: TerrainEstimate, rng: np.random.Generator,
                               force: bool = False) -> None:
         """Consensus-based auction when a searching robot reached its target, changed task, or
         has held its target for `retarget_every_steps` (SPEC 2)."""
@@ -198,22 +201,21 @@ class Planner:
         }
         if not due:
             return
-        result = auction.assign(
-            [r.id for r in searchers],
-            np.array([r.xy for r in searchers]),
-            [r.profile.kind.value for r in searchers],
-            self.candidates,
+        result = auction.assign(auction.AssignmentInputs(
+            robot_ids=[r.id for r in searchers],
+            robot_xy=np.array([r.xy for r in searchers]),
+            robot_kinds=[r.profile.kind.value for r in searchers],
+            candidates=self.candidates,
             # only where the auction needs it (bounded mode scores a bounded set per robot)
-            lambda idx: belief.ucb(self.candidates[idx], cfg.alpha_b),
-            terrain.slope_magnitude_lookup,
-            cfg,
-            self._v_max,
-            rng,
+            belief_ucb=lambda idx: belief.ucb(self.candidates[idx], cfg.alpha_b),
+            slope_magnitude=terrain.slope_magnitude_lookup,
+            cfg=cfg,
+            v_max_by_kind=self._v_max,
             map_cfg=self.scenario.map,
             step_s=self.scenario.mpc.step_s,
             retired=self.retired if cfg.retire_reached else None,
             keep={r.id: self.robots[r.id].target_index for r in searchers if r.id not in due},
-        )
+        ), rng)
         # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
         # theirs and the consensus plans around them. Re-auctioning the whole team whenever a
         # fast quadrotor reached its target made slow bipeds turn back and forth.
@@ -244,7 +246,7 @@ class Planner:
             self.retired[:] = False
 
     # -- the team MPC (paper Sec. VI) -----------------------------------------------------------
-    def _window(self, xy: FloatArray, terrain: TerrainMap) -> SlopeWindow:
+    def _window(self, xy: FloatArray, terrain: TerrainEstimate) -> SlopeWindow:
         """A biped's terrain window: the map's mean gradient on the window's k x k grid
         (`window_points` order: row i * k + j is x index i, y index j)."""
         cfg = self.scenario.mpc
@@ -254,7 +256,7 @@ class Planner:
         grads = np.stack([gx.T, gy.T], axis=-1).reshape(-1, 2)  # image (y, x) -> (x, y) rows
         return SlopeWindow.from_gradients(xy, cfg, grads)
 
-    def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainMap,
+    def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainEstimate,
                     carrying_pairs: set[frozenset[str]], events: EventLog) -> Plan:
         """Plan every robot's next N steps toward its target."""
         states = {r.id: r.state for r in robots}
