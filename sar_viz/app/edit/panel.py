@@ -162,7 +162,7 @@ class Editor:
         elif isinstance(command, SaveScenario):
             self._note(command, self.files.save(command, self.state.to_scenario()))
         elif isinstance(command, OpenScenario):
-            return self.files.open(command)
+            return self.files.read_upload(command)
         elif isinstance(command, UploadRefused):
             self.status.problem = self.files.refusal(command.reason)
         return None

@@ -86,7 +86,7 @@ class ScenarioFiles:
         return f"wrote {name} in the server's working directory"
 
     @staticmethod
-    def open(command: OpenScenario) -> Scenario:
+    def read_upload(command: OpenScenario) -> Scenario:
         """The uploaded scenario, checked like a file on disk (ScenarioError if it is not one)."""
         return scenario_from_upload(command.filename, command.content)
 
