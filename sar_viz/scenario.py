@@ -128,7 +128,6 @@ returns builds a `Mission` and steps: `sar-viz check` saying ok means `run` and 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 import math
 import re
@@ -151,6 +150,7 @@ from sar_viz.config import (
     Scenario,
     rule_of,
 )
+from sar_viz.keys import closest, did_you_mean, join_path, key_text, show_value, unknown_key_detail
 from sar_viz.supervisor.scltl import MAX_FORMULA_CHARS, ScltlError, compile_scltl
 
 __all__ = [
@@ -279,8 +279,7 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
         name = str(path_or_name)
         bundled = _bundled()
         if name not in bundled:
-            close = difflib.get_close_matches(name, list(bundled), n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
+            hint = did_you_mean(name, list(bundled))
             raise ScenarioError(
                 name, "", f"no such scenario{hint} (available: {', '.join(sorted(bundled))})"
             )
@@ -331,7 +330,7 @@ def _check_nesting(data: Any) -> None:
             raise _Invalid(path, f"expected at most {MAX_NESTING} levels of nested arrays and "
                            "tables, got more")
         if isinstance(node, dict):
-            stack.extend((v, _join(path, _key(k)), depth + 1) for k, v in node.items())
+            stack.extend((v, join_path(path, key_text(k)), depth + 1) for k, v in node.items())
         elif isinstance(node, list):
             stack.extend((v, f"{path}[{i}]", depth + 1) for i, v in enumerate(node))
 
@@ -358,31 +357,6 @@ def _hints(cls: type) -> dict[str, Any]:
     if cls not in _HINTS:
         _HINTS[cls] = get_type_hints(cls, vars(config))
     return _HINTS[cls]
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
-
-
-def _show(value: Any) -> str:
-    """A value as the user wrote it (TOML spelling for booleans and special floats)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, dict):
-        return "a table" if value else "an empty table"
-    if isinstance(value, list | tuple):
-        text = "[" + ", ".join(_show(v) for v in value) + "]"
-    elif value is None:
-        return "nothing"
-    else:
-        text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _is_optional(hint: Any) -> tuple[bool, Any]:
@@ -425,11 +399,11 @@ def _expected(hint: Any) -> str:
 
 
 def _fail_type(hint: Any, value: Any, path: str) -> typing.NoReturn:
-    detail = f"expected {_expected(hint)}, got {_show(value)}"
+    detail = f"expected {_expected(hint)}, got {show_value(value)}"
     if isinstance(value, str) and get_origin(hint) is Literal:
-        close = difflib.get_close_matches(value, [str(a) for a in get_args(hint)], n=1)
-        if close:
-            detail += f" (did you mean '{close[0]}'?)"
+        close = closest(value, [str(a) for a in get_args(hint)])
+        if close is not None:
+            detail += f" (did you mean '{close}'?)"
     raise _Invalid(path, detail)
 
 
@@ -482,25 +456,21 @@ def _parse_value(hint: Any, value: Any, path: str) -> Any:
             _fail_type(hint, value, path)
         key_hint, value_hint = args
         return {
-            _parse_value(key_hint, k, path): _parse_value(value_hint, v, _join(path, _key(k)))
+            _parse_value(key_hint, k, path): _parse_value(
+                value_hint, v, join_path(path, key_text(k)))
             for k, v in value.items()
         }
     raise TypeError(f"sar_viz.scenario cannot read a field of type {hint!r} ({path})")
 
 
 def _unknown_key(key: str, valid: list[str], path: str) -> typing.NoReturn:
-    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
-    if close:
-        detail = f"unknown key; did you mean '{close[0]}'?"
-    else:
-        detail = f"unknown key (valid keys: {', '.join(valid)})"
-    raise _Invalid(_join(path, _key(key)), detail)
+    raise _Invalid(join_path(path, key_text(key)), unknown_key_detail(key, valid))
 
 
 def _parse_table(cls: type, value: Any, path: str, base: Any = None) -> Any:
     """One dataclass from a TOML table; missing keys come from `base` or the field defaults."""
     if not isinstance(value, dict):
-        raise _Invalid(path, f"expected a table ({cls.__name__}), got {_show(value)}")
+        raise _Invalid(path, f"expected a table ({cls.__name__}), got {show_value(value)}")
     hints = _hints(cls)
     fields = [f for f in dataclasses.fields(cls) if f.init]
     names = [f.name for f in fields]
@@ -509,7 +479,7 @@ def _parse_table(cls: type, value: Any, path: str, base: Any = None) -> Any:
             _unknown_key(key, names, path)
     kwargs: dict[str, Any] = {}
     for f in fields:
-        key_path = _join(path, f.name)
+        key_path = join_path(path, f.name)
         has_default = (
             f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
         )
@@ -532,7 +502,7 @@ def _parse_table(cls: type, value: Any, path: str, base: Any = None) -> Any:
 
 def _parse_scenario(data: Any, source: str, default_name: str) -> Scenario:
     if not isinstance(data, dict):
-        raise _Invalid("", f"expected a TOML document (a table), got {_show(data)}")
+        raise _Invalid("", f"expected a TOML document (a table), got {show_value(data)}")
     names = [f.name for f in dataclasses.fields(Scenario) if f.name not in _LOADER_FIELDS]
     for key in data:
         if key not in names:
@@ -549,12 +519,6 @@ def _parse_scenario(data: Any, source: str, default_name: str) -> Scenario:
     return dataclasses.replace(scenario, source=source)
 
 
-def _key(key: Any) -> str:
-    """A table key as written in a key path (quoted when it is not a bare TOML key)."""
-    key = str(key)
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
-
-
 # --------------------------------------------------------------------------------------------
 # Semantic checks
 # --------------------------------------------------------------------------------------------
@@ -564,7 +528,7 @@ def _walk(obj: Any, path: str) -> Iterator[tuple[dataclasses.Field[Any], Any, st
     """(field, value, key path) of every field below `obj`, depth first."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        key_path = _join(path, f.name)
+        key_path = join_path(path, f.name)
         yield f, value, key_path
         if dataclasses.is_dataclass(value):
             yield from _walk(value, key_path)
@@ -597,13 +561,13 @@ def _check_fields(s: Scenario) -> None:
         numbers = value if isinstance(value, tuple) else (value,)
         for v in numbers:
             if isinstance(v, float) and not math.isfinite(v):
-                raise _Invalid(path, f"expected a finite number, got {_show(value)}")
+                raise _Invalid(path, f"expected a finite number, got {show_value(value)}")
         rule = rule_of(f)
         if rule is None or value is None:  # None: an optional key left out
             continue
         problem = rule.problem(value)
         if problem is not None:
-            shown = rule.shown(value) if rule.shown is not None else _show(value)
+            shown = rule.shown(value) if rule.shown is not None else show_value(value)
             raise _Invalid(path, f"expected {problem}, got {shown}")
 
 
@@ -611,7 +575,7 @@ def _inside(s: Scenario, xy: tuple[float, ...], path: str, what: str = "a positi
     w, h = s.map.size_m
     if not (0.0 <= xy[0] <= w and 0.0 <= xy[1] <= h):
         raise _Invalid(
-            path, f"expected {what} inside the map [0, {w:g}] x [0, {h:g}], got {_show(xy)}"
+            path, f"expected {what} inside the map [0, {w:g}] x [0, {h:g}], got {show_value(xy)}"
         )
 
 
@@ -651,7 +615,7 @@ def _check_robots(s: Scenario) -> None:
                 raise _Invalid(
                     f"robots[{j}].start",
                     f"expected bipeds to start at least d_lower_m - eps_m = {d_min:g} m apart, "
-                    f"got {_show(rj.start)}, {d:.3g} m from {ri.id} (robots[{i}])",
+                    f"got {show_value(rj.start)}, {d:.3g} m from {ri.id} (robots[{i}])",
                 )
 
 
@@ -662,8 +626,7 @@ def _check_subjects(s: Scenario) -> None:
     n_points = len(s.belief.points) or s.belief.n_random_points
     for i, subject in enumerate(s.subjects):
         if subject.formula not in s.formulas:
-            close = difflib.get_close_matches(subject.formula, list(s.formulas), n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
+            hint = did_you_mean(subject.formula, list(s.formulas))
             raise _Invalid(
                 f"subjects[{i}].formula",
                 f"expected the name of a formula in [formulas] "
@@ -690,7 +653,7 @@ def _check_clear_of_starts(s: Scenario) -> None:
         d = math.dist(start, xy[:2])
         if d < d_min:
             raise _Invalid(path, f"expected a position at least belief.min_start_distance_m = "
-                                 f"{d_min:g} m from every robot's start, got {_show(xy)}, "
+                                 f"{d_min:g} m from every robot's start, got {show_value(xy)}, "
                                  f"{d:.3g} m from {rid}'s start")
 
     for i, p in enumerate(s.belief.points):
@@ -779,17 +742,15 @@ def _check_tasks(s: Scenario) -> None:
     names = [t.name for t in s.tasks]
     for obs, tasks in s.observation_tasks.items():
         if obs not in ROBOT_OBSERVATIONS:
-            close = difflib.get_close_matches(obs, ROBOT_OBSERVATIONS, n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
+            hint = did_you_mean(obs, ROBOT_OBSERVATIONS)
             raise _Invalid(
-                f"observation_tasks.{_key(obs)}",
+                f"observation_tasks.{key_text(obs)}",
                 f"expected a robot-centric observation ({', '.join(ROBOT_OBSERVATIONS)}){hint}, "
                 f"got {obs!r}",
             )
         for j, task in enumerate(tasks):
             if task not in names:
-                close = difflib.get_close_matches(task, names, n=1)
-                hint = f"; did you mean '{close[0]}'?" if close else ""
+                hint = did_you_mean(task, names)
                 raise _Invalid(
                     f"observation_tasks.{obs}[{j}]",
                     f"expected the name of a task in [[tasks]] ({', '.join(names)}){hint}, "
@@ -815,7 +776,7 @@ def formula_atoms(formula: str) -> set[str]:
 def _check_formulas(s: Scenario) -> None:
     """Every formula compiles (used or not), exactly as the mission's allocator compiles it."""
     for name, formula in s.formulas.items():
-        path = f"formulas.{_key(name)}"
+        path = f"formulas.{key_text(name)}"
         if not formula.strip():
             raise _Invalid(path, "expected an scLTL formula, got an empty string")
         if len(formula) > MAX_FORMULA_CHARS:
@@ -824,12 +785,11 @@ def _check_formulas(s: Scenario) -> None:
                 f"got {len(formula)} characters"
             )
         for atom in sorted(formula_atoms(formula) - _ATOMS):
-            close = difflib.get_close_matches(atom, sorted(_ATOMS), n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
+            hint = did_you_mean(atom, sorted(_ATOMS))
             raise _Invalid(
                 path,
                 f"expected atoms among {', '.join(sorted(_ATOMS))}, got unknown atom "
-                f"{atom!r}{hint} in {_show(formula)}",
+                f"{atom!r}{hint} in {show_value(formula)}",
             )
         try:
             compile_scltl(formula, known_atoms=_ATOMS)
@@ -837,7 +797,7 @@ def _check_formulas(s: Scenario) -> None:
             raise _Invalid(
                 path,
                 f"expected a co-safe scLTL formula (column {err.position}: {err.reason}), "
-                f"got {_show(formula)}",
+                f"got {show_value(formula)}",
             ) from None
 
 
@@ -900,7 +860,7 @@ def _emit(lines: list[str], obj: Any, prefix: str, skip: frozenset[str] = frozen
         else:
             lines.append(f"{f.name} = {_fmt(hints[f.name], value)}")
     for name, value in tables:
-        header = _join(prefix, name)
+        header = join_path(prefix, name)
         if isinstance(value, tuple):
             for item in value:
                 lines += ["", f"[[{header}]]"]
@@ -908,7 +868,7 @@ def _emit(lines: list[str], obj: Any, prefix: str, skip: frozenset[str] = frozen
         elif isinstance(value, dict):
             _, value_hint = get_args(hints[name])
             lines += ["", f"[{header}]"]
-            lines += [f"{_key(k)} = {_fmt(value_hint, v)}" for k, v in value.items()]
+            lines += [f"{key_text(k)} = {_fmt(value_hint, v)}" for k, v in value.items()]
         else:
             lines += ["", f"[{header}]"]
             _emit(lines, value, header)
