@@ -1,4 +1,5 @@
-"""Run directories: rows written as the run goes; an interrupted run keeps them and says so."""
+"""Run directories: rows written as the run goes; an interrupted run keeps them and says so.
+The progress bar: silent unless stderr is a terminal or it is asked for."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from sar_viz.mission import Mission
+from sar_viz.runs import progress
+from sar_viz.runs.progress import ProgressBar
 from sar_viz.runs.report import RunWriter, metrics_columns
 from sar_viz.scenario import load_scenario, scenario_to_toml
 
@@ -46,3 +49,25 @@ def test_summary_reduction_and_slopes_follow_the_rows(tmp_path: Path):
         values = [abs(float(r[f"lateral_slope_{biped}"])) for r in rows[1:]]
         assert summary["mean_abs_lateral_slope"][biped] == pytest.approx(sum(values) / 10)
     assert summary["interrupted"] is False
+
+
+def test_progress_bar_is_silent_off_a_terminal_unless_asked(capsys: pytest.CaptureFixture[str],
+                                                            monkeypatch: pytest.MonkeyPatch):
+    for setting in (False, True):  # pytest's stderr is not a terminal
+        bar = ProgressBar(5, "run", setting)
+        assert not bar.shown
+        bar.update(3, "1 failed")
+        bar.close()
+    assert capsys.readouterr() == ("", "")
+    # asked for: one plain line a redraw (no carriage returns), the count, ETA and note in it
+    monkeypatch.setattr(progress, "LOG_EVERY_S", 0.0)
+    bar = ProgressBar(4, "run", "always")
+    for done in range(1, 5):
+        bar.update(done, f"{done // 2} failed")
+    bar.close()
+    out, err = capsys.readouterr()
+    lines = err.splitlines()
+    assert out == "" and "\r" not in err and err.endswith("\n")
+    assert "0/4" in lines[0] and "<?" in lines[0]  # the ETA, unknown before the first run
+    assert "4/4" in lines[-1] and "2 failed" in lines[-1] and "<00:00" in lines[-1]
+    assert sum("4/4" in line for line in lines) == 1  # the final state once, not twice

@@ -34,7 +34,10 @@ import numpy as np
 
 from sar_viz.mission import MissionOptions
 from sar_viz.scenario import load_scenario
-from sar_viz.sweeps.sweep import Cell, Sweep, Task, execute, run_cell
+from sar_viz.sweeps.cells import Cell
+from sar_viz.sweeps.engine import Task, execute
+from sar_viz.sweeps.measure import run_cell
+from sar_viz.sweeps.spec import Sweep
 
 
 def _sweep(scenario_name: str, steps: int, runs: int) -> Sweep:

@@ -1,19 +1,16 @@
 """Headless runs: one mission into a run directory, and the whole-tick benchmark.
 
-Both drive the mission with the one loop (`sar_viz.loop`); file writing is `sar_viz.runs.report`'s.
+Both drive the mission with the one loop (`sar_viz.loop`); the run directory is written by
+`sar_viz.runs.rundir` (and the state log by `sar_viz.runs.statelog`).
 """
 
 from __future__ import annotations
 
 import resource
-import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -23,92 +20,38 @@ from sar_viz.enums import SubjectStatus
 from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.record import MissionView, StepRecord
-from sar_viz.runs.report import CommandLogWriter, RunSummary, RunWriter
-from sar_viz.scenario import scenario_to_toml
+from sar_viz.runs.command_log import CommandLogWriter
+from sar_viz.runs.progress import ProgressBar, ProgressSetting
+from sar_viz.runs.rundir import RunSummary, RunWriter
 from sar_viz.runs.statelog import StateRecorder
 from sar_viz.runs.steering import ApplyCommands, CommandEvents, CommandSchedule, ScheduledCommand
+from sar_viz.runs.stop import STOP_SIGNALS, Interrupt, stop_signals
+from sar_viz.scenario import scenario_to_toml
 from sar_viz.timing import p50_p99_dict
+
+# STOP_SIGNALS, Interrupt and stop_signals live in sar_viz.runs.stop; importable from here too
+__all__ = ["STOP_SIGNALS", "Interrupt", "Progress", "WriteRows", "bench_mission", "peak_rss_mb",
+           "run_mission", "stop_signals"]
 
 
 class Progress(Observer):
-    """A one-line progress bar on stderr (only when stderr is a terminal)."""
+    """A run's progress bar (`sar_viz.runs.progress`): steps done out of the step limit, the
+    steps per second, the ETA, and how many subjects are found and rescued."""
 
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total, self.enabled = total, enabled
-        self._t0 = time.perf_counter()
-        self._last = 0.0
+    def __init__(self, total: int, setting: ProgressSetting) -> None:
+        self.bar = ProgressBar(total, "step", setting)
 
     def on_step(self, mission: MissionView, record: StepRecord) -> None:
         found = sum(s.status != SubjectStatus.UNKNOWN for s in record.subjects)
         rescued = sum(s.status == SubjectStatus.RESCUED for s in record.subjects)
-        self.update(record.step, f"found {found} rescued {rescued}")
+        self.bar.update(record.step, f"found {found} rescued {rescued}")
 
     def on_end(self, mission: MissionView, interrupted: bool) -> None:
-        self.close()
-
-    def update(self, step: int, note: str = "") -> None:
-        now = time.perf_counter()
-        if not self.enabled or (now - self._last < 0.1 and step < self.total):
-            return
-        self._last = now
-        frac = min(1.0, step / max(1, self.total))
-        bar = "#" * int(30 * frac)
-        rate = step / max(1e-9, now - self._t0)
-        sys.stderr.write(f"\r[{bar:<30}] {step}/{self.total} {rate:5.1f} steps/s {note:<30}")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            self.enabled = False
-
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-"""Signals that end a headless run after the current step (Ctrl-C, a scheduler's kill, a closed
-terminal)."""
-
-
-class Interrupt(threading.Event):
-    """Set by a stop signal; remembers which one (for the summary and the exit status)."""
-
-    signum: int | None = None
-
-    @property
-    def signal_name(self) -> str | None:
-        return signal.Signals(self.signum).name if self.signum is not None else None
-
-    @property
-    def exit_status(self) -> int:
-        """128 + the signal's number, the shell's convention (SIGINT 130, SIGTERM 143)."""
-        return 128 + (self.signum or 0)
-
-
-@contextmanager
-def stop_signals() -> Iterator[Interrupt]:
-    """SIGINT / SIGTERM / SIGHUP set a flag that a loop checks between steps (or a sweep between
-    outcomes), instead of raising wherever it lands: IPOPT catches the interrupt inside a solve
-    and reports a failed solve, which would turn a Ctrl-C into a fallback step and a run that
-    claims it finished. Off the main thread (no signal handlers there) the flag never sets."""
-    flag = Interrupt()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        if flag.signum is None:
-            flag.signum = signum
-        flag.set()
-
-    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
-    try:
-        yield flag
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+        self.bar.close()
 
 
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
-                steps: int | None = None, progress: bool = True,
+                steps: int | None = None, progress: ProgressSetting = True,
                 plots: bool = True, overwrite: bool = False, record: bool = True,
                 commands: Sequence[ScheduledCommand] = (),
                 mpc_processes: int = 1) -> RunSummary:
@@ -116,7 +59,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     rows (and, with `record`, the state log `statelog.bin` a replay reads) are written as the
     run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after the current step with
     the summary saying so. `out` must not hold an earlier run unless `overwrite`
-    (report.RunDirError).
+    (rundir.RunDirError). `progress`: a bar on stderr if it is a terminal ("always": even if
+    not; False: none).
 
     `commands` steer the run as a viewer did: each is given to the mission right before its
     step (`steering.ApplyCommands`), appears as a `command` event of that step, and the
@@ -143,8 +87,7 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
             rule = StopRule.of(mission, steps)
             observers: list[Observer] = [ApplyCommands(mission, schedule),
                                          CommandEvents(writers, schedule),
-                                         Progress(rule.max_steps,
-                                                  enabled=progress and sys.stderr.isatty())]
+                                         Progress(rule.max_steps, progress)]
             drive(mission, rule, observers, interrupted)
         finally:
             if mission is not None:

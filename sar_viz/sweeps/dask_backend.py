@@ -23,14 +23,14 @@ from dataclasses import replace
 from types import TracebackType
 from typing import Any
 
-from sar_viz.sweeps.sweep import Outcome, Task, guarded, one_line
+from sar_viz.sweeps.engine import Outcome, Task, guarded, one_line
 
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """One BLAS thread per worker: the tick's matrices are small, and a threaded BLAS on busy
 cores is ~10x slower (docs/speed.md); also keeps a run's arithmetic the same everywhere."""
 RETRIES = 2
 """Dask `retries=` per run: reruns a task whose attempt raised outside the run itself (the
-run's own exceptions are caught by `sweep.guarded` and become its row's error)."""
+run's own exceptions are caught by `engine.guarded` and become its row's error)."""
 CONNECT_TIMEOUT_S = 15.0
 STOP_POLL_S = 0.25
 """How soon a stop signal is noticed while waiting for runs [s]."""
@@ -83,7 +83,7 @@ def on_worker(fn: Callable[[Task], Any], task: Task) -> Outcome:
 
 
 class DaskBackend:
-    """A `sweep.Backend` on a Dask cluster; a context manager that starts / connects and
+    """An `engine.Backend` on a Dask cluster; a context manager that starts / connects and
     closes what it started."""
 
     def __init__(self, scheduler: str = "local", workers: int | None = None) -> None:

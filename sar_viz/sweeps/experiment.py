@@ -11,36 +11,34 @@ switch away from `full`, so each effect is measured on its own:
   wind_mid            wind rises at S1 right after it is found    -> the hand-over (Fig. 5e)
 Effects are paired differences over seeds (mean, Student-t 95 % CI).
 
-It is a preset sweep: one cell per variant, run by the sweep engine (`sar_viz.sweeps.sweep`) in this
-process (`jobs = 1`) or on a Dask LocalCluster of `jobs` workers.
+It is a preset sweep: one cell per variant, run by the sweep engine (`sar_viz.sweeps.engine`) in
+this process (`jobs = 1`) or on a Dask LocalCluster of `jobs` workers; the intervals are
+`sar_viz.sweeps.stats.mean_ci`'s.
 """
 
 from __future__ import annotations
 
+import csv
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from sar_viz.config import Scenario
 from sar_viz.mission import MissionOptions
-from sar_viz.runs.report import write_experiment
-from sar_viz.sweeps.sweep import (
-    Backend,
-    Cell,
-    CellBuilder,
-    ExperimentError,
-    InProcessBackend,
-    Outcome,
-    ProgressLine,
-    Task,
-    execute,
-    measure,
-)
+from sar_viz.runs.progress import ProgressSetting
+from sar_viz.sweeps.cells import Cell, CellBuilder
+from sar_viz.sweeps.engine import Backend, InProcessBackend, Outcome, Task, execute, run_progress
+from sar_viz.sweeps.errors import ExperimentError
+from sar_viz.sweeps.measure import measure
+from sar_viz.sweeps.plots import write_experiment_panels
+from sar_viz.sweeps.stats import mean_ci
+
+__all__ = ["VARIANTS", "RunResult", "mean_ci", "run_experiment", "run_one", "run_variant",
+           "summarize", "variant", "variant_cells", "write_experiment"]
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "full": {},
@@ -107,17 +105,6 @@ def _result(scenario: Scenario, options: MissionOptions, variant_name: str, seed
     )
 
 
-def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float]:
-    """Mean and half-width of the Student-t confidence interval."""
-    arr = np.asarray([v for v in values if not math.isnan(v)], float)
-    if len(arr) == 0:
-        return math.nan, math.nan
-    if len(arr) == 1:
-        return float(arr[0]), math.nan
-    half = stats.t.ppf(0.5 + level / 2, len(arr) - 1) * arr.std(ddof=1) / math.sqrt(len(arr))
-    return float(arr.mean()), float(half)
-
-
 def variant_cells(scenario: Scenario) -> list[Cell]:
     """The preset sweep's cells: one per variant (axis `variant`)."""
     cells = []
@@ -134,7 +121,7 @@ def run_variant(task: Task) -> RunResult:
 
 
 def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: Path,
-                   progress: bool = True, backend: Backend | None = None) -> str:
+                   progress: ProgressSetting = True, backend: Backend | None = None) -> str:
     """Every variant x seeds 0..seeds-1 on the sweep engine: in this process (`jobs` 1) or on
     a Dask LocalCluster of `jobs` workers (or on `backend`); writes table.md, runs.csv and the
     panels into `out` and returns the table."""
@@ -155,7 +142,7 @@ def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: P
             print(f"experiment: {len(tasks)} runs ({engine.describe()})", file=sys.stderr,
                   flush=True)
         execute(engine, run_variant, tasks, done,
-                progress=ProgressLine(len(tasks), enabled=progress))
+                progress=run_progress(len(tasks), progress))
 
     if backend is not None:
         run_on(backend)
@@ -245,3 +232,18 @@ def summarize(results: list[RunResult]) -> str:
 
 def _num(value: float | None) -> float:
     return math.nan if value is None else float(value)
+
+
+def write_experiment(out: Path, scenario_name: str, results: list[RunResult], table: str) -> None:
+    """An experiment directory: table.md, runs.csv (one row per run, its scalar fields) and the
+    figure panels (`plots.write_experiment_panels`)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(f"# {scenario_name}\n\n{table}\n")
+    scalar = [k for k, v in asdict(results[0]).items() if not isinstance(v, (list, tuple))]
+    with open(out / "runs.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=scalar)
+        w.writeheader()
+        for r in results:
+            w.writerow({k: getattr(r, k) for k in scalar})
+    write_experiment_panels(out, results)

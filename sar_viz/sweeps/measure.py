@@ -1,0 +1,72 @@
+"""A sweep run: one (cell, seed) measured into its row figures, on whatever process runs it.
+
+A run's figures come from `summary.MissionMetrics` (their one definition) and depend only on
+(scenario, cell, seed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sar_viz.config import Scenario
+from sar_viz.loop import StopRule, drive
+from sar_viz.mission import Mission, MissionOptions
+from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
+from sar_viz.sweeps.engine import Task
+
+__all__ = ["METRIC_COLUMNS", "RunMetrics", "measure", "run_cell"]
+
+METRIC_COLUMNS = ("steps_run", "mission_complete", "complete_step", "mean_belief_200",
+                  "std_reduction_200", "mean_lateral_slope", "s1_rescued_by", "tick_p50_ms")
+"""A run's figures in the table, in order (RunMetrics' fields)."""
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """A run's row figures, read from `MissionMetrics` (their one definition)."""
+
+    steps_run: int
+    """Steps the run took (it stops when complete, but not before step 200)."""
+    mission_complete: bool
+    """The mission was complete at some step (`complete_step` is not None)."""
+    complete_step: int | None
+    """First step at which the mission was complete."""
+    mean_belief_200: float
+    """Mean average belief over steps 1..200 (Fig. 5a)."""
+    std_reduction_200: float
+    """Reduction of the average terrain std after 200 steps (Fig. 5d)."""
+    mean_lateral_slope: float
+    """Mean |lateral slope| over every biped's steps (Fig. 5b)."""
+    s1_rescued_by: str | None
+    """Who rescued the scenario's first subject: quadrotor, biped or nobody (None)."""
+    tick_p50_ms: float
+    """Median whole-tick wall time [ms] (a timing: not reproducible)."""
+
+    @classmethod
+    def of(cls, metrics: MissionMetrics, scenario: Scenario) -> RunMetrics:
+        return cls(
+            steps_run=metrics.steps_run,
+            mission_complete=metrics.complete_step is not None,
+            complete_step=metrics.complete_step,
+            mean_belief_200=metrics.mean_belief_comparison(),
+            std_reduction_200=metrics.std_reduction_comparison(),
+            mean_lateral_slope=metrics.pooled_lateral_slope(),
+            s1_rescued_by=metrics.rescued_by(scenario.subjects[0].id),
+            tick_p50_ms=metrics.tick_p50_p99()[0],
+        )
+
+
+def measure(scenario: Scenario, options: MissionOptions, seed: int, steps: int) -> MissionMetrics:
+    """One mission with the loop every run uses: stop when complete or at `steps`, but step
+    on past completion until step 200 so the paper's 200-step comparisons are measured, not
+    padded (everyone searches once the subjects are home)."""
+    mission = Mission(scenario, seed=seed, options=options)
+    metrics = MissionMetrics(scenario)
+    drive(mission, StopRule(steps, min_steps=COMPARISON_STEPS), [metrics])
+    return metrics
+
+
+def run_cell(task: Task) -> RunMetrics:
+    """A sweep run: the task's mission measured into its row figures."""
+    scenario = task.cell.scenario
+    return RunMetrics.of(measure(scenario, task.cell.options, task.seed, task.steps), scenario)

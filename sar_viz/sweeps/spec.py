@@ -1,0 +1,281 @@
+"""Sweep files: read, checked key by key, and turned into cells x seeds.
+
+A sweep file (TOML) names a scenario, the seeds, a step limit and the axes::
+
+    scenario = "paper_default"        # a bundled name or a path (relative to this file)
+    seeds = [0, 1, 2, 3]              # or: seeds = { count = 20, start = 0 }
+    steps = 1000                      # per run (default: the scenario's mission.max_steps)
+    [axes]                            # the grid is the product of all axes, in file order
+    "assignment.alpha_b" = [1.0, 3.0]           # any scenario key path
+    "assignment.biped.w_t" = [0.0, 1.0, 5.0]
+    "options.conflict_resolution" = [true, false] # mission options (MissionOptions' fields)
+
+A `random = { n = 200, seed = 0 }` table replaces the grid by n draws: each axis draws one of
+its listed values, or uniformly from `{ range = [min, max] }` (integers if both ends are).
+
+Every key and every cell is checked before anything runs (each cell by `cells.CellBuilder`).
+Errors are `SweepError`s (a `ScenarioError`): one line, file, key, value.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from sar_viz.config import Scenario
+from sar_viz.keys import key_path, show_value, unknown_key_detail
+from sar_viz.scenario import ScenarioError, load_scenario
+from sar_viz.sweeps.cells import Cell, CellBuilder, axis_path, cell_text
+from sar_viz.sweeps.engine import Task
+from sar_viz.sweeps.errors import SweepError
+from sar_viz.sweeps.table import table_columns
+
+__all__ = ["TOP_KEYS", "Axis", "Sweep", "load_sweep", "sweep_from_dict"]
+
+TOP_KEYS = ("scenario", "description", "seeds", "steps", "axes", "random")
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of a sweep file's [axes] table."""
+
+    key: str
+    """The key as written in the sweep file (the table's column name)."""
+    values: tuple[Any, ...]
+    """Listed values (grid points, or the choices of a random draw)."""
+    range: tuple[float, float] | None = None
+    """Random sweeps only: draw uniformly from [min, max] instead of from `values`."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A checked sweep file: its cells x its seeds are the runs."""
+
+    source: str
+    """The sweep file (for messages and the summary)."""
+    scenario: Scenario
+    """The base scenario, as loaded."""
+    seeds: tuple[int, ...]
+    """Every cell runs with each of these mission seeds."""
+    steps: int
+    """Step limit of each run."""
+    axes: tuple[Axis, ...]
+    """In file order (the table's first columns)."""
+    cells: tuple[Cell, ...]
+    """Every cell, checked; a random sweep's distinct draws."""
+    description: str = ""
+    """Shown in summary.md."""
+    random_n: int | None = None
+    """Random sweeps: the number of draws (cells may be fewer: equal draws are one cell)."""
+    random_seed: int = 0
+    """Seed of the random draws."""
+
+    def tasks(self) -> list[Task]:
+        """Seed-major (every cell of seed 0, then of seed 1, ...), so an interrupted sweep has
+        whole seeds of every cell rather than every seed of a few cells."""
+        return [Task(cell, seed, self.steps) for seed in self.seeds for cell in self.cells]
+
+    def columns(self) -> list[str]:
+        return table_columns([a.key for a in self.axes])
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and check a sweep file; every cell's scenario is built (and checked) here."""
+    source = str(path)
+    p = Path(path)
+    if not p.is_file():
+        raise SweepError(source, "", "no such sweep file")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(source, "", f"cannot read the file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(source, "", f"TOML syntax error: {exc}") from None
+    return sweep_from_dict(data, source=source, base_dir=p.parent)
+
+
+def sweep_from_dict(data: dict[str, Any], source: str = "<dict>",
+                    base_dir: Path | None = None) -> Sweep:
+    """A checked Sweep from parsed TOML; `base_dir` resolves a relative scenario path."""
+    for key in data:
+        if key not in TOP_KEYS:
+            _unknown(source, key, list(TOP_KEYS), "")
+    if "scenario" not in data:
+        raise SweepError(source, "scenario", "missing required key (expected a bundled "
+                                             "scenario name or a path to a .toml file)")
+    scenario = _load_base(source, data["scenario"], base_dir)
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise SweepError(source, "description", f"expected a string, got {show_value(description)}")
+    seeds = _seeds(source, data.get("seeds"))
+    steps = data.get("steps", scenario.mission.max_steps)
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+        raise SweepError(source, "steps", f"expected a positive integer, got {show_value(steps)}")
+    random_n, random_seed = _random(source, data.get("random"))
+    axes = _axes(source, data.get("axes", {}), random_n is not None)
+    if random_n is not None and not axes:
+        raise SweepError(source, "random", "expected at least one axis to draw ([axes]), "
+                                           "got none")
+    builder = CellBuilder(source, scenario)
+    for axis in axes:  # each value on its own first: the message can point at it
+        for i, value in enumerate(axis.values):
+            builder.check_value(axis.key, value, f"{axis_path(axis.key)}[{i}]")
+        if axis.range is not None:
+            for i, end in enumerate(axis.range):
+                builder.check_value(axis.key, end, f"{axis_path(axis.key)}.range[{i}]")
+    if random_n is None:
+        combos = list(itertools.product(*(a.values for a in axes)))
+    else:
+        combos = _draw(axes, random_n, random_seed)
+    cells: list[Cell] = []
+    seen: set[tuple[str, ...]] = set()
+    for combo in combos:
+        values = tuple((a.key, v) for a, v in zip(axes, combo, strict=True))
+        texts = tuple(cell_text(v) for v in combo)
+        if texts in seen:  # a random sweep drew this cell already: its runs are the same runs
+            continue
+        seen.add(texts)
+        cells.append(builder.build(len(cells), values))
+    return Sweep(source=source, scenario=scenario, seeds=seeds, steps=steps, axes=tuple(axes),
+                 cells=tuple(cells), description=description, random_n=random_n,
+                 random_seed=random_seed)
+
+
+def _unknown(source: str, key: str, valid: list[str], prefix: str) -> NoReturn:
+    raise SweepError(source, key_path(prefix, key), unknown_key_detail(key, valid))
+
+
+def _load_base(source: str, name: Any, base_dir: Path | None) -> Scenario:
+    if not isinstance(name, str) or not name:
+        raise SweepError(source, "scenario", "expected a bundled scenario name or a path to a "
+                                             f".toml file, got {show_value(name)}")
+    target: str | Path = name
+    if base_dir is not None and ("/" in name or name.endswith(".toml")) and \
+            not Path(name).is_absolute() and (base_dir / name).is_file():
+        target = base_dir / name  # a path relative to the sweep file
+    try:
+        return load_scenario(target)
+    except ScenarioError as exc:
+        raise SweepError(source, "scenario", str(exc)) from None
+
+
+def _seeds(source: str, value: Any) -> tuple[int, ...]:
+    if value is None:
+        raise SweepError(source, "seeds", "missing required key (expected an array of seeds "
+                                          "or { count = N, start = 0 })")
+    if isinstance(value, dict):
+        for key in value:
+            if key not in ("count", "start"):
+                _unknown(source, key, ["count", "start"], "seeds")
+        count, start = value.get("count"), value.get("start", 0)
+        if isinstance(count, bool) or not isinstance(count, int) or count <= 0:
+            raise SweepError(source, "seeds.count",
+                             f"expected a positive integer, got {show_value(count)}")
+        if isinstance(start, bool) or not isinstance(start, int) or start < 0:
+            raise SweepError(source, "seeds.start",
+                             f"expected a non-negative integer, got {show_value(start)}")
+        return tuple(range(start, start + count))
+    if not isinstance(value, list) or not value:
+        raise SweepError(source, "seeds", "expected a non-empty array of seeds or "
+                                          f"{{ count = N, start = 0 }}, got {show_value(value)}")
+    for i, s in enumerate(value):
+        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+            raise SweepError(source, f"seeds[{i}]",
+                             f"expected a non-negative integer, got {show_value(s)}")
+        if s in value[:i]:
+            raise SweepError(source, f"seeds[{i}]", f"expected distinct seeds, got {s} twice")
+    return tuple(value)
+
+
+def _random(source: str, value: Any) -> tuple[int | None, int]:
+    if value is None:
+        return None, 0
+    if not isinstance(value, dict):
+        raise SweepError(source, "random", f"expected a table {{ n = N, seed = S }}, "
+                                           f"got {show_value(value)}")
+    for key in value:
+        if key not in ("n", "seed"):
+            _unknown(source, key, ["n", "seed"], "random")
+    n, seed = value.get("n"), value.get("seed", 0)
+    if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
+        raise SweepError(source, "random.n", f"expected a positive integer, got {show_value(n)}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SweepError(source, "random.seed",
+                         f"expected a non-negative integer, got {show_value(seed)}")
+    return n, seed
+
+
+def _flatten_axes(table: dict[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """`"a.b" = [...]` and the dotted key `a.b = [...]` (a nested table in TOML) alike."""
+    for key, value in table.items():
+        full = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict) and value and "range" not in value:
+            yield from _flatten_axes(value, full)
+        else:
+            yield full, value
+
+
+def _axes(source: str, table: Any, random: bool) -> list[Axis]:
+    if not isinstance(table, dict):
+        raise SweepError(source, "axes", f"expected a table of key = [values], "
+                                         f"got {show_value(table)}")
+    axes: list[Axis] = []
+    for key, value in _flatten_axes(table):
+        path = axis_path(key)
+        if key in [a.key for a in axes]:  # "a.b" quoted and a.b dotted: one column, twice
+            raise SweepError(source, path, "given twice (as a quoted and as a dotted key)")
+        if isinstance(value, dict):
+            if not random:
+                raise SweepError(source, path, "expected an array of values, got a table "
+                                               "(ranges are for random sweeps: random = "
+                                               "{ n = N, seed = S })")
+            for k in value:
+                if k != "range":
+                    _unknown(source, k, ["range"], path)
+            rng = value["range"]
+            if not (isinstance(rng, list) and len(rng) == 2 and all(_is_number(v) for v in rng)
+                    and all(math.isfinite(v) for v in rng)):
+                raise SweepError(source, f"{path}.range",
+                                 f"expected [min, max] (two finite numbers), got {show_value(rng)}")
+            if rng[0] > rng[1]:
+                raise SweepError(source, f"{path}.range",
+                                 f"expected min <= max, got {show_value(rng)}")
+            axes.append(Axis(key, (), (rng[0], rng[1])))
+            continue
+        if not isinstance(value, list):
+            raise SweepError(source, path, f"expected an array of values, got {show_value(value)}")
+        if not value:
+            raise SweepError(source, path, "expected a non-empty array of values, got []")
+        for i, v in enumerate(value):
+            if cell_text(v) in [cell_text(w) for w in value[:i]]:
+                raise SweepError(source, f"{path}[{i}]",
+                                 f"expected distinct values, got {show_value(v)} twice")
+        axes.append(Axis(key, tuple(value)))
+    return axes
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _draw(axes: list[Axis], n: int, seed: int) -> list[tuple[Any, ...]]:
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(n):
+        combo: list[Any] = []
+        for axis in axes:
+            if axis.range is None:
+                combo.append(axis.values[int(rng.integers(len(axis.values)))])
+            elif all(isinstance(v, int) for v in axis.range):
+                combo.append(int(rng.integers(int(axis.range[0]), int(axis.range[1]) + 1)))
+            else:
+                combo.append(float(rng.uniform(axis.range[0], axis.range[1])))
+        draws.append(tuple(combo))
+    return draws
