@@ -164,6 +164,9 @@ BAD = [
     ('scenario = "tiny"\nseeds = [0, -1]', "seeds[1]: expected a non-negative integer, got -1"),
     ('scenario = "tiny"\nseeds = { count = 0 }', "seeds.count: expected a positive integer, got 0"),
     ('scenario = "tiny"\nseeds = { cuont = 3 }', "seeds.cuont: unknown key; did you mean 'count'?"),
+    # an absent value is named (as the scenario loader names it), not shown as nothing at all
+    ('scenario = "tiny"\nseeds = { start = 1 }',
+     "seeds.count: expected a positive integer, got nothing"),
     ('scenario = "tiny"\nseeds = [0]\nsteps = "10"',
      "steps: expected a positive integer, got '10'"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"assignment.alpha_bb" = [1.0]',
@@ -186,6 +189,9 @@ BAD = [
      "axes.\"options.wind\"[0]: options.wind: expected true or false, got 1"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"robots[9].start" = [[1.0, 1.0, 0.0]]',
      "axes.\"robots[9].start\": index 9 out of range (the scenario has 4 entries there)"),
+    # a quoted key is escaped in the key path, as the scenario loader spells it
+    ('scenario = "tiny"\nseeds = [0]\n[axes]\n"a\\"b" = [1]',
+     "axes.\"a\\\"b\": expected a key path like 'assignment.biped.w_t', got 'a\"b'"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"seed" = [1, 2]',
      "axes.seed: the mission seed is the sweep's `seeds`, not an axis"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"mpc.horizon" = { range = [5, 9] }',

@@ -70,6 +70,12 @@ def _per_seed(rows: list[dict[str, str]], name: str, seeds: list[str]) -> dict[s
     return out
 
 
+def _fmt(mean: float, half: float) -> str:
+    if math.isnan(mean):
+        return "-"
+    return f"{mean:.4g} ± {half:.2g}" if not math.isnan(half) else f"{mean:.4g}"
+
+
 def sweep_summary(sweep: Sweep, rows: list[dict[str, str]],
                   interrupted: bool = False) -> tuple[str, Effects, Heatmap | None]:
     """summary.md's text, the per-axis effects (mean and 95 % CI over seeds of the metric
@@ -90,60 +96,74 @@ def sweep_summary(sweep: Sweep, rows: list[dict[str, str]],
               "", "Each value's figure is the mean over seeds of the metric averaged over the "
               "other axes' cells, with the 95 % Student-t CI over seeds; a difference is "
               "paired by seed against the axis's first value.", ""]
-    effects: Effects = {}
-
-    def fmt(mean: float, half: float) -> str:
-        if math.isnan(mean):
-            return "-"
-        return f"{mean:.4g} ± {half:.2g}" if not math.isnan(half) else f"{mean:.4g}"
-
     lines += ["## All runs", "", "| runs | " + " | ".join(lb for _, lb in SUMMARY_METRICS)
               + " |", "|---" * (len(SUMMARY_METRICS) + 1) + "|",
-              f"| {len(ok)} | " + " | ".join(fmt(*mean_ci(list(_per_seed(ok, name, seeds)
-                                                                  .values())))
+              f"| {len(ok)} | " + " | ".join(_fmt(*mean_ci(list(_per_seed(ok, name, seeds)
+                                                                   .values())))
                                               for name, _ in SUMMARY_METRICS) + " |", ""]
+    effects: Effects = {}
     for i, axis in enumerate(sweep.axes):
-        groups = _groups(sweep, i, ok)
-        effects[axis.key] = {label: [] for _, label in SUMMARY_METRICS}
-        lines += [f"## {axis.key}", "",
-                  "| value | runs | " + " | ".join(lb for _, lb in SUMMARY_METRICS) + " |",
-                  "|---" * (len(SUMMARY_METRICS) + 2) + "|"]
-        per_group = []
-        for label, pred in groups:
-            members = [r for r in ok if pred(r[axis.key])]
-            seed_means = {name: _per_seed(members, name, seeds) for name, _ in SUMMARY_METRICS}
-            per_group.append((label, seed_means))
-            cells = []
-            for name, mlabel in SUMMARY_METRICS:
-                mean, half = mean_ci(list(seed_means[name].values()))
-                effects[axis.key][mlabel].append((label, mean, half))
-                cells.append(fmt(mean, half))
-            lines.append(f"| {label} | {len(members)} | " + " | ".join(cells) + " |")
-        first_label, first = per_group[0] if per_group else ("", {})
-        for label, seed_means in per_group[1:]:
-            cells = []
-            for name, _ in SUMMARY_METRICS:
-                diffs = [seed_means[name][s] - first[name][s] for s in seeds
-                         if s in seed_means[name] and s in first[name]]
-                cells.append(fmt(*mean_ci(diffs)))
-            lines.append(f"| {label} - {first_label} | | " + " | ".join(cells) + " |")
-        lines.append("")
-    heatmap: Heatmap | None = None
-    if sweep.random_n is None and len(sweep.axes) == 2 and ok:
-        a, b = sweep.axes
-        la, lb = [cell_text(v) for v in a.values], [cell_text(v) for v in b.values]
-        grids: dict[str, list[list[float]]] = {}
-        for name, mlabel in SUMMARY_METRICS:
-            grids[mlabel] = [[mean_ci(list(_per_seed(
-                [r for r in ok if r[a.key] == x and r[b.key] == y], name, seeds).values()))[0]
-                for y in lb] for x in la]
-        heatmap = (a.key, la, b.key, lb, grids)
+        section, effects[axis.key] = _axis_section(sweep, i, ok, seeds)
+        lines += section
+    heatmap = _heatmap(sweep, ok, seeds)
+    if heatmap is not None:
         lines += ["Heatmaps of the two axes (mean over seeds): `plots/heatmap_*.png`.", ""]
     if failed:
-        lines += ["## Failed runs", "", "| " + " | ".join(a.key for a in sweep.axes)
-                  + " | seed | error |", "|---" * (len(sweep.axes) + 2) + "|"]
-        for r in failed:
-            lines.append("| " + " | ".join(r[a.key] for a in sweep.axes)
-                         + f" | {r['seed']} | {r['error'].replace('|', '/')} |")
-        lines.append("")
+        lines += _failed_section(sweep, failed)
     return "\n".join(lines), effects, heatmap
+
+
+def _axis_section(sweep: Sweep, axis_index: int, ok: list[dict[str, str]], seeds: list[str]
+                  ) -> tuple[list[str], dict[str, list[tuple[str, float, float]]]]:
+    """One axis's table (each value's figures, then each value's difference from the first,
+    paired by seed) and its effects: metric label -> [(value label, mean, CI half-width)]."""
+    axis = sweep.axes[axis_index]
+    effects: dict[str, list[tuple[str, float, float]]] = {label: [] for _, label in SUMMARY_METRICS}
+    lines = [f"## {axis.key}", "",
+             "| value | runs | " + " | ".join(lb for _, lb in SUMMARY_METRICS) + " |",
+             "|---" * (len(SUMMARY_METRICS) + 2) + "|"]
+    per_group = []
+    for label, pred in _groups(sweep, axis_index, ok):
+        members = [r for r in ok if pred(r[axis.key])]
+        seed_means = {name: _per_seed(members, name, seeds) for name, _ in SUMMARY_METRICS}
+        per_group.append((label, seed_means))
+        cells = []
+        for name, mlabel in SUMMARY_METRICS:
+            mean, half = mean_ci(list(seed_means[name].values()))
+            effects[mlabel].append((label, mean, half))
+            cells.append(_fmt(mean, half))
+        lines.append(f"| {label} | {len(members)} | " + " | ".join(cells) + " |")
+    first_label, first = per_group[0] if per_group else ("", {})
+    for label, seed_means in per_group[1:]:
+        cells = []
+        for name, _ in SUMMARY_METRICS:
+            diffs = [seed_means[name][s] - first[name][s] for s in seeds
+                     if s in seed_means[name] and s in first[name]]
+            cells.append(_fmt(*mean_ci(diffs)))
+        lines.append(f"| {label} - {first_label} | | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines, effects
+
+
+def _heatmap(sweep: Sweep, ok: list[dict[str, str]], seeds: list[str]) -> Heatmap | None:
+    """A two-axis grid's mean over seeds of every metric in each cell (None for any other)."""
+    if sweep.random_n is not None or len(sweep.axes) != 2 or not ok:
+        return None
+    a, b = sweep.axes
+    la, lb = [cell_text(v) for v in a.values], [cell_text(v) for v in b.values]
+    grids: dict[str, list[list[float]]] = {}
+    for name, mlabel in SUMMARY_METRICS:
+        grids[mlabel] = [[mean_ci(list(_per_seed(
+            [r for r in ok if r[a.key] == x and r[b.key] == y], name, seeds).values()))[0]
+            for y in lb] for x in la]
+    return a.key, la, b.key, lb, grids
+
+
+def _failed_section(sweep: Sweep, failed: list[dict[str, str]]) -> list[str]:
+    lines = ["## Failed runs", "", "| " + " | ".join(a.key for a in sweep.axes)
+             + " | seed | error |", "|---" * (len(sweep.axes) + 2) + "|"]
+    for r in failed:
+        lines.append("| " + " | ".join(r[a.key] for a in sweep.axes)
+                     + f" | {r['seed']} | {r['error'].replace('|', '/')} |")
+    lines.append("")
+    return lines
