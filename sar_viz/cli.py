@@ -202,14 +202,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from sar_viz.runs.report import fresh_run_dir
+    from sar_viz.runs.rundir import fresh_run_dir
     from sar_viz.runs.runner import run_mission
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
     commands = []
     if args.commands is not None:
-        from sar_viz.runs.report import read_commands
+        from sar_viz.runs.command_log import read_commands
 
         commands = read_commands(args.commands)
     out = args.out or fresh_run_dir(Path("runs") / f"{sc.name}-s{seed}")

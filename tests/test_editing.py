@@ -34,7 +34,7 @@ from sar_viz.app.edit.picking import ray_hit_heightfield
 from sar_viz.config import RobotConfig, SubjectConfig
 from sar_viz.mission import Mission
 from sar_viz.record import AddWindZone, RemoveWindZone, SetEnvironment
-from sar_viz.runs.report import write_text_in
+from sar_viz.runs.files import write_text_in
 from sar_viz.scenario import ScenarioError, load_scenario, scenario_to_toml
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -30,7 +30,7 @@ from sar_viz.app.replay.export import RECORDING_NAME, export_run
 from sar_viz.app.replay.replay_app import JUMP_KINDS, ReplayApp, Seek, SeekEvent
 from sar_viz.cli import main as cli_main
 from sar_viz.record import Command, SetAblation, SetAlphas, SetEnvironment, SetWeights
-from sar_viz.runs.report import read_commands
+from sar_viz.runs.command_log import read_commands
 from sar_viz.runs.statelog import STATE_LOG_NAME, StateLog, read_state_log
 from sar_viz.runs.steering import (
     COMMAND_EVENT,

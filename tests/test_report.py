@@ -11,8 +11,9 @@ import pytest
 
 from sar_viz.mission import Mission
 from sar_viz.runs import progress
+from sar_viz.runs.metrics_csv import metrics_columns
 from sar_viz.runs.progress import ProgressBar
-from sar_viz.runs.report import RunWriter, metrics_columns
+from sar_viz.runs.rundir import RunWriter
 from sar_viz.scenario import load_scenario, scenario_to_toml
 
 

@@ -27,7 +27,7 @@ from scipy import stats
 
 from sar_viz.cli import main
 from sar_viz.mission import MissionOptions
-from sar_viz.runs.report import RunDirError
+from sar_viz.runs.rundir import RunDirError
 from sar_viz.scenario import ScenarioError, load_scenario
 from sar_viz.sweeps.sweep import (
     METRIC_COLUMNS,

@@ -35,7 +35,8 @@ from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.loop import Observer, StepObserver
 from sar_viz.record import Command, MissionView, SteerableMission, StepRecord
-from sar_viz.runs.report import CommandLogWriter, RunWriter, fresh_run_dir
+from sar_viz.runs.command_log import CommandLogWriter
+from sar_viz.runs.rundir import RunWriter, fresh_run_dir
 from sar_viz.runs.runner import WriteRows
 from sar_viz.runs.statelog import StateRecorder
 from sar_viz.runs.steering import CommandEvents, CommandSchedule, ScheduledCommand

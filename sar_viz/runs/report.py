@@ -1,4 +1,5 @@
-"""The names this module held before it was split by job, importable from here as before.
+"""Deprecated: the names this module held before it was split by job, importable from here
+for one release (with a DeprecationWarning). Import them from their modules:
 
 Where each lives now:
   run directories (lock, next free directory, writer, summary)  `sar_viz.runs.rundir`
@@ -12,6 +13,8 @@ Where each lives now:
 """
 
 from __future__ import annotations
+
+import warnings
 
 from sar_viz.runs.command_log import COMMANDS_NAME, CommandLogWriter, read_commands
 from sar_viz.runs.export import EXPORT_FILES, write_export
@@ -34,3 +37,8 @@ __all__ = ["COMMANDS_NAME", "EXPORT_FILES", "LOCK_NAME", "RUN_FILES", "CommandLo
            "RunDirError", "RunDirLock", "RunSummary", "RunWriter", "event_dict", "fresh_run_dir",
            "holds_run", "metrics_columns", "metrics_row", "read_commands", "read_metrics",
            "replaced_atomically", "write_export", "write_plots", "write_text_in"]
+
+warnings.warn("sar_viz.runs.report is split by job (run directories in sar_viz.runs.rundir, "
+              "metrics.csv in .metrics_csv, plots in .plots, commands.jsonl in .command_log, "
+              "file helpers in .files, the export folder in .export); this module is "
+              "deprecated", DeprecationWarning, stacklevel=2)

@@ -25,7 +25,7 @@ from sar_viz.app.edit.editing import (
     validated,
 )
 from sar_viz.config import Scenario
-from sar_viz.runs.report import write_text_in
+from sar_viz.runs.files import write_text_in
 from sar_viz.scenario import scenario_to_toml
 
 

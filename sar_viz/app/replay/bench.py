@@ -28,7 +28,7 @@ from sar_viz.app.replay.export import export_run
 from sar_viz.app.replay.replay_app import ReplayApp, Seek
 from sar_viz.loop import StopRule, drive
 from sar_viz.mission import Mission, MissionOptions
-from sar_viz.runs.report import RunWriter
+from sar_viz.runs.rundir import RunWriter
 from sar_viz.runs.statelog import StateRecorder, read_state_log
 from sar_viz.scenario import load_scenario, scenario_to_toml
 from sar_viz.timing import p50_p99_dict

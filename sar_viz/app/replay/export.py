@@ -47,8 +47,9 @@ from sar_viz.app import guard
 from sar_viz.app.scene.scene import MissionScene, SceneSettings
 from sar_viz.app.server import configure_scene
 from sar_viz.record import StepRecord
+from sar_viz.runs.export import write_export
 from sar_viz.runs.replay import ReplayMission
-from sar_viz.runs.report import RunDirError, write_export
+from sar_viz.runs.rundir import RunDirError
 from sar_viz.runs.statelog import StateLog, StateLogError, read_state_log
 
 RECORDING_NAME = "mission.viser"
