@@ -22,8 +22,9 @@ Cost model, n data points, k added, r removed:
   The variance of a grid is exact but would cost O(n^2 nx ny) from scratch, so the GP *tracks*
   the last few grids it was asked for and updates their variance on every `add` / `remove` by the
   exact block formula var_new = var_old -/+ |D^{-1} (k_b(x) - W^T k(x))|^2 (W = K^{-1} K_{.,b}),
-  computed through low-rank bases of the separable axis factors (exact to round-off, see
-  `_TrackedGrid`): O(n k rx ry + k nx ny (rx + k)) with rx, ry ~ 37 for a 100 x 100 grid.
+  computed through low-rank bases of the separable axis factors (exact to round-off):
+  O(n k rx ry + k nx ny (rx + k)) with rx, ry ~ 37 for a 100 x 100 grid. That bookkeeping is
+  `sar_viz.estimator.gp_grid_variance.TrackedGridVariances`; this class keeps the factor.
 
 Prior mean: a float, or the string "data" for the mean of the current training targets (the
 terrain GP's choice, SPEC section 2). alpha is always recomputed against the current mean, so
@@ -34,7 +35,6 @@ incremental updates stay equal to a batch fit: we keep beta_y = L^{-1} y and bet
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from typing import Literal
 
 import numpy as np
@@ -42,10 +42,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import minimize
 
+from sar_viz.estimator.gp_grid_variance import TrackedGridVariances, axis_factors
+
 PriorMean = float | Literal["data"]
 
-_BASIS_RTOL = 1e-15
-"""Singular values kept in a tracked grid's axis basis, relative to the largest."""
 _PANEL = 64
 """Panel width of the blocked rank-r Cholesky update used by `remove`."""
 _MAX_TRACKED_GRIDS = 2
@@ -77,30 +77,6 @@ def _as_targets(y: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
     return arr
 
 
-class _TrackedGrid:
-    """Variance of one grid kept up to date, plus low-rank bases of its axis factors.
-
-    exp(-(g - c)^2 / 2 l^2) sampled on the grid g, as a function of any centre c, lies (to
-    round-off) in a space of small dimension r (about 37 for 100 points over 20 m at l = 1.75 m):
-    Vx spans it. The update then costs O(n k rx ry) instead of O(n k nx ny).
-    """
-
-    def __init__(self, xs: NDArray[np.float64], ys: NDArray[np.float64],
-                 var: NDArray[np.float64], lengthscale: float) -> None:
-        self.xs, self.ys, self.var = xs, ys, var
-        self.Vx = self._basis(xs, lengthscale)
-        self.Vy = self._basis(ys, lengthscale)
-
-    @staticmethod
-    def _basis(g: NDArray[np.float64], ell: float) -> NDArray[np.float64]:
-        # Centres farther than 9 l from every grid point give factors below 1e-17: ignore them.
-        c = np.linspace(g.min() - 9 * ell, g.max() + 9 * ell, max(4 * g.size, 400))
-        E = np.exp((g[None, :] - c[:, None]) ** 2 * (-0.5 / ell**2))
-        _, s, Vt = np.linalg.svd(E, full_matrices=False)
-        r = int(np.sum(s > _BASIS_RTOL * s[0]))
-        return Vt[:r].T.copy()  # (n_grid, r), orthonormal columns
-
-
 def _chol_rank_update(L: NDArray[np.float64], V: NDArray[np.float64]) -> None:
     """In place: replace lower-triangular L (m, m) by L' with L' L'^T = L L^T + V V^T.
 
@@ -124,6 +100,36 @@ def _chol_rank_update(L: NDArray[np.float64], V: NDArray[np.float64]) -> None:
             M = np.concatenate([L[e:, j:e], V[e:]], axis=1) @ Q
             L[e:, j:e] = M[:, :b]
             V[e:] = M[:, b:]
+
+
+def _neg_lml(
+    log_params: NDArray[np.float64], fit_noise: bool, noise_var: float, jitter: float,
+    r: NDArray[np.float64], d2: NDArray[np.float64],
+) -> tuple[float, NDArray[np.float64]]:
+    """-log p(r | theta) and its gradient in the log-parameters (log l, log s2[, log noise]),
+    for centred targets r and squared distances d2 (noise_var is used unless fitted)."""
+    ell = math.exp(log_params[0])
+    s2 = math.exp(log_params[1])
+    noise = math.exp(log_params[2]) if fit_noise else noise_var
+    E = np.exp(d2 * (-0.5 / ell**2))
+    K = s2 * E
+    K[np.diag_indices_from(K)] += noise + jitter
+    try:
+        L = cholesky(K, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return 1e25, np.zeros_like(log_params)
+    alpha = solve_triangular(L, solve_triangular(L, r, lower=True), lower=True, trans="T")
+    n = r.size
+    lml = -0.5 * r @ alpha - np.log(np.diag(L)).sum() - 0.5 * n * math.log(2 * math.pi)
+    Linv = solve_triangular(L, np.eye(n), lower=True)
+    A = np.outer(alpha, alpha) - Linv.T @ Linv  # d lml / dK = A / 2
+    grads = [
+        0.5 * np.sum(A * (s2 * E * d2 / ell**2)),  # d K / d log l
+        0.5 * np.sum(A * (s2 * E)),  # d K / d log s2
+    ]
+    if fit_noise:
+        grads.append(0.5 * noise * np.trace(A))
+    return -lml, -np.asarray(grads)
 
 
 class GaussianProcess:
@@ -175,7 +181,8 @@ class GaussianProcess:
         self._beta_y = np.zeros(0)  # L^{-1} y
         self._beta_1 = np.zeros(0)  # L^{-1} 1
         self._alpha: NDArray[np.float64] | None = np.zeros(0)
-        self._grids: OrderedDict[tuple[bytes, bytes], _TrackedGrid] = OrderedDict()
+        self._grids = TrackedGridVariances(self.lengthscale, self.signal_var,
+                                           self.max_tracked_grids)
         # Two reusable flat buffers for the factor (ping-pong): growing or compacting L writes
         # the new layout into the buffer that does not hold the current L. Reusing memory avoids
         # the page faults of a fresh n^2 allocation (20 ms at n = 2000) on every tick.
@@ -238,7 +245,7 @@ class GaussianProcess:
     def _axis_factors(self, centres: NDArray[np.float64],
                       grid: NDArray[np.float64]) -> NDArray[np.float64]:
         """exp(-(g - c)^2 / 2 l^2) of shape (len(centres), len(grid)); the RBF is separable."""
-        return np.exp((grid[None, :] - centres[:, None]) ** 2 * (-0.5 / self.lengthscale**2))
+        return axis_factors(centres, grid, self.lengthscale)
 
     def _noise_diag(self) -> float:
         return self.noise_var + self.jitter
@@ -285,8 +292,7 @@ class GaussianProcess:
             grids = self._grids
             self.fit(Xn, yn)
             self._grids = grids
-            for g in self._grids.values():
-                g.var = self._grid_var_full(g.xs, g.ys)
+            grids.recompute(self._grid_var_full)
             return
         n = self.n
         K_on = self.kernel(self._X, Xn)
@@ -296,7 +302,7 @@ class GaussianProcess:
         D = self._cholesky(K_nn - B.T @ B)
         if self._grids:
             W = solve_triangular(self._L, B, lower=True, trans="T", check_finite=False)
-            self._update_grids(self._X, W, Xn, D, sign=-1.0)
+            self._grids.update(self._X, W, Xn, D, sign=-1.0)
         L = self._factor_target(n + k)
         L[:n, :n] = self._L
         L[:n, n:] = 0.0
@@ -332,8 +338,7 @@ class GaussianProcess:
             grids = self._grids
             self._clear()
             self._grids = grids
-            for g in self._grids.values():
-                g.var = np.full(g.var.shape, self.signal_var)
+            grids.fill(self.signal_var)
             return
         t = int(idx[0])  # every index before the first removed one is kept
         L = self._factor_target(kept.size)
@@ -365,7 +370,7 @@ class GaussianProcess:
             S = self.kernel(X_rem, X_rem) - B.T @ B
             S[np.diag_indices_from(S)] += self._noise_diag()
             D = self._cholesky(S)
-            self._update_grids(self._X, W, X_rem, D, sign=+1.0)
+            self._grids.update(self._X, W, X_rem, D, sign=+1.0)
 
     # ------------------------------------------------------------ prediction
 
@@ -431,40 +436,6 @@ class GaussianProcess:
             var[r0 : r0 + rows] -= np.einsum("ij,ij->j", V, V).reshape(-1, xs.size)
         return var
 
-    def _update_grids(
-        self,
-        X_base: NDArray[np.float64],
-        W: NDArray[np.float64],
-        X_blk: NDArray[np.float64],
-        D: NDArray[np.float64],
-        sign: float,
-    ) -> None:
-        """var += sign * |D^{-1} (k_blk(x) - W^T k_base(x))|^2 on every tracked grid.
-
-        k_blk(x) - W^T k_base(x) is the posterior covariance (given the base data) between the
-        block's points and x; D is the Cholesky factor of the block's posterior covariance plus
-        noise (block inverse of the factor, i.e. the variance half of a block Cholesky update).
-        """
-        k = X_blk.shape[0]
-        # Fold D^{-1} into the weights: Z = D^{-1} C = s2 (D^{-1} k_blk(x) - (W D^{-T})^T k(x)).
-        Dinv = solve_triangular(D, np.eye(k), lower=True, check_finite=False)
-        Wd = W @ Dinv.T  # (nb, k)
-        for g in self._grids.values():
-            xs, ys, Vx, Vy = g.xs, g.ys, g.Vx, g.Vy
-            ux = self._axis_factors(X_base[:, 0], xs) @ Vx  # (nb, rx)
-            uy = self._axis_factors(X_base[:, 1], ys) @ Vy  # (nb, ry)
-            # M[b] = uy^T diag(Wd[:, b]) ux, then P[b] = Vy M[b] Vx^T = sum_i Wd_ib ey_i ex_i^T.
-            M = np.empty((k, Vy.shape[1], Vx.shape[1]))
-            for b in range(k):
-                np.matmul((uy * Wd[:, b : b + 1]).T, ux, out=M[b])
-            P = Vy @ (M @ Vx.T)  # (k, ny, nx)
-            kb = (
-                self._axis_factors(X_blk[:, 1], ys)[:, :, None]
-                * self._axis_factors(X_blk[:, 0], xs)[:, None, :]
-            ).reshape(k, -1)
-            Z = self.signal_var * (Dinv @ kb - P.reshape(k, -1))
-            g.var += sign * np.einsum("ij,ij->j", Z, Z).reshape(ys.size, xs.size)
-
     def grid_products(
         self, xs: ArrayLike, ys: ArrayLike
     ) -> tuple[
@@ -488,15 +459,8 @@ class GaussianProcess:
         ys = np.ascontiguousarray(np.asarray(ys, dtype=float).ravel())
         if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
             raise ValueError("grid axes contain NaN or infinite values")
-        key = (xs.tobytes(), ys.tobytes())
-        if key in self._grids:
-            self._grids.move_to_end(key)
-        else:
-            var = self._grid_var_full(xs, ys)
-            self._grids[key] = _TrackedGrid(xs.copy(), ys.copy(), var, self.lengthscale)
-            while len(self._grids) > self.max_tracked_grids:
-                self._grids.popitem(last=False)
-        std: NDArray[np.float64] = np.sqrt(np.maximum(self._grids[key].var, 0.0))
+        var = self._grids.variance(xs, ys, self._grid_var_full)
+        std: NDArray[np.float64] = np.sqrt(np.maximum(var, 0.0))
         return std
 
     def grid_mean_grad(
@@ -535,33 +499,6 @@ class GaussianProcess:
 
     # ------------------------------------------------------ hyperparameters
 
-    def _neg_lml(
-        self, log_params: NDArray[np.float64], fit_noise: bool, X: NDArray[np.float64],
-        r: NDArray[np.float64], d2: NDArray[np.float64],
-    ) -> tuple[float, NDArray[np.float64]]:
-        ell = math.exp(log_params[0])
-        s2 = math.exp(log_params[1])
-        noise = math.exp(log_params[2]) if fit_noise else self.noise_var
-        E = np.exp(d2 * (-0.5 / ell**2))
-        K = s2 * E
-        K[np.diag_indices_from(K)] += noise + self.jitter
-        try:
-            L = cholesky(K, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            return 1e25, np.zeros_like(log_params)
-        alpha = solve_triangular(L, solve_triangular(L, r, lower=True), lower=True, trans="T")
-        n = r.size
-        lml = -0.5 * r @ alpha - np.log(np.diag(L)).sum() - 0.5 * n * math.log(2 * math.pi)
-        Linv = solve_triangular(L, np.eye(n), lower=True)
-        A = np.outer(alpha, alpha) - Linv.T @ Linv  # d lml / dK = A / 2
-        grads = [
-            0.5 * np.sum(A * (s2 * E * d2 / ell**2)),  # d K / d log l
-            0.5 * np.sum(A * (s2 * E)),  # d K / d log s2
-        ]
-        if fit_noise:
-            grads.append(0.5 * noise * np.trace(A))
-        return -lml, -np.asarray(grads)
-
     def log_marginal_likelihood(
         self,
         lengthscale: float | None = None,
@@ -580,7 +517,7 @@ class GaussianProcess:
             lp.append(math.log(noise_var))
         d2 = np.sum((self._X[:, None, :] - self._X[None, :, :]) ** 2, axis=-1)
         r = self._y - self.mean_value
-        return -self._neg_lml(np.asarray(lp), fit_noise, self._X, r, d2)[0]
+        return -_neg_lml(np.asarray(lp), fit_noise, self.noise_var, self.jitter, r, d2)[0]
 
     def fit_hyperparameters(
         self,
@@ -602,9 +539,9 @@ class GaussianProcess:
         d2 = np.sum((self._X[:, None, :] - self._X[None, :, :]) ** 2, axis=-1)
         r = self._y - self.mean_value
         res = minimize(
-            self._neg_lml,
+            _neg_lml,
             np.asarray(x0),
-            args=(fit_noise, self._X, r, d2),
+            args=(fit_noise, self.noise_var, self.jitter, r, d2),
             jac=True,
             method="L-BFGS-B",
             bounds=bounds,
