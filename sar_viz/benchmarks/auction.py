@@ -32,7 +32,7 @@ import numpy as np
 
 from sar_viz.benchmarks.stats import p50_p99_dict
 from sar_viz.config import AssignmentConfig, MapConfig
-from sar_viz.estimator.maps import bilinear
+from sar_viz.grids import bilinear
 from sar_viz.planner.auction import (
     AssignmentBudget,
     AssignmentResult,

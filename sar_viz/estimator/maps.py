@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig, TerrainGPConfig
 from sar_viz.estimator.gp import GaussianProcess, PriorMean, as_points
 from sar_viz.estimator.localgp import LocalGP, LocalGPSettings, TileGrid, TileId, TileLayer
+from sar_viz.grids import bilinear
 
 TILE_M = 5.0
 """Side of a display tile [m]."""
@@ -495,19 +496,6 @@ class TerrainMap(_DisplayTiles):
                 grad_y=gy,
             )
         return self._grid
-
-
-def bilinear(xs: NDArray[np.float64], ys: NDArray[np.float64], values: NDArray[np.float64],
-             xy: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Bilinear interpolation of values[(len(ys), len(xs))] on a regular grid at xy (k, 2);
-    points outside the grid take the value at the nearest edge."""
-    fx = np.clip((xy[:, 0] - xs[0]) / (xs[1] - xs[0]), 0.0, xs.size - 1.000001)
-    fy = np.clip((xy[:, 1] - ys[0]) / (ys[1] - ys[0]), 0.0, ys.size - 1.000001)
-    i, j = fx.astype(int), fy.astype(int)
-    tx, ty = fx - i, fy - j
-    out: NDArray[np.float64] = ((1 - ty) * ((1 - tx) * values[j, i] + tx * values[j, i + 1])
-                                + ty * ((1 - tx) * values[j + 1, i] + tx * values[j + 1, i + 1]))
-    return out
 
 
 class BeliefMap(_DisplayTiles):
