@@ -30,12 +30,15 @@ class Estimator:
     def __init__(self, scenario: Scenario, initial_terrain: tuple[FloatArray, FloatArray],
                  belief_points: Sequence[BeliefPointConfig], rng: np.random.Generator) -> None:
         """`initial_terrain` is the a-priori data T (paper Sec. II), `belief_points` the initial
-        belief B; `rng` draws the belief GP's training samples around B (paper Sec. III-C)."""
-        self.scenario = scenario
-        self.terrain_map = TerrainMap(scenario.terrain_gp, scenario.map)
+        belief B; `rng` draws the belief GP's training samples around B (paper Sec. III-C).
+
+        The scenario's three sections the estimator uses (`terrain_gp`, `belief`, `map`) are
+        read here, once, and each map is handed its own: nothing below sees the `Scenario`."""
+        map_cfg = scenario.map
+        self.terrain_map = TerrainMap(scenario.terrain_gp, map_cfg)
         self.terrain_map.initialize(*initial_terrain)
-        self.belief_map = BeliefMap(scenario.belief, scenario.map, belief_points, rng)
-        sx, sy = scenario.map.size_m
+        self.belief_map = BeliefMap(scenario.belief, map_cfg, belief_points, rng)
+        sx, sy = map_cfg.size_m
         self._metrics_xs = (np.arange(METRICS_GRID) + 0.5) * sx / METRICS_GRID
         self._metrics_ys = (np.arange(METRICS_GRID) + 0.5) * sy / METRICS_GRID
 
