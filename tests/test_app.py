@@ -17,7 +17,6 @@ from collections.abc import Callable, Iterator
 import fake_mission as fm
 import numpy as np
 import pytest
-from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
 from sar_viz.app import ViserApp
@@ -358,16 +357,6 @@ def test_grid_refresh_is_version_gated_and_rate_bounded() -> None:
         assert not scene.refresh_grids(mission, record, now_s=200.0)
     finally:
         server.stop()
-
-
-def test_sample_grid_matches_scipy() -> None:
-    rng = np.random.default_rng(3)
-    xs, ys = np.linspace(0, 20, 17), np.linspace(-2, 9, 11)
-    values = rng.normal(size=(len(ys), len(xs)))
-    pts = np.column_stack([rng.uniform(0, 20, 200), rng.uniform(-2, 9, 200)])
-    reference = RegularGridInterpolator((ys, xs), values)(pts[:, ::-1])
-    np.testing.assert_allclose(scene_mod.sample_grid(xs, ys, values, pts), reference,
-                               atol=1e-12)
 
 
 def test_robot_frames_turn_to_their_heading(app: ViserApp) -> None:

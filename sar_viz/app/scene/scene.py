@@ -60,7 +60,6 @@ from sar_viz.app.scene.subjects import SubjectsLayer
 from sar_viz.app.scene.terrain import GridRefresh, TerrainLayer, tile_slices
 from sar_viz.app.scene.zones import ZonesLayer
 from sar_viz.config import Scenario
-from sar_viz.grids import bilinear
 from sar_viz.record import StepRecord
 
 __all__ = [  # what other modules and the tests import from here
@@ -68,16 +67,8 @@ __all__ = [  # what other modules and the tests import from here
     "HILLSHADE_LIGHT", "LABEL_CLUSTER_FRACTION", "NOMINAL_VIEWPORT_PX", "SCORE_LOW_PERCENTILE",
     "MissionScene", "SceneSettings", "SceneSource", "circle_segments", "cluster_labels",
     "framing_camera", "grid_mesh", "hillshade", "polyline_segments", "project_to_ndc",
-    "sample_grid", "score_range", "unlit_glb",
+    "score_range", "unlit_glb",
 ]
-
-
-def sample_grid(xs: np.ndarray, ys: np.ndarray, values: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """`values` (len(ys), len(xs)) interpolated bilinearly at `xy` (M, 2), clamped: the
-    maps' one interpolator, `sar_viz.grids.bilinear` (uniform grids), under the editor's name."""
-    return bilinear(np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64),
-                    np.asarray(values, dtype=np.float64),
-                    np.asarray(xy, dtype=np.float64).reshape(-1, 2))
 
 
 class MissionScene:
