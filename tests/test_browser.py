@@ -461,9 +461,12 @@ def test_automaton_drawings_follow_the_automata(page) -> None:
         assert sorted(marks[sid]["states"]) == list(range(n)), marks
         assert marks[sid]["current"] == [0], marks  # the initial state, after the reset
 
-    # The wind checkbox is still on (previous test; Reset keeps the GUI's settings): a found S1
+    # Reset gave the scenario's own settings back (the wind unchecked): check it, so a found S1
     # goes to q2 (bipeds rescue); unchecking the wind before the bipeds pick it up steps it to
     # q1 (the quadrotor's turn), and the drawing follows each step.
+    wind = page.get_by_role("checkbox", name="Wind (O_E1)")
+    assert not wind.is_checked()
+    page.get_by_text("Wind (O_E1)", exact=True).click()
     page.get_by_text("Play", exact=True).click()
     page.wait_for_function(
         "() => { const svg = document.querySelector("

@@ -34,6 +34,7 @@ from sar_viz.app.widgets import set_value
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
 from sar_viz.kinds import profile
 from sar_viz.record import (
+    Command,
     SetAblation,
     SetAlphas,
     SetEnvironment,
@@ -217,6 +218,25 @@ class Panels:
     def ablation_command(self) -> SetAblation:
         return SetAblation(bool(self.conflict.value), bool(self.traversability.value),
                            bool(self.slope_cost.value))
+
+    def show_command(self, command: Command) -> None:
+        """Set the widgets to what `command` just put in effect (without echoing commands), so
+        the panel shows what runs even when a command was in flight across a Reset."""
+        with self.programmatic():
+            if isinstance(command, SetWeights) and command.kind in self.weights:
+                sliders = self.weights[command.kind]
+                for name in ("w_b", "w_t", "w_d"):
+                    set_value(sliders[name], getattr(command, name))
+            elif isinstance(command, SetAlphas):
+                set_value(self.alpha_b, command.alpha_b)
+                set_value(self.alpha_t, command.alpha_t)
+            elif isinstance(command, SetEnvironment) and command.subject is None:
+                set_value(self.wind, bool(command.wind))
+                set_value(self.untraversable, bool(command.untraversable))
+            elif isinstance(command, SetAblation):
+                set_value(self.conflict, command.conflict_resolution)
+                set_value(self.traversability, command.traversability)
+                set_value(self.slope_cost, command.slope_cost)
 
     def steering_folders(self) -> list[viser.GuiFolderHandle]:
         """Folders whose every widget steers the live mission (a replay hides them)."""

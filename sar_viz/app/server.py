@@ -373,6 +373,8 @@ class ViserApp:
             self._set_display(command.field, command.value)
         else:
             self._apply(command)
+            if self.panels is not None:
+                self.panels.show_command(command)
             self.status.note(f"applied {type(command).__name__}")
         self._mark_status_dirty()
 
