@@ -139,8 +139,11 @@ def browser() -> Iterator[object]:
             chromium.close()
 
 
-def open_page(browser, url: str):
-    page = browser.new_page(viewport={"width": 960, "height": 640})
+def open_page(browser, url: str, context=None):
+    """A new page of `browser` (in its own context unless `context` is given) showing `url`,
+    once the server has registered it."""
+    page = (context.new_page() if context is not None
+            else browser.new_page(viewport={"width": 960, "height": 640}))
     page.goto(url)
     page.get_by_text("Play", exact=True).wait_for(timeout=60_000)
     # viser runs a browser's GUI callbacks only once it has registered the client (after its
@@ -339,17 +342,73 @@ def test_token_url_works_and_is_needed(browser) -> None:
     proc = ServerProcess(("--token",), backend="fake")
     try:
         url = proc.wait_ready()
-        assert "?token=" in url
-        page = open_page(browser, url)  # the page, then its websocket via the cookie
+        token = url.split("/")[3]
+        assert url.endswith(f"/{token}/") and len(token) >= 20
+        page = open_page(browser, url)  # the page, then its websocket, both under the token
         page.close()
-        stranger = browser.new_context()  # no cookie, no token
+        stranger = browser.new_context()  # no token
         try:
-            response = stranger.new_page().goto(url.split("?")[0])
+            response = stranger.new_page().goto(url.replace(f"/{token}/", "/"))
             assert response is not None and response.status == 403
         finally:
             stranger.close()
     finally:
         proc.kill()
+
+
+def test_the_token_reaches_no_other_port(browser) -> None:
+    """Cookies are per host, not per port: a token kept in one would reach every other server
+    on 127.0.0.1 (another user's, too) with each request this browser makes to it."""
+    import http.server
+
+    seen: list[tuple[str, str, str]] = []  # (path, Cookie, Referer) of each request
+
+    class OtherLocalServer(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            seen.append((self.path, self.headers.get("Cookie", ""),
+                         self.headers.get("Referer", "")))
+            body = b"<html><body>another local server</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), OtherLocalServer)
+    threading.Thread(target=other.serve_forever, daemon=True).start()
+    other_url = f"http://127.0.0.1:{other.server_address[1]}"
+    proc = ServerProcess(("--token",), backend="fake")
+    try:
+        url = proc.wait_ready()
+        token = url.split("/")[3]
+        context = browser.new_context(viewport={"width": 960, "height": 640})
+        page = open_page(browser, url, context)
+        try:
+            # The page works: a step is taken and shown.
+            step_until(page, status_step(page) + 1)
+            # The page itself asks the other port (credentials included, as a link or an image
+            # would), and a new tab of the same browser opens it.
+            page.evaluate("(u) => fetch(u + '/from-page', {credentials: 'include',"
+                          " mode: 'no-cors'})", other_url)
+            tab = context.new_page()
+            tab.goto(f"{other_url}/new-tab")
+            tab.close()
+            assert {path for path, _, _ in seen} >= {"/from-page", "/new-tab"}, seen
+            for path, cookie, referer in seen:
+                assert "sar_viz" not in cookie and token not in cookie, (path, cookie)
+                assert token not in referer, (path, referer)
+            assert not [c for c in context.cookies() if token in c["value"]]
+            # ...and the page still steers the mission.
+            step_until(page, status_step(page) + 1)
+        finally:
+            context.close()
+    finally:
+        proc.kill()
+        other.shutdown()
+        other.server_close()
 
 
 # -- the scene a person reads at a glance --------------------------------------------------------

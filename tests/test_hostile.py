@@ -492,25 +492,38 @@ def test_allow_origin_admits_a_tunnel(capfd) -> None:
         start_app(allow_origins=["localhost:9000"])
 
 
-def test_token_is_carried_by_the_url_then_a_cookie() -> None:
+def test_token_is_the_first_segment_of_every_path_and_never_a_cookie() -> None:
     app = start_app(token="s3cret-token")
+    port = app.port
     try:
-        assert app.url.endswith("/?token=s3cret-token")
-        base = app.url.split("?")[0]
-        assert refused(base) and refused(base + "?token=wrong")
-        assert http_get(app.port)[0] == 403
-        status, headers, _ = http_get(app.port, "/?token=s3cret-token")
-        assert status == 200
-        cookie = headers["Set-Cookie"].split(";")[0]
-        assert "HttpOnly" in headers["Set-Cookie"] and "SameSite=Strict" in headers["Set-Cookie"]
-        # What the page's assets and websocket carry (the client drops the URL's query).
-        assert http_get(app.port, "/", {"Cookie": cookie})[0] == 200
-        with ViserProbe(base, extra_headers={"Cookie": cookie}).connect() as probe:
+        assert app.url == f"http://127.0.0.1:{port}/s3cret-token/"
+        # The page under the token's path, as the printed URL, bare, or reloaded with the
+        # query viser's client adds; no cookie, and no Referer naming the path.
+        for path in ("/s3cret-token/", "/s3cret-token",
+                     f"/s3cret-token/?websocket=ws://127.0.0.1:{port}/s3cret-token"):
+            status, headers, body = http_get(port, path)
+            assert status == 200 and b"<!doctype html" in body[:200].lower(), path
+            assert "Set-Cookie" not in headers and headers["Referrer-Policy"] == "no-referrer"
+        # viser's own file serving goes on behind the prefix.
+        assert http_get(port, "/s3cret-token/missing.js")[0] == 404
+        assert http_get(port, "/s3cret-token/../index.html")[0] == 404
+        # The websocket URL viser's client derives from the page (no query, no final slash).
+        with ViserProbe(f"ws://127.0.0.1:{port}/s3cret-token").connect() as probe:
             assert probe.widget("Seed")
-        assert not refused(app.url)
-        assert refused(base, extra_headers={"Cookie": cookie.replace("s3cret", "other")})
+        # No token, a wrong, partial or differently cased one, the token anywhere but the
+        # first segment, the earlier query and cookie forms: refused.
+        for path in ("/", "/index.html", "/s3cret-tokenX/", "/s3cret-toke/", "/S3CRET-TOKEN/",
+                     "/x/s3cret-token/", "//s3cret-token/", "/s3cret-token%2F",
+                     "/?token=s3cret-token", "/?websocket=/s3cret-token"):
+            assert http_get(port, path)[0] == 403, path
+        assert http_get(port, "/", {"Cookie": f"sar_viz_token_{port}=s3cret-token"})[0] == 403
+        base = f"http://127.0.0.1:{port}"
+        assert refused(base) and refused(base + "/wrong") and refused(base + "/?token=s3cret-token")
+        assert refused(base, extra_headers={"Cookie": f"sar_viz_token_{port}=s3cret-token"})
     finally:
         app.stop()
+    with pytest.raises(ValueError, match="token must be"):
+        OriginPolicy("127.0.0.1", (), "a/b")
 
 
 def test_origin_parsing() -> None:

@@ -6,8 +6,10 @@ Three checks sit between viser's websocket server and the app, each where its in
   header must name this server, and an `Origin` header, when a browser sends one, must be this
   server's own origin (or one given with `--allow-origin`); anything else gets 403. A page from
   another origin open in the same browser cannot drive or read the mission, and DNS rebinding
-  (a foreign name resolving to 127.0.0.1) fails on `Host`. Optionally a token from the printed
-  URL, kept in a cookie, is required too.
+  (a foreign name resolving to 127.0.0.1) fails on `Host`. Optionally a token is required too:
+  the first segment of every path (`http://host:port/<token>/`, the printed URL), so the page,
+  and the websocket URL viser's client derives from the page's address, carry it; never a
+  cookie, which a browser would send to every other port of the host.
 - `frame_problem` (every websocket frame a client sends): only the messages the app uses
   (`ViewerCameraMessage`, `GuiUpdateMessage`, `SceneNodeClickMessage`), well formed, reach
   viser; everything else is dropped before viser decodes it (viser would raise on malformed
@@ -37,6 +39,7 @@ import io
 import ipaddress
 import logging
 import math
+import re
 import secrets
 import socket
 import sys
@@ -45,7 +48,7 @@ import time
 from collections import Counter
 from collections.abc import Awaitable, Callable, Mapping, Sequence
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import urlsplit
 
 import msgspec
 import viser
@@ -76,9 +79,9 @@ ECHO_WINDOW_S = 2.0
 """After correcting a client's widget, its next updates to that widget within this time are
 echoed too: a correction still in flight would otherwise overwrite the newer value the
 client shows, and the client would be left showing a value not in effect."""
-TOKEN_COOKIE = "sar_viz_token_{port}"
-"""Cookie holding the token (cookies are per host, not per port: the port keeps two servers on
-one machine apart)."""
+TOKEN_CHARS = re.compile(r"[A-Za-z0-9_-]+")
+"""What a token may hold: it is a path segment of the URL, sent as it is (`new_token` makes
+them from these)."""
 
 # -- where the server listens -----------------------------------------------------------------
 
@@ -130,8 +133,8 @@ def browse_url(host: str, port: int, token: str | None = None) -> str:
     ip = _ip(shown)
     if ip is not None and ip.version == 6:
         shown = f"[{ip}]"
-    query = f"/?token={token}" if token else ""
-    return f"http://{shown}:{port}{query}"
+    path = f"/{token}/" if token else ""
+    return f"http://{shown}:{port}{path}"
 
 
 def _ip(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
@@ -199,8 +202,8 @@ class OriginPolicy:
     """`--allow-origin` values (`http://host:port`): origins, and their host:port as Host, that
     are accepted besides the server's own (e.g. an SSH tunnel's local end, a reverse proxy)."""
     token: str | None = None
-    """When set, a request must also carry this token (`?token=` of the printed URL, or the
-    cookie the page sets from it)."""
+    """When set, a request's path must also start with `/<token>` (the printed URL's path);
+    `strip_token` gives viser the path without it."""
     _extra: tuple[tuple[str, str, int], ...] = dataclasses.field(
         init=False, repr=False, compare=False, default=())
     """`allow_origins` parsed."""
@@ -209,6 +212,9 @@ class OriginPolicy:
     """Names of this server besides the address a connection arrives at."""
 
     def __post_init__(self) -> None:
+        if self.token is not None and not TOKEN_CHARS.fullmatch(self.token):
+            raise ValueError("the token must be letters, digits, '-' and '_' (it is part of "
+                             "the URL's path)")
         extra = []
         for origin in self.allow_origins:
             parsed = parse_origin(origin)
@@ -257,27 +263,26 @@ class OriginPolicy:
             if not ((scheme == "http" and o_host in names and o_port == port)
                     or origin in extra):
                 return f"Origin {_short(origins[0])} is not this server's"
-        if self.token is not None and not self.has_token(request, port):
+        if self.token is not None and self.strip_token(request.path) is None:
             return "no valid token (open the URL the server printed)"
         return None
 
-    def has_token(self, request: Request, port: int) -> bool:
+    def strip_token(self, path: str) -> str | None:
+        """`path` (with its query) without its leading `/<token>`, as viser serves it; None
+        when its first segment is not the token. A path, not a cookie: a browser sends a
+        cookie of 127.0.0.1 to every port of 127.0.0.1 (cookies are not scoped by port), so
+        any other local server would receive the token; the path goes only where the page
+        is. viser's client connects its websocket to the page's address without the query and
+        the trailing slash (`ws://host:port/<token>`), so that carries it too."""
         assert self.token is not None
-        given = parse_qs(urlsplit(request.path).query).get("token", [])
-        for cookie in request.headers.get_all("Cookie"):
-            for part in cookie.split(";"):
-                name, _, value = part.strip().partition("=")
-                if name == TOKEN_COOKIE.format(port=port):
-                    given.append(value)
-        return any(hmac.compare_digest(g.encode(), self.token.encode()) for g in given)
-
-    def token_cookie(self, request: Request, port: int) -> str | None:
-        """A Set-Cookie value when the request carried the token in its query (so the page's
-        assets and websocket, which lose the query, carry it as a cookie)."""
-        if self.token is None or "token=" not in request.path:
+        route, mark, query = path.partition("?")
+        if not route.startswith("/"):
             return None
-        return (f"{TOKEN_COOKIE.format(port=port)}={self.token}; Path=/; HttpOnly; "
-                "SameSite=Strict")
+        first, _, rest = route[1:].partition("/")
+        given = first.encode("utf-8", "surrogateescape")
+        if not hmac.compare_digest(given, self.token.encode()):  # constant time
+            return None
+        return f"/{rest}{mark}{query}"
 
 
 def new_token() -> str:
@@ -658,12 +663,17 @@ class Guard:
                                f"refused a request from {connection.remote_address[0]}: "
                                f"{reason} (see --allow-origin in docs/network.md)")
                 return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {reason}\n")
+            if policy.token is not None:
+                path = policy.strip_token(request.path)
+                assert path is not None  # refused above otherwise
+                request = dataclasses.replace(request, path=path)
             response = inner(connection, request) if inner is not None else None
             if isinstance(response, Awaitable):
                 response = await response
-            cookie = policy.token_cookie(request, int(connection.local_address[1]))
-            if cookie is not None and response is not None:
-                response.headers["Set-Cookie"] = cookie
+            if policy.token is not None and response is not None:
+                # The page's address holds the token: a link or request from it to another
+                # site must not name it in a Referer header.
+                response.headers["Referrer-Policy"] = "no-referrer"
             return response
 
         return process_request
