@@ -8,9 +8,17 @@ decoded here by hand (zstd + msgpack, the layout viser documents in `StateSerial
 
 from __future__ import annotations
 
+import csv
+import errno
 import json
+import os
+import re
+import signal
 import socket
 import struct
+import subprocess
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -23,6 +31,7 @@ import pytest
 import zstandard
 
 from sar_viz.app import ViserApp
+from sar_viz.app.bench.probe import ViserProbe
 from sar_viz.app.commands import Pause, Play, Reset, StepOnce
 from sar_viz.app.recording import SetRecording, live_run_name
 from sar_viz.app.replay.bench import bench_jumps
@@ -224,6 +233,195 @@ def test_reset_while_recording_closes_the_run_and_opens_a_new_one(tmp_path: Path
     # A reset is a fresh start: the new mission got no command.
     assert read_commands(second.out_dir) == []
     assert "Last run" in app.recording.note.content
+
+
+# -- Record on a full disk ------------------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+FILE_SIZE_LIMIT = 48_000
+"""Bytes (`ulimit -f`): the fake mission's state log (about 3 kB a step) outgrows it near
+step 10, its other files stay far below."""
+LIMITED_SERVE = (
+    "import resource, runpy, signal, sys\n"
+    # Ignored, SIGXFSZ would kill the process; so a write beyond the limit fails with EFBIG.
+    "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+    "resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[1]), int(sys.argv[1])))\n"
+    "sys.argv = ['sar_viz.app', *sys.argv[2:]]\n"
+    "runpy.run_module('sar_viz.app', run_name='__main__')\n")
+
+
+def run_dir_steps(run_dir: Path) -> tuple[dict[str, object], list[int], StateLog]:
+    """summary.json, the steps of metrics.csv's rows, and the state log of `run_dir`."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    with open(run_dir / "metrics.csv", newline="") as f:
+        rows = [int(row["step"]) for row in csv.DictReader(f)]
+    return summary, rows, read_state_log(run_dir)
+
+
+def test_a_full_disk_closes_the_recording_consistently_and_the_mission_goes_on(
+        tmp_path: Path) -> None:
+    """`serve` under a real file size limit: the state log's write fails mid-run. The run
+    directory ends at one step in every file, marked interrupted with the reason; the browser
+    sees Record unchecked and one line; Step and Play go on; the console has no traceback."""
+    root = tmp_path / "runs"
+    env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", LIMITED_SERVE, str(FILE_SIZE_LIMIT), "--backend", "fake_mission",
+         "--scenario", "fake_tiny", "--host", "127.0.0.1", "--port", str(free_port()),
+         "--record-dir", str(root)],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out: list[str] = []
+    err: list[str] = []
+    for stream, sink in ((proc.stdout, out), (proc.stderr, err)):
+        threading.Thread(target=lambda s=stream, k=sink: k.extend(s), daemon=True).start()
+    try:
+        assert _wait(lambda: any("serving" in line for line in out) or proc.poll() is not None,
+                     120.0), "".join(err)
+        url = re.search(r"serving .* at (http://\S+)", "".join(out))
+        assert url is not None, "".join(out + err)
+        with ViserProbe(url.group(1)).connect() as probe:
+            assert probe.read_until(lambda: probe.markdown_containing("**Step") is not None)
+            status = probe.markdown_containing("**Step")
+            assert status is not None
+
+            def step_once(to: int) -> None:
+                probe.click("Step")
+                assert probe.read_until(lambda: f"**Step {to}**" in status.markdown, 30.0), \
+                    status.markdown
+
+            record = probe.widget("Record", "GuiCheckboxMessage")
+            probe.set_widget(record, True)
+            assert _wait(lambda: any("recording to" in line for line in out), 30.0)
+            step = 0
+            while record.value and step < 40:
+                step += 1
+                step_once(step)
+            failed_at = step  # the step whose state log frame did not fit
+            assert 5 <= failed_at < 40, "".join(out + err)
+            line = probe.markdown_containing("Recording stopped")
+            assert line is not None and "write failed: File too large" in line.markdown
+            assert f"after step {failed_at - 1}" in line.markdown
+            # The mission goes on, unrecorded, and the page keeps up.
+            for _ in range(3):
+                step += 1
+                step_once(step)
+            probe.click("Play")
+            assert probe.read_until(
+                lambda: (m := re.search(r"\*\*Step (\d+)\*\*", status.markdown)) is not None
+                and int(m.group(1)) >= step + 3, 30.0), status.markdown
+            probe.click("Pause")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    console = "".join(out + err)
+    assert "Traceback" not in console and "Error" not in "".join(err), console[-3000:]
+    assert "".join(err).count("recording stopped") == 1, console[-3000:]
+    (run_dir,) = root.iterdir()
+    summary, rows, log = run_dir_steps(run_dir)
+    last = failed_at - 1
+    assert summary["interrupted"] is True
+    assert summary["stop_reason"] == "write failed: File too large"
+    assert summary["steps_run"] == last and rows == list(range(last + 1))
+    assert (log.first_step, log.last_step, log.truncated, log.interrupted) == (0, last, False, True)
+    assert all(json.loads(e)["step"] <= last
+               for e in (run_dir / "events.jsonl").read_text().splitlines())
+    assert (run_dir / STATE_LOG_NAME).stat().st_size <= FILE_SIZE_LIMIT
+    assert not (run_dir / ".sar_viz-run.lock").exists()
+
+
+def test_rows_that_fail_after_the_state_log_took_the_step_take_its_frame_back(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+        ) -> None:
+    """The other order: the state log's frame of the step is written, then the disk is full
+    for metrics.csv. The frame goes, so the files still end at one step."""
+    app = ViserApp(fm.fake_scenario(), seed=1, host="127.0.0.1", port=free_port(),
+                   mission_factory=fm.make_mission, load_scenario=fm.load_scenario,
+                   list_scenarios=fm.list_scenarios, record_root=tmp_path)
+    app.start()
+    try:
+        assert app.recording is not None
+        app.recording.checkbox.value = True
+        assert app.wait_idle()
+        run = app.recording.run
+        assert run is not None
+        step_app(app, 4, [])
+        frames_at = run.recorder.bytes_written
+
+        def full_disk(record: object) -> None:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        monkeypatch.setattr(run.writer, "write", full_disk)
+        app.enqueue(StepOnce())
+        assert app.wait_idle()
+        assert run.recorder.bytes_written < frames_at + 100  # the frame went; the end frame came
+        assert app.recording.run is None and app.recording.checkbox.value is False
+        assert app.error is not None and "Recording stopped (write failed: No space left on " \
+            "device) after step 4" in app.error
+        for k in (6, 7, 8):  # the mission goes on, unrecorded
+            app.enqueue(StepOnce())
+            assert app.wait_idle() and app.record is not None and app.record.step == k
+    finally:
+        app.stop()
+    summary, rows, log = run_dir_steps(run.out_dir)
+    assert summary["interrupted"] is True
+    assert summary["stop_reason"] == "write failed: No space left on device"
+    assert summary["steps_run"] == 4 and rows == [0, 1, 2, 3, 4]
+    assert (log.last_step, log.truncated, log.interrupted) == (4, False, True)
+    captured = capfd.readouterr()
+    assert "Traceback" not in captured.err and captured.err.count("recording stopped") == 1
+
+
+def test_a_piece_that_does_not_fit_leaves_the_file_as_it_was(tmp_path: Path) -> None:
+    """Under a real file size limit, a write stops part way; the file is cut back to its last
+    whole piece."""
+    script = ("import resource, signal, sys\n"
+              "from sar_viz.runs.append_file import AppendFile\n"
+              "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+              "resource.setrlimit(resource.RLIMIT_FSIZE, (1000, 1000))\n"
+              "f = AppendFile(sys.argv[1])\n"
+              "try:\n"
+              "    for i in range(100):\n"
+              "        f.append(bytes([65 + i % 26]) * 300)\n"
+              "except OSError as exc:\n"
+              "    print(exc.errno, f.size)\n")
+    path = tmp_path / "pieces"
+    done = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)
+    assert done.stdout.split() == [str(errno.EFBIG), "900"], done.stdout + done.stderr
+    assert path.read_bytes() == b"A" * 300 + b"B" * 300 + b"C" * 300
+
+
+def test_a_step_whose_events_do_not_fit_leaves_no_row_either(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    from sar_viz.runs.rundir import RunWriter
+    from sar_viz.scenario import scenario_to_toml
+
+    scenario = fm.fake_scenario()
+    mission = fm.make_mission(scenario, 1)
+    writer = RunWriter(tmp_path, scenario, scenario_to_toml(scenario), 1, {})
+    writer.write(mission.initial_record)
+    record = mission.step()
+    while not record.events:
+        writer.write(record)
+        record = mission.step()
+    rows, events = ((tmp_path / n).read_bytes() for n in ("metrics.csv", "events.jsonl"))
+
+    def full_disk(data: bytes) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(writer._events, "append", full_disk)
+    with pytest.raises(OSError):
+        writer.write(record)
+    assert (tmp_path / "metrics.csv").read_bytes() == rows
+    assert (tmp_path / "events.jsonl").read_bytes() == events
+    summary = writer.close(interrupted=True, stop_reason="write failed: No space left on device")
+    assert summary.steps_run == record.step - 1
+    assert json.loads((tmp_path / "summary.json").read_text())["steps_run"] == record.step - 1
 
 
 def test_a_recording_around_a_reset_reruns_headless_to_the_same_rows(tmp_path: Path) -> None:

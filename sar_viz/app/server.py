@@ -411,7 +411,9 @@ class ViserApp:
             self.playing = False
             return
         try:
-            record = advance(self.mission, self.observers)
+            # A copy: an observer may leave the list during the step (a recording whose
+            # write failed closes itself).
+            record = advance(self.mission, tuple(self.observers))
         except Exception as exc:
             self.playing = False
             step = self.record.step + 1 if self.record is not None else "?"

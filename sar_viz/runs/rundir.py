@@ -1,13 +1,16 @@
 """Run directories: the lock that claims one, the next free one, and the writer that fills it
 (metrics.csv, events.jsonl, summary.json, scenario.toml and, on request, plots/).
 
-Rows are written and flushed as the run goes, so an interrupted run keeps what it did; `close()`
-writes the summary and says whether the run was interrupted.
+Rows are written as the run goes, each step's row and events whole or not at all
+(`append_file`), so an interrupted run keeps what it did, and a run whose disk filled up ends
+at its last whole step; `close()` writes the summary and says whether the run was interrupted
+and why.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import shutil
@@ -18,6 +21,7 @@ from typing import Any
 from sar_viz.config import Scenario
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
+from sar_viz.runs.append_file import AppendFile
 from sar_viz.runs.metrics_csv import metrics_columns, metrics_row
 from sar_viz.runs.plots import write_plots
 from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
@@ -119,6 +123,9 @@ class RunSummary:
     interrupted: bool = False
     stop_signal: str | None = None
     """The signal that ended an interrupted run (SIGINT, SIGTERM, SIGHUP)."""
+    stop_reason: str | None = None
+    """What else ended an interrupted run, in words (e.g. "write failed: No space left on
+    device": the run directory then ends at the last step every file holds)."""
     terrain_std_initial: float | None = None
     terrain_std_final: float | None = None
     terrain_std_reduction: float | None = None
@@ -160,12 +167,22 @@ class RunWriter(Observer):
         except BaseException:
             self._lock.release()
             raise
-        (self.out_dir / "scenario.toml").write_text(scenario_toml)
-        self._columns = metrics_columns(scenario)
-        self._csv_file = open(self.out_dir / "metrics.csv", "w", newline="")  # noqa: SIM115
-        self._csv = csv.DictWriter(self._csv_file, fieldnames=self._columns)
-        self._csv.writeheader()
-        self._events_file = open(self.out_dir / "events.jsonl", "w")  # noqa: SIM115
+        try:
+            (self.out_dir / "scenario.toml").write_text(scenario_toml)
+            self._columns = metrics_columns(scenario)
+            # Rows are formatted here, then appended whole (csv's own dialect: \r\n lines).
+            self._row_text = io.StringIO()
+            self._csv = csv.DictWriter(self._row_text, fieldnames=self._columns)
+            self._csv.writeheader()
+            self._rows = AppendFile(self.out_dir / "metrics.csv")
+            self._events = AppendFile(self.out_dir / "events.jsonl")
+            self._rows.append(self._take_row_text())
+        except BaseException:
+            for part in ("_rows", "_events"):
+                if hasattr(self, part):
+                    getattr(self, part).close()
+            self._lock.release()
+            raise
         self.summary = RunSummary(scenario=scenario.name, seed=seed, options=options)
         self.metrics = MissionMetrics(scenario)
         """The run's summary figures, computed where every other summary computes them."""
@@ -190,20 +207,38 @@ class RunWriter(Observer):
 
     # -- writing ----------------------------------------------------------------------------------
     def write(self, record: StepRecord) -> None:
+        """The step's row and events; on OSError (a full disk) neither is written, and the
+        summary leaves the step out."""
         self._csv.writerow(metrics_row(record))
-        self._csv_file.flush()
-        for event in record.events:
-            self._events_file.write(json.dumps(event_dict(event)) + "\n")
-        self._events_file.flush()
+        row = self._take_row_text()
+        events = "".join(json.dumps(event_dict(e)) + "\n" for e in record.events).encode()
+        rows_at = self._rows.size
+        self._rows.append(row)
+        if events:
+            try:
+                self._events.append(events)
+            except OSError:
+                self._rows.truncate(rows_at)  # the step's row goes with its events
+                raise
         self.metrics.add(record)
 
-    def close(self, interrupted: bool = False, stop_signal: str | None = None) -> RunSummary:
-        """Write summary.json (and the plots), then let other runs use the directory."""
-        if self._csv_file.closed:
+    def _take_row_text(self) -> bytes:
+        text = self._row_text.getvalue()
+        self._row_text.seek(0)
+        self._row_text.truncate()
+        return text.encode()
+
+    def close(self, interrupted: bool = False, stop_signal: str | None = None,
+              stop_reason: str | None = None) -> RunSummary:
+        """Write summary.json (and the plots), then let other runs use the directory. A
+        summary that cannot be written (a full disk) is removed, never left half written, and
+        the OSError raised."""
+        if self._rows.closed:
             return self.summary
         s, m = self.summary, self.metrics
         s.interrupted = interrupted
         s.stop_signal = stop_signal
+        s.stop_reason = stop_reason
         s.steps_run = m.steps_run
         s.subjects = m.subject_dicts()
         s.mission_complete = m.complete_at_end
@@ -215,10 +250,15 @@ class RunWriter(Observer):
         s.mean_abs_lateral_slope = m.mean_abs_lateral_slope()
         if m.tick_ms:
             s.tick_ms_p50, s.tick_ms_p99 = m.tick_p50_p99()
-        self._csv_file.close()
-        self._events_file.close()
+        self._rows.close()
+        self._events.close()
+        summary = self.out_dir / "summary.json"
         try:
-            (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
+            try:
+                summary.write_text(json.dumps(asdict(s), indent=2) + "\n")
+            except OSError:
+                summary.unlink(missing_ok=True)
+                raise
             if self.plots and not interrupted:
                 write_plots(self.out_dir)
         finally:

@@ -14,8 +14,9 @@ File layout (little-endian)::
 
 The first frame is the header (scenario TOML, seed, options, quantization, and the static things:
 truth grid, candidates, automata), then one `step` frame per step from step 0, then an `end`
-frame when the run closed. Every frame is flushed as it is written, so a run that was killed
-leaves a log readable up to its last complete frame; the checksum tells a damaged frame.
+frame when the run closed. Every frame is written through as a whole, so a run that was killed
+leaves a log readable up to its last complete frame, and a write that fails (a full disk)
+leaves none of its frame; the checksum tells a damaged frame.
 
 A step frame holds:
 - the StepRecord, serialized generically over its dataclass fields (msgpack; floats as float64,
@@ -59,6 +60,7 @@ from numpy.typing import NDArray
 from sar_viz.config import Scenario
 from sar_viz.loop import Observer
 from sar_viz.record import AutomatonView, Event, GridView, MissionView, StepRecord
+from sar_viz.runs.append_file import AppendFile
 
 STATE_LOG_NAME = "statelog.bin"
 """The state log's file name inside a run directory."""
@@ -331,12 +333,24 @@ class StateRecorder(Observer):
         self._zstd = _Zstd()
         self._grids = {name: _GridEncoder(name, keyframe_every, self.quanta) for name in GRIDS}
         self._scores: dict[str, NDArray[Any]] = {}
-        self.bytes_written = 0
         self._started = False
         self._grids_written = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 (closed by on_end / close)
-        self._write_raw(MAGIC + bytes([FORMAT_VERSION]))
+        # Each frame is written whole or not at all (a full disk leaves the log at its last
+        # whole frame, readable, and the run's other files can be cut back to the same step).
+        self._file = AppendFile(self.path)
+        try:
+            self._write_raw(MAGIC + bytes([FORMAT_VERSION]))
+        except OSError:
+            self._file.close()
+            raise
+        self._header_at = self._file.size
+        """Where the header frame starts."""
+
+    @property
+    def bytes_written(self) -> int:
+        """The log's length so far (between frames: where the next one starts)."""
+        return self._file.size
 
     # -- observer ---------------------------------------------------------------------------
     def on_start(self, mission: MissionView, record: StepRecord) -> None:
@@ -400,6 +414,17 @@ class StateRecorder(Observer):
         finally:
             self._file.close()
 
+    def drop_frames_after(self, size: int) -> None:
+        """Cut the log back to `size` (a `bytes_written` read between two frames): the frames
+        written since are gone. For a run whose other files failed to take the same step: its
+        files then end at one step. Only `close` (the end frame) may follow: the grid and score
+        encoders hold the state of the frames dropped."""
+        if self._file.closed or size >= self._file.size:
+            return
+        self._file.truncate(size)
+        if size <= self._header_at:
+            self._started = False  # no header any more: no end frame either
+
     # -- pieces -----------------------------------------------------------------------------
     def _changed_scores(self, scores: Mapping[str, NDArray[Any]],
                         body: _Body) -> dict[str, _Ref | None]:
@@ -437,10 +462,7 @@ class StateRecorder(Observer):
         self._write_raw(_FRAME_HEAD.pack(len(head), body.size, crc), head, *body.parts)
 
     def _write_raw(self, *chunks: bytes) -> None:
-        for chunk in chunks:
-            self._file.write(chunk)
-            self.bytes_written += len(chunk)
-        self._file.flush()
+        self._file.append(b"".join(chunks))  # all of it, or (OSError) none
 
 
 def _writer_version() -> str:
