@@ -90,4 +90,7 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     add_listen_arguments(parser)
     parser.add_argument("--record-dir", default="runs", metavar="DIR",
                         help="where the Record toggle writes its run directories (runs)")
+    parser.add_argument("--save-dir", default="scenarios", metavar="DIR",
+                        help="the only folder Save scenario writes into (scenarios; created "
+                             "on the first save)")
     add_mpc_processes_argument(parser)

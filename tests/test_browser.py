@@ -696,6 +696,55 @@ def test_edit_place_apply_save_and_check(browser, tmp_path: Path) -> None:
         proc.kill()
 
 
+def test_edit_mode_shows_where_things_may_go(browser, tmp_path: Path) -> None:
+    """Edit mode on `tiny`: the keep-out discs drawn at every start, the x / y fields placing
+    exactly and refusing a position inside them with the loader's message (the screenshot is
+    docs/editing.png's source)."""
+    proc = ServerProcess(("--save-dir", str(tmp_path / "saves")))
+    try:
+        url = proc.wait_ready()
+        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        page.goto(url)
+        page.get_by_text("Play", exact=True).wait_for(timeout=60_000)
+        page.wait_for_function(
+            "() => /[1-9]\\d* browsers? connected/.test(document.body.innerText)",
+            timeout=60_000, polling=250)
+        assert not [n for n in scene_nodes(page) if n.startswith("/edit/keepout/")]
+        page.get_by_text("Edit", exact=True).click()
+        page.get_by_text("Edit mode", exact=True).click()
+        page.wait_for_function(
+            "() => ['fill', 'edge', 'subjects_0', 'subjects_1', 'subjects_2', 'subjects_3',"
+            " 'bipeds_0', 'bipeds_1'].every(n => '/edit/keepout/' + n in"
+            " window.__viserSceneTree.getState())", timeout=30_000, polling=250)
+        assert "/edit/keepout/bipeds_2" not in scene_nodes(page), "quadrotors have no ring"
+
+        def place_at(x: str, y: str) -> None:
+            page.get_by_label("x [m]", exact=True).fill(x)
+            page.get_by_label("y [m]", exact=True).fill(y)
+            time.sleep(0.5)  # the fields' values reach the server before the click
+            page.get_by_text("Place at x, y", exact=True).click()
+
+        place_at("5.55", "1")  # 4.55 m from biped_0's start
+        page.wait_for_function(
+            "() => /not placed: edited scenario: subjects\\[2\\]\\.position_m: .*"
+            "min_start_distance_m = 8 m/.test(document.body.innerText)",
+            timeout=30_000, polling=250)
+        place_at("9.3", "8.6")
+        page.wait_for_function("() => /placed subject at \\(9\\.30, 8\\.60\\)/"
+                               ".test(document.body.innerText)", timeout=30_000, polling=250)
+        time.sleep(1.5)  # the scene settles
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.add_style_tag(content=".mantine-Notifications-root { display: none; }")
+        page.screenshot(path=str(ARTIFACTS / "browser_keep_out.png"))
+        page.get_by_text("Edit mode", exact=True).click()
+        page.wait_for_function(
+            "() => !Object.keys(window.__viserSceneTree.getState())"
+            ".some(n => n.startsWith('/edit/keepout/'))", timeout=30_000, polling=250)
+        page.close()
+    finally:
+        proc.kill()
+
+
 # -- replay and export --------------------------------------------------------------------------
 
 

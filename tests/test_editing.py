@@ -7,6 +7,7 @@ values (viser runs their callbacks, as for a browser's update).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import os
@@ -34,7 +35,7 @@ from sar_viz.app.edit.picking import ray_hit_heightfield
 from sar_viz.config import RobotConfig, SubjectConfig
 from sar_viz.mission import Mission
 from sar_viz.record import AddWindZone, RemoveWindZone, SetEnvironment
-from sar_viz.runs.files import write_text_in
+from sar_viz.runs.files import RefusedWrite, SaveFolder, write_text_in
 from sar_viz.scenario import ScenarioError, load_scenario, scenario_to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,7 +197,8 @@ def test_placing_each_kind_and_applying_runs_the_edited_scenario(app: ViserApp) 
     assert "/subjects/S3" in app.server.scene._handle_from_node_name
     assert not ed.active and "applied by client" in ed.widgets.status.content
     # The planned items are the mission's own now: none of them stays drawn beside it.
-    assert not [n for n in ed.node_names() if n.startswith(("/edit/items/", "/edit/gizmo"))]
+    assert not [n for n in ed.node_names()
+                if n.startswith(("/edit/items/", "/edit/labels/", "/edit/keepout/", "/edit/gizmo"))]
 
 
 def test_select_drag_and_delete(app: ViserApp) -> None:
@@ -226,6 +228,208 @@ def ed_move(key: str, xy, final: bool):
     from sar_viz.app.commands import MoveItem
 
     return MoveItem(0, key, xy, final)
+
+
+# -- where things may go: the keep-out discs, the x / y fields, the labels ---------------------
+
+
+@pytest.fixture
+def tiny_app(tmp_path: Path) -> Iterator[ViserApp]:
+    """The real `tiny` scenario (8 m keep-out discs that cover most of its 10 x 10 m map) on
+    the fake mission."""
+    viser_app = ViserApp(load_scenario("tiny"), host="127.0.0.1", port=free_port(),
+                         mission_factory=fm.make_mission, steps_per_s=30.0, save_dir=tmp_path)
+    viser_app.start()
+    try:
+        yield viser_app
+    finally:
+        viser_app.stop()
+
+
+def keep_out_nodes(app: ViserApp) -> dict[str, object]:
+    return {n: h for n, h in app.server.scene._handle_from_node_name.items()
+            if n.startswith("/edit/keepout/")}
+
+
+def world_xy(handle) -> np.ndarray:
+    """A line-segments node's points (K * 2, 2) in map coordinates."""
+    return np.asarray(handle.points, dtype=np.float64).reshape(-1, 3)[:, :2] + \
+        np.asarray(handle.position, dtype=np.float64)[:2]
+
+
+def test_keep_out_discs_are_drawn_at_every_start_only_while_editing(tiny_app: ViserApp) -> None:
+    app, ed = tiny_app, tiny_app.editor
+    sc = app.mission.scenario
+    assert sc.belief.min_start_distance_m == 8.0
+    assert keep_out_nodes(app) == {}, "not drawn unless editing"
+    enter_edit(app)
+
+    def check_discs(starts: list[tuple[str, tuple[float, float]]]) -> None:
+        nodes = keep_out_nodes(app)
+        circles = sorted(n for n in nodes if n.startswith("/edit/keepout/subjects_"))
+        assert circles == sorted(f"/edit/keepout/subjects_{i}" for i in range(len(starts)))
+        d_bipeds = sc.mpc.d_lower_m - sc.mpc.eps_m  # the loader's rule (0.7 m on tiny)
+        for i, (kind, start) in enumerate(starts):
+            r = np.hypot(*(world_xy(nodes[f"/edit/keepout/subjects_{i}"]) - start).T)
+            assert np.allclose(r, 8.0, atol=1e-4), (i, r.min(), r.max())
+            ring = nodes.get(f"/edit/keepout/bipeds_{i}")
+            assert (ring is not None) == (kind == "biped")
+            if ring is not None:
+                assert np.allclose(np.hypot(*(world_xy(ring) - start).T), d_bipeds, atol=1e-4)
+        # The shaded union: inside some disc and the map, covering their union's area there
+        # (against a Monte Carlo estimate of it).
+        fill = nodes["/edit/keepout/fill"]
+        verts = np.asarray(fill.vertices, dtype=np.float64)
+        centers = np.array([xy for _, xy in starts])
+        gap = np.hypot(*(verts[:, None, :2] - centers).transpose(2, 0, 1)).min(axis=1) - 8.0
+        assert gap.max() <= 1e-4 and verts[:, :2].min() >= 0.0 and verts[:, :2].max() <= 10.0
+        tri = verts[np.asarray(fill.faces)][..., :2]
+        e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+        samples = np.random.default_rng(0).uniform(0.0, 10.0, (200_000, 2))
+        inside = np.hypot(*(samples[:, None, :] - centers).transpose(2, 0, 1)).min(axis=1) <= 8.0
+        assert abs(area - 100.0 * inside.mean()) < 1.0, (area, 100.0 * inside.mean())
+
+    check_discs([(r.kind, r.start[:2]) for r in sc.robots])
+    # They follow the edits: a start moved, a robot deleted.
+    key = next(k for k, r in ed.state.robots.items() if r.id == "quad_1")
+    click_at(app, 2.0, 2.5)
+    assert ed.selected == key
+    ed._enqueue(ed_move(key, (3.0, 4.0), final=True))
+    assert app.wait_idle()
+    assert ed.state.robots[key].start[:2] == (3.0, 4.0)
+    check_discs([(r.kind, r.start[:2]) for r in ed.state.robots.values()])
+    biped = next(k for k, r in ed.state.robots.items() if r.id == "biped_0")
+    click_at(app, 1.0, 1.0)
+    assert ed.selected == biped
+    set_widget(app, ed.widgets.delete, True)
+    check_discs([(r.kind, r.start[:2]) for r in ed.state.robots.values()])
+    assert "belief.min_start_distance_m" in ed.widgets.keep_out.content
+    set_widget(app, ed.widgets.mode, False)
+    assert keep_out_nodes(app) == {}, "gone with Edit mode"
+    assert ed.widgets.keep_out.content == ""
+
+
+def test_keep_out_hatch_and_outline_follow_the_union_inside_the_map() -> None:
+    from sar_viz.app.edit.keepout import hatch_segments, keep_out_discs, union_edge
+
+    sc = load_scenario("tiny")
+    discs = [d for d in keep_out_discs(sc) if d.rule == "subjects"]
+    centers = np.array([r.start[:2] for r in sc.robots])
+
+    def gap(pts: np.ndarray) -> np.ndarray:  # how far outside every 8 m disc
+        return np.hypot(*(pts[:, None, :] - centers).transpose(2, 0, 1)).min(axis=1) - 8.0
+
+    hatch = hatch_segments(discs, sc.map.size_m, 10.0 / 32.0, 10.0 / 128.0).reshape(-1, 2)
+    assert len(hatch) and gap(hatch).max() <= 1e-9
+    assert hatch.min() >= 0.0 and hatch.max() <= 10.0
+    edge = union_edge(discs, sc.map.size_m, 96).reshape(-1, 2)
+    assert len(edge) and np.abs(gap(edge)).max() < 1e-9, "on the union's boundary"
+    # The fake scenario keeps no distance: only the bipeds' rings remain.
+    assert {d.rule for d in keep_out_discs(fm.fake_scenario())} == {"bipeds"}
+
+
+def type_position(app: ViserApp, x: float, y: float, *, place_new: bool) -> None:
+    ed = app.editor
+    set_widget(app, ed.widgets.x, x)
+    set_widget(app, ed.widgets.y, y)
+    set_widget(app, ed.widgets.place_at if place_new else ed.widgets.move_to, True)
+
+
+def test_x_y_fields_place_and_move_exactly_and_refuse_what_the_loader_refuses(
+        tiny_app: ViserApp) -> None:
+    app, ed = tiny_app, tiny_app.editor
+    type_position(app, 9.3, 8.6, place_new=True)
+    assert "Edit mode" in ed.status.problem and len(ed.state.subjects) == 2, "not editing"
+    enter_edit(app)
+    set_widget(app, ed.widgets.place, "subject")
+    type_position(app, 9.3, 8.6, place_new=True)
+    assert ed.status.problem == ""
+    key = ed.selected
+    assert ed.state.subjects[key].position_m == (9.3, 8.6), "exactly where typed"
+    type_position(app, 8.45, 9.15, place_new=False)
+    assert ed.status.problem == "" and ed.state.subjects[key].position_m == (8.45, 9.15)
+    assert (ed.widgets.x.value, ed.widgets.y.value) == (8.45, 9.15)
+
+    def refused(x: float, y: float, place_new: bool, words: str) -> None:
+        before = ed.state.to_scenario()
+        trial = ed.state.copy()  # what the loader says of the edits with that position
+        if place_new:
+            trial.place("subject", (x, y), ed.props)
+        else:
+            trial.move(key, (x, y))
+        expected = loader_message(trial.to_scenario())
+        type_position(app, x, y, place_new=place_new)
+        assert ed.state.to_scenario() == before, "nothing changed"
+        problem = ed.status.problem
+        assert problem.endswith(expected) and "\n" not in problem, (problem, expected)
+        assert problem.startswith("not placed: " if place_new else "not moved: ")
+        assert words in expected
+
+    # 4.55 m from biped_0's start (and 3.55 m from quad_0's): inside the keep-out discs
+    refused(5.55, 1.0, False, "min_start_distance_m = 8 m")
+    refused(5.55, 1.0, True, "min_start_distance_m = 8 m")
+    refused(12.0, 9.0, False, "inside the map")
+    # a biped start closer to another than mpc.d_lower_m - mpc.eps_m
+    biped = next(k for k, r in ed.state.robots.items() if r.id == "biped_1")
+    click_at(app, 1.0, 2.5)
+    assert ed.selected == biped
+    key = biped
+    refused(1.3, 1.2, False, "apart")
+    type_position(app, 0.5, 3.6, place_new=False)  # a legal start
+    assert ed.status.problem == "" and ed.state.robots[biped].start[:2] == (0.5, 3.6)
+    # Not a number: one line, nothing changed.
+    type_position(app, float("nan"), 1.0, place_new=True)
+    assert "not a point" in ed.status.problem and len(ed.state.subjects) == 3
+    # Nothing selected: nothing to move.
+    set_widget(app, ed.widgets.discard, True)
+    type_position(app, 9.0, 9.0, place_new=False)
+    assert "nothing selected" in ed.status.problem
+
+
+def test_x_y_fields_leave_an_earlier_problem_to_apply(tiny_app: ViserApp) -> None:
+    """A position is refused for a problem it brings, not for one the edits already had."""
+    app, ed = tiny_app, tiny_app.editor
+    enter_edit(app)
+    set_widget(app, ed.widgets.place, "subject")
+    click_at(app, 5.0, 5.0)  # a click places it, inside the keep-out discs
+    placed = ed.selected
+    had = loader_message(ed.state.to_scenario())
+    assert "min_start_distance_m" in had and ed.status.problem == ""
+    set_widget(app, ed.widgets.place, "wind zone")
+    type_position(app, 4.0, 6.0, place_new=True)  # a wind zone may go anywhere on the map
+    assert ed.status.problem == "" and len(ed.state.wind_zones) == 1
+    ed._select(placed)
+    type_position(app, 9.2, 8.9, place_new=False)  # and the typed fix is taken
+    assert ed.status.problem == "" and ed.state.subjects[placed].position_m == (9.2, 8.9)
+    assert validated(ed.state.to_scenario())
+
+
+def test_edit_labels_hang_below_their_items_and_never_overlap(tiny_app: ViserApp) -> None:
+    app, ed = tiny_app, tiny_app.editor
+    enter_edit(app)
+    handles = app.server.scene._handle_from_node_name
+    labels = {n: h for n, h in handles.items() if n.startswith("/edit/labels/")}
+    items = {i.key: i for i in ed.state.items()}
+    assert labels
+    shown = []
+    for name, label in labels.items():
+        # below the item (top-anchored at its ground point); the mission's own labels stand
+        # above theirs (bottom-anchored, higher up)
+        item = next(i for k, i in items.items() if name == f"/edit/labels/{k.replace(':', '_')}")
+        ground = handles[f"/edit/items/{item.key.replace(':', '_')}"].position[2]
+        assert label.anchor == "top-center" and np.allclose(label.position[:2], item.xy)
+        assert label.position[2] < ground, name
+        shown.append(item.xy)
+        assert label.text.endswith(" (edit)") and item.label in label.text
+    for name in ("/robots/biped_0/label", "/subjects/S1/label", "/rescue/label"):
+        assert handles[name].anchor == "bottom-center" and handles[name].position[2] > 0.0
+    # every item is named by one label, and no two labels are closer than the scene merges at
+    texts = " · ".join(h.text for h in labels.values())
+    assert all(i.label in texts for i in items.values())
+    xy = np.array(shown)
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) + np.eye(len(xy)) * 1e9
+    assert d.min() > 0.07 * 10.0
 
 
 # -- invalid edits: the loader's message, the mission kept -------------------------------------
@@ -340,18 +544,109 @@ def test_write_never_follows_a_symlink_out(tmp_path: Path) -> None:
     inside.mkdir()
     outside.mkdir()
     (inside / "link.toml").symlink_to(outside / "target.toml")
-    with pytest.raises(OSError):
-        write_text_in(inside, "link.toml", "x", overwrite=True)
-    with pytest.raises(FileExistsError):
-        write_text_in(inside, "link.toml", "x", overwrite=False)
+    for overwrite in (True, False):
+        with pytest.raises(RefusedWrite, match="symbolic link"):
+            write_text_in(inside, "link.toml", "x", overwrite=overwrite)
     assert not (outside / "target.toml").exists()
+    assert (inside / "link.toml").is_symlink(), "the link itself is left alone"
     os.mkfifo(inside / "fifo.toml")
-    with pytest.raises(OSError):  # refused at once, not blocked on
+    with pytest.raises(RefusedWrite, match="not a regular file"):  # at once, not blocked on
         write_text_in(inside, "fifo.toml", "x", overwrite=True)
     for bad in ("../x.toml", "a/b.toml", ".."):
         with pytest.raises(ValueError):
             write_text_in(inside, bad, "x")
     assert write_text_in(inside, "ok.toml", "é").read_text(encoding="utf-8") == "é"
+    assert sorted(p.name for p in inside.iterdir()) == ["fifo.toml", "link.toml", "ok.toml"], \
+        "no temporary file left behind"
+
+
+def test_write_never_writes_through_a_hard_link(tmp_path: Path, monkeypatch) -> None:
+    folder, outside = tmp_path / "saves", tmp_path / "outside.toml"
+    folder.mkdir()
+    outside.write_text("precious")
+    os.link(outside, folder / "linked.toml")
+    for overwrite in (True, False):
+        with pytest.raises(RefusedWrite, match="2 hard links"):
+            write_text_in(folder, "linked.toml", "x", overwrite=overwrite)
+    assert outside.read_text() == "precious"
+    # A link made after the check (a race): the new file is renamed into place, so the name
+    # gets new contents and the other name keeps its own.
+    (folder / "linked.toml").unlink()
+    (folder / "raced.toml").write_text("old")
+
+    def check_then_swap(dir_fd: int, name: str):
+        seen = os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
+        os.unlink(folder / name)
+        os.link(outside, folder / name)
+        return seen
+
+    monkeypatch.setattr("sar_viz.runs.files._existing", check_then_swap)
+    write_text_in(folder, "raced.toml", "new", overwrite=True)
+    assert (folder / "raced.toml").read_text() == "new" and outside.read_text() == "precious"
+
+
+def test_write_without_overwrite_never_replaces_a_file_made_after_the_check(
+        tmp_path: Path, monkeypatch) -> None:
+    def absent_then_created(dir_fd: int, name: str):
+        (tmp_path / name).write_text("someone else's")
+        return None  # the check saw no file
+
+    monkeypatch.setattr("sar_viz.runs.files._existing", absent_then_created)
+    with pytest.raises(FileExistsError):
+        write_text_in(tmp_path, "new.toml", "mine", overwrite=False)
+    assert (tmp_path / "new.toml").read_text() == "someone else's"
+    assert [p.name for p in tmp_path.iterdir()] == ["new.toml"]
+
+
+def test_save_folder_is_made_on_first_save_and_refused_once_replaced(tmp_path: Path) -> None:
+    folder = SaveFolder(tmp_path / "scenarios")
+    assert not (tmp_path / "scenarios").exists(), "nothing is made before a save"
+    assert folder.write_file("a.toml", "1") == (tmp_path / "scenarios" / "a.toml").resolve()
+    assert (tmp_path / "scenarios" / "a.toml").read_text() == "1"
+    # The folder swapped for a symbolic link to another one: refused, nothing written there.
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "scenarios").rename(tmp_path / "moved")
+    (tmp_path / "scenarios").symlink_to(elsewhere)
+    with pytest.raises(RefusedWrite, match="not a folder"):
+        folder.write_file("b.toml", "2")
+    # ... or for another folder: refused too.
+    (tmp_path / "scenarios").unlink()
+    (tmp_path / "scenarios").mkdir()
+    with pytest.raises(RefusedWrite, match="replaced"):
+        folder.write_file("b.toml", "2")
+    assert list(elsewhere.iterdir()) == [] and list((tmp_path / "scenarios").iterdir()) == []
+    # Removed while the server ran: made anew on the next save.
+    (tmp_path / "scenarios").rmdir()
+    folder.write_file("c.toml", "3")
+    assert (tmp_path / "scenarios" / "c.toml").read_text() == "3"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(NotADirectoryError):
+        SaveFolder(tmp_path / "file")
+
+
+def test_serve_saves_into_its_save_dir_scenarios_by_default(tmp_path: Path,
+                                                             monkeypatch) -> None:
+    from sar_viz.app import server
+    from sar_viz.arguments import add_serve_arguments
+
+    served: list[Path | None] = []
+    monkeypatch.setattr(server, "run_until_stopped",
+                        lambda app, stop, what: served.append(app.save_dir))
+    monkeypatch.chdir(tmp_path)
+    parser = argparse.ArgumentParser()
+    add_serve_arguments(parser)
+    fake = {"mission_factory": fm.make_mission, "load_scenario": fm.load_scenario,
+            "list_scenarios": fm.list_scenarios}
+    for argv, folder in (([], "scenarios"), (["--save-dir", "plans/mine"], "plans/mine")):
+        assert server.run_serve(parser.parse_args(["--scenario", "fake_tiny", *argv]),
+                                **fake) == 0
+        assert served[-1] == tmp_path / folder
+    assert list(tmp_path.iterdir()) == [], "the folder is made on the first save, not before"
+    (tmp_path / "taken").write_text("")
+    with pytest.raises(server.ServeError, match="expected a folder"):
+        server.run_serve(parser.parse_args(["--scenario", "fake_tiny", "--save-dir", "taken"]),
+                         **fake)
 
 
 def test_open_scenario_runs_an_uploaded_file_and_refuses_garbage(app: ViserApp) -> None:
@@ -446,6 +741,16 @@ def test_hostile_edit_input_gives_one_message_and_no_traceback(app: ViserApp, ca
     assert app.wait_idle()
     with pytest.raises(ValueError):
         ed.state.place("dragon", (1.0, 1.0), PlaceProps())
+    # Typed positions a client could send, straight to the queue (the guard already refuses
+    # a field's non-finite value): one line each, nothing placed.
+    from sar_viz.app.commands import PositionTyped
+
+    for xy, words in (((1e308, 5.0), "expected numbers in"), ((-1e-9, 5.0), "inside the map"),
+                      ((math.inf, 1.0), "not a point"), ((math.nan, math.nan), "not a point")):
+        ed._enqueue(PositionTyped(0, xy, True))
+        assert app.wait_idle()
+        assert words in ed.status.problem and "\n" not in ed.status.problem, ed.status.problem
+    assert len(ed.state.items()) == n_items
     assert "Traceback" not in capfd.readouterr().err
 
 

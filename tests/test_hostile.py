@@ -769,32 +769,64 @@ def test_uploads_are_bounded_per_connection_and_garbage_is_one_message(app, capf
     assert_no_traceback(capfd.readouterr().err)
 
 
-def test_save_name_typed_by_a_browser_never_leaves_the_directory(tmp_path, capfd) -> None:
+def test_save_typed_by_a_browser_lands_in_the_save_folder_only(tmp_path, capfd) -> None:
+    """`sar-viz serve` in a project (its pyproject.toml in the working directory): a browser's
+    `Save scenario` writes into the save folder only, never through a link planted there, never
+    over the project's files, whatever name it types and whether it confirms overwriting."""
     outside = tmp_path / "outside"
     outside.mkdir()
-    wd = tmp_path / "wd"
-    wd.mkdir()
-    (wd / "link.toml").symlink_to(outside / "stolen.toml")
-    viser_app = start_app(save_dir=wd)
+    (outside / "precious.toml").write_text("precious = true\n")
+    project = tmp_path / "project"
+    project.mkdir()
+    pyproject = "[project]\nname = 'x'\n"
+    (project / "pyproject.toml").write_text(pyproject)
+    saves = project / "scenarios"
+    saves.mkdir()
+    (saves / "link.toml").symlink_to(outside / "stolen.toml")
+    os.link(outside / "precious.toml", saves / "linked.toml")
+    viser_app = start_app(save_dir=saves)
+    refusals = {
+        "../escape.toml": "'..'", str(outside / "abs.toml"): "no folders",
+        "../pyproject.toml": "'..'", "pyproject.toml": "configuration file",
+        "PyProject.toml": "configuration file", "link.toml": "symbolic link",
+        "linked.toml": "2 hard links", "a/../../b.toml": "'..'", "x.sh": "expected a name",
+        "..": "'..'"}
     try:
         with ViserProbe(viser_app.url).connect() as attacker:
             attacker.set_value("Also write on the server", True)
-            for name in ("../escape.toml", str(outside / "abs.toml"), "link.toml",
-                         "a/../../b.toml", "x.sh", "..", "ok.toml"):
-                attacker.set_value("File name", name)
-                settle(viser_app, attacker)
-                attacker.click("Save scenario")
-                settle(viser_app, attacker)
-                problem = viser_app.editor.status.problem
-                if name == "ok.toml":
-                    assert problem == "" and (wd / "ok.toml").is_file()
-                else:
-                    assert problem and "\n" not in problem, (name, problem)
+            for overwrite in (False, True):  # confirming changes none of the refusals
+                attacker.set_value("Overwrite an existing file", overwrite)
+                for name, words in refusals.items():
+                    if overwrite and name not in ("pyproject.toml", "link.toml", "linked.toml"):
+                        continue  # names refused before any file is looked at
+                    # (one connection's messages are handled in order: the name is set
+                    # before the click's callback reads it)
+                    attacker.set_value("File name", name)
+                    attacker.click("Save scenario")
+                    settle(viser_app, attacker)
+                    problem = viser_app.editor.status.problem
+                    assert words in problem and "\n" not in problem, (name, problem)
+                    viser_app.editor.status.problem = ""
+            attacker.set_value("Overwrite an existing file", False)
+            attacker.set_value("File name", "ok.toml")
+            settle(viser_app, attacker)
+            attacker.click("Save scenario")
+            settle(viser_app, attacker)
+            assert viser_app.editor.status.problem == ""
+            assert "wrote ok.toml in the server's save folder scenarios/" in \
+                viser_app.editor.status.note
             attacker.click("Save scenario")  # ok.toml again: exists, not confirmed
             settle(viser_app, attacker)
             assert "exists" in viser_app.editor.status.problem
-        assert sorted(p.name for p in wd.iterdir()) == ["link.toml", "ok.toml"]
-        assert list(outside.iterdir()) == [] and not (tmp_path / "escape.toml").exists()
+        assert sorted(p.name for p in saves.iterdir()) == ["link.toml", "linked.toml", "ok.toml"]
+        assert sorted(p.name for p in project.iterdir()) == ["pyproject.toml", "scenarios"]
+        assert (project / "pyproject.toml").read_text() == pyproject
+        assert (outside / "precious.toml").read_text() == "precious = true\n"
+        assert sorted(p.name for p in outside.iterdir()) == ["precious.toml"]
+        assert not (tmp_path / "escape.toml").exists()
+        from sar_viz.cli import main as sar_viz_main
+
+        assert sar_viz_main(["check", str(saves / "ok.toml")]) == 0, "sar-viz check accepts it"
     finally:
         viser_app.stop()
     assert_no_traceback(capfd.readouterr().err)

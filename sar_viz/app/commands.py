@@ -164,6 +164,18 @@ class MoveItem:
 
 
 @dataclass(frozen=True)
+class PositionTyped:
+    """The Edit folder's x / y fields: place a new item there (`Place at x, y`) or move the
+    selected one there (`Move selected to x, y`), checked by the loader before it is done."""
+
+    client_id: int
+    xy: tuple[float, float]
+    """As typed [m] (the editor checks it is a point)."""
+    place_new: bool
+    """Place a new item of the `Place` kind (False: move the selected item)."""
+
+
+@dataclass(frozen=True)
 class EditProps:
     """The Edit folder's widgets changed: what to place next and the selected item's props."""
 
@@ -222,10 +234,12 @@ class UploadRefused:
     reason: str
 
 
-EditCommand = (SetEditMode | SetLiveWind | EditClick | MoveItem | EditProps | DeleteSelected
-               | ApplyEdits | DiscardEdits | SaveScenario | OpenScenario | UploadRefused)
-EDIT_COMMANDS = (SetEditMode, SetLiveWind, EditClick, MoveItem, EditProps, DeleteSelected,
-                 ApplyEdits, DiscardEdits, SaveScenario, OpenScenario, UploadRefused)
+EditCommand = (SetEditMode | SetLiveWind | EditClick | MoveItem | PositionTyped | EditProps
+               | DeleteSelected | ApplyEdits | DiscardEdits | SaveScenario | OpenScenario
+               | UploadRefused)
+EDIT_COMMANDS = (SetEditMode, SetLiveWind, EditClick, MoveItem, PositionTyped, EditProps,
+                 DeleteSelected, ApplyEdits, DiscardEdits, SaveScenario, OpenScenario,
+                 UploadRefused)
 
 
 # ---------------------------------------------------------------------------------------------

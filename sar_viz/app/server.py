@@ -125,8 +125,10 @@ class ViserApp:
             and the one served; nothing else can be loaded from the GUI.
         allow_origins: Origins (`http://host:port`) accepted besides the server's own.
         token: When set, every request must carry it (the printed URL does).
-        save_dir: Folder the Edit folder's `Save scenario` may also write into (only when a
-            browser asks; None: downloads only). `sar-viz serve` gives its working directory.
+        save_dir: The one folder the Edit folder's `Save scenario` may also write into (only
+            when a browser asks; created on the first save; None: downloads only).
+            `sar-viz serve` gives `--save-dir` (default `scenarios` under its working
+            directory).
         record_root: Where the `Record` toggle writes its run directories (None: no `Record`
             panel; `serve` passes `runs` under the working directory).
     """
@@ -184,6 +186,8 @@ class ViserApp:
         self.scene: MissionScene | None = None
         self.panels: gui_mod.Panels | None = None
         self.scene_panels: ScenePanels | None = None
+        if save_dir is not None and save_dir.exists() and not save_dir.is_dir():
+            raise ServeError(f"save folder {save_dir}: expected a folder, got a file")
         self.save_dir = save_dir
         self.editor: Editor | None = None
         """The Edit folder and the edit state."""
@@ -654,11 +658,13 @@ def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: 
           list_scenarios: Callable[[], list[tuple[str, str]]] | None = None,
           steps_per_s: float = 5.0, autoplay: bool = False,
           extra_scenarios: Sequence[str] = (), allow_origins: Sequence[str] = (),
-          token: bool | str = False, record_root: Path | str | None = "runs") -> None:
+          token: bool | str = False, record_root: Path | str | None = "runs",
+          save_dir: Path | str | None = "scenarios") -> None:
     """Run the interactive server until Ctrl-C, SIGTERM or SIGHUP (what `sar-viz serve` calls).
 
     Each of them stops the tick thread and the server and returns normally (the command then
     exits 0: stopping is how a server ends, nothing is lost). `token=True` makes a random token.
+    `save_dir` (relative: to the working directory) is where `Save scenario` may write.
     """
     token_value = guard.new_token() if token is True else (token or None)
     if guard.is_all_interfaces(host):
@@ -671,7 +677,8 @@ def serve(scenario_name_or_path: str | Scenario, seed: int | None = None, host: 
                        mission_factory=mission_factory, load_scenario=load_scenario,
                        list_scenarios=list_scenarios, steps_per_s=steps_per_s,
                        autoplay=autoplay, extra_scenarios=extra_scenarios,
-                       allow_origins=allow_origins, token=token_value, save_dir=Path.cwd(),
+                       allow_origins=allow_origins, token=token_value,
+                       save_dir=None if save_dir is None else Path(save_dir).absolute(),
                        record_root=record_root)
         run_until_stopped(app, stop,
                           f"serving {app.scenario_label!r} (seed {app.seed})")
@@ -706,5 +713,6 @@ def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None =
     serve(scenarios[0], seed=args.seed, host=args.host, port=args.port,
           mission_factory=mission_factory, extra_scenarios=files,
           allow_origins=getattr(args, "allow_origin", ()), token=getattr(args, "token", False),
-          record_root=getattr(args, "record_dir", "runs"), **kwargs)
+          record_root=getattr(args, "record_dir", "runs"),
+          save_dir=getattr(args, "save_dir", "scenarios"), **kwargs)
     return 0

@@ -3,7 +3,14 @@
 - `/edit/items/<key>`: a frame on the terrain estimate at each item, with its symbol: subjects
   as violet spheres where they hide, belief points as orange circles of their confidence radius,
   wind zones as blue discs, robots as their meshes at their start poses, R as a ring and pole,
-  each labelled "<label> (edit)";
+  each labelled "<label> (edit)" just below it by `/edit/labels/<key>` (the mission's own
+  labels sit above their objects, so an item and its edit twin at one place keep both labels
+  readable), labels that would overlap merged into one as the scene merges its own
+  ("S3 · R (safe) (edit)");
+- `/edit/keepout/`: where the loader refuses things by distance (`keepout`): the union of the
+  `belief.min_start_distance_m` discs around every robot start shaded red (`fill`), each disc's
+  circle (`subjects_<i>`, robot i), and a white ring of `mpc.d_lower_m - mpc.eps_m` around every
+  biped start (`bipeds_<i>`); re-sent only when a start or a radius changed;
 - `/edit/selected`: a yellow ring around the selected item;
 - `/edit/gizmo`: the transform controls that drag the selected item (their callback only sends
   a `commands.MoveItem`);
@@ -23,8 +30,16 @@ import viser.transforms as vtf
 
 from sar_viz.app.commands import MoveItem
 from sar_viz.app.edit.editing import EditState, ItemView
+from sar_viz.app.edit.keepout import (
+    KeepOut,
+    hatch_segments,
+    keep_out_discs,
+    union_edge,
+    union_fill,
+)
+from sar_viz.app.scene.labels import LABEL_CLUSTER_FRACTION
 from sar_viz.app.scene.meshes import mesh_for
-from sar_viz.app.scene.scene import circle_segments
+from sar_viz.app.scene.scene import circle_segments, cluster_labels
 from sar_viz.config import WindZoneConfig
 from sar_viz.kinds import profile
 
@@ -36,6 +51,14 @@ LIVE_WIND_RGB = (40, 110, 230)
 ROBOT_RGB = (230, 230, 235)
 RESCUE_RGB = (120, 230, 150)
 SELECTED_RGB = (255, 212, 59)
+KEEP_OUT_RGB = (235, 64, 52)
+KEEP_OUT_FILL_RGB = (235, 235, 235)
+KEEP_OUT_OPACITY = 0.35
+"""The keep-out union is veiled in light grey (the belief colours are reds and purples: a red
+veil would hide in them) and hatched and outlined in red."""
+BIPED_SPACING_RGB = (250, 250, 250)
+KEEP_OUT_SEGMENTS = 96
+"""Segments of a keep-out circle (an 8 m circle stays round at full-screen size)."""
 
 
 def disc_mesh(radius_m: float, n: int = 40) -> tuple[np.ndarray, np.ndarray]:
@@ -74,11 +97,18 @@ class EditDrawing:
         self._send = send
         self._item_nodes: dict[str, list[Any]] = {}
         self._item_frames: dict[str, Any] = {}
+        self._labels: dict[str, Any] = {}
+        """Each cluster leader's label, by its item's key."""
         self._live_nodes: list[Any] = []
         self._selected_ring: Any = None
         self.gizmo: Any = None
         """The transform controls of the selected item (None: nothing selected)."""
         self._gizmo_key: str | None = None
+        self._keep_out_nodes: list[Any] = []
+        self._keep_out_shown: tuple[tuple[KeepOut, ...], tuple[float, ...]] | None = None
+        """The discs and map size now drawn (None: none drawn)."""
+        self._keep_out_stale = False
+        """The terrain estimate they are laid on changed (another mission): re-send them."""
 
     def redraw(self, state: EditState, selected: str | None, active: bool,
                live_zones: Sequence[WindZoneConfig]) -> None:
@@ -91,6 +121,8 @@ class EditDrawing:
                     heights = self.height_at(np.array([i.xy for i in items]))
                     for item, h in zip(items, heights, strict=True):
                         self._draw_item(state, item, float(h), selected)
+                    self._draw_labels(state, items)
+            self._draw_keep_out(state if active else None)
             self._draw_gizmo(state, selected if active else None)
             self.draw_live(live_zones)
 
@@ -100,6 +132,8 @@ class EditDrawing:
         z = float(self.height_at(np.array([xy]))[0])
         if frame is not None:
             frame.position = (xy[0], xy[1], z)
+        if key in self._labels:
+            self._labels[key].position = (xy[0], xy[1], z - 0.05)
         if self._selected_ring is not None:
             self._selected_ring.position = (xy[0], xy[1], z + 0.1)
 
@@ -109,6 +143,13 @@ class EditDrawing:
         self._gizmo_key = new
         if old in self._item_frames:
             self._item_frames[new] = self._item_frames.pop(old)
+        if old in self._labels:
+            self._labels[new] = self._labels.pop(old)
+
+    def terrain_changed(self) -> None:
+        """Another mission (a Reset, another scenario): the keep-out discs are laid anew on
+        its terrain estimate at the next redraw."""
+        self._keep_out_stale = True
 
     def node_names(self) -> list[str]:
         return [n for n in self.server.scene._handle_from_node_name if n.startswith("/edit/")]
@@ -121,6 +162,7 @@ class EditDrawing:
                 node.remove()
         self._item_nodes.clear()
         self._item_frames.clear()
+        self._labels.clear()
         if self._selected_ring is not None:
             self._selected_ring.remove()
             self._selected_ring = None
@@ -172,15 +214,86 @@ class EditDrawing:
             nodes.append(sc.add_line_segments(f"{base}/pole",
                                               np.array([[[0, 0, 0], [0, 0, 2.4]]]),
                                               RESCUE_RGB, thickness=0.08))
-        nodes.append(sc.add_label(f"{base}/label", f"{item.label} (edit)",
-                                  position=(0.0, 0.0, m(0.9)), anchor="bottom-center",
-                                  font_screen_scale=0.8))
         self._item_nodes[item.key] = nodes
         self._item_frames[item.key] = frame
         if item.key == selected:
             self._selected_ring = sc.add_line_segments(
                 "/edit/selected", circle_segments(max(m(0.75), item.radius_m + 0.2)),
                 SELECTED_RGB, thickness=0.12, position=(item.xy[0], item.xy[1], ground_m + 0.1))
+
+    def _draw_labels(self, state: EditState, items: list[ItemView]) -> None:
+        """One label per cluster of items that would overlap, just below the items: the
+        mission's labels stand above its objects (bottom-anchored), these hang from the
+        ground (top-anchored), so an unmoved item's two labels do not cover each other."""
+        leaders = cluster_labels(np.array([i.xy for i in items], dtype=np.float64),
+                                 LABEL_CLUSTER_FRACTION * state.map_scale_m)
+        for k, item in enumerate(items):
+            if leaders[k] != k:
+                continue
+            text = " · ".join(items[j].label for j in range(len(items)) if leaders[j] == k)
+            # In world coordinates, not under the item's frame: a label created with its
+            # parent in one update was at times drawn at the parent's origin by the browser.
+            ground = self._item_frames[item.key].position[2]
+            label = self.server.scene.add_label(
+                f"/edit/labels/{node_name(item.key)}", f"{text} (edit)",
+                position=(item.xy[0], item.xy[1], ground - 0.05), anchor="top-center",
+                font_screen_scale=0.8)
+            self._item_nodes[item.key].append(label)
+            self._labels[item.key] = label
+
+    def _draw_keep_out(self, state: EditState | None) -> None:
+        """The keep-out discs of `state`'s starts (None: not editing, none)."""
+        shown = None if state is None else (keep_out_discs(state.to_scenario()),
+                                            tuple(state.base.map.size_m))
+        if shown == self._keep_out_shown and not self._keep_out_stale:
+            return  # nothing they depend on changed: not re-sent
+        self._keep_out_stale = False
+        for node in reversed(self._keep_out_nodes):
+            node.remove()
+        self._keep_out_nodes = []
+        self._keep_out_shown = shown
+        if shown is None:
+            return
+        discs, size = shown
+        sc = self.server.scene
+        subjects = [d for d in discs if d.rule == "subjects"]
+        verts, faces = union_fill(subjects, size)
+        if len(faces):
+            heights = self.height_at(verts) + 0.03
+            self._keep_out_nodes.append(sc.add_mesh_simple(
+                "/edit/keepout/fill", np.column_stack([verts, heights]).astype(np.float32),
+                faces, color=KEEP_OUT_FILL_RGB, opacity=KEEP_OUT_OPACITY, cast_shadow=False,
+                receive_shadow=False))
+        scale = float(max(size))
+        wide = max(1.0, scale / 10.0)  # lines as wide on screen as on a 10 m map
+        hatch = hatch_segments(subjects, size, scale / 32.0, scale / 128.0)
+        for name, flat, thickness in (
+                ("hatch", hatch, 0.02 * wide),
+                ("edge", union_edge(subjects, size, KEEP_OUT_SEGMENTS), 0.09 * wide)):
+            if len(flat):
+                self._keep_out_nodes.append(sc.add_line_segments(
+                    f"/edit/keepout/{name}", self._laid(flat, 0.05), KEEP_OUT_RGB,
+                    thickness=thickness))
+        for disc in discs:
+            segments = circle_segments(disc.radius_m, KEEP_OUT_SEGMENTS)
+            middle = segments.mean(axis=1)[:, :2] + np.asarray(disc.center_m)
+            on_map = np.all((middle >= 0.0) & (middle <= np.asarray(size)), axis=1)
+            if not on_map.any():
+                continue
+            ground = float(self.height_at(np.array([disc.center_m]))[0])
+            is_subjects = disc.rule == "subjects"
+            self._keep_out_nodes.append(sc.add_line_segments(
+                f"/edit/keepout/{disc.rule}_{disc.robot_index}",
+                self._draped(segments[on_map], disc.center_m, ground, 0.06),
+                KEEP_OUT_RGB if is_subjects else BIPED_SPACING_RGB,
+                thickness=(0.03 if is_subjects else 0.05) * wide,
+                position=(disc.center_m[0], disc.center_m[1], ground)))
+
+    def _laid(self, segments_xy: np.ndarray, lift_m: float) -> np.ndarray:
+        """Segments (K, 2, 2) in map coordinates as (K, 2, 3) on the terrain estimate."""
+        flat = segments_xy.reshape(-1, 2)
+        z = self.height_at(flat) + lift_m
+        return np.column_stack([flat, z]).reshape(-1, 2, 3).astype(np.float32)
 
     def _draped(self, local: np.ndarray, xy: tuple[float, float], ground_m: float,
                 lift_m: float) -> np.ndarray:

@@ -17,6 +17,7 @@ edit state on the server is what every browser sees, and two browsers editing at
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import re
@@ -38,6 +39,7 @@ from sar_viz.app.commands import (
     MoveItem,
     OpenScenario,
     PlaceProps,
+    PositionTyped,
     SaveScenario,
     SetEditMode,
     SetLiveWind,
@@ -62,7 +64,13 @@ EDITED_SOURCE = "edited scenario"
 MAX_UPLOAD_BYTES = 256 * 1024
 """Largest scenario file `Open scenario` takes (the guard refuses larger uploads earlier)."""
 SAVE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,95}\.toml")
-"""A file name `Save scenario` may write on the server: a bare name in the working directory."""
+"""A file name `Save scenario` may write on the server: a bare name in its save folder."""
+TOOL_CONFIG_NAMES = frozenset({
+    "pyproject.toml", "ruff.toml", "cargo.toml", "uv.toml", "poetry.toml", "pixi.toml",
+    "pdm.toml", "hatch.toml", "typos.toml", "_typos.toml", "taplo.toml", "rustfmt.toml",
+    "netlify.toml", "mypy.toml", "black.toml", "pytest.toml"})
+"""Names `Save scenario` refuses even in its own folder: tools run there would read such a file
+as their configuration (a scenario never needs one of these names)."""
 
 
 class EditError(ValueError):
@@ -116,6 +124,13 @@ class EditState:
         self.wind_zones: dict[str, WindZoneConfig] = {
             self._key("wind"): z for z in base.environment.wind_zones}
         self.rescue_xy_m: tuple[float, float] = base.map.rescue_xy_m
+
+    def copy(self) -> EditState:
+        """An independent copy (what an edit refused by the loader goes back to)."""
+        other = copy.copy(self)
+        other.robots, other.subjects = dict(self.robots), dict(self.subjects)
+        other.belief_points, other.wind_zones = dict(self.belief_points), dict(self.wind_zones)
+        return other
 
     def _key(self, prefix: str) -> str:
         self._next += 1
@@ -337,6 +352,15 @@ def validated(scenario: Scenario, source: str = EDITED_SOURCE) -> Scenario:
     return scenario_from_text(text, source, scenario.name)
 
 
+def loader_problem(scenario: Scenario) -> str | None:
+    """The loader's one-line message about `scenario`'s file (None: it loads)."""
+    try:
+        validated(scenario)
+    except ScenarioError as exc:
+        return str(exc)
+    return None
+
+
 def scenario_from_text(text: str, source: str, default_name: str) -> Scenario:
     """A scenario file's text, parsed and checked as `load_scenario` does a file."""
     try:
@@ -371,16 +395,20 @@ def scenario_from_upload(filename: str, content: bytes) -> Scenario:
 
 
 def save_name_problem(name: str) -> str | None:
-    """Why `name` (typed in a browser) may not be written in the server's working directory:
-    a bare `*.toml` name of letters, digits, `.`, `_`, `-`; no path, no `..`."""
+    """Why `name` (typed in a browser) may not be written in the server's save folder: a bare
+    `*.toml` name of letters, digits, `.`, `_`, `-`; no path, no `..`, not a tool's
+    configuration file (`TOOL_CONFIG_NAMES`, in any letter case)."""
     if ".." in name:
         return f"{name[:60]!r}: a file name may not contain '..'"
     if "/" in name or "\\" in name:
         return f"{name[:60]!r}: a bare file name, no folders (it is written in the server's " \
-               "working directory)"
+               "save folder)"
     if not SAVE_NAME.fullmatch(name):
         return f"{name[:60]!r}: expected a name like my_scenario.toml (letters, digits, . _ -; " \
                "ending in .toml)"
+    if name.lower() in TOOL_CONFIG_NAMES:
+        return f"{name!r}: the name of a tool's configuration file; choose another, like " \
+               "my_scenario.toml"
     return None
 
 
@@ -390,11 +418,12 @@ def scenario_fields_equal(a: Scenario, b: Scenario) -> bool:
 
 
 __all__ = [
-    "EDITED_SOURCE", "MAX_UPLOAD_BYTES", "PLACE_KINDS", "SAVE_NAME", "EditError", "EditState",
-    "ItemView", "PlaceKind", "display_name", "save_name_problem", "scenario_fields_equal",
-    "scenario_from_text", "scenario_from_upload", "validated",
+    "EDITED_SOURCE", "MAX_UPLOAD_BYTES", "PLACE_KINDS", "SAVE_NAME", "TOOL_CONFIG_NAMES",
+    "EditError", "EditState", "ItemView", "PlaceKind", "display_name", "loader_problem",
+    "save_name_problem", "scenario_fields_equal", "scenario_from_text", "scenario_from_upload",
+    "validated",
     # the edit commands, defined with every other GUI command in `app.commands`
     "EDIT_COMMANDS", "ApplyEdits", "DeleteSelected", "DiscardEdits", "EditClick", "EditCommand",
-    "EditProps", "MoveItem", "OpenScenario", "PlaceProps", "SaveScenario", "SetEditMode",
-    "SetLiveWind", "UploadRefused",
+    "EditProps", "MoveItem", "OpenScenario", "PlaceProps", "PositionTyped", "SaveScenario",
+    "SetEditMode", "SetLiveWind", "UploadRefused",
 ]

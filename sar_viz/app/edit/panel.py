@@ -9,7 +9,8 @@ with `applied` / `failed`.
 The collaborators, one job each:
 - `widgets.EditWidgets`: the folder's controls, what their callbacks send, what they show;
 - `picking.Picker`: where a click lands (an item to select, or a point on the terrain estimate);
-- `drawing.EditDrawing`: the `/edit/` scene nodes (the items, the selection, the gizmo);
+- `drawing.EditDrawing`: the `/edit/` scene nodes (the items, the keep-out discs of
+  `keepout`, the selection, the gizmo);
 - `saving.ScenarioFiles`: `Save scenario` (download, write on the server) and `Open scenario`;
 - `live.LiveWind`: wind zones a click drops into the running mission.
 """
@@ -34,13 +35,21 @@ from sar_viz.app.commands import (
     EditProps,
     MoveItem,
     OpenScenario,
+    PositionTyped,
     SaveScenario,
     SetEditMode,
     SetLiveWind,
     UploadRefused,
 )
 from sar_viz.app.edit.drawing import EditDrawing
-from sar_viz.app.edit.editing import PLACE_KINDS, EditError, EditState, validated
+from sar_viz.app.edit.editing import (
+    PLACE_KINDS,
+    EditError,
+    EditState,
+    loader_problem,
+    validated,
+)
+from sar_viz.app.edit.keepout import legend
 from sar_viz.app.edit.live import LiveWind
 from sar_viz.app.edit.picking import Picker, click_from_event
 from sar_viz.app.edit.saving import ScenarioFiles
@@ -83,7 +92,8 @@ class Editor:
         self.files = ScenarioFiles(server, save_dir)
         self.drawing = EditDrawing(server, self.picker.height_at, self._sender.send)
         self.widgets = EditWidgets(server.gui, self._sender, scenario, self.place, self.props,
-                                   can_write=self.files.can_write)
+                                   can_write=self.files.can_write,
+                                   save_folder=self.files.folder_name)
         self._refresh_status()
         self.widgets.wire()
 
@@ -107,6 +117,7 @@ class Editor:
         self.mission = mission
         self.picker.bind(mission)
         self.live.bind(mission)
+        self.drawing.terrain_changed()
         if mission.scenario is not self.state.base:  # another scenario: load, apply, open
             self.state = EditState(mission.scenario, seed)
             self.selected = None
@@ -143,6 +154,8 @@ class Editor:
             self._click(command)
         elif isinstance(command, MoveItem):
             self._move(command)
+        elif isinstance(command, PositionTyped):
+            self._typed(command)
         elif isinstance(command, DeleteSelected):
             if self.active and self.selected is not None:
                 self.state.delete(self.selected)
@@ -224,10 +237,44 @@ class Editor:
             key = new
         if command.final:
             self._renamed.clear()
+            moved = self.state.item(key)
+            if moved is not None:
+                self.widgets.show_position(moved.xy)
             self._redraw()
         else:
             self.drawing.move_frame(key, command.xy)
             self._refresh_status()
+
+    def _typed(self, command: PositionTyped) -> None:
+        """The x / y fields: place a new item, or move the selected one, exactly there. What a
+        click or a drag may leave for `Apply edits` to report, a typed position may not: it is
+        refused, with the loader's own message and nothing changed, when it would give the
+        edits a problem they did not have (an earlier problem, still there, does not block
+        it: the status line goes on showing that one)."""
+        if not self.active:
+            raise EditError("x, y: check `Edit mode` first")
+        before = self.state.copy()
+        had = loader_problem(before.to_scenario())
+        if command.place_new:
+            key = self.state.place(self.place, command.xy, self.props)  # EditError: no point
+            done = f"placed {self.place}"
+        else:
+            item = self.state.item(self.selected) if self.selected is not None else None
+            if item is None:
+                raise EditError("x, y: nothing selected to move (click an item, or use "
+                                "`Place at x, y`)")
+            key, label = item.key, item.label
+            self.state.move(key, command.xy)
+            if key.startswith("drawn-belief:"):  # the drawn points became explicit ones
+                key = list(self.state.belief_points)[int(key.split(":")[1])]
+            done = f"moved {label}"
+        problem = loader_problem(self.state.to_scenario())
+        if problem is not None and problem != had:
+            self.state = before
+            raise EditError(f"not {done.split()[0]}: {problem}")
+        x, y = (float(v) for v in command.xy)
+        self._note(command, f"{done} at ({x:.2f}, {y:.2f})")
+        self._select(key)
 
     def _select(self, key: str) -> None:
         self.selected = key
@@ -236,6 +283,7 @@ class Editor:
             self.props = self.state.props_of(key, self.props)
             self.place = item.kind
             self.widgets.show(self.place, self.props, self.live.on)
+            self.widgets.show_position(item.xy)
         self._redraw()
 
     def _sync_clicks(self) -> None:
@@ -292,7 +340,7 @@ class Editor:
     def _refresh_status(self) -> None:
         selected = self.state.item(self.selected) if self.selected is not None else None
         self.widgets.show_status(self.status, self.active, len(self.state.changed_parts()),
-                                 len(self.live.zones), selected)
+                                 len(self.live.zones), selected, legend(self.state.base))
 
 
 __all__ = ["Editor"]

@@ -2,8 +2,9 @@
 
 - `Save scenario` sends the edited scenario, as the TOML the loader reads back (`validated`), to
   the browser that asked, and writes it into the server's save folder only when asked to and
-  allowed (`sar-viz serve --save-dir`), through the runs layer's `write_text_in` (a bare name,
-  no symlink followed, an existing file replaced only when confirmed).
+  allowed (`sar-viz serve --save-dir`, default `scenarios/`), through the runs layer's
+  `SaveFolder` (a bare name, written to a fresh file renamed into place; never over a symbolic
+  link or a file with other hard links; an existing file replaced only when confirmed).
 - `Open scenario` checks an uploaded file as the loader checks one on disk, from its bytes
   (`scenario_from_upload`): nothing is read from the server's disk by name.
 """
@@ -25,7 +26,7 @@ from sar_viz.app.edit.editing import (
     validated,
 )
 from sar_viz.config import Scenario
-from sar_viz.runs.files import write_text_in
+from sar_viz.runs.files import RefusedWrite, SaveFolder
 from sar_viz.scenario import scenario_to_toml
 
 
@@ -44,11 +45,16 @@ class ScenarioFiles:
 
     def __init__(self, server: viser.ViserServer, save_dir: Path | None) -> None:
         self.server = server
-        self.save_dir = save_dir
+        self.folder = None if save_dir is None else SaveFolder(save_dir)
 
     @property
     def can_write(self) -> bool:
-        return self.save_dir is not None
+        return self.folder is not None
+
+    @property
+    def folder_name(self) -> str:
+        """The save folder as browsers are told of it: its last part (not the server's path)."""
+        return "" if self.folder is None else f"{self.folder.path.name}/"
 
     def save(self, command: SaveScenario, edited: Scenario) -> str:
         """Send `edited` (checked by the loader first) to the asking client, and write it on
@@ -69,21 +75,21 @@ class ScenarioFiles:
         return done
 
     def _write(self, name: str, text: str, overwrite: bool) -> str:
-        if self.save_dir is None:
+        if self.folder is None:
             raise EditError("Save scenario: this server writes no files")
-        path = self.save_dir / name
-        # `write_text_in` refuses both too; asked first, the message says what to do about it
-        if path.is_symlink():
-            raise EditError(f"Save scenario: {name!r} is a symbolic link; not written")
-        if path.exists() and not overwrite:
-            raise EditError(f"Save scenario: {name!r} exists on the server; check `Overwrite "
-                            "an existing file` to replace it")
+        where = f"the server's save folder {self.folder_name}"
         try:
-            write_text_in(self.save_dir, name, text, overwrite=overwrite)
+            self.folder.write_file(name, text, overwrite=overwrite)
+        except FileExistsError:
+            raise EditError(f"Save scenario: {name!r} exists in {where}; check `Overwrite an "
+                            "existing file` to replace it") from None
+        except RefusedWrite as exc:
+            raise EditError(f"Save scenario: {exc}; not written") from None
         except (OSError, ValueError) as exc:
-            raise EditError(f"Save scenario: could not write {name!r} "
-                            f"({type(exc).__name__}: {exc})") from None
-        return f"wrote {name} in the server's working directory"
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise EditError(f"Save scenario: could not write {name!r} in {where} "
+                            f"({type(exc).__name__}: {reason})") from None
+        return f"wrote {name} in {where}"
 
     @staticmethod
     def read_upload(command: OpenScenario) -> Scenario:

@@ -24,6 +24,7 @@ from sar_viz.app.commands import (
     EditProps,
     OpenScenario,
     PlaceProps,
+    PositionTyped,
     SaveScenario,
     SetEditMode,
     SetLiveWind,
@@ -66,10 +67,12 @@ class EditWidgets:
         scenario: The running scenario (its formulas and name).
         place, props: What the widgets show first.
         can_write: `Save scenario` may write on the server (else those checkboxes are off).
+        save_folder: The server's save folder as browsers are told of it (`scenarios/`).
     """
 
     def __init__(self, gui: viser.GuiApi, sender: CommandSender, scenario: Scenario,
-                 place: str, props: PlaceProps, can_write: bool) -> None:
+                 place: str, props: PlaceProps, can_write: bool,
+                 save_folder: str = "") -> None:
         self._sender = sender
         p = props
         with gui.add_folder("Edit", expand_by_default=False):
@@ -92,20 +95,35 @@ class EditWidgets:
                                                initial_value=p.robot_kind)
             self.heading = gui.add_number("Heading [deg]", p.heading_deg, min=-180.0,
                                           max=180.0, step=5.0)
+            self.x = gui.add_number("x [m]", 0.0, step=0.01,
+                                    hint="Where `Place at x, y` places and `Move selected to "
+                                         "x, y` moves (shows the selected item's x)")
+            self.y = gui.add_number("y [m]", 0.0, step=0.01,
+                                    hint="Where `Place at x, y` places and `Move selected to "
+                                         "x, y` moves (shows the selected item's y)")
+            self.place_at = gui.add_button(
+                "Place at x, y", icon=viser.Icon.MAP_PIN,
+                hint="Place what `Place` says exactly there (refused, with the loader's "
+                     "message, where a file could not say it)")
+            self.move_to = gui.add_button(
+                "Move selected to x, y", icon=viser.Icon.ARROWS_MOVE, disabled=True,
+                hint="Move the selected item exactly there (refused, with the loader's "
+                     "message, where a file could not say it)")
             self.selected = gui.add_markdown("*Nothing selected*")
             self.delete = gui.add_button("Delete selected", icon=viser.Icon.TRASH,
                                          disabled=True)
             self.apply = gui.add_button("Apply edits", icon=viser.Icon.CHECK)
             self.discard = gui.add_button("Discard edits", icon=viser.Icon.X)
             self.status = gui.add_markdown("")
+            self.keep_out = gui.add_markdown("")
             self.live = gui.add_checkbox("Live wind", False, hint=LIVE_WIND_NOTE)
             self.save = gui.add_button("Save scenario", icon=viser.Icon.DOWNLOAD,
                                        hint="Download the edited scenario as TOML")
             self.file_name = gui.add_text("File name", default_file_name(scenario))
             self.write = gui.add_checkbox(
                 "Also write on the server", False, disabled=not can_write,
-                hint="Write the file into the server's working directory too" if can_write
-                else "This server writes no files")
+                hint=f"Write the file into the server's save folder {save_folder} too"
+                if can_write else "This server writes no files")
             self.overwrite = gui.add_checkbox("Overwrite an existing file", False,
                                               disabled=not can_write)
             self.open = gui.add_upload_button(
@@ -132,6 +150,17 @@ class EditWidgets:
             robot_id=str(self.robot_id.value), robot_kind=str(self.robot_kind.value),
             heading_deg=number(self.heading, 0.0))
 
+    @staticmethod
+    def read_number(widget: Any) -> float:
+        """A number field's value (NaN when it holds none: the editor refuses it)."""
+        v = widget.value
+        return float(v) if isinstance(v, int | float) else math.nan
+
+    def typed(self, event: Any, *, place_new: bool) -> PositionTyped:
+        """The x / y fields' position, to place a new item at or move the selected one to."""
+        return PositionTyped(_client(event), (self.read_number(self.x),
+                                              self.read_number(self.y)), place_new)
+
     def wire(self) -> None:
         """Give every widget its callback (each builds its command from the widgets' values)."""
         self.mode.on_update(lambda e: self._send(
@@ -142,6 +171,8 @@ class EditWidgets:
                   self.wind_radius, self.robot_id, self.robot_kind, self.heading):
             w.on_update(lambda e: self._send(lambda: EditProps(
                 _client(e), str(self.place.value), self.read_props())))
+        self.place_at.on_click(lambda e: self._send(lambda: self.typed(e, place_new=True)))
+        self.move_to.on_click(lambda e: self._send(lambda: self.typed(e, place_new=False)))
         self.delete.on_click(lambda e: self._send(lambda: DeleteSelected(_client(e))))
         self.apply.on_click(lambda e: self._send(lambda: ApplyEdits(_client(e))))
         self.discard.on_click(lambda e: self._send(lambda: DiscardEdits(_client(e))))
@@ -167,6 +198,12 @@ class EditWidgets:
             set_value(self.robot_kind, p.robot_kind)
             set_value(self.heading, float(np.clip(round(p.heading_deg, 3), -180.0, 180.0)))
         self.show_place(place, live_wind)
+
+    def show_position(self, xy: tuple[float, float]) -> None:
+        """The x / y fields show `xy` (the selected item's position)."""
+        with self._sender.programmatic():
+            set_value(self.x, round(float(xy[0]), 3))
+            set_value(self.y, round(float(xy[1]), 3))
 
     def show_place(self, place: str, live_wind: bool) -> None:
         """Only the property widgets of what `place` places (and the wind radius while
@@ -195,8 +232,9 @@ class EditWidgets:
             set_value(self.mode, False)
 
     def show_status(self, status: EditStatus, active: bool, n_changes: int, n_live_zones: int,
-                    selected: ItemView | None) -> None:
-        """The status line and the selected item's line (and whether it can be deleted)."""
+                    selected: ItemView | None, keep_out: str = "") -> None:
+        """The status line, the selected item's line (and whether it can be deleted or
+        moved) and, while editing, what the keep-out discs mean (`keep_out`)."""
         s = "s" if n_changes != 1 else ""
         lines = []
         if active:
@@ -215,6 +253,10 @@ class EditWidgets:
         if status.problem:
             lines.append(f"**Problem:** {_escape(status.problem)}")
         self.status.content = "\n\n".join(lines)
+        legend = _escape(keep_out) if active else ""
+        if self.keep_out.content != legend:
+            self.keep_out.content = legend
+        self.move_to.disabled = selected is None
         if selected is not None:
             self.selected.content = (f"**Selected:** {selected.kind} `{_escape(selected.label)}`"
                                      f" at ({selected.xy[0]:.2f}, {selected.xy[1]:.2f}) m")
