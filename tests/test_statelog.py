@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import dataclasses
 import struct
+import time
 import zlib
 from pathlib import Path
 from typing import Any
 
 import fake_mission as fm
+import hostile_logs as hl
 import msgspec
 import numpy as np
 import pytest
@@ -28,6 +30,8 @@ from sar_viz.runs.statelog import (
     FORMAT_VERSION,
     MAGIC,
     STATE_LOG_NAME,
+    Damage,
+    FrameError,
     StateLogError,
     StateRecorder,
     read_state_log,
@@ -425,16 +429,179 @@ def test_another_format_version(fake_log: FakeLog) -> None:
     _one_line(exc, path, f"version {FORMAT_VERSION + 1}", f"reads version {FORMAT_VERSION}")
 
 
-def test_a_flipped_byte_is_a_checksum_error(fake_log: FakeLog) -> None:
+def test_a_flipped_byte_reads_up_to_the_last_intact_step(fake_log: FakeLog) -> None:
     path, live = fake_log
-    data = bytearray(path.read_bytes())
-    for at in np.random.default_rng(3).integers(live.frame_end[0], len(data) - 20, size=5):
+    data = path.read_bytes()
+    last = len(live.records) - 1
+    for k, where in ((17, "body"), (5, "meta"), (last, "body"), (1, "meta")):
+        path.write_bytes(data)
+        frame = hl.step_frame(hl.read_frames(data), k)
+        hl.flip_byte(path, frame, where)
+        log = read_state_log(path)
+        assert log.last_step == k - 1 and log.interrupted is None, (k, where)
+        assert log.damage is not None and (log.damage.frame, log.damage.step) == (frame, k)
+        assert log.warning("replaying") == (f"{path}: frame {frame} (step {k}) is damaged "
+                                            f"(checksum mismatch); replaying steps 0..{k - 1}")
+        assert_same(live.records[k - 1], log.record(k - 1))
+        for name in ("terrain", "belief"):  # the grids before it decode
+            assert log.grid(name, k - 1).version == live.grids[k - 1][name].version
+        assert list(log.events_between(0, last)) == [e for r in live.records[:k]
+                                                     for e in r.events]
+        with pytest.raises(IndexError):
+            log.record(k)
+        log.close()
+    # the end frame: every step is there, and the line says which frame it was
+    path.write_bytes(data)
+    hl.flip_byte(path, len(hl.read_frames(data)) - 1, "meta")
+    log = read_state_log(path)
+    assert log.last_step == last and log.damage is not None and log.damage.end_frame
+    assert "(the end frame) is damaged (checksum mismatch)" in str(log.warning("replaying"))
+    log.close()
+    # nothing intact to read: the header or the first step
+    for frame, words in ((0, ("corrupt frame at byte 16", "checksum mismatch")),
+                         (1, ("frame 1 (the first step) is damaged (checksum mismatch)",
+                              "no intact step before it"))):
+        path.write_bytes(data)
+        hl.flip_byte(path, frame)
+        with pytest.raises(StateLogError) as exc:
+            read_state_log(path)
+        _one_line(exc, path, *words)
+
+
+def test_any_flipped_byte_keeps_the_steps_before_its_frame(fake_log: FakeLog) -> None:
+    """Anywhere after the header, its frame head included (a length that runs past the end
+    reads as a file cut short): the log opens up to a step before the damaged frame."""
+    path, live = fake_log
+    data = path.read_bytes()
+    for at in np.random.default_rng(3).integers(live.frame_end[0], len(data), size=12):
         damaged = bytearray(data)
         damaged[int(at)] ^= 0x5A
         path.write_bytes(bytes(damaged))
-        with pytest.raises(StateLogError) as exc:
-            read_state_log(path)
-        _one_line(exc, path, "corrupt frame at byte")
+        # the damaged frame holds the first step whose frame ends after the byte (or it is
+        # the end frame): every step before it reads
+        last = next((k - 1 for k, end in enumerate(live.frame_end) if end > at),
+                    len(live.frame_end) - 1)
+        log = read_state_log(path)
+        assert log.last_step == last, (at, log.warning("replaying"))
+        line = log.warning("exporting")
+        assert line is not None and "\n" not in line and str(path) in line, line
+        assert_same(live.records[log.last_step], log.record(log.last_step))
+        log.close()
+
+
+BOMBS = {"1 TiB declared": (hl.tebibyte_declaration, f"declares {hl.TIB} bytes"),
+         "3 GiB of zeros": (hl.zeros_bomb, f"declares {hl.BOMB_ZEROS} bytes"),
+         "3 GiB of zeros, size left out": (lambda: hl.zeros_bomb(declared=False),
+                                           "holds more than the")}
+STEP_BLOBS = {  # where in which step's frame, and a step before it that still decodes
+    "record": (17, ("record",), 16),
+    "terrain delta": (13, ("grids", "terrain", "layers", "mean"), 12),
+    "belief keyframe": (16, ("grids", "belief", "layers", "std"), 15),
+    "scores": (16, ("scores", "quad_0"), 15),
+    "terrain axes": (0, ("grids", "terrain", "xs"), None),
+}
+
+
+@pytest.mark.parametrize("bomb", list(BOMBS))
+@pytest.mark.parametrize("blob", list(STEP_BLOBS))
+def test_a_zstd_bomb_in_a_step_is_one_line_at_its_bound(fake_log: FakeLog, blob: str,
+                                                        bomb: str) -> None:
+    """A blob that declares (or decodes to) far more than its frame can hold: refused before
+    anything that size is allocated, naming the file, the frame and the step. Unbounded, the
+    1 TiB declaration was a MemoryError and the zeros took 3.3 GB and 21-34 s."""
+    path, _ = fake_log
+    step, where, before = STEP_BLOBS[blob]
+    make, words = BOMBS[bomb]
+    frames = hl.read_frames(path.read_bytes())
+    index = hl.step_frame(frames, step)
+    hl.edit_log(path, lambda fr: hl.put_blob(fr[index], where, make()))
+    log = read_state_log(path)  # opening decodes no step blob
+    t0 = time.perf_counter()
+    with pytest.raises(FrameError) as exc:
+        log.decode_step(step)
+    assert time.perf_counter() - t0 < 1.0
+    _one_line(exc, path, f"frame {index} (step {step}) is damaged", words)
+    assert (exc.value.damage.frame, exc.value.damage.step) == (index, step)
+    if before is not None:
+        log.decode_step(before)  # the steps before it are intact
+    with pytest.raises(FrameError):  # and it stays refused, at every read
+        log.decode_step(step)
+
+
+HEADER_BLOBS = {"truth layer": ("truth", "layers", "elevation"), "candidates": ("candidates",),
+                "automata": ("automata",), "truth axes": ("truth", "xs")}
+
+
+@pytest.mark.parametrize("bomb", list(BOMBS))
+@pytest.mark.parametrize("blob", list(HEADER_BLOBS))
+def test_a_zstd_bomb_in_the_header_is_one_line(fake_log: FakeLog, blob: str, bomb: str) -> None:
+    path, _ = fake_log
+    make, words = BOMBS[bomb]
+    hl.edit_log(path, lambda fr: hl.put_blob(fr[0], HEADER_BLOBS[blob], make()))
+    t0 = time.perf_counter()
+    with pytest.raises(StateLogError) as exc:
+        read_state_log(path)
+    assert time.perf_counter() - t0 < 1.0
+    _one_line(exc, path, "corrupt header frame", words)
+
+
+def _set(frame: hl.Frame, path: tuple[Any, ...], value: Any) -> None:
+    node = frame.meta
+    for key in path[:-1]:
+        node = node.setdefault(key, {})
+    node[path[-1]] = value
+
+
+HAND_MADE = {  # a step frame's meta, with a valid checksum, edited to ... -> what the line says
+    "a robot the scenario lacks": (("scores", "stranger"), [0, 4], "not a robot of the scenario"),
+    "a huge grid": (("grids", "terrain", "shape"), [100_000, 100_000], "(100000, 100000)"),
+    "many layers": (("grids", "belief", "layers"),
+                    {f"l{i}": ["key", 0, 1, 1] for i in range(50)}, "at most 8"),
+    "a text reference": (("record",), "everything", "a blob reference"),
+    "no done flag": (("done",), None, "not booleans"),
+    "a float width": (("grids", "terrain", "layers", "mean"), ["delta", 0, 1, 1.5],
+                      "a blob reference [0, 1, 1.5]"),
+    "an unknown encoding": (("grids", "terrain", "layers", "mean"), ["zip", 0, 1, 1],
+                            "a grid layer entry"),
+    "the step skips": (("step",), 40, "step 40 follows step 16"),
+}
+
+
+@pytest.mark.parametrize("case", list(HAND_MADE))
+def test_a_hand_made_step_frame_ends_the_log_before_it(fake_log: FakeLog, case: str) -> None:
+    path, live = fake_log
+    where, value, words = HAND_MADE[case]
+    index = hl.step_frame(hl.read_frames(path.read_bytes()), 17)
+    hl.edit_log(path, lambda fr: _set(fr[index], where, value))
+    log = read_state_log(path)
+    assert log.last_step == 16
+    line = log.warning("replaying")
+    assert line is not None and "\n" not in line, line
+    assert line.startswith(f"{path}: frame {index} (step 17) is damaged (corrupt frame head: ")
+    assert words in line and line.endswith("; replaying steps 0..16"), line
+    assert_same(live.records[16], log.record(16))
+    log.decode_step(16)
+
+
+def test_cut_at_forgets_the_later_steps(fake_log: FakeLog) -> None:
+    """What a full pass does when it meets a damaged step: the log ends before it."""
+    path, live = fake_log
+    log = read_state_log(path)
+    log.decode_step(20)
+    damage = Damage(19, 18, "corrupt record: x")
+    log.cut_at(18, damage)
+    assert log.last_step == 17 and log.interrupted is None and log.damage == damage
+    assert log.warning("exporting") == (f"{path}: frame 19 (step 18) is damaged (corrupt "
+                                        "record: x); exporting steps 0..17")
+    assert max(log.grid_update_steps("terrain")) <= 17
+    assert list(log.events_between(0, 30)) == [e for r in live.records[:18] for e in r.events]
+    assert log.candidate_scores(17).keys() == live.scores[17].keys()
+    with pytest.raises(IndexError):
+        log.record(18)
+    with pytest.raises(StateLogError) as exc:
+        log.cut_at(0, Damage(1, 0, "corrupt record: y"))
+    _one_line(exc, path, "frame 1 (step 0) is damaged", "no intact step before it")
+    log.close()
 
 
 def test_a_cut_log_reads_up_to_its_last_complete_step(fake_log: FakeLog) -> None:

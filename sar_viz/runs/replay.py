@@ -31,9 +31,13 @@ class ReplayMission:
         self.seek(self.log.first_step if step is None else step)
 
     # -- moving through the run ---------------------------------------------------------------
+    def clamp(self, step: int) -> int:
+        """`step` within the recorded steps."""
+        return min(max(int(step), self.log.first_step), self.log.last_step)
+
     def seek(self, step: int) -> StepRecord:
         """Go to `step` (clamped to the recorded steps); returns its record."""
-        self._step = min(max(int(step), self.log.first_step), self.log.last_step)
+        self._step = self.clamp(step)
         return self.record
 
     def next_event_step(self, kinds: Iterable[str] = EVENT_KINDS) -> int | None:

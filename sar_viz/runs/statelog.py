@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import math
 import mmap
 import struct
 import threading
@@ -56,7 +57,7 @@ import numpy as np
 import zstandard
 from numpy.typing import NDArray
 
-from sar_viz.config import Scenario
+from sar_viz.config import MAX_CANDIDATES, MAX_DISPLAY_GRID, Scenario
 from sar_viz.loop import Observer
 from sar_viz.record import AutomatonView, Event, GridView, MissionView, StepRecord
 
@@ -148,8 +149,19 @@ class _Zstd:
     def compress(self, data: bytes) -> bytes:
         return self._c.compress(data)
 
-    def decompress(self, blob: bytes | memoryview) -> bytes:
-        return self._d.decompress(blob)
+    def decompress(self, blob: bytes | memoryview, limit: int) -> bytes:
+        """At most `limit` bytes: a zstd frame names its size in its header (python-zstandard
+        allocates that much, whatever the bound) or leaves it out (then `max_output_size` stops
+        the decoder at the bound), so both are checked before anything is allocated."""
+        declared = zstandard.frame_content_size(blob)  # -1: not declared
+        if declared > limit:
+            raise ValueError(f"a blob declares {declared} bytes, at most {limit} fit")
+        try:
+            return self._d.decompress(blob, max_output_size=max(limit, 1))
+        except zstandard.ZstdError as exc:
+            if "did not decompress full frame" in str(exc):
+                raise ValueError(f"a blob holds more than the {limit} bytes that fit") from None
+            raise
 
 
 def _shuffle(a: NDArray[Any]) -> bytes:
@@ -196,12 +208,13 @@ def _pack_ints(p: NDArray[np.int64]) -> tuple[bytes, int]:
 
 
 def _unpack_ints(blob: memoryview, width: int, shape: tuple[int, int] | None,
-                 z: _Zstd) -> NDArray[np.int64]:
-    """Inverse of `_pack_ints`, to `shape` (None: one row of whatever the blob holds)."""
+                 z: _Zstd, limit: int = 0) -> NDArray[np.int64]:
+    """Inverse of `_pack_ints`, to `shape` (None: one row of whatever the blob holds, at most
+    `limit` bytes)."""
     dtype = next((w for w in _WIDTHS if w.itemsize == width), None)
     if dtype is None:
         raise ValueError(f"integer width {width}")
-    raw = z.decompress(blob)
+    raw = z.decompress(blob, limit if shape is None else shape[0] * shape[1] * width)
     shape = (1, len(raw) // width) if shape is None else shape
     u = _unshuffle(raw, dtype, shape[0] * shape[1]).astype(np.uint64)
     return ((u >> np.uint64(1)).view(np.int64) ^ -(u & np.uint64(1)).view(np.int64)).reshape(
@@ -454,6 +467,81 @@ def _writer_version() -> str:
 
 # ---------------------------------------------------------------------------------------------
 # Reading
+#
+# A log may come from anyone (a file a user was sent), so nothing in it is trusted: every blob
+# decompresses to at most what its frame can legitimately hold, derived from the log's own
+# header (its scenario, its truth grid, its candidates) and the scenario format's caps; every
+# reference and count is checked when the frame is indexed; and a damaged frame ends the log
+# there (the steps before it stay readable) instead of refusing the whole file.
+
+GRID_SIDE_LIMIT = MAX_DISPLAY_GRID
+"""Points per axis of any grid in a log: the scenario format's cap on the display grids that
+the terrain and belief GridViews are drawn on (the truth grid has 80). A layer then holds at
+most 256 x 256 x 8 bytes = 512 KiB."""
+GRID_LAYER_LIMIT = 8
+"""Layers of one grid (the terrain has mean, std and slope; the belief mean and std)."""
+CANDIDATE_LIMIT = MAX_CANDIDATES + math.isqrt(MAX_CANDIDATES) + 1
+"""Candidate targets of a log: the format's MAX_CANDIDATES on a complete grid, which adds
+fewer than ceil(sqrt(n)) cells to n (`planner.auction.candidate_grid`)."""
+RECORD_BASE_BYTES = 1 << 20
+RECORD_MEMBER_BYTES = 64 << 10
+"""A step's StepRecord (msgpack) holds at most RECORD_BASE_BYTES + RECORD_MEMBER_BYTES for
+each robot and each subject of the header's scenario. Measured: 0.76 - 0.82 kB a robot, its
+subject and target rows included, on paper_default, large_team and large_area (an MPC plan of
+N + 1 = 11 points; 31 at the format's largest horizon add 0.5 kB); the base holds the stage
+times, metrics and `extra`. The format's largest team (24 robots, 24 subjects): 4 MiB."""
+AUTOMATON_BYTES = 1 << 20
+"""An AutomatonView (msgpack) holds at most this much (measured: 0.7 - 0.8 kB for the bundled
+scenarios' formulas); the header's automata at most this much per subject, and once more."""
+_DECODE_ERRORS = (msgspec.MsgspecError, zstandard.ZstdError, ValueError, KeyError, TypeError,
+                  IndexError, AttributeError, NotImplementedError, OverflowError, MemoryError,
+                  RecursionError)
+"""What a damaged or hand-made log can make the decoders raise."""
+
+
+@dataclass(frozen=True)
+class BlobLimits:
+    """The most bytes a log's record and automata blobs may decompress to, and whose scores it
+    may hold, from its header's scenario (array blobs are bounded by their declared shapes)."""
+
+    record: int
+    automata: int
+    robots: frozenset[str]
+    """The robots whose candidate scores a step may hold."""
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> BlobLimits:
+        members = len(scenario.robots) + len(scenario.subjects)
+        return cls(RECORD_BASE_BYTES + RECORD_MEMBER_BYTES * members,
+                   AUTOMATON_BYTES * (len(scenario.subjects) + 1),
+                   frozenset(r.id for r in scenario.robots))
+
+
+@dataclass(frozen=True)
+class Damage:
+    """The first damaged frame of a log: it reads up to the step before."""
+
+    frame: int
+    """The frame's number in the file (0: the header, 1: the first step, ...)."""
+    step: int | None
+    """The step it holds, or would hold (the one after the last intact step); None when that
+    is not known (the first step frame) or it is the end frame."""
+    problem: str
+    end_frame: bool = False
+
+    def where(self) -> str:
+        held = ("the end frame" if self.end_frame else
+                "the first step" if self.step is None else f"step {self.step}")
+        return f"frame {self.frame} ({held})"
+
+
+class FrameError(StateLogError):
+    """A frame whose contents do not decode (a blob past its bound, a reference outside its
+    body, ...): one line naming the file, the frame and the step; `damage` holds them."""
+
+    def __init__(self, message: str, damage: Damage) -> None:
+        super().__init__(message)
+        self.damage = damage
 
 
 @dataclass(frozen=True)
@@ -463,6 +551,10 @@ class _Frame:
     meta: dict[str, Any]
     body: memoryview
     meta_len: int
+    index: int = 0
+    """The frame's number in the file (0: the header)."""
+    step: int | None = None
+    """The step a step frame holds."""
 
 
 @dataclass(frozen=True)
@@ -492,18 +584,28 @@ class _GridChain:
         self._sums: dict[str, tuple[int, NDArray[np.int64]]] = {}
         self._view: tuple[int, GridView] | None = None
 
-    def add(self, step: int, entry: dict[str, Any], frame: _Frame) -> None:
+    def parse(self, step: int, entry: Any, frame: _Frame) -> _GridUpdate:
+        """This grid's update in a step frame, checked against the updates before it (nothing
+        changes until `append`)."""
+        if not isinstance(entry, dict):
+            raise ValueError(f"the {self.name} grid entry is not a map")
         key = bool(entry["key"])
+        shape = (int(entry["shape"][0]), int(entry["shape"][1]))
+        if not (1 <= shape[0] <= GRID_SIDE_LIMIT and 1 <= shape[1] <= GRID_SIDE_LIMIT):
+            raise ValueError(f"a {self.name} grid of shape {shape} (at most {GRID_SIDE_LIMIT} "
+                             "points a side)")
         if "xs" in entry:
-            axes = (entry["xs"], entry["ys"], frame)
+            axes = (_ref(entry["xs"]), _ref(entry["ys"]), frame)
         elif self.updates:
             axes = self.updates[-1].axes
         else:
             raise ValueError(f"the first {self.name} grid has no axes")
         if not key and not self.updates:
             raise ValueError(f"the first {self.name} grid is not a keyframe")
-        shape = (int(entry["shape"][0]), int(entry["shape"][1]))
-        layers = {str(k): list(v) for k, v in entry["layers"].items()}
+        if not isinstance(entry["layers"], dict) or len(entry["layers"]) > GRID_LAYER_LIMIT:
+            raise ValueError(f"the {self.name} grid's layers are not a map of at most "
+                             f"{GRID_LAYER_LIMIT}")
+        layers = {str(k): _layer_ref(v) for k, v in entry["layers"].items()}
         if not key and (shape != self.updates[-1].shape
                         or set(layers) != set(self.updates[-1].layers)):
             raise ValueError(f"{self.name} grid delta at step {step} does not match its keyframe")
@@ -515,13 +617,19 @@ class _GridChain:
                 if previous.layers[layer][0] == "f8":
                     raise ValueError(f"{self.name}/{layer}: a delta after an exact layer")
                 starts[layer] = previous.starts[layer]
-            elif enc in ("key", "f8"):
-                starts[layer] = index
             else:
-                raise ValueError(f"{self.name}/{layer}: unknown encoding {enc!r}")
-        self.updates.append(_GridUpdate(step, int(entry["version"]), shape, axes, layers,
-                                        starts, frame))
-        self.steps.append(step)
+                starts[layer] = index
+        return _GridUpdate(step, int(entry["version"]), shape, axes, layers, starts, frame)
+
+    def append(self, update: _GridUpdate) -> None:
+        self.updates.append(update)
+        self.steps.append(update.step)
+
+    def drop_from(self, step: int) -> None:
+        """Forget the updates of `step` and later."""
+        n = bisect.bisect_left(self.steps, step)
+        del self.updates[n:], self.steps[n:]
+        self._sums, self._view = {}, None
 
     def at_step(self, step: int) -> GridView:
         u = bisect.bisect_right(self.steps, step) - 1
@@ -531,10 +639,12 @@ class _GridChain:
             return self._view[1]
         upd = self.updates[u]
         xref, yref, axes_frame = upd.axes
-        xs = self.log.floats(_blob(axes_frame.body, xref))
-        ys = self.log.floats(_blob(axes_frame.body, yref))
-        if (len(ys), len(xs)) != upd.shape:
-            raise ValueError(f"axes of {len(xs)} x {len(ys)} for a grid of shape {upd.shape}")
+        with self.log._decoding(f"{self.name} grid axes", axes_frame):
+            xs = self.log.floats(_blob(axes_frame.body, xref), limit=8 * upd.shape[1])
+            ys = self.log.floats(_blob(axes_frame.body, yref), limit=8 * upd.shape[0])
+            if (len(ys), len(xs)) != upd.shape:
+                raise ValueError(f"axes of {len(xs)} x {len(ys)} for a grid of shape "
+                                 f"{upd.shape}")
         layers = {layer: self._layer(layer, u) for layer in upd.layers}
         view = GridView(xs, ys, layers, upd.version)
         self._view = (u, view)
@@ -544,7 +654,10 @@ class _GridChain:
         upd = self.updates[u]
         enc, *ref = upd.layers[layer]
         if enc == "f8":
-            return self.log.floats(_blob(upd.frame.body, ref[:2])).reshape(upd.shape)
+            with self.log._decoding(f"{self.name}/{layer} grid layer", upd.frame):
+                n = upd.shape[0] * upd.shape[1]
+                return self.log.floats(_blob(upd.frame.body, ref[:2]), limit=8 * n).reshape(
+                    upd.shape)
         start = upd.starts[layer]
         cached = self._sums.get(layer)
         if cached is not None and start <= cached[0] <= u:
@@ -559,12 +672,12 @@ class _GridChain:
 
     def _residual(self, layer: str, j: int, expected: str) -> NDArray[np.int64]:
         upd = self.updates[j]
-        enc, off, length, width = upd.layers[layer]
-        if enc != expected:
-            raise ValueError(f"{self.name}/{layer}: {enc} where a {expected} was expected "
-                             f"(step {upd.step})")
-        return _unpack_ints(_blob(upd.frame.body, [off, length]), int(width), upd.shape,
-                            self.log.zstd)
+        with self.log._decoding(f"{self.name}/{layer} grid layer", upd.frame):
+            enc, off, length, width = upd.layers[layer]
+            if enc != expected:
+                raise ValueError(f"{enc} where a {expected} was expected")
+            return _unpack_ints(_blob(upd.frame.body, [off, length]), int(width), upd.shape,
+                                self.log.zstd)
 
 
 class StateLog:
@@ -572,8 +685,10 @@ class StateLog:
     `first_step .. last_step`; every accessor takes a step number. Thread-safe."""
 
     def __init__(self, path: Path) -> None:
-        """Reads every frame's head and checks its checksum; a log cut short (a killed run)
-        reads up to its last complete frame (`truncated`). StateLogError for anything else."""
+        """Reads every frame's head and checks its checksum. A log cut short (a killed run)
+        reads up to its last complete frame (`truncated`), a log with a damaged frame up to the
+        step before it (`damage`); StateLogError for anything else (a missing, foreign or empty
+        file, a damaged header, no intact step)."""
         self.path = Path(path)
         self._mmap, self._data = _map_file(self.path)
         self._size = len(self._data)
@@ -582,34 +697,44 @@ class StateLog:
         self._closed = False
         self.truncated = False
         """The file ends inside a frame (the run was killed while writing it)."""
+        self.damage: Damage | None = None
+        """The first damaged frame, where reading stopped (None: none met)."""
         self.interrupted: bool | None = None
         """From the end frame: whether the run was interrupted (None: no end frame)."""
         self._frames: list[_Frame] = []
+        self._dropped: list[_Frame] = []
+        """Frames after a damaged step (their bodies are released on close)."""
         self._steps: list[int] = []
         self._step_frames: list[_Frame] = []
         self._events: list[Event] = []
         self._event_step: list[int] = []
+        self._event_marks: list[int] = []
+        """len(_events) before each step frame's events."""
         self._grids = {name: _GridChain(self, name) for name in GRIDS}
         self._scores: dict[str, tuple[list[int], list[tuple[_Frame, _Ref] | None]]] = {}
         self._records: OrderedDict[int, StepRecord] = OrderedDict()
         self._score_cache: OrderedDict[tuple[str, int], NDArray[np.float64]] = OrderedDict()
         self._scan()
-        with self._decoding("header"):
-            self._read_header(self._frames[0])
 
     # -- opening ----------------------------------------------------------------------------
     def _error(self, problem: str) -> StateLogError:
         return StateLogError(f"{self.path}: {problem}")
 
+    def _damage_error(self, damage: Damage) -> FrameError:
+        return FrameError(f"{self.path}: {damage.where()} is damaged ({damage.problem})", damage)
+
     @contextmanager
-    def _decoding(self, what: str) -> Iterator[None]:
-        """Whatever a damaged or hand-made log makes the decoders raise becomes one line."""
+    def _decoding(self, what: str, frame: _Frame | None = None) -> Iterator[None]:
+        """Whatever a damaged or hand-made log makes the decoders raise becomes one line; in a
+        step frame a FrameError naming the frame and its step."""
         try:
             yield
-        except (msgspec.MsgspecError, zstandard.ZstdError, ValueError, KeyError, TypeError,
-                IndexError, AttributeError, NotImplementedError, OverflowError) as exc:
+        except _DECODE_ERRORS as exc:
             detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise self._error(f"corrupt {what}: {detail}") from None
+            if frame is None or frame.index == 0:
+                raise self._error(f"corrupt {what}: {detail}") from None
+            raise self._damage_error(Damage(frame.index, frame.step,
+                                            f"corrupt {what}: {detail}")) from None
 
     def _scan(self) -> None:
         data = self._data
@@ -631,40 +756,85 @@ class StateLog:
             if stop > end:
                 self.truncated = True
                 break
+            index = len(self._frames)
+            head_bytes, body = data[start:start + meta_len], data[start + meta_len:stop]
             if zlib.crc32(data[start:stop]) != crc:
-                raise self._error(f"corrupt frame at byte {pos} (checksum mismatch)")
-            with self._decoding(f"frame at byte {pos}"):
-                meta = msgspec.msgpack.decode(data[start:start + meta_len])
-                if not isinstance(meta, dict):
-                    raise ValueError("its head is not a map")
-                self._index(_Frame(pos, meta, data[start + meta_len:stop], meta_len))
+                if index == 0:
+                    raise self._error(f"corrupt frame at byte {pos} (checksum mismatch)")
+                self.damage = self._damaged_frame(index, head_bytes, "checksum mismatch")
+                break
+            if index == 0:
+                with self._decoding("header frame"):
+                    frame = _Frame(pos, _decode_meta(head_bytes), body, meta_len)
+                    if frame.meta.get("type") != "header":
+                        raise ValueError(f"the first frame is a {frame.meta.get('type')!r}, "
+                                         "not the header")
+                    self._read_header(frame)
+                self._frames.append(frame)
+            else:
+                try:
+                    self._index(_Frame(pos, _decode_meta(head_bytes), body, meta_len, index))
+                except _DECODE_ERRORS as exc:
+                    detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                    self.damage = self._damaged_frame(index, head_bytes,
+                                                      f"corrupt frame head: {detail}")
+                    break
             pos = stop
         cut = "; the file was cut short" if self.truncated else ""
         if not self._frames:
             raise self._error(f"no header frame{cut}")
         if not self._steps:
+            if self.damage is not None:
+                raise self._error(f"{self.damage.where()} is damaged ({self.damage.problem}); "
+                                  "no intact step before it")
             raise self._error(f"no step recorded{cut}")
 
+    def _damaged_frame(self, index: int, head: memoryview, problem: str) -> Damage:
+        """Where reading stops. Steps follow each other, so the damaged frame holds the step
+        after the last intact one, unless its head still says it is the end frame."""
+        step = self._steps[-1] + 1 if self._steps else None
+        try:
+            meta = _decode_meta(head)
+            if meta.get("type") == "end":
+                return Damage(index, None, problem, end_frame=True)
+        except _DECODE_ERRORS:
+            pass
+        return Damage(index, step, problem)
+
     def _index(self, frame: _Frame) -> None:
+        """Add a step (or end) frame to the index: everything is checked first, so a frame
+        that fails adds nothing."""
         meta = frame.meta
         kind = meta["type"]
-        if not self._frames:
-            if kind != "header":
-                raise ValueError(f"the first frame is a {kind!r}, not the header")
-        elif kind == "step":
+        if kind == "step":
             step = int(meta["step"])
             if self._steps and step != self._steps[-1] + 1:
                 raise ValueError(f"step {step} follows step {self._steps[-1]}")
+            frame = dataclasses.replace(frame, step=step)
             events = msgspec.msgpack.decode(meta["events"], type=_EVENTS_TYPE)
-            for name, entry in meta.get("grids", {}).items():
-                if name in self._grids:
-                    self._grids[name].add(step, entry, frame)
-            for rid, ref in meta.get("scores", {}).items():
-                steps, refs = self._scores.setdefault(str(rid), ([], []))
+            _ref(meta["record"])
+            if not (isinstance(meta["done"], bool) and isinstance(meta["complete"], bool)):
+                raise ValueError("done / complete are not booleans")
+            grids, scores = meta.get("grids", {}), meta.get("scores", {})
+            if not (isinstance(grids, dict) and isinstance(scores, dict)):
+                raise ValueError("grids / scores are not maps")
+            updates = [(self._grids[name], self._grids[name].parse(step, entry, frame))
+                       for name, entry in grids.items() if name in self._grids]
+            refs: list[tuple[str, _Ref | None]] = []
+            for rid, ref in scores.items():
+                if str(rid) not in self.limits.robots:
+                    raise ValueError(f"candidate scores of {str(rid)[:40]!r}, not a robot of "
+                                     "the scenario")
+                refs.append((str(rid), None if ref is None else _ref(ref, (2, 3))))
+            for chain, update in updates:
+                chain.append(update)
+            for rid, r in refs:
+                steps, entries = self._scores.setdefault(rid, ([], []))
                 steps.append(step)
-                refs.append(None if ref is None else (frame, list(ref)))
+                entries.append(None if r is None else (frame, r))
             self._steps.append(step)
             self._step_frames.append(frame)
+            self._event_marks.append(len(self._events))
             self._events.extend(events)
             self._event_step.extend(e.step for e in events)
         elif kind == "end":
@@ -702,21 +872,33 @@ class StateLog:
         except (ScenarioError, tomllib.TOMLDecodeError) as exc:
             raise ValueError(f"its scenario does not load: {exc}") from None
         self.scenario: Scenario = sc
+        self.limits = BlobLimits.for_scenario(sc)
+        """What each blob of this log may decompress to."""
         t = meta["truth"]
         shape = (int(t["shape"][0]), int(t["shape"][1]))
+        if not (1 <= shape[0] <= GRID_SIDE_LIMIT and 1 <= shape[1] <= GRID_SIDE_LIMIT
+                and len(t["layers"]) <= GRID_LAYER_LIMIT):
+            raise ValueError(f"a truth grid of shape {shape} with {len(t['layers'])} layers")
+        cells = shape[0] * shape[1]
         self._truth = GridView(
-            self.floats(_blob(body, t["xs"])), self.floats(_blob(body, t["ys"])),
-            {str(name): self.floats(_blob(body, ref)).reshape(shape)
+            self.floats(_blob(body, t["xs"]), limit=8 * shape[1]),
+            self.floats(_blob(body, t["ys"]), limit=8 * shape[0]),
+            {str(name): self.floats(_blob(body, ref), limit=8 * cells).reshape(shape)
              for name, ref in t["layers"].items()},
             int(t["version"]))
-        self._candidates = self.floats(_blob(body, meta["candidates"])).reshape(-1, 2)
-        views = _AUTOMATA_DECODER.decode(self.zstd.decompress(_blob(body, meta["automata"])))
+        self._candidates = self.floats(_blob(body, meta["candidates"]),
+                                       limit=16 * CANDIDATE_LIMIT).reshape(-1, 2)
+        self._score_limit = max(8, self._score_dtype.itemsize) * len(self._candidates)
+        """A robot's candidate scores: one value per candidate."""
+        views = _AUTOMATA_DECODER.decode(self.zstd.decompress(_blob(body, meta["automata"]),
+                                                              self.limits.automata))
         self._automata = {v.subject_id: v for v in views}
 
     # -- decoding helpers -------------------------------------------------------------------
-    def floats(self, blob: memoryview, dtype: Any = np.float64) -> NDArray[Any]:
-        """Decode an array blob (under the log's lock: the zstd context is not shared)."""
-        return _unshuffle(self.zstd.decompress(blob), np.dtype(dtype))
+    def floats(self, blob: memoryview, dtype: Any = np.float64, *, limit: int) -> NDArray[Any]:
+        """Decode an array blob of at most `limit` bytes (under the log's lock: the zstd
+        context is not shared)."""
+        return _unshuffle(self.zstd.decompress(blob, limit), np.dtype(dtype))
 
     def quantum(self, grid: str, layer: str) -> float:
         """Quantization step of a grid layer: its values are within quantum / 2 of the live
@@ -730,9 +912,9 @@ class StateLog:
             if self._closed:
                 return
             self._closed = True
-            for frame in self._frames:
+            for frame in [*self._frames, *self._dropped]:
                 frame.body.release()
-            self._frames, self._step_frames = [], []
+            self._frames, self._step_frames, self._dropped = [], [], []
             self._grids = {}
             self._scores = {}
             self._data.release()
@@ -754,6 +936,56 @@ class StateLog:
             raise IndexError(f"{self.path}: step {step} is not in the log "
                              f"({self.first_step}..{self.last_step})")
         return self._step_frames[step - self.first_step]
+
+    # -- damage -----------------------------------------------------------------------------
+    def cut_at(self, step: int, damage: Damage) -> None:
+        """Forget steps `step`.. : a pass over the run (the replay's plots, an export) met
+        `damage` there, so the log now ends at step - 1 and `warning` says why. StateLogError
+        when no step before it is left."""
+        with self._lock:
+            if step <= self.first_step:
+                raise self._error(f"{damage.where()} is damaged ({damage.problem}); no intact "
+                                  "step before it")
+            n = bisect.bisect_left(self._steps, step)
+            if n < len(self._steps):
+                mark = self._event_marks[n]
+                del self._events[mark:], self._event_step[mark:], self._event_marks[n:]
+                cut = self._step_frames[n].index
+                self._dropped += [f for f in self._frames if f.index >= cut]
+                self._frames = [f for f in self._frames if f.index < cut]
+                del self._steps[n:], self._step_frames[n:]
+                self.interrupted = None  # the end frame went with them
+            for chain in self._grids.values():
+                chain.drop_from(step)
+            for rid in list(self._scores):
+                steps, entries = self._scores[rid]
+                m = bisect.bisect_left(steps, step)
+                del steps[m:], entries[m:]
+            self._records = OrderedDict((k, v) for k, v in self._records.items() if k < step)
+            self._score_cache = OrderedDict((k, v) for k, v in self._score_cache.items()
+                                            if k[1] < step)
+            self.damage = damage
+
+    def warning(self, verb: str) -> str | None:
+        """One line saying why the log ends early (a damaged frame, a file cut short) and which
+        steps `verb` ("replaying", "exporting") covers; None for a whole log."""
+        steps = f"{verb} steps {self.first_step}..{self.last_step}"
+        if self.damage is not None:
+            return f"{self.path}: {self.damage.where()} is damaged ({self.damage.problem}); {steps}"
+        if self.truncated:
+            return f"{self.path}: the file was cut short; {steps}"
+        return None
+
+    def decode_step(self, step: int) -> None:
+        """Decode everything a viewer reads at `step` (the record, the candidate scores, both
+        grids), so that a damaged frame raises FrameError before anything is drawn; what was
+        decoded is cached for the viewer's reads that follow."""
+        self.record(step)
+        self.candidate_scores(step)
+        for name in GRIDS:
+            chain = self._grids.get(name)
+            if chain is not None and chain.steps and chain.steps[0] <= step:
+                self.grid(name, step)
 
     # -- what was recorded ------------------------------------------------------------------
     @property
@@ -781,9 +1013,9 @@ class StateLog:
             if cached is not None:
                 self._records.move_to_end(step)
                 return cached
-            with self._decoding(f"record of step {step}"):
-                rec = _RECORD_DECODER.decode(
-                    self.zstd.decompress(_blob(frame.body, frame.meta["record"])))
+            with self._decoding("record", frame):
+                rec = _RECORD_DECODER.decode(self.zstd.decompress(
+                    _blob(frame.body, frame.meta["record"]), self.limits.record))
                 events = msgspec.msgpack.decode(frame.meta["events"], type=_EVENTS_TYPE)
                 rec = dataclasses.replace(rec, events=events)
             self._records[step] = rec
@@ -809,10 +1041,10 @@ class StateLog:
 
     def grid(self, name: str, step: int) -> GridView:
         with self._lock:
-            self._frame(step)
+            frame = self._frame(step)
             if name not in self._grids:
                 raise KeyError(f"no grid {name!r} in a state log (grids: {', '.join(GRIDS)})")
-            with self._decoding(f"{name} grid at step {step}"):
+            with self._decoding(f"{name} grid", frame):
                 return self._grids[name].at_step(step)
 
     def grid_update_steps(self, name: str) -> tuple[int, ...]:
@@ -846,16 +1078,16 @@ class StateLog:
         cached = self._score_cache.get(key)
         if cached is None:
             frame, ref = entry
-            with self._decoding(f"candidate scores of {rid} at step {step}"):
+            with self._decoding(f"candidate scores of {rid}", frame):
                 if len(ref) == 3:  # quantized
                     if self.score_quantum is None:
                         raise ValueError("quantized scores without a quantum")
                     q = _prefix2d(_unpack_ints(_blob(frame.body, ref), int(ref[2]), None,
-                                               self.zstd))
+                                               self.zstd, self._score_limit))
                     cached = q.ravel().astype(np.float64) * self.score_quantum
                 else:
-                    cached = self.floats(_blob(frame.body, ref), self._score_dtype).astype(
-                        np.float64)
+                    cached = self.floats(_blob(frame.body, ref), self._score_dtype,
+                                         limit=self._score_limit).astype(np.float64)
             self._score_cache[key] = cached
             while len(self._score_cache) > 256:
                 self._score_cache.popitem(last=False)
@@ -891,6 +1123,28 @@ class StateLog:
                     part = f"{name}/{layer} {enc}"
                     out[part] = out.get(part, 0) + int(length)
         return out
+
+
+def _decode_meta(head: memoryview) -> dict[str, Any]:
+    meta = msgspec.msgpack.decode(head)
+    if not isinstance(meta, dict):
+        raise ValueError("its head is not a map")
+    return meta
+
+
+def _ref(value: Any, lengths: tuple[int, ...] = (2,)) -> _Ref:
+    """A blob reference [offset, length(, integer width)] as the index keeps it."""
+    if not (isinstance(value, list) and len(value) in lengths
+            and all(type(v) is int for v in value)):
+        raise ValueError(f"a blob reference {str(value)[:60]}")
+    return list(value)
+
+
+def _layer_ref(value: Any) -> list[Any]:
+    """A grid layer's [encoding, offset, length(, integer width)]."""
+    if not (isinstance(value, list) and value and value[0] in ("key", "delta", "f8")):
+        raise ValueError(f"a grid layer entry {str(value)[:60]}")
+    return [value[0], *_ref(value[1:], (2,) if value[0] == "f8" else (3,))]
 
 
 def _blob(body: memoryview, ref: Any) -> memoryview:
