@@ -139,10 +139,10 @@ def _export_args(p: argparse.ArgumentParser) -> None:
                    help="the folder to write (new, empty, or an earlier export)")
     p.add_argument("--every", type=positive_int, default=1, metavar="K",
                    help="a frame every K steps (1)")
-    p.add_argument("--fps", type=float, default=10.0, help="steps per second of playback (10)")
+    p.add_argument("--fps", type=float, default=1.0,
+                   help="steps per second at the player's 1x (1: its clock counts steps)")
     p.add_argument("--grid-every", type=positive_int, default=5, metavar="G",
-                   help="refresh the terrain mesh at most every G steps (5: twice a second "
-                        "at 10 fps, as the live server does)")
+                   help="refresh the terrain mesh at most every G steps (5)")
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:

@@ -786,6 +786,7 @@ def test_replay_step_slider_moves_the_robots(replay_page, recorded_run: Path) ->
     page = replay_page
     assert page.get_by_text("Replay", exact=False).first.is_visible()
     assert not page.get_by_text("Reset", exact=True).is_visible()  # no steering in a replay
+    assert not page.get_by_text("Seed", exact=True).is_visible()  # nor a seed to reset with
     _go_to_step(page, 40)
     at_40 = _wait_for_pose(page, "/robots/quad_0", _recorded_position(recorded_run, 40, "quad_0"))
     _go_to_step(page, 10)
@@ -822,6 +823,8 @@ def test_replay_next_event_lands_on_an_event(replay_page, recorded_run: Path) ->
 
     with read_state_log(recorded_run) as log:
         events = log.event_steps(JUMP_KINDS)
+        first_event = {k: next(e for e in log.events_between(k, k) if e.kind in JUMP_KINDS)
+                       for k in events}
     page = replay_page
     _go_to_step(page, 0)
     for expected in [s for s in events if s > 0][:3]:
@@ -831,6 +834,13 @@ def test_replay_next_event_lands_on_an_event(replay_page, recorded_run: Path) ->
             f" return m && Number(m[1]) === {expected}; }}", timeout=30_000, polling=200)
         _wait_for_pose(page, "/robots/quad_1",
                        _recorded_position(recorded_run, expected, "quad_1"))
+        # the page says which event it landed on: its step, kind and message
+        event = first_event[expected]
+        page.wait_for_function(
+            "([title, said]) => document.body.innerText.includes(title)"
+            " && document.body.innerText.includes(said)",
+            arg=[f"Step {expected}: ", f"{event.kind}: {event.message}"], timeout=30_000,
+            polling=200)
 
 
 def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, browser,
@@ -875,6 +885,17 @@ def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, br
             path = ARTIFACTS / name
             page.screenshot(path=str(path))
             return pos, path, where
+
+        # The player's time box counts steps, as the corner label does (one second a step).
+        for _ in range(3):
+            box, label = page.evaluate(
+                "() => [[...document.querySelectorAll('input')].map(i => i.value)"
+                ".find(v => /^\\d+\\.\\d$/.test(v)), window.__viserSceneTree.getState()"
+                "['/export/status']?.message?.props?.text]")
+            assert box is not None and label is not None, (box, label)
+            shown = int(re.match(r"step (\d+) · t = ", label).group(1))
+            assert abs(int(float(box)) - shown) <= 1, (box, label)
+            time.sleep(0.7)
 
         ARTIFACTS.mkdir(exist_ok=True)
         time.sleep(1.0)

@@ -9,20 +9,30 @@ decoded here by hand (zstd + msgpack, the layout viser documents in `StateSerial
 from __future__ import annotations
 
 import json
+import os
+import re
+import signal
 import socket
 import struct
+import subprocess
+import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import fake_mission as fm
+import hostile_logs as hl
 import msgspec
 import numpy as np
 import pytest
 import zstandard
 
 from sar_viz.app import ViserApp
+from sar_viz.app.bench.probe import ViserProbe
 from sar_viz.app.commands import Pause, Play, Reset, StepOnce
 from sar_viz.app.recording import SetRecording, live_run_name
 from sar_viz.app.replay.bench import bench_jumps
@@ -397,8 +407,44 @@ def test_next_and_previous_event_land_on_event_steps(replay_app: ReplayApp) -> N
     assert visited == [s for s in steps if s > 0]
     seek(app, SeekEvent(+1))  # no later event: stays
     assert app.record.step == steps[-1]
+    assert "No later event than step" in app.event_line.content
     seek(app, SeekEvent(-1))
     assert app.record.step == steps[-2]
+
+
+def test_a_jump_to_an_event_says_which_one(replay_app: ReplayApp) -> None:
+    """Under the buttons and in a notification to every browser: the step, each event's kind
+    and its message, as the log holds them."""
+    app = replay_app
+    seek(app, Seek(0))
+    with ViserProbe(app.url).connect() as probe:
+        for _ in range(3):
+            seek(app, SeekEvent(+1))
+            k = app.record.step
+            events = [e for e in app.log.events_between(k, k) if e.kind in JUMP_KINDS]
+            assert events
+            line = app.event_line.content.replace("\\", "")  # markdown escapes
+            assert app.event_line.visible and f"Step {k}: " in line
+            for e in events[:3]:
+                assert f"{e.kind}: {e.message}" in line, (line, e)
+            assert probe.read_until(lambda k=k: any(
+                n.get("title", "").startswith(f"Step {k}: ") for n in probe.notifications))
+            note = next(n for n in probe.notifications if n["title"].startswith(f"Step {k}: "))
+            assert events[0].kind in note["title"] and events[0].message in note["body"]
+
+
+def test_event_summary_is_bounded_and_literal() -> None:
+    from sar_viz.app.replay.replay_app import _plain, event_summary
+    from sar_viz.record import Event
+
+    evil = [Event(7, "found", "<img src=x onerror=alert(1)> **bold** " + "x" * 500)] * 5
+    title, body = event_summary(7, evil)
+    assert title == "Step 7: found"
+    lines = body.splitlines()
+    assert len(lines) == 4 and lines[-1] == "and 2 more"
+    assert all(len(line) <= 7 + 160 for line in lines[:3]) and lines[0].endswith("...")
+    shown = _plain(lines[0])
+    assert "<" not in shown.replace("\\<", "") and "**" not in shown.replace("\\*", "")
 
 
 def test_play_advances_and_stops_at_the_end(replay_app: ReplayApp) -> None:
@@ -418,8 +464,9 @@ def test_steering_is_hidden_disabled_and_refused(replay_app: ReplayApp) -> None:
     panels = app.panels
     assert not panels.weights_folder.visible and not panels.environment_folder.visible
     assert not panels.reset.visible and not panels.scenario_dropdown.visible
+    assert not panels.seed.visible  # nothing in a replay uses it
     assert all(w.disabled for w in panels.steering_widgets())
-    assert "hidden or disabled here" in app.note.content
+    assert "not shown here" in app.note.content and "seed 0" in app.note.content
     seek(app, Seek(10))
     for command in (SetWeights("biped", 9.0, 9.0, 9.0), SetEnvironment(wind=True), Reset(5)):
         seek(app, command)
@@ -474,6 +521,41 @@ def test_export_records_every_frame_at_its_time(live_run: LiveRun, tmp_path: Pat
             assert want == before or at_k
             sent += bool(at_k)
         assert sent > 0.8 * (len(frames) - 1)
+    # at 5 steps a second the player's clock is not the step: the label gives both
+    labels = _label_texts(messages)
+    assert [k for _, k, _ in labels] == frames
+    for t, k, text in labels:
+        assert t == pytest.approx(k / 5.0) and f"step {k} (player {k / 5.0:.1f} s) · " in text
+
+
+def _label_texts(messages: list[object]) -> list[tuple[float, int, str]]:
+    """(time, step, text) of the corner label at each frame."""
+    out = []
+    for t, m in messages:  # type: ignore[misc]
+        text = (m.get("props", {}).get("text") if m["type"] == "LabelMessage"
+                else m.get("updates", {}).get("text"))
+        if m.get("name") == "/export/status" and text:
+            out.append((float(t), int(text.split()[1]), str(text)))
+    return out
+
+
+def test_the_exported_players_clock_counts_steps(live_run: LiveRun, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """By default one second of the player is one step: its time box and slider read the
+    step the corner label names (the mission time beside it); the printed command serves on
+    loopback only."""
+    out = tmp_path / "export"
+    assert cli_main(["export", str(live_run.run_dir), "--out", str(out), "--every", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert f"python -m http.server --bind 127.0.0.1 --directory {out} 8000" in printed
+    data = read_viser(out / RECORDING_NAME)
+    assert data["durationSeconds"] == pytest.approx(STEPS + 1.0)
+    log = read_state_log(live_run.run_dir)
+    labels = _label_texts(data["messages"])  # type: ignore[arg-type]
+    assert [k for _, k, _ in labels] == list(range(0, STEPS + 1, 4))
+    for t, k, text in labels:
+        assert t == k and "player" not in text
+        assert f"step {k} · t = {log.record(k).t_s:.1f} s · " in text
 
 
 def test_export_refuses_a_folder_with_other_files(live_run: LiveRun, tmp_path: Path,
@@ -520,6 +602,15 @@ def _bad_run_dirs(root: Path, good: Path) -> dict[str, tuple[Path, str]]:
     folder = root / "log-is-a-folder"
     (folder / STATE_LOG_NAME).mkdir(parents=True)
     cases["log is a folder"] = (folder, "is a directory")
+    bomb = root / "bomb-at-step-0"
+    bomb.mkdir()
+    (bomb / STATE_LOG_NAME).write_bytes(log)
+    hl.edit_log(bomb / STATE_LOG_NAME,
+                lambda fr: hl.put_blob(fr[1], ("grids", "belief", "layers", "mean"),
+                                       hl.zeros_bomb()))
+    cases["a bomb in the first step"] = (bomb, "frame 1 (step 0) is damaged (corrupt belief/"
+                                               "mean grid layer: a blob declares 3221225472 "
+                                               "bytes, at most ")
     return cases
 
 
@@ -535,6 +626,7 @@ def test_bad_run_directories_give_one_clear_line(
         assert err.startswith("error: ") and err.count("\n") == 1, (name, err)
         assert problem in err and str(path) in err, (name, err)
         assert "Traceback" not in err
+        assert "no intact step before it" in err or name != "a bomb in the first step"
         assert not (tmp_path / f"out-{name}").exists()
 
 
@@ -551,3 +643,188 @@ def test_a_log_cut_mid_run_exports_what_it_holds(live_run: LiveRun, tmp_path: Pa
     assert captured.err == (f"warning: {cut / STATE_LOG_NAME}: the file was cut short; "
                             f"exporting steps 0..{last}\n")
     assert f"steps 0..{last}" in captured.out
+
+
+# -- hostile logs: a file the user was sent ------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+RSS_LIMIT_MB = 400
+"""Peak RSS of a `sar-viz export` / `replay` process on a hostile log (a healthy export of
+the same log peaks at ~130 MB; the 3 GiB bomb took 3.2 GB before it was bounded)."""
+WALL_LIMIT_S = 30.0
+"""The process' whole life (its imports take 2-6 s on the shared machine)."""
+HOSTILE = ("flipped byte", "1 TiB record", "3 GiB grid bomb")
+DAMAGED_STEP = 23
+
+
+def _hostile(live_run: LiveRun, root: Path, case: str) -> tuple[Path, int, int, str]:
+    """A copy of the live run's log made hostile at DAMAGED_STEP (the grid bomb: at the first
+    terrain update from there): (run directory, damaged frame, its step, what the line says
+    the problem is)."""
+    run = root / case.replace(" ", "-")
+    run.mkdir()
+    path = run / STATE_LOG_NAME
+    path.write_bytes((live_run.run_dir / STATE_LOG_NAME).read_bytes())
+    frames = hl.read_frames(path.read_bytes())
+    if case == "flipped byte":
+        index = hl.step_frame(frames, DAMAGED_STEP)
+        hl.flip_byte(path, index)
+        return run, index, DAMAGED_STEP, "checksum mismatch"
+    if case == "1 TiB record":
+        index = hl.step_frame(frames, DAMAGED_STEP)
+        hl.edit_log(path, lambda fr: hl.put_blob(fr[index], ("record",),
+                                                 hl.tebibyte_declaration()))
+        return run, index, DAMAGED_STEP, f"corrupt record: a blob declares {hl.TIB} bytes"
+    step = next(f.meta["step"] for f in frames if f.meta.get("type") == "step"
+                and f.meta["step"] >= DAMAGED_STEP and "terrain" in f.meta.get("grids", {}))
+    index = hl.step_frame(frames, step)
+    hl.edit_log(path, lambda fr: hl.put_blob(fr[index], ("grids", "terrain", "layers", "mean"),
+                                             hl.zeros_bomb()))
+    return run, index, step, f"corrupt terrain/mean grid layer: a blob declares {hl.BOMB_ZEROS}"
+
+
+_MEASURED = """
+import resource, signal, subprocess, sys
+child = subprocess.Popen(sys.argv[2:])
+signal.signal(signal.SIGTERM, lambda *_: child.send_signal(signal.SIGTERM))
+code = child.wait()
+with open(sys.argv[1], "w") as f:
+    f.write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))
+sys.exit(code)
+"""
+"""Runs a command and writes its peak RSS [KiB]: from a small process whose only child it is
+(a child forked straight from pytest would count pytest's own pages, mapped until its exec,
+in its peak; and pytest's RUSAGE_CHILDREN is the largest child of the whole session)."""
+
+
+class _Measured:
+    """`python -m sar_viz ARGS` under the launcher above; SIGTERM goes on to it."""
+
+    def __init__(self, args: list[str], rss_file: Path, **popen: Any) -> None:
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+        self.rss_file = rss_file
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _MEASURED, str(rss_file), sys.executable, "-m", "sar_viz",
+             *args], cwd=ROOT, env=env, **popen)
+
+    def reap(self, timeout_s: float) -> tuple[int, float]:
+        """Its exit code and peak RSS [MB] (killed after `timeout_s`)."""
+        try:
+            code = self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+        return code, int(self.rss_file.read_text()) / 1024  # KiB on Linux
+
+
+@pytest.mark.parametrize("case", HOSTILE)
+def test_export_of_a_hostile_log_exports_the_intact_steps(
+        live_run: LiveRun, tmp_path: Path, case: str) -> None:
+    run, frame, step, problem = _hostile(live_run, tmp_path, case)
+    out = tmp_path / "out"
+    with tempfile.TemporaryFile() as stdout, tempfile.TemporaryFile() as stderr:
+        t0 = time.monotonic()
+        code, rss_mb = _Measured(["export", str(run), "--out", str(out)], tmp_path / "rss",
+                                 stdout=stdout, stderr=stderr).reap(120.0)
+        seconds = time.monotonic() - t0
+        stdout.seek(0)
+        stderr.seek(0)
+        printed, err = stdout.read().decode(), stderr.read().decode()
+    print(f"export, {case}: {seconds:.1f} s, peak RSS {rss_mb:.0f} MB")
+    assert code == 0, err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"warning: {run / STATE_LOG_NAME}: frame {frame} (step {step}) is "
+                          f"damaged ({problem}"), err
+    assert err.endswith(f"); exporting steps 0..{step - 1}\n"), err
+    assert f"(steps 0..{step - 1})" in printed
+    labels = _label_texts(read_viser(out / RECORDING_NAME)["messages"])  # type: ignore[arg-type]
+    assert labels[-1][1] == step - 1  # the recording ends at the last intact step
+    assert seconds < WALL_LIMIT_S and rss_mb < RSS_LIMIT_MB, (seconds, rss_mb)
+
+
+class _ReplayProcess:
+    """`sar-viz replay RUN_DIR` on 127.0.0.1 and a free port, its output collected."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.measured = _Measured(["replay", str(run_dir), "--host", "127.0.0.1", "--port",
+                                   str(free_port())], run_dir / "rss",
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.proc = self.measured.proc
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self.url: str | None = None
+        for stream, sink in ((self.proc.stdout, self.out), (self.proc.stderr, self.err)):
+            threading.Thread(target=self._read, args=(stream, sink), daemon=True).start()
+
+    def _read(self, stream: Any, sink: list[str]) -> None:
+        for raw in stream:
+            line = raw.decode()
+            sink.append(line)
+            found = re.search(r"replaying .* at (http://\S+)", line)
+            if found:
+                self.url = found.group(1)
+
+    def wait_url(self) -> str:
+        assert _wait(lambda: self.url is not None or self.proc.poll() is not None,
+                     WALL_LIMIT_S), "".join(self.err)
+        assert self.url is not None, "".join(self.out + self.err)
+        return self.url
+
+    def stop(self) -> tuple[int, float]:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.measured.reap(30.0)
+
+
+def _visible_markdown(probe: ViserProbe, text: str) -> bool:
+    w = probe.markdown_containing(text)
+    return w is not None and w.props.get("visible", True) is not False
+
+
+def _status_says_step(probe: ViserProbe, k: int) -> bool:
+    return probe.markdown_containing(f"**Step {k}**") is not None
+
+
+@pytest.mark.parametrize("case", HOSTILE)
+def test_replay_of_a_hostile_log_keeps_serving_every_client(
+        live_run: LiveRun, tmp_path: Path, case: str) -> None:
+    """A damaged record ends the replay before it (one warning line at start); a grid that
+    does not decode, met while scrubbing, is one error line in the GUI: the scene stays, and
+    another browser still scrubs and gets its updates."""
+    run, frame, step, problem = _hostile(live_run, tmp_path, case)
+    path = run / STATE_LOG_NAME
+    t0 = time.monotonic()
+    server = _ReplayProcess(run)
+    try:
+        url = server.wait_url()
+        ready_s = time.monotonic() - t0
+        with ViserProbe(url).connect() as a, ViserProbe(url).connect() as b:
+            if case == "3 GiB grid bomb":
+                assert server.err == []  # the records all decode: nothing to say at start
+                a.set_value("Step", step)
+                said = f"{path}: frame {frame} (step {step}) is damaged ({problem}"
+                for probe in (a, b):  # every browser sees the one line, and the scene stays
+                    assert probe.read_until(lambda p=probe: _visible_markdown(p, said)), said
+                    assert probe.wait_value("Step", lambda v: v == 0)
+                w = b.markdown_containing(said)
+                assert w is not None and w.markdown.count("\n") == 0
+                assert "still showing step 0" in w.markdown
+                good = step - 2
+            else:
+                said = f"warning: {path}: frame {frame} (step {step}) is damaged ({problem}"
+                assert len(server.err) == 1 and server.err[0].startswith(said), server.err
+                assert server.err[0].endswith(f"); replaying steps 0..{step - 1}\n")
+                assert a.widget("Step").props["max"] == step - 1
+                good = step - 1
+            b.set_value("Step", good)  # the other browser goes on
+            for probe in (a, b):
+                assert probe.wait_value("Step", lambda v: v == good)
+                assert probe.read_until(lambda p=probe: _status_says_step(p, good))
+            if case == "3 GiB grid bomb":  # a good step clears the error line
+                assert a.read_until(lambda: not _visible_markdown(a, "is damaged"))
+    finally:
+        code, rss_mb = server.stop()
+    print(f"replay, {case}: ready in {ready_s:.1f} s, peak RSS {rss_mb:.0f} MB")
+    err = "".join(server.err)
+    assert code == 0 and "Traceback" not in err, err
+    assert ready_s < WALL_LIMIT_S and rss_mb < RSS_LIMIT_MB, (ready_s, rss_mb)

@@ -4,9 +4,12 @@ The folder holds `index.html` (viser's own client, the single page shipped in th
 `viser/client/build/index.html`, with a two-line script that points it at the recording when
 the URL names none) and `mission.viser`, a recording made with viser's scene serializer
 (`ViserServer.get_scene_serializer()`, `insert_sleep`, `serialize()`, the "Static HTML export"
-of viser's docs). Served by any static file host (`python -m http.server -d DIR`), it plays the
-mission with no Python running: viser's player draws the scene messages at their times, with
-its own play / pause / time slider and speed (time [s] = (step - first step) / fps).
+of viser's docs). Served by any static file host (`python -m http.server --bind 127.0.0.1 -d
+DIR`), it plays the mission with no Python running: viser's player draws the scene messages at
+their times, with its own play / pause, time box and slider, and speed (0.5x - 8x). Its clock
+is the recording's time, (step - first step) / fps: at the default fps of 1 it counts steps, as
+the corner label does (which gives the mission time beside); at another fps, or a recording
+that starts mid-mission, the label also gives the player's time of the frame.
 
 The frames are drawn by the very same `MissionScene` as `serve` and `replay` (from the state log
 through `sar_viz.runs.replay.ReplayMission`), on a scratch viser server bound to loopback on a free
@@ -17,6 +20,9 @@ port for the duration of the export. What bounds the size:
 - viser deduplicates identical buffers and compresses the whole file with zstd level 12.
 The GUI panels are not part of a viser recording; a label over the map's far corner says the
 step, the mission time and each subject's status.
+
+Every frame's data (record, scores, grids) is decoded before it is drawn: a damaged frame (a
+flipped byte, a blob past its bound) ends the export at the step before it, with one warning line.
 
 Why viser's serializer and not `viser4d` (0.20.0, tried outside the project's venv on the same
 1000-step paper_default log, with this `MissionScene` drawing on its `timeline.scene`): its
@@ -50,7 +56,7 @@ from sar_viz.record import StepRecord
 from sar_viz.runs.export import write_export
 from sar_viz.runs.replay import ReplayMission
 from sar_viz.runs.rundir import RunDirError
-from sar_viz.runs.statelog import StateLog, StateLogError, read_state_log
+from sar_viz.runs.statelog import FrameError, StateLog, StateLogError, read_state_log
 
 RECORDING_NAME = "mission.viser"
 CLIENT_HTML = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
@@ -82,24 +88,29 @@ class ExportResult:
     """Bytes of each file written."""
     seconds: float
     """Wall time of the export [s]."""
+    warning: str | None = None
+    """One line when the export ends before the run did (a damaged frame, a log cut short)."""
 
     @property
     def size_bytes(self) -> int:
         return sum(self.sizes.values())
 
 
-def status_text(record: StepRecord) -> str:
-    """The corner label: step, mission time and each subject's status."""
+def status_text(record: StepRecord, player_s: float | None = None) -> str:
+    """The corner label: step, mission time and each subject's status; `player_s`, the
+    player's clock at this frame, when it does not read the step number."""
     subjects = ", ".join(f"{s.id} {s.status}" for s in record.subjects)
-    return f"step {record.step} · t = {record.t_s:.1f} s · {subjects}"
+    player = "" if player_s is None else f" (player {player_s:.1f} s)"
+    return f"step {record.step}{player} · t = {record.t_s:.1f} s · {subjects}"
 
 
 def export_run(run_dir: Path | str | StateLog, out_dir: Path, *, every: int = 1,
-               fps: float = 10.0, grid_every: int = 5,
+               fps: float = 1.0, grid_every: int = 5,
                steps: tuple[int, int] | None = None) -> ExportResult:
     """Write the static folder for a recorded run (see the module docstring).
 
-    `every`: a frame every this many steps; `fps`: recorded steps per second of playback;
+    `every`: a frame every this many steps; `fps`: recorded steps per second of the player's
+    1x (1: its clock counts steps);
     `grid_every`: the terrain mesh at most every this many steps; `steps`: (first, last) to
     export (default: all). StateLogError for a run without a readable log, ExportError for bad
     settings, RunDirError for an --out that holds other files."""
@@ -114,10 +125,18 @@ def export_run(run_dir: Path | str | StateLog, out_dir: Path, *, every: int = 1,
     if first > last:
         raise ExportError(f"no recorded step in {steps} (the log holds "
                           f"{log.first_step}..{log.last_step})")
+    try:
+        log.decode_step(first)
+    except FrameError as exc:
+        log.cut_at(first, exc.damage)  # raises: nothing before it to export
     frames = list(range(first, last + 1, every))
     if frames[-1] != last:
         frames.append(last)
     replay = ReplayMission(log, first)
+
+    def player(k: int) -> float | None:
+        """The player's clock at frame k, for the label when the clock does not count steps."""
+        return None if fps == 1.0 and first == 0 else (k - first) / fps
     # A scratch server: the serializer records what the scene sends through it. Loopback, a
     # free port, every guard in place, gone when the export is done.
     policy = guard.OriginPolicy("127.0.0.1", (), guard.new_token())
@@ -131,7 +150,7 @@ def export_run(run_dir: Path | str | StateLog, out_dir: Path, *, every: int = 1,
         scene = MissionScene(server, replay, settings)
         record = replay.seek(first)
         x, y = scene.scenario.map.size_m
-        label = server.scene.add_label("/export/status", status_text(record),
+        label = server.scene.add_label("/export/status", status_text(record, player(first)),
                                        position=(0.0, float(y), 2.5), anchor="bottom-left",
                                        font_screen_scale=0.9)
         with server.atomic():
@@ -139,13 +158,23 @@ def export_run(run_dir: Path | str | StateLog, out_dir: Path, *, every: int = 1,
         serializer = server.get_scene_serializer()
         previous = first
         for k in frames[1:]:
+            try:  # before anything of the frame is drawn
+                log.decode_step(k)
+            except FrameError as exc:
+                step = k if exc.damage.step is None else min(k, exc.damage.step)
+                damaged = max(previous + 1, step)  # frames drawn so far decoded whole
+                log.cut_at(damaged, exc.damage)
+                replay.seek(previous)
+                with server.atomic():  # the last frame has its current mesh
+                    scene.refresh_grids(replay, None, force=True)
+                break
             serializer.insert_sleep((k - previous) / fps)
             record = replay.seek(k)
             with server.atomic():
                 if k == frames[-1]:
                     scene.refresh_grids(replay, None, force=True)
                 scene.update(record, replay, now_s=float(k))
-                label.text = status_text(record)
+                label.text = status_text(record, player(k))
             previous = k
         serializer.insert_sleep(1.0)  # the last frame stays up a second before the loop
         data = serializer.serialize()
@@ -153,8 +182,9 @@ def export_run(run_dir: Path | str | StateLog, out_dir: Path, *, every: int = 1,
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
     sizes = write_export(out_dir, CLIENT_HTML, DEFAULT_PATH_SCRIPT, data)
-    return ExportResult(Path(out_dir), len(frames), first, last, (last - first) / fps + 1.0,
-                        sizes, time.perf_counter() - t0)
+    drawn = sum(1 for k in frames if k <= previous)
+    return ExportResult(Path(out_dir), drawn, first, previous, (previous - first) / fps + 1.0,
+                        sizes, time.perf_counter() - t0, log.warning("exporting"))
 
 
 def run_export(args: argparse.Namespace) -> int:
@@ -163,19 +193,17 @@ def run_export(args: argparse.Namespace) -> int:
     try:
         if not path.exists():
             raise StateLogError(f"{path}: no such run directory")
-        log = read_state_log(path)
-        if log.truncated:
-            print(f"warning: {log.path}: the file was cut short; exporting steps "
-                  f"{log.first_step}..{log.last_step}", file=sys.stderr, flush=True)
-        result = export_run(log, args.out, every=args.every, fps=args.fps,
+        result = export_run(read_state_log(path), args.out, every=args.every, fps=args.fps,
                             grid_every=args.grid_every)
     except (StateLogError, ExportError, RunDirError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    if result.warning is not None:
+        print(f"warning: {result.warning}", file=sys.stderr, flush=True)
     mb = result.size_bytes / 1e6
     print(f"wrote {result.out_dir}: {result.frames} frames (steps {result.first_step}.."
           f"{result.last_step}), {result.duration_s:.1f} s of playback, {mb:.2f} MB "
           f"({result.sizes[RECORDING_NAME] / 1e6:.2f} MB recording) in {result.seconds:.1f} s")
-    print(f"open it: python -m http.server -d {result.out_dir} 8000, then "
-          f"http://127.0.0.1:8000/?playbackPath={RECORDING_NAME}")
+    print(f"open it: python -m http.server --bind 127.0.0.1 --directory {result.out_dir} 8000, "
+          f"then http://127.0.0.1:8000/?playbackPath={RECORDING_NAME}")
     return 0

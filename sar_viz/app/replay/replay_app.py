@@ -13,8 +13,15 @@ the Mission folder) and jumps on request:
   live rate limit would leave the old one up). `jump_ms` keeps each jump's server-side time.
 
 The widgets that steer a live mission (weights, environment switches, Reset, seed, the scenario
-dropdown) are disabled and their folders hidden, and the Mission folder says so; any mission
-command that still arrives is refused with a notice (a browser can send anything).
+dropdown) are disabled and hidden, and the Mission folder says so; any mission command that
+still arrives is refused with a notice (a browser can send anything). A jump to an event says
+which one it landed on, under the buttons and in a notification.
+
+The log may be damaged or hand-made (a file the user was sent): at start every step's record is
+decoded (the plots' history needs them), and the replay ends before the first one that does not
+decode (one warning line); the grids and scores of a step are decoded before it is drawn, and one
+that does not decode leaves the scene where it was, with the error in the Mission folder, while
+the server goes on serving every client.
 """
 
 from __future__ import annotations
@@ -39,13 +46,23 @@ from sar_viz.app.status import EVENTS_PER_STEP, RECENT_EVENTS
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
 from sar_viz.kinds import profile
-from sar_viz.record import Command, StepRecord
+from sar_viz.record import Command, Event, StepRecord
 from sar_viz.runs.replay import ReplayMission
-from sar_viz.runs.statelog import EVENT_KINDS, StateLog, StateLogError, read_state_log
+from sar_viz.runs.statelog import (
+    EVENT_KINDS,
+    FrameError,
+    StateLog,
+    StateLogError,
+    read_state_log,
+)
 from sar_viz.runs.steering import COMMAND_EVENT, command_types
 
 JUMP_KINDS = (*EVENT_KINDS, COMMAND_EVENT)
 """Event kinds the previous / next event buttons stop at."""
+EVENTS_SHOWN = 3
+"""Events of a step listed after a jump to it (then "and N more")."""
+MESSAGE_CHARS = 160
+"""An event message is cut to this many characters when shown (a log can hold anything)."""
 
 
 @dataclass(frozen=True)
@@ -92,6 +109,15 @@ class _History:
 
 
 def _history(log: StateLog, bipeds: Sequence[str]) -> _History:
+    """Every step's record, once: the first one that does not decode ends the log there
+    (`StateLog.cut_at`; StateLogError when it is the first step, whose grids must decode too)."""
+    k = log.first_step
+    try:
+        log.decode_step(k)
+        for k in log.steps:
+            log.record(k)
+    except FrameError as exc:
+        log.cut_at(k, exc.damage)
     n = len(log.steps)
     steps, t_s = np.zeros(n), np.zeros(n)
     belief, std = np.zeros(n), np.zeros(n)
@@ -136,6 +162,8 @@ class ReplayApp(ViserApp):
         self._history = _history(self.log, walkers)
         self._pending_seek: int | None = None
         self._sender = CommandSender(self.enqueue)
+        self._frame_error = False
+        """The error line shows a step that did not decode (the next good jump clears it)."""
 
     # -- the "mission" -----------------------------------------------------------------------
 
@@ -160,9 +188,9 @@ class ReplayApp(ViserApp):
             widget.disabled = True
         for folder in panels.steering_folders():
             folder.visible = False
-        panels.reset.visible = False
-        panels.scenario_dropdown.visible = False
-        panels.seed.hint = "The recorded run's seed"
+        # What cannot act in a replay is not shown (the recorded seed is in the note).
+        for widget in (panels.reset, panels.seed, panels.scenario_dropdown):
+            widget.visible = False
         panels.step.label = "Next step"
         panels.speed.label = "Playback [steps/s]"
         last = max(log.last_step, log.first_step + 1)  # a slider needs min < max
@@ -176,6 +204,8 @@ class ReplayApp(ViserApp):
             self.next_event = server.gui.add_button(
                 "Next event", icon=viser.Icon.PLAYER_SKIP_FORWARD,
                 hint="Found, picked up, delivered, task change, environment or GUI command")
+            self.event_line = server.gui.add_markdown("", visible=False)
+            """Which event the last previous / next event jump landed on."""
             self.note = server.gui.add_markdown(self._note())
         self.step_slider.on_update(lambda _: self._send(lambda: Seek(int(round(
             gui_mod.clamp(self.step_slider.value, log.first_step, log.last_step,
@@ -198,12 +228,15 @@ class ReplayApp(ViserApp):
                  "Nothing is planned again."]
         if log.first_step > 0:
             lines.append(f"The recording started at step {log.first_step} (mid-mission).")
-        if log.truncated:
+        if log.damage is not None:
+            lines.append(f"The log is damaged at {log.damage.where()}: it ends at step "
+                         f"{log.last_step}.")
+        elif log.truncated:
             lines.append(f"The log was cut short: it ends at step {log.last_step}.")
         elif log.interrupted:
             lines.append("The run was interrupted.")
         lines.append("Weights, Environment, Reset, the seed and the scenario dropdown steer a "
-                     "live mission: hidden or disabled here.")
+                     "live mission: not shown here.")
         return "\n\n".join(lines)
 
     def _send(self, command: Any) -> None:
@@ -252,12 +285,25 @@ class ReplayApp(ViserApp):
         else:
             target = driver.next_event_step(JUMP_KINDS)
         if target is None:
-            self.status.note("no earlier event" if command.direction < 0 else
-                                "no later event")
+            none = "no earlier event" if command.direction < 0 else "no later event"
+            self.status.note(none)
+            self._show_event_line(f"*{none.capitalize()} than step {driver.step_index}.*")
             return
         self.playing = False
         self._pending_seek = None
-        self.jump(target)
+        if self.jump(target).step != target:
+            return  # it did not decode: the error line says so
+        events = [e for e in self.log.events_between(target, target) if e.kind in JUMP_KINDS]
+        title, body = event_summary(target, events)
+        self._show_event_line("\n\n".join([f"**{_plain(title)}**",
+                                             *map(_plain, body.splitlines())]))
+        if self.server is not None:
+            for client in self.server.get_clients().values():
+                client.add_notification(title, body, auto_close_seconds=6.0, color="blue")
+
+    def _show_event_line(self, markdown: str) -> None:
+        self.event_line.content = markdown
+        self.event_line.visible = True
 
     # -- moving through the run (tick thread) -------------------------------------------------
 
@@ -267,6 +313,8 @@ class ReplayApp(ViserApp):
             return
         if driver.step_index >= driver.last_step:
             self.playing = False
+            return
+        if not self._decodes(driver.step_index + 1):
             return
         record = driver.seek(driver.step_index + 1)
         self.ticks += 1
@@ -288,11 +336,33 @@ class ReplayApp(ViserApp):
             with self._atomic():
                 self.scene.refresh_grids(self.driver, None, force=True)
 
+    def _decodes(self, step: int) -> bool:
+        """Whether everything drawn at `step` decodes; if not, the run pauses where it is and
+        the Mission folder shows the one line (file, frame, step) until a good step is shown."""
+        assert self.driver is not None
+        try:
+            self.log.decode_step(step)
+        except StateLogError as exc:
+            self.playing = False
+            self._frame_error = True
+            self.show_error(f"{exc}; still showing step {self.driver.step_index}")
+            self.status.note(f"step {step} does not decode")
+            if self.record is not None:
+                self._sync_slider(self.record.step)
+            return False
+        if self._frame_error:
+            self._frame_error = False
+            self.show_error(None)
+        return True
+
     def jump(self, step: int) -> StepRecord:
-        """Show recorded step `step` (clamped) as the live server showed it then."""
+        """Show recorded step `step` (clamped) as the live server showed it then; a step that
+        does not decode leaves the current one shown (and returns its record)."""
         t0 = time.perf_counter()
         driver, panels, scene = self.driver, self.panels, self.scene
         assert driver is not None and panels is not None and scene is not None
+        if not self._decodes(driver.clamp(step)):
+            return driver.record
         record = driver.seek(step)
         k = record.step
         i = k - driver.log.first_step
@@ -346,9 +416,6 @@ def replay(run_dir: Path | str, host: str = "127.0.0.1", port: int = 8080, *,
     """Serve a recorded run until Ctrl-C, SIGTERM or SIGHUP (what `sar-viz replay` calls).
     StateLogError / ServeError (one line) before anything starts when it cannot."""
     log = read_state_log(run_dir)
-    if log.truncated:
-        print(f"warning: {log.path}: the file was cut short; replaying steps "
-              f"{log.first_step}..{log.last_step}", file=sys.stderr, flush=True)
     token_value = guard.new_token() if token is True else (token or None)
     if guard.is_all_interfaces(host):
         hint = "" if token_value else " (add --token to require the printed URL's token)"
@@ -358,6 +425,9 @@ def replay(run_dir: Path | str, host: str = "127.0.0.1", port: int = 8080, *,
     with _stop_on_signals(stop):
         app = ReplayApp(log, host=host, port=port, allow_origins=allow_origins,
                         token=token_value, steps_per_s=steps_per_s)
+        warning = log.warning("replaying")  # after the app decoded every record
+        if warning is not None:
+            print(f"warning: {warning}", file=sys.stderr, flush=True)
         run_until_stopped(app, stop, f"replaying {str(app.run_dir)!r} (steps "
                                      f"{log.first_step}..{log.last_step})")
 
@@ -375,3 +445,29 @@ def run_replay(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def event_summary(step: int, events: Sequence[Event]) -> tuple[str, str]:
+    """What a jump landed on: a title ("Step 12: found, task_change") and one line per event
+    ("found: S1 found by quad_1"), at most EVENTS_SHOWN of them."""
+    kinds = list(dict.fromkeys(e.kind for e in events))
+    title = f"Step {step}: {', '.join(kinds[:EVENTS_SHOWN]) or 'an event'}"
+    if len(kinds) > EVENTS_SHOWN:
+        title += ", ..."
+    lines = [f"{e.kind}: {_cut(e.message)}" for e in events[:EVENTS_SHOWN]]
+    if len(events) > EVENTS_SHOWN:
+        lines.append(f"and {len(events) - EVENTS_SHOWN} more")
+    return _cut(title), "\n".join(lines)
+
+
+def _cut(text: str) -> str:
+    """One line of at most MESSAGE_CHARS characters."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= MESSAGE_CHARS else line[:MESSAGE_CHARS - 3] + "..."
+
+
+def _plain(text: str) -> str:
+    """Text from the log shown as markdown, literally (no tags, no formatting)."""
+    for ch in "\\`*_[]<>#|~":
+        text = text.replace(ch, "\\" + ch)
+    return text
