@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from sar_viz.config import ROBOT_KINDS, Scenario, WindZoneConfig
+from sar_viz.config import MAX_WIND_ZONES, ROBOT_KINDS, Scenario, WindZoneConfig
 from sar_viz.enums import SubjectStatus
 from sar_viz.estimator.estimator import METRICS_GRID, Estimator
 from sar_viz.estimator.maps import BeliefMap, TerrainMap
@@ -199,6 +199,10 @@ class Mission:
                                  f"got {command.subject!r}")
         elif isinstance(command, AddWindZone):
             _check_wind_zone(command, self.scenario.map.size_m)
+            n = self._wind_zone_count_after_pending()
+            if n >= MAX_WIND_ZONES:  # the scenario loader's bound holds for added zones too
+                raise ValueError(f"AddWindZone: expected at most {MAX_WIND_ZONES} wind zones, "
+                                 f"the mission has {n} already")
         elif isinstance(command, RemoveWindZone):
             n = self._wind_zone_count_after_pending()
             index = command.index
@@ -418,9 +422,13 @@ def _check_wind_zone(command: AddWindZone, size_m: tuple[float, float]) -> None:
     if not ok or not (0.0 <= center[0] <= w and 0.0 <= center[1] <= h):
         raise ValueError(f"AddWindZone.center_m: expected a point inside the map [0, {w:g}] x "
                          f"[0, {h:g}], got {center!r}")
+    # At most the map's diagonal, as the scenario loader's zones: a larger one covers no more,
+    # and the wind test squares it (1e308 overflowed mid-run).
+    diagonal = math.hypot(w, h)
     if not (isinstance(radius, int | float) and not isinstance(radius, bool)
-            and math.isfinite(radius) and radius > 0.0):
-        raise ValueError(f"AddWindZone.radius_m: expected a finite number > 0, got {radius!r}")
+            and math.isfinite(radius) and 0.0 < radius <= diagonal):
+        raise ValueError(f"AddWindZone.radius_m: expected a number in (0, {diagonal:.4g}] (the "
+                         f"map's diagonal), got {radius!r}")
 
 
 def _pick(override: bool | None, default: bool) -> bool:

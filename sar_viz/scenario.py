@@ -131,7 +131,6 @@ import dataclasses
 import json
 import math
 import re
-import tomllib
 import types
 import typing
 from collections.abc import Iterator
@@ -152,6 +151,7 @@ from sar_viz.config import (
 )
 from sar_viz.keys import closest, did_you_mean, join_path, key_text, show_value, unknown_key_detail
 from sar_viz.supervisor.scltl import MAX_FORMULA_CHARS, ScltlError, compile_scltl
+from sar_viz.toml_text import TomlLimits, TomlTextError, parse_toml
 
 __all__ = [
     "ScenarioError",
@@ -161,17 +161,40 @@ __all__ = [
     "load_scenario",
     "scenario_dirs",
     "scenario_from_dict",
+    "scenario_from_text",
     "scenario_to_toml",
 ]
 
 SCENARIO_DIR_NAME = "scenarios"
 """The bundled scenarios: `sar_viz/scenarios/*.toml`, package data of the wheel."""
 
-MAX_FILE_BYTES = 4 * 2**20
-"""Largest scenario file read: 1000 hills and 250 ridges take ~100 kB."""
+MAX_FILE_BYTES = 2**20
+"""Largest scenario file read: 1000 hills, 250 ridges, 64 wind zones and formulas (every explicit
+count at its bound in `sar_viz.config`) take ~110 kB. A megabyte of the TOML the bounds below
+let through parses in under a second of CPU (the slowest: 20 000 table headers of 4 parts,
+0.75 s on the shared machine)."""
 MAX_NESTING = 8
 """Deepest nesting of arrays and tables a scenario has (a number in `terrain.hills[i].center_m`
 is 5 levels down)."""
+MAX_KEY_PARTS = 4
+"""Most dotted parts of one key or table header: the deepest a scenario writes is
+`assignment.biped.w_t = 1` (3), a sweep file `axes.assignment.biped.w_t = [...]` (4).
+`tomllib`'s time grows with the square of a key's parts."""
+MAX_LINE_CHARS = 100_000
+"""Longest line: a 1000-hill inline array written on one line takes ~60 kB."""
+MAX_ENTRIES = 20_000
+"""Most keys, table headers and array items in a file: the ~110 kB scenario above has ~7 300;
+`tomllib` spends 10 to 50 microseconds on each."""
+MAX_TEXT_NESTING = 2 * MAX_NESTING
+"""Arrays and inline tables nested in the text: deeper than MAX_NESTING, so that a value a few
+levels too deep is refused after parsing with its key path; this bound is for `tomllib`, which
+recurses once a level."""
+TEXT_LIMITS = TomlLimits(max_chars=MAX_FILE_BYTES, max_line_chars=MAX_LINE_CHARS,
+                         max_key_parts=MAX_KEY_PARTS, max_nesting=MAX_TEXT_NESTING,
+                         max_entries=MAX_ENTRIES)
+"""What the text of a scenario file (or a sweep file) may hold, checked in one linear scan
+before `tomllib` parses it (`sar_viz.toml_text`: `tomllib`'s time is quadratic in the parts of
+a dotted key)."""
 # Scenario fields a file may not set (the loader fills them in).
 _LOADER_FIELDS = frozenset({"source"})
 # Scenario fields without a dataclass default that a file may still leave out.
@@ -272,7 +295,7 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
                 raise ScenarioError(
                     source, "", f"expected a file of at most {MAX_FILE_BYTES} bytes, got {size}"
                 )
-            text = path.read_text(encoding="utf-8")
+            text = path.read_text(encoding="utf-8")  # a leading BOM is dropped when parsed
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(source, "", f"cannot read the file: {exc}") from None
     else:
@@ -292,15 +315,19 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
     return scenario_from_dict(_parse_toml(text, source), source=source, default_name=stem)
 
 
+def scenario_from_text(text: str, source: str, default_name: str = "scenario") -> Scenario:
+    """A scenario file's text (an upload, say), bounded, parsed and checked as `load_scenario`
+    does a file; `source` names it in messages."""
+    return scenario_from_dict(_parse_toml(text, source), source=source,
+                              default_name=default_name)
+
+
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    """`TEXT_LIMITS` checked, then `tomllib`; ScenarioError naming the file (and the line)."""
     try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:  # tomllib's message carries "(at line L, column C)"
-        raise ScenarioError(source, "", f"TOML syntax error: {exc}") from None
-    except RecursionError:  # tomllib recurses per nested array / inline table
-        raise ScenarioError(
-            source, "", f"TOML nested too deeply (a scenario needs at most {MAX_NESTING} levels)"
-        ) from None
+        return parse_toml(text, TEXT_LIMITS)
+    except TomlTextError as exc:
+        raise ScenarioError(source, "", str(exc)) from None
 
 
 def _looks_like_path(s: str) -> bool:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -326,3 +329,200 @@ def test_hostile_scenarios_give_one_clean_error_line(tmp_path: Path, command: st
         assert f": {key}: " in lines[0] and value in lines[0], lines[0]
     assert elapsed < 60
     assert not (tmp_path / "run").exists(), "nothing is written for a refused scenario"
+
+
+# --- bounded work: what each refusal costs the process that refuses it ------------------------
+
+MAX_REFUSAL_CPU_S = 8.0
+"""CPU seconds a refusal may take (Python, numpy and the CLI's imports are ~2 of them; the
+inputs below took 12 s to hours, or ended in MemoryError, before they were bounded)."""
+MAX_REFUSAL_RSS_MB = 300
+"""Peak memory of a refusing process (the imports are ~100 MB; the dotted key took 1.6 GB)."""
+
+
+@dataclass(frozen=True)
+class Measured:
+    returncode: int
+    stdout: str
+    stderr: str
+    wall_s: float
+    cpu_s: float
+    """User + system time of the sar-viz process."""
+    max_rss_mb: float
+    """Its peak resident memory (ru_maxrss, the same figure getrusage(RUSAGE_CHILDREN) gives)."""
+
+
+def measured(tmp_path: Path, *args: str, timeout: float = 120.0) -> Measured:
+    """`sar-viz ARGS` as a subprocess, with its own rusage: os.wait4 reaps exactly this child,
+    where RUSAGE_CHILDREN would give the largest of every child this test process ever had."""
+    out, err = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    t0 = time.monotonic()
+    with open(out, "w") as o, open(err, "w") as e:
+        proc = subprocess.Popen([sys.executable, "-m", "sar_viz", *args], stdout=o, stderr=e,
+                                cwd=ROOT, env=env)
+    try:
+        deadline = t0 + timeout
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() > deadline:
+                proc.kill()
+                pid, status, usage = os.wait4(proc.pid, 0)
+                pytest.fail(f"sar-viz {' '.join(args)[:200]} still running after {timeout} s")
+            time.sleep(0.02)
+    finally:
+        proc.returncode = 0  # reaped above: Popen must not wait for it again
+    return Measured(os.waitstatus_to_exitcode(status), out.read_text(), err.read_text(),
+                    time.monotonic() - t0, usage.ru_utime + usage.ru_stime,
+                    usage.ru_maxrss / 1024)
+
+
+def assert_one_bounded_line(m: Measured, starts: str, contains: str = "") -> None:
+    lines = m.stderr.strip().splitlines()
+    assert m.returncode == 1, (m.returncode, m.stderr[-2000:])
+    assert len(lines) == 1 and lines[0].startswith(starts), m.stderr[-2000:]
+    assert contains in lines[0] and len(lines[0]) < 400, lines[0]
+    assert m.cpu_s < MAX_REFUSAL_CPU_S, f"{m.cpu_s:.1f} s of CPU"
+    assert m.max_rss_mb < MAX_REFUSAL_RSS_MB, f"{m.max_rss_mb:.0f} MB"
+    print(f"refused in {m.wall_s:.1f} s wall, {m.cpu_s:.1f} s CPU, {m.max_rss_mb:.0f} MB")
+
+
+def test_a_dotted_key_bomb_is_refused_at_once_naming_the_line(tmp_path: Path):
+    """`a.a. ... = 1`: tomllib's time is quadratic in the parts (a 40 kB file: 12 s, 1.6 GB)."""
+    bomb = tmp_path / "bomb.toml"
+    bomb.write_text("# 40 kB\n" + ".".join(["a"] * 20_000) + " = 1\n")
+    m = measured(tmp_path, "check", str(bomb))
+    assert_one_bounded_line(m, f"error: {bomb}: line 2: ",
+                            "expected a key of at most 4 dotted parts, got 20000")
+    upload_sized = tmp_path / "upload_sized.toml"  # 100 000 parts, under the 256 KiB upload
+    upload_sized.write_text(".".join(["a"] * 100_000) + " = 1\n")
+    m = measured(tmp_path, "run", "--scenario", str(upload_sized), "--out",
+                 str(tmp_path / "run"), "--quiet")
+    assert_one_bounded_line(m, f"error: {upload_sized}: line 1: ",
+                            "expected a line of at most 100000 characters, got 200003")
+    assert not (tmp_path / "run").exists()
+
+
+_TEN = "[" + ", ".join(str(k / 10) for k in range(10)) + "]"
+_GRID_KEYS = ("assignment.alpha_b", "assignment.alpha_t", "assignment.biped.w_b",
+              "assignment.biped.w_t", "assignment.biped.w_d", "assignment.quadrotor.w_b",
+              "assignment.quadrotor.w_t", "assignment.quadrotor.w_d", "mpc.target_weight")
+HUGE_SWEEPS = [
+    ("seeds", 'seeds = { count = 1000000000 }\n', "seeds.count: expected an integer in [1, "
+     "1000000]"),
+    ("grid", "seeds = [0]\n[axes]\n" + "".join(f'"{k}" = {_TEN}\n' for k in _GRID_KEYS),
+     "axes: expected a grid of at most 10000 cells"),
+    ("draws", 'seeds = [0]\nrandom = { n = 1000000000 }\n[axes]\n'
+     '"assignment.alpha_b" = { range = [0.0, 3.0] }\n', "random.n: expected an integer in [1, "
+     "10000]"),
+    ("steps", "seeds = [0]\nsteps = 1000000000000\n", "steps: expected an integer in [1, 20000]"),
+    ("seed", "seeds = [9223372036854775808]\n", "seeds[0]: expected a seed (an integer in [0, "
+     "2147483647])"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "message"), HUGE_SWEEPS, ids=[h[0] for h in HUGE_SWEEPS])
+def test_a_sweep_too_large_is_refused_before_it_is_expanded(tmp_path: Path, name: str,
+                                                            text: str, message: str):
+    path = tmp_path / f"{name}.toml"
+    path.write_text('scenario = "tiny"\n' + ("" if name == "steps" else "steps = 5\n") + text)
+    m = measured(tmp_path, "sweep", str(path), "--out", str(tmp_path / "out"), "--quiet")
+    assert_one_bounded_line(m, f"error: {path}: ", message)
+    assert not (tmp_path / "out").exists()
+
+
+def _command(step: int, name: str, args: str) -> str:
+    return f'{{"step": {step}, "command": "{name}", "args": {args}}}\n'
+
+
+_ZONE = '{"center_m": [5.0, 5.0], "radius_m": %s}'
+HOSTILE_COMMANDS = [
+    ("nan", _command(2, "SetAlphas", '{"alpha_b": NaN, "alpha_t": 1.0}'),
+     "line 1: not JSON (NaN is not a JSON number)"),
+    ("nested", _command(2, "SetAlphas", '{"alpha_b": %s, "alpha_t": 1.0}' % (
+        "[" * 100_000 + "]" * 100_000)), "line 1: expected a line of at most 1000 characters"),
+    ("radius", _command(2, "AddWindZone", _ZONE % "1e308"),
+     "line 1: args of AddWindZone: radius_m: expected a positive number <= 5000, got 1e+308"),
+    ("string", _command(2, "SetWeights", '{"kind": "%s", "w_b": 1, "w_t": 1, "w_d": 1}' % (
+        "x" * 5_000_000)), "line 1: expected a line of at most 1000 characters"),
+    ("million", '{"step": 1, "command": "SetAblation"}\n' * 1_000_000,
+     "expected a file of at most 16777216 bytes, got 38000000"),
+    ("wind_zones", _command(2, "AddWindZone", _ZONE % "1.0") * 20_000,
+     "line 65: AddWindZone: expected at most 64 wind zones at once"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "message"), HOSTILE_COMMANDS,
+                         ids=[h[0] for h in HOSTILE_COMMANDS])
+def test_hostile_commands_files_are_refused_before_the_run(tmp_path: Path, name: str, text: str,
+                                                           message: str):
+    path = tmp_path / f"{name}.jsonl"
+    path.write_text(text)
+    m = measured(tmp_path, "run", "--scenario", "tiny", "--steps", "40", "--commands", str(path),
+                 "--out", str(tmp_path / "run"), "--quiet")
+    assert_one_bounded_line(m, f"error: {path}: ", message)
+    assert not (tmp_path / "run").exists(), "refused before the run directory is claimed"
+
+
+@pytest.mark.parametrize("lock", ["99999999999999999999", "1"])
+def test_a_lock_no_live_run_holds_is_taken_over(tmp_path: Path, lock: str):
+    """A pid out of range (an OverflowError once), and the pid of a live process that is no
+    sar-viz run (1: refused for ever once): the run takes the directory over."""
+    out = tmp_path / "run"
+    out.mkdir()
+    lock_path = out / ".sar_viz-run.lock"
+    lock_path.write_text(lock + "\n")
+    m = measured(tmp_path, "run", "--scenario", "tiny", "--steps", "1", "--out", str(out),
+                 "--quiet", "--no-record")
+    assert m.returncode == 0, m.stderr[-2000:]
+    assert "Traceback" not in m.stderr
+    assert json.loads((out / "summary.json").read_text())["steps_run"] == 1
+    assert not lock_path.exists()
+
+
+def test_a_lock_names_its_writer_by_pid_start_time_and_token(tmp_path: Path):
+    from sar_viz.runs.rundir import LOCK_NAME, RunDirError, RunDirLock
+
+    lock_path = tmp_path / LOCK_NAME
+    held = RunDirLock(tmp_path)
+    held.acquire()
+    pid, start, token = lock_path.read_text().split()
+    assert int(pid) == os.getpid() and len(token) == 16
+    assert start == Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    with pytest.raises(RunDirError, match=f"another run \\(pid {pid}\\) is writing"):
+        RunDirLock(tmp_path).acquire()  # the live writer, this very process
+    # Someone else's lock in its place: releasing ours must leave it.
+    lock_path.write_text(f"{pid} {start} someone-elses-token\n")
+    held.release()
+    assert lock_path.exists()
+    old = time.time() - 3600
+    stale = [f"{pid} 999999999999 {token}",  # this pid, but a process started at another time
+             "", "garbage \x00\xff", "-5", "0", "1 2"]
+    for text in stale:
+        lock_path.write_text(text)
+        os.utime(lock_path, (old, old))
+        taker = RunDirLock(tmp_path)
+        taker.acquire()
+        assert lock_path.read_text().split()[2] != token, text
+        taker.release()
+        assert not lock_path.exists()
+    lock_path.write_text("")  # created a moment ago, not yet written: respected
+    with pytest.raises(RunDirError, match="another run \\(starting\\)"):
+        RunDirLock(tmp_path).acquire()
+    # A bare pid (as older versions wrote): held only by a process that runs sar-viz.
+    sleeper = subprocess.Popen(["sleep", "60"])
+    named = subprocess.Popen(["sar-viz", "60"], executable="/bin/sleep")  # argv[0]: sar-viz
+    try:
+        lock_path.write_text(f"{named.pid}\n")
+        with pytest.raises(RunDirError, match=f"another run \\(pid {named.pid}\\)"):
+            RunDirLock(tmp_path).acquire()
+        lock_path.write_text(f"{sleeper.pid}\n")
+        taker = RunDirLock(tmp_path)
+        taker.acquire()
+        taker.release()
+    finally:
+        for proc in (sleeper, named):
+            proc.kill()
+            proc.wait()

@@ -769,6 +769,39 @@ def test_uploads_are_bounded_per_connection_and_garbage_is_one_message(app, capf
     assert_no_traceback(capfd.readouterr().err)
 
 
+def test_an_uploaded_dotted_key_bomb_is_one_line_and_every_client_is_served(app, capfd) -> None:
+    """`a.a. ... = 1` of 100 000 parts is 200 kB, under the upload limit; tomllib alone spent
+    minutes and 9.7 GB on it in the tick thread. Bounded before tomllib sees it, it is one line
+    in the Edit folder, at once, while another client's slider is answered as usual."""
+    import resource
+
+    bombs = [("bomb.toml", ".".join(["a"] * 100_000) + " = 1\n",
+              "bomb.toml: line 1: expected a line of at most 100000 characters, got 200003"),
+             ("short_lines.toml", "x = 1\n" + ".".join(["a"] * 40_000) + " = 1\n",
+              "short_lines.toml: line 2: expected a key of at most 4 dotted parts, got 40000")]
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    mission = app.mission
+    with ViserProbe(app.url).connect() as attacker, ViserProbe(app.url).connect() as other:
+        button = upload_button_uuid(attacker)
+        for i, (name, text, message) in enumerate(bombs):
+            content = text.encode()
+            assert len(content) <= 256 * 1024
+            t0 = time.monotonic()
+            attacker.send(_upload_start(button, f"bomb{i}", len(content), name=name))
+            attacker.send(_upload_part(button, f"bomb{i}", content))
+            other.set_value("alpha_t", 2.5 + i)  # another client, served meanwhile
+            assert other.wait_value("alpha_t", lambda v, i=i: v == 2.5 + i, timeout_s=10.0)
+            assert wait_until(lambda name=name: app.editor.status.problem.startswith(name),
+                              timeout_s=10.0), app.editor.status.problem
+            assert time.monotonic() - t0 < 10.0
+            assert app.editor.status.problem == message
+            settle(app, attacker, other)
+        assert app.mission is mission and not attacker.closed and not other.closed
+    grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024
+    assert grown_mb < 200, f"the server grew by {grown_mb:.0f} MB"
+    assert_no_traceback(capfd.readouterr().err)
+
+
 def test_save_name_typed_by_a_browser_never_leaves_the_directory(tmp_path, capfd) -> None:
     outside = tmp_path / "outside"
     outside.mkdir()

@@ -284,7 +284,7 @@ def test_commands_round_trip_bit_for_bit() -> None:
      '"w_t": 1, "w_d": 1}}', "line 2: args of SetWeights: Expected `float`, got `str`"),
     ('{"step": 3, "command": "Teleport", "args": {}}', "line 2: command: expected one of"),
     ('{"step": 0, "command": "SetAlphas", "args": {"alpha_b": 1, "alpha_t": 1}}',
-     "line 2: step: expected an integer >= 1"),
+     "line 2: step: expected an integer in [1, 2147483647], got 0"),
     ('{"step": 3, "command": "SetAlphas", "args": {"alpha_b": 1, "alpha_t": 1, "z": 2}}',
      "line 2: args of SetAlphas: unknown field 'z'"),
     ("not json", "line 2: not JSON"),
@@ -299,6 +299,123 @@ def test_bad_commands_files_give_one_line(tmp_path: Path, line: str, problem: st
         read_commands(path)
     message = str(info.value)
     assert message.startswith(f"{path}: ") and problem in message and "\n" not in message
+
+
+def _line(step: int, command: str, args: str) -> str:
+    return f'{{"step": {step}, "command": "{command}", "args": {args}}}'
+
+
+_WEIGHTS = '{"kind": "biped", "w_b": %s, "w_t": 1.0, "w_d": 1.0}'
+_DEEP = _line(2, "SetAlphas", '{"alpha_b": %s, "alpha_t": 1}' % ("[" * 100_000 + "]" * 100_000))
+_HUGE = _line(2, "SetWeights", '{"kind": "%s", "w_b": 1, "w_t": 1, "w_d": 1}' % ("x" * 5_000_000))
+# (a line, what the one-line message says after "<file>: line 1: "); each is what no viewer
+# could have recorded, and each once raised a traceback, ran, or echoed itself whole
+BOUNDED_LINES = [
+    (_line(2, "SetWeights", _WEIGHTS % "NaN"), "not JSON (NaN is not a JSON number)"),
+    (_line(2, "SetWeights", _WEIGHTS % "-Infinity"), "not JSON (-Infinity is not a JSON number)"),
+    (_line(2, "SetWeights", _WEIGHTS % "1e999"),
+     "args of SetWeights: w_b: expected a finite number, got inf"),
+    (_line(2, "SetWeights", _WEIGHTS % "20"),  # the GUI's sliders and the loader stop at 10
+     "args of SetWeights: w_b: expected a non-negative number <= 10, got 20.0"),
+    (_line(2, "SetAlphas", '{"alpha_b": -1, "alpha_t": 1}'),
+     "args of SetAlphas: alpha_b: expected a non-negative number, got -1.0"),
+    (_DEEP, f"expected a line of at most 1000 characters, got {len(_DEEP)}"),
+    (_line(2, "SetAlphas", '{"alpha_b": %s, "alpha_t": 1}' % ("[" * 400 + "]" * 400)),
+     "expected JSON nested at most 3 deep (an object, its args, an array in them), got more"),
+    (_line(2, "AddWindZone", '{"center_m": [5.0, 5.0], "radius_m": 1e308}'),
+     "args of AddWindZone: radius_m: expected a positive number <= 5000, got 1e+308"),
+    (_line(2, "AddWindZone", '{"center_m": [1e308, 5.0], "radius_m": 1.0}'),
+     "args of AddWindZone: center_m: expected numbers in [-5000, 5000], got [1e+308, 5.0]"),
+    (_line(2, "RemoveWindZone", f'{{"index": {10**30}}}'),
+     f"args of RemoveWindZone: index: expected an index of a wind zone (0 to 63), got {10**30}"),
+    (_line(10**30, "SetAblation", "{}"),
+     f"step: expected an integer in [1, 2147483647], got {10**30}"),
+    (_line(2, "SetEnvironment", '{"subject": "%s"}' % ("S" * 65)),
+     f"args of SetEnvironment: subject: expected a non-empty string of at most 64 characters, "
+     f"got '{'S' * 65}'"),
+    (_HUGE, f"expected a line of at most 1000 characters, got {len(_HUGE)}"),
+    # a long value within a line is cut in the message, as the loaders cut theirs
+    (_line(2, "SetWeights", '{"kind": "%s", "w_b": 1, "w_t": 1, "w_d": 1}' % ("x" * 900)),
+     "args of SetWeights: kind: expected one of biped, quadrotor, got '" + "x" * 76 + "..."),
+    (_line(2, "x" * 900, "{}"), "command: expected one of AddWindZone, RemoveWindZone, "
+     "SetAblation, SetAlphas, SetEnvironment, SetWeights, got '" + "x" * 76 + "..."),
+]
+
+
+@pytest.mark.parametrize(("line", "problem"), BOUNDED_LINES,
+                         ids=[f"{i}-{p[:20]}" for i, (_, p) in enumerate(BOUNDED_LINES)])
+def test_commands_beyond_what_a_viewer_can_send_are_one_short_line(tmp_path: Path, line: str,
+                                                                   problem: str) -> None:
+    path = tmp_path / "commands.jsonl"
+    path.write_text(line + "\n")
+    with pytest.raises(SteeringError) as info:
+        read_commands(path)
+    assert str(info.value) == f"{path}: line 1: {problem}"
+
+
+def test_the_size_of_a_commands_file_is_bounded_before_it_is_parsed(tmp_path: Path) -> None:
+    from sar_viz.runs.command_log import MAX_COMMANDS, MAX_COMMANDS_FILE_BYTES
+
+    sparse = tmp_path / "sparse.jsonl"
+    with open(sparse, "wb") as f:  # no byte of it is read
+        f.truncate(MAX_COMMANDS_FILE_BYTES + 1)
+    with pytest.raises(SteeringError) as info:
+        read_commands(sparse)
+    assert str(info.value) == (f"{sparse}: expected a file of at most {MAX_COMMANDS_FILE_BYTES} "
+                               f"bytes, got {MAX_COMMANDS_FILE_BYTES + 1}")
+    many = tmp_path / "many.jsonl"
+    many.write_text('{"step": 1, "command": "SetAblation"}\n' * (MAX_COMMANDS + 1))
+    t0 = time.process_time()
+    with pytest.raises(SteeringError) as info:
+        read_commands(many)
+    assert time.process_time() - t0 < 1.0, "counted, not parsed"
+    assert str(info.value) == (f"{many}: expected at most {MAX_COMMANDS} commands (lines), got "
+                               f"{MAX_COMMANDS + 1}")
+    zones = tmp_path / "zones.jsonl"
+    zones.write_text("".join(
+        _line(2, "AddWindZone", '{"center_m": [5.0, 5.0], "radius_m": 1.0}') + "\n"
+        for _ in range(20_000)))
+    with pytest.raises(SteeringError) as info:
+        read_commands(zones)
+    assert str(info.value) == (f"{zones}: line 65: AddWindZone: expected at most 64 wind zones "
+                               "at once (config.MAX_WIND_ZONES), got 65 added and not removed")
+
+
+def test_a_commands_file_with_a_byte_order_mark_reads_as_without(tmp_path: Path) -> None:
+    entries = [ScheduledCommand(2, SetAlphas(1.0, 2.0)), ScheduledCommand(5, SetWeights(
+        "quadrotor", 0.5, 0.0, 2.0))]
+    text = "".join(command_to_json(e) + "\n" for e in entries)
+    path = tmp_path / "commands.jsonl"
+    path.write_text("\ufeff" + text.replace("\n", "\r\n"), encoding="utf-8")
+    assert read_commands(path) == entries
+
+
+def test_the_mission_refuses_zones_beyond_its_map_and_its_count_naming_the_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Within the file's own bounds, but not this scenario's: `tiny` is 10 x 10 m (a 14.14 m
+    diagonal) and `windy` has wind zones of its own, so 64 added zones are too many."""
+    from sar_viz.config import MAX_WIND_ZONES
+    from sar_viz.scenario import load_scenario
+
+    wide = tmp_path / "wide.jsonl"
+    wide.write_text(_line(1, "SetAblation", "{}") + "\n"
+                    + _line(2, "AddWindZone", '{"center_m": [5.0, 5.0], "radius_m": 500}') + "\n")
+    assert cli_main(["run", "--scenario", "tiny", "--commands", str(wide), "--quiet",
+                     "--no-record", "--steps", "4", "--out", str(tmp_path / "a")]) == 1
+    assert capsys.readouterr().err == (
+        f"error: {wide}: line 2: AddWindZone at step 2: AddWindZone.radius_m: expected a number "
+        "in (0, 14.14] (the map's diagonal), got 500.0\n")
+    own = len(load_scenario("windy").environment.wind_zones)
+    assert own > 0
+    many = tmp_path / "many.jsonl"
+    many.write_text("".join(_line(1, "AddWindZone", '{"center_m": [5.0, 5.0], "radius_m": 1}')
+                            + "\n" for _ in range(MAX_WIND_ZONES)))
+    assert cli_main(["run", "--scenario", "windy", "--commands", str(many), "--quiet",
+                     "--no-record", "--steps", "2", "--out", str(tmp_path / "b")]) == 1
+    assert capsys.readouterr().err == (
+        f"error: {many}: line {MAX_WIND_ZONES - own + 1}: AddWindZone at step 1: AddWindZone: "
+        f"expected at most {MAX_WIND_ZONES} wind zones, the mission has {MAX_WIND_ZONES} "
+        "already\n")
 
 
 def test_run_with_bad_commands_says_so_in_one_line(

@@ -678,13 +678,189 @@ def test_deeply_nested_toml_is_one_clean_error(tmp_path):
     with pytest.raises(ScenarioError) as info:
         load_scenario(path)
     assert str(info.value) == (
-        f"{path}: TOML nested too deeply (a scenario needs at most "
-        f"{scenario_module.MAX_NESTING} levels)"
+        f"{path}: line 1: expected arrays and inline tables nested at most "
+        f"{scenario_module.MAX_TEXT_NESTING} deep, got more"
     )
     tables = tmp_path / "tables.toml"
     tables.write_text("x = " + "{a = " * 3000 + "1" + "}" * 3000 + "\n")
-    with pytest.raises(ScenarioError, match="nested too deeply"):
+    with pytest.raises(ScenarioError, match="tables.toml: line 1: expected arrays and inline "
+                                            "tables nested at most 16 deep"):
         load_scenario(tables)
+
+
+# --- the text, bounded before tomllib parses it --------------------------------------------------
+
+_PARTS = 20_000  # tomllib alone: ~10 s and 1.5 GB for one such key (quadratic in the parts)
+_BOMB = ".".join(["a"] * _PARTS)
+_FILLER = 'description = "two lines before"\n# a comment with "quotes" and [brackets]\n'
+_STRINGS = ('a = """ends "" here\\""" [x]\n"""\n'  # a multi-line string holding quotes
+            "b = ''''x'''''\n"  # a literal one ending in quotes
+            "c = 'lit\\'\n")  # no escapes in literal strings
+
+# (name, text, the message after "<file>: ")
+TEXT_BOMBS = [
+    ("dotted_key", _FILLER + _BOMB + " = 1\n",
+     f"line 3: expected a key of at most 4 dotted parts, got {_PARTS}"),
+    ("header", _FILLER + f"[{_BOMB}]\n",
+     f"line 3: expected a key of at most 4 dotted parts, got {_PARTS}"),
+    ("array_of_tables", f"[[{_BOMB}]]\n",
+     f"line 1: expected a key of at most 4 dotted parts, got {_PARTS}"),
+    ("inline_table", f"x = [1, {{b = 2}}, {{c = 3, {_BOMB} = 1}}]\n",
+     f"line 1: expected a key of at most 4 dotted parts, got {_PARTS}"),
+    ("quoted_parts", ".".join(['"a.b"', "'c'"] * 5000) + " = 1\n",
+     "line 1: expected a key of at most 4 dotted parts, got 10000"),
+    ("after_strings", _STRINGS + _BOMB + " = 1\n",
+     f"line 5: expected a key of at most 4 dotted parts, got {_PARTS}"),
+    ("after_array", "a = [\n  1, # [\n  [2, 3],\n]\n" + _BOMB + " = 1\n",
+     f"line 5: expected a key of at most 4 dotted parts, got {_PARTS}"),
+    ("five_parts", "a.b.c.d.e = 1\n", "line 1: expected a key of at most 4 dotted parts, got 5"),
+    ("arrays", "x = " + "[" * 17 + "]" * 17 + "\n",
+     "line 1: expected arrays and inline tables nested at most 16 deep, got more"),
+    ("entries", "".join(f"k{i} = {i}\n" for i in range(20_001)),
+     "line 20001: expected at most 20000 keys, table headers and array items in all, got more"),
+    ("items", "x = [" + "0, " * 20_001 + "]\n",
+     "line 1: expected at most 20000 keys, table headers and array items in all, got more"),
+    ("long_line", _FILLER + 'x = "' + "a" * 100_000 + '"\n',
+     "line 3: expected a line of at most 100000 characters, got 100006"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "message"), TEXT_BOMBS, ids=[b[0] for b in TEXT_BOMBS])
+def test_text_beyond_the_bounds_is_one_line_naming_the_line_at_once(tmp_path, name, text,
+                                                                   message):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    t0 = time.process_time()
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert time.process_time() - t0 < 1.0, "checked in linear time, before tomllib"
+    assert str(info.value) == f"{path}: {message}"
+
+
+# Valid TOML that a scan which misread strings, comments or keys would refuse or misparse
+# (LQ and DQ stand for three single and three double quotes).
+TRICKY_TOML = "\ufeff" + r"""# a comment with a.b.c.d.e = 1 and "a quote
+"a.b.c.d.e.f" = 1
+'x.y.z.w.v' = "a.b.c.d.e = 1 [ { # "
+s1 = "esc \" quote \\" # trailing [
+s2 = 'lit \'
+s3 = DQ
+multi "" line \DQ still in
+[not.a.header.at.all]
+DQ
+s4 = LQlit ''a.b.c.d.e = 1'' LQ''
+s5 = DQends with quotesDQ""
+a.b."c.d".e = 1
+empty = {}
+inline = { k = 1, n.m = { o = [1, {p = 2}] }, q = "}" }
+arr = [ # a comment ] {
+  1.5, 2e3,
+  [ "]" , '[' ],
+  {x = 1},
+]
+date = 1979-05-27T07:32:00Z
+[ t . "u" ]  # a header with spaces
+v = 1
+[[aot.x]]
+[[aot.x]]
+w = [[[[[[[[[[[[[[[[1]]]]]]]]]]]]]]]]
+""".replace("LQ", "'" * 3).replace("DQ", '"' * 3)
+
+
+def test_text_within_the_bounds_parses_exactly_as_tomllib_does():
+    from sar_viz.toml_text import parse_toml
+
+    texts = [TRICKY_TOML, TRICKY_TOML.replace("\n", "\r\n")]
+    texts += [p.read_text() for p in sorted(REPO_SCENARIOS.glob("*.toml"))]
+    for text in texts:
+        assert parse_toml(text, scenario_module.TEXT_LIMITS) == tomllib.loads(
+            text.removeprefix("\ufeff"))
+
+
+def test_the_largest_scenario_the_bounds_admit_is_within_the_text_bounds(tmp_path):
+    base = load_scenario("large_area")
+    hills = tuple(config_module.HillConfig((1.0 + i % 90, 1.0 + i // 90), 0.5, 1.5)
+                  for i in range(config_module.MAX_HILLS))
+    ridges = tuple(config_module.RidgeConfig((1.0, 1.0 + i / 10), (20.0, 2.0 + i / 10), 0.3, 1.0)
+                   for i in range(config_module.MAX_RIDGES))
+    zones = tuple(config_module.WindZoneConfig((5.0 + i, 5.0), 1.0)
+                  for i in range(config_module.MAX_WIND_ZONES))
+    big = dataclasses.replace(
+        base, terrain=dataclasses.replace(base.terrain, hills=hills, ridges=ridges),
+        environment=dataclasses.replace(base.environment, wind_zones=zones))
+    path = tmp_path / "big.toml"
+    path.write_text(scenario_to_toml(big))
+    assert load_scenario(path) == dataclasses.replace(big, source=str(path))
+
+
+def _random_key(rng: random.Random, parts: int) -> str:
+    words = ["a", "b_1", "-c", '"d.e"', "'f g'", '"h\\"i"', "3"]
+    return rng.choice([".", " . "]).join(rng.choice(words) for _ in range(parts))
+
+
+def _random_value(rng: random.Random, depth: int) -> str:
+    pick = rng.randrange(6 if depth < 3 else 3)
+    if pick == 0:
+        return rng.choice(["1", "-2.5e3", "true", "1979-05-27", "0x1F", "inf"])
+    if pick == 1:
+        return rng.choice(['"x.y.z.w.v = 1"', "'[{'", '"#"', '"\\""', "'''a\nb'''",
+                           '"""c"\n"""'])
+    if pick == 2:
+        return "{}"
+    items = [_random_value(rng, depth + 1) for _ in range(rng.randrange(4))]
+    if pick == 3:
+        return "[" + rng.choice([", ", ",\n  "]).join(items) + "]"
+    if pick == 4:
+        return "[" + ", ".join(items) + (", " if items else "") + "]"
+    keys = [f"k{i}" for i in range(len(items))]
+    return "{" + ", ".join(f"{k} = {v}" for k, v in zip(keys, items, strict=True)) + "}"
+
+
+def test_random_documents_are_refused_exactly_when_a_key_has_too_many_parts():
+    """Generated TOML, keys of 1 to 6 parts (quoted ones holding dots) in every place a key
+    stands: refused iff one has more than MAX_KEY_PARTS, else parsed as tomllib does."""
+    from sar_viz.toml_text import TomlTextError, parse_toml
+
+    rng = random.Random(4)
+    compared = {"refused": 0, "parsed": 0}
+    for _ in range(400):
+        lines, most = [], 0
+        for i in range(rng.randrange(1, 6)):
+            parts = rng.randrange(1, 7)
+            where = rng.randrange(3)
+            if where == 0:  # a header: its own parts and the table's name
+                lines.append(f"[{_random_key(rng, parts)}.t{i}]")
+                lines.append(f"v = {_random_value(rng, 0)}")
+                parts += 1
+            elif where == 1:
+                lines.append(f"x{i}.{_random_key(rng, parts - 1)} = {_random_value(rng, 0)}"
+                             if parts > 1 else f"x{i} = {_random_value(rng, 0)}")
+            else:  # in an inline table
+                lines.append(f"y{i} = {{ {_random_key(rng, parts)} = {_random_value(rng, 0)} }}")
+            most = max(most, parts)
+        text = "\n".join(lines) + "\n"
+        try:
+            reference = tomllib.loads(text)
+        except tomllib.TOMLDecodeError:
+            continue  # the generator's keys may clash; only valid documents are compared
+        try:
+            parsed = parse_toml(text, scenario_module.TEXT_LIMITS)
+        except TomlTextError as exc:
+            assert most > scenario_module.MAX_KEY_PARTS, (text, exc)
+            assert "dotted parts" in str(exc)
+            compared["refused"] += 1
+        else:
+            assert most <= scenario_module.MAX_KEY_PARTS, text
+            assert parsed == reference
+            compared["parsed"] += 1
+    assert min(compared.values()) > 50, compared
+
+
+def test_a_leading_byte_order_mark_is_accepted(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_text("\ufeff" + (REPO_SCENARIOS / "tiny.toml").read_text(), encoding="utf-8")
+    assert load_scenario(path) == dataclasses.replace(load_scenario("tiny"), source=str(path),
+                                                      name="bom")
 
 
 def test_a_huge_file_is_refused_before_reading(tmp_path):

@@ -157,18 +157,58 @@ random = { n = 30 }
     assert sweep.random_n == 30 and len(sweep.cells) == 2
 
 
+_TEN = "[" + ", ".join(str(k / 10) for k in range(10)) + "]"
+_AXES = ("assignment.alpha_b", "assignment.alpha_t", "assignment.biped.w_b",
+         "assignment.biped.w_t", "assignment.biped.w_d", "assignment.quadrotor.w_b",
+         "assignment.quadrotor.w_t", "assignment.quadrotor.w_d", "mpc.target_weight")
+_GRID = "".join(f'"{key}" = {_TEN}\n' for key in _AXES)
+# The sweep's size, checked from the axes' lengths, the seeds and the draws before any cell is
+# built or any seed listed (each of these once ended in a MemoryError or a growing hang).
+SIZE_BOUNDS = [
+    ('scenario = "tiny"\nseeds = { count = 1000000000 }', "seeds.count: expected an integer in "
+     "[1, 1000000] (the most runs a sweep has), got 1000000000"),
+    ('scenario = "tiny"\nseeds = { count = 10, start = 2147483640 }',
+     "seeds: expected seeds of at most 2147483647, got start + count - 1 = 2147483649"),
+    ('scenario = "tiny"\nseeds = [9223372036854775808]',
+     "seeds[0]: expected a seed (an integer in [0, 2147483647]), got 9223372036854775808"),
+    ('scenario = "tiny"\nseeds = [0]\nsteps = 1000000000000',
+     "steps: expected an integer in [1, 20000] (the scenario loader's bound on "
+     "mission.max_steps), got 1000000000000"),
+    ('scenario = "tiny"\nseeds = [0]\nrandom = { n = 1000000000 }\n[axes]\n'
+     '"assignment.alpha_b" = { range = [0.0, 3.0] }',
+     "random.n: expected an integer in [1, 10000] (draws, each a cell at most), got 1000000000"),
+    ('scenario = "tiny"\nseeds = [0]\nrandom = { n = 5, seed = 4294967296 }\n[axes]\n'
+     '"assignment.alpha_b" = { range = [0.0, 3.0] }',
+     "random.seed: expected a seed (an integer in [0, 2147483647]), got 4294967296"),
+    ('scenario = "tiny"\nseeds = [0]\n[axes]\n' + _GRID,
+     "axes: expected a grid of at most 10000 cells (the product of the axes' lengths), got "
+     "10 x 10 x 10 x 10 x 10 x 10 x 10 x 10 x 10 = 1000000000"),
+    ('scenario = "tiny"\nseeds = { count = 20000 }\n[axes]\n' + _GRID.split("\n", 2)[0] + "\n"
+     + _GRID.split("\n", 2)[1],
+     "seeds: expected at most 1000000 runs (cells x seeds), got 100 x 20000 = 2000000"),
+    ('scenario = "tiny"\nseeds = { count = 101 }\nrandom = { n = 10000 }\n[axes]\n'
+     '"assignment.alpha_b" = { range = [0.0, 3.0] }',
+     "seeds: expected at most 1000000 runs (cells x seeds), got 10000 x 101 = 1010000"),
+    # the text is bounded before it is parsed, as a scenario file's is
+    ('scenario = "tiny"\nseeds = [0]\n' + ".".join(["a"] * 20_000) + " = 1",
+     "line 3: expected a key of at most 4 dotted parts, got 20000"),
+]
+
 BAD = [
     ('seed = [0]\nscenario = "tiny"', "seed: unknown key; did you mean 'seeds'?"),
     ('scenario = "tinny"\nseeds = [0]', "scenario: tinny: no such scenario; did you mean 'tiny'?"),
     ('scenario = "tiny"', "seeds: missing required key"),
-    ('scenario = "tiny"\nseeds = [0, -1]', "seeds[1]: expected a non-negative integer, got -1"),
-    ('scenario = "tiny"\nseeds = { count = 0 }', "seeds.count: expected a positive integer, got 0"),
+    ('scenario = "tiny"\nseeds = [0, -1]',
+     "seeds[1]: expected a seed (an integer in [0, 2147483647]), got -1"),
+    ('scenario = "tiny"\nseeds = { count = 0 }',
+     "seeds.count: expected an integer in [1, 1000000] (the most runs a sweep has), got 0"),
     ('scenario = "tiny"\nseeds = { cuont = 3 }', "seeds.cuont: unknown key; did you mean 'count'?"),
     # an absent value is named (as the scenario loader names it), not shown as nothing at all
     ('scenario = "tiny"\nseeds = { start = 1 }',
-     "seeds.count: expected a positive integer, got nothing"),
+     "seeds.count: expected an integer in [1, 1000000] (the most runs a sweep has), got nothing"),
     ('scenario = "tiny"\nseeds = [0]\nsteps = "10"',
-     "steps: expected a positive integer, got '10'"),
+     "steps: expected an integer in [1, 20000] (the scenario loader's bound on "
+     "mission.max_steps), got '10'"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"assignment.alpha_bb" = [1.0]',
      "axes.\"assignment.alpha_bb\": unknown key; did you mean 'assignment.alpha_b'?"),
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"options.conflict_resolutoin" = [true]',
@@ -201,6 +241,7 @@ BAD = [
     ('scenario = "tiny"\nseeds = [0]\nrandom = { n = 5 }\n[axes]\n'
      '"mpc.horizon" = { range = [9, 5] }',
      "axes.\"mpc.horizon\".range: expected min <= max, got [9, 5]"),
+    *SIZE_BOUNDS,
     # each value alone is fine; together the loader refuses the cell (d_lower > d_upper)
     ('scenario = "tiny"\nseeds = [0]\n[axes]\n"mpc.d_lower_m" = [0.9, 1.5]\n'
      '"mpc.d_upper_m" = [2.0, 1.2]',
@@ -221,6 +262,25 @@ def test_bad_sweep_files_give_one_line_naming_file_and_key(tmp_path: Path, text:
     err = capsys.readouterr().err
     assert err.strip() == f"error: {info.value}"
     assert not (tmp_path / "out").exists()  # nothing ran, nothing was written
+
+
+def test_a_sweep_file_with_a_byte_order_mark_reads_as_without(tmp_path: Path):
+    plain = load_sweep(_write(tmp_path, SWEEP, "plain.toml"))
+    path = tmp_path / "bom.toml"
+    path.write_text("\ufeff" + SWEEP, encoding="utf-8")
+    assert dataclasses.replace(load_sweep(path), source=plain.source) == plain
+
+
+def test_a_huge_sweep_file_is_refused_before_it_is_read(tmp_path: Path):
+    from sar_viz.scenario import MAX_FILE_BYTES
+
+    path = tmp_path / "huge.toml"
+    with open(path, "wb") as f:  # sparse: the size alone refuses it
+        f.truncate(MAX_FILE_BYTES + 1)
+    with pytest.raises(ScenarioError) as info:
+        load_sweep(path)
+    assert str(info.value) == (f"{path}: expected a file of at most {MAX_FILE_BYTES} bytes, "
+                               f"got {MAX_FILE_BYTES + 1}")
 
 
 def test_a_refused_value_carries_the_scenario_loaders_own_message(tmp_path: Path):

@@ -8,9 +8,13 @@ writes the summary and says whether the run was interrupted.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import os
+import re
+import secrets
 import shutil
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +39,14 @@ RUN_FILES = ("metrics.csv", "events.jsonl", "summary.json", "scenario.toml", "pl
 """What a run writes into its directory (and what `--overwrite` replaces; nothing else is
 touched)."""
 LOCK_NAME = ".sar_viz-run.lock"
-"""Held (with the writer's pid) while a run writes its directory."""
+"""Held while a run writes its directory: `<pid> <start> <token>`, the writer's pid, its start
+time (/proc/<pid>/stat, `-` where there is no /proc) and a random token."""
+MAX_PID = 2**31 - 1
+"""Largest pid a lock may name (pid_t); a larger number is no process's."""
+LOCK_READ_BYTES = 256
+"""A lock is read up to this many bytes (`<pid> <start> <token>` takes ~50)."""
+LOCK_WRITE_GRACE_S = 10.0
+"""An empty lock this young is being written (created, not yet filled) and is respected."""
 
 
 def holds_run(out_dir: Path) -> bool:
@@ -54,42 +65,83 @@ def fresh_run_dir(base: Path) -> Path:
 
 
 class RunDirLock:
-    """An exclusive claim on a run directory: a lock file created with O_EXCL holding the pid.
+    """An exclusive claim on a run directory: a lock file created with O_EXCL holding the
+    writer's pid, its start time and a random token.
 
-    A lock left by a process that no longer exists (killed with SIGKILL) is taken over."""
+    A lock whose writer is gone is taken over: its pid names no process, or a process that
+    started at another time than the writer did (the pid was reused), or (a lock holding only a
+    pid, as older versions wrote) a process that is no sar-viz; so is a lock that holds no pid
+    at all. Where there is no /proc, a live pid is taken for the writer."""
 
     def __init__(self, out_dir: Path) -> None:
         self.path = Path(out_dir) / LOCK_NAME
         self._held = False
+        self._token = secrets.token_hex(8)
 
     def acquire(self) -> None:
         for _ in range(2):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
-                pid = self._owner()
-                if pid is not None and _alive(pid):
+                seen = self._read()
+                if seen is None:
+                    continue  # gone meanwhile
+                holder = _holder(seen, self.path)
+                if holder is not None:
                     raise RunDirError(
-                        f"{self.path.parent}: another run (pid {pid}) is writing this "
+                        f"{self.path.parent}: another run ({holder}) is writing this "
                         "directory; choose another --out") from None
-                self.path.unlink(missing_ok=True)  # stale: its writer is gone
+                if self._read() == seen:  # stale, and still the same lock: take it over
+                    self.path.unlink(missing_ok=True)
                 continue
             with os.fdopen(fd, "w") as f:
-                f.write(f"{os.getpid()}\n")
+                f.write(f"{os.getpid()} {_start_time(os.getpid()) or '-'} {self._token}\n")
             self._held = True
             return
         raise RunDirError(f"{self.path.parent}: could not lock the directory")
 
-    def _owner(self) -> int | None:
+    def _read(self) -> str | None:
+        """The lock's text, or None if there is no lock; RunDirError if it cannot be read (a
+        lock that cannot be read is never taken over)."""
         try:
-            return int(self.path.read_text().strip() or "0") or None
-        except (OSError, ValueError):
+            with open(self.path, "rb") as f:
+                return f.read(LOCK_READ_BYTES).decode("ascii", "replace")
+        except FileNotFoundError:
             return None
+        except OSError as exc:
+            raise RunDirError(f"{self.path.parent}: cannot read its lock {LOCK_NAME} "
+                              f"({exc.strerror or exc}); choose another --out") from None
 
     def release(self) -> None:
         if self._held:
-            self.path.unlink(missing_ok=True)
             self._held = False
+            try:
+                seen = self._read()
+            except RunDirError:
+                return
+            if seen is not None and self._token in seen:  # never another run's lock
+                self.path.unlink(missing_ok=True)
+
+
+def _holder(lock_text: str, path: Path) -> str | None:
+    """The live run that holds a lock reading `lock_text` (`pid 123`), or None if it is
+    stale."""
+    fields = lock_text.split()
+    if not fields:
+        try:  # created and not yet written, or left empty by a crash
+            young = time.time() - path.stat().st_mtime < LOCK_WRITE_GRACE_S
+        except OSError:
+            young = False
+        return "starting" if young else None
+    pid = int(fields[0]) if re.fullmatch(r"[0-9]{1,10}", fields[0]) else 0
+    if not 1 <= pid <= MAX_PID or not _alive(pid):
+        return None
+    if len(fields) >= 3:  # `<pid> <start> <token>`
+        start = _start_time(pid)
+        same = start is None or fields[1] in ("-", start)
+        return f"pid {pid}" if same else None
+    # a bare pid (an older lock): the process must be a sar-viz one
+    return f"pid {pid}" if _runs_sar_viz(pid) is not False else None
 
 
 def _alive(pid: int) -> bool:
@@ -100,6 +152,31 @@ def _alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _start_time(pid: int) -> str | None:
+    """When process `pid` started (clock ticks since boot, field 22 of /proc/<pid>/stat); None
+    where /proc cannot tell."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        # the command name (field 2) is in parentheses and may hold spaces: count after it
+        return stat[stat.rindex(")") + 2:].split()[19]
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _runs_sar_viz(pid: int) -> bool | None:
+    """Whether process `pid` runs sar-viz (`sar-viz ...`, `python -m sar_viz ...`), from its
+    /proc/<pid>/cmdline; None where /proc cannot tell."""
+    try:
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()[:4096]
+    except OSError:
+        return None
+    args = raw.decode("utf-8", "replace").split("\0")
+    if any(os.path.basename(a) == "sar-viz" for a in args[:2]):
+        return True
+    return any(a == "-m" and b.split(".")[0] == "sar_viz"
+               for a, b in itertools.pairwise(args))
 
 
 def event_dict(event: Any) -> dict[str, Any]:

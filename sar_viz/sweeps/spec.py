@@ -13,7 +13,11 @@ A sweep file (TOML) names a scenario, the seeds, a step limit and the axes::
 A `random = { n = 200, seed = 0 }` table replaces the grid by n draws: each axis draws one of
 its listed values, or uniformly from `{ range = [min, max] }` (integers if both ends are).
 
-Every key and every cell is checked before anything runs (each cell by `cells.CellBuilder`).
+Every key and every cell is checked before anything runs (each cell by `cells.CellBuilder`),
+and the sweep's size before any cell is built or any seed listed: the file's text against the
+scenario loader's `TEXT_LIMITS`, then seeds in [0, MAX_SEED], steps <= MAX_STEPS, at most
+`MAX_SWEEP_CELLS` cells (a grid's size is the product of its axes' lengths, computed from the
+lengths) or draws, and at most `MAX_SWEEP_RUNS` runs (cells x seeds).
 Errors are `SweepError`s (a `ScenarioError`): one line, file, key, value.
 """
 
@@ -21,7 +25,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,17 +32,28 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from sar_viz.config import Scenario
+from sar_viz.config import MAX_SEED, MAX_STEPS, Scenario
 from sar_viz.keys import key_path, show_value, unknown_key_detail
-from sar_viz.scenario import ScenarioError, load_scenario
+from sar_viz.scenario import MAX_FILE_BYTES, TEXT_LIMITS, ScenarioError, load_scenario
 from sar_viz.sweeps.cells import Cell, CellBuilder, axis_path, cell_text
 from sar_viz.sweeps.engine import Task
 from sar_viz.sweeps.errors import SweepError
 from sar_viz.sweeps.table import table_columns
+from sar_viz.toml_text import TomlTextError, parse_toml
 
-__all__ = ["TOP_KEYS", "Axis", "Sweep", "load_sweep", "sweep_from_dict"]
+__all__ = ["MAX_SWEEP_CELLS", "MAX_SWEEP_RUNS", "TOP_KEYS", "Axis", "Sweep", "load_sweep",
+           "sweep_from_dict"]
 
 TOP_KEYS = ("scenario", "description", "seeds", "steps", "axes", "random")
+
+MAX_SWEEP_CELLS = 10_000
+"""Cells of a grid, and draws of a random sweep. Every cell's scenario is built and checked
+when the file is read, before anything runs: a paper_default cell takes ~4 ms and 12 KiB, one
+with 1000 hills ~0.2 s and 170 KiB (10 000 of those: half an hour and 1.7 GB), and every cell
+is at least one mission per seed."""
+MAX_SWEEP_RUNS = 1_000_000
+"""Runs (cells x seeds): one task each in memory when the sweep starts and one row each in
+runs.csv; a million missions is months on two cores, and weeks on a hundred."""
 
 
 @dataclass(frozen=True)
@@ -93,11 +107,17 @@ def load_sweep(path: str | Path) -> Sweep:
     if not p.is_file():
         raise SweepError(source, "", "no such sweep file")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise SweepError(source, "", f"expected a file of at most {MAX_FILE_BYTES} bytes, "
+                                         f"got {size}")
+        text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepError(source, "", f"cannot read the file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(source, "", f"TOML syntax error: {exc}") from None
+    try:
+        data = parse_toml(text, TEXT_LIMITS)  # bounded as a scenario file is; a BOM dropped
+    except TomlTextError as exc:
+        raise SweepError(source, "", str(exc)) from None
     return sweep_from_dict(data, source=source, base_dir=p.parent)
 
 
@@ -116,13 +136,16 @@ def sweep_from_dict(data: dict[str, Any], source: str = "<dict>",
         raise SweepError(source, "description", f"expected a string, got {show_value(description)}")
     seeds = _seeds(source, data.get("seeds"))
     steps = data.get("steps", scenario.mission.max_steps)
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
-        raise SweepError(source, "steps", f"expected a positive integer, got {show_value(steps)}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        raise SweepError(source, "steps", f"expected an integer in [1, {MAX_STEPS}] (the "
+                                          f"scenario loader's bound on mission.max_steps), got "
+                                          f"{show_value(steps)}")
     random_n, random_seed = _random(source, data.get("random"))
     axes = _axes(source, data.get("axes", {}), random_n is not None)
     if random_n is not None and not axes:
         raise SweepError(source, "random", "expected at least one axis to draw ([axes]), "
                                            "got none")
+    _check_size(source, axes, random_n, len(seeds))
     builder = CellBuilder(source, scenario)
     for axis in axes:  # each value on its own first: the message can point at it
         for i, value in enumerate(axis.values):
@@ -175,23 +198,65 @@ def _seeds(source: str, value: Any) -> tuple[int, ...]:
             if key not in ("count", "start"):
                 _unknown(source, key, ["count", "start"], "seeds")
         count, start = value.get("count"), value.get("start", 0)
-        if isinstance(count, bool) or not isinstance(count, int) or count <= 0:
-            raise SweepError(source, "seeds.count",
-                             f"expected a positive integer, got {show_value(count)}")
-        if isinstance(start, bool) or not isinstance(start, int) or start < 0:
-            raise SweepError(source, "seeds.start",
-                             f"expected a non-negative integer, got {show_value(start)}")
+        if isinstance(count, bool) or not isinstance(count, int) or \
+                not 1 <= count <= MAX_SWEEP_RUNS:
+            raise SweepError(source, "seeds.count", f"expected an integer in [1, "
+                                                    f"{MAX_SWEEP_RUNS}] (the most runs a sweep "
+                                                    f"has), got {show_value(count)}")
+        if not _is_seed(start):
+            raise SweepError(source, "seeds.start", f"expected a seed (an integer in [0, "
+                                                    f"{MAX_SEED}]), got {show_value(start)}")
+        if start + count - 1 > MAX_SEED:
+            raise SweepError(source, "seeds", f"expected seeds of at most {MAX_SEED}, got "
+                                              f"start + count - 1 = {start + count - 1}")
         return tuple(range(start, start + count))
     if not isinstance(value, list) or not value:
         raise SweepError(source, "seeds", "expected a non-empty array of seeds or "
                                           f"{{ count = N, start = 0 }}, got {show_value(value)}")
+    seen: set[int] = set()
     for i, s in enumerate(value):
-        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-            raise SweepError(source, f"seeds[{i}]",
-                             f"expected a non-negative integer, got {show_value(s)}")
-        if s in value[:i]:
+        if not _is_seed(s):
+            raise SweepError(source, f"seeds[{i}]", f"expected a seed (an integer in [0, "
+                                                    f"{MAX_SEED}]), got {show_value(s)}")
+        if s in seen:
             raise SweepError(source, f"seeds[{i}]", f"expected distinct seeds, got {s} twice")
+        seen.add(s)
     return tuple(value)
+
+
+def _is_seed(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_SEED
+
+
+def _check_size(source: str, axes: list[Axis], random_n: int | None, n_seeds: int) -> None:
+    """At most MAX_SWEEP_CELLS cells and MAX_SWEEP_RUNS runs, from the axes' lengths (the grid
+    is never built to be counted)."""
+    if random_n is None:
+        cells = 1
+        for axis in axes:
+            cells *= len(axis.values)
+            if cells > MAX_SWEEP_CELLS:  # stop multiplying: the bound is passed already
+                lengths = " x ".join(str(len(a.values)) for a in axes)
+                raise SweepError(source, "axes", f"expected a grid of at most "
+                                                 f"{MAX_SWEEP_CELLS} cells (the product of the "
+                                                 f"axes' lengths), got "
+                                                 f"{_cut(lengths)} = {_grid_size(axes)}")
+    else:
+        cells = random_n  # the most cells its draws can make
+    if cells * n_seeds > MAX_SWEEP_RUNS:
+        raise SweepError(source, "seeds", f"expected at most {MAX_SWEEP_RUNS} runs (cells x "
+                                          f"seeds), got {cells} x {n_seeds} = "
+                                          f"{cells * n_seeds}")
+
+
+def _grid_size(axes: list[Axis]) -> str:
+    """The grid's size for a message: exact while short, else its order of magnitude."""
+    log10 = sum(math.log10(len(a.values)) for a in axes)
+    return str(math.prod(len(a.values) for a in axes)) if log10 < 30 else f"~10^{log10:.0f}"
+
+
+def _cut(text: str, limit: int = 60) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _random(source: str, value: Any) -> tuple[int | None, int]:
@@ -204,11 +269,13 @@ def _random(source: str, value: Any) -> tuple[int | None, int]:
         if key not in ("n", "seed"):
             _unknown(source, key, ["n", "seed"], "random")
     n, seed = value.get("n"), value.get("seed", 0)
-    if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
-        raise SweepError(source, "random.n", f"expected a positive integer, got {show_value(n)}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SweepError(source, "random.seed",
-                         f"expected a non-negative integer, got {show_value(seed)}")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_SWEEP_CELLS:
+        raise SweepError(source, "random.n", f"expected an integer in [1, {MAX_SWEEP_CELLS}] "
+                                             f"(draws, each a cell at most), got "
+                                             f"{show_value(n)}")
+    if not _is_seed(seed):
+        raise SweepError(source, "random.seed", f"expected a seed (an integer in [0, "
+                                                f"{MAX_SEED}]), got {show_value(seed)}")
     return n, seed
 
 
@@ -253,10 +320,12 @@ def _axes(source: str, table: Any, random: bool) -> list[Axis]:
             raise SweepError(source, path, f"expected an array of values, got {show_value(value)}")
         if not value:
             raise SweepError(source, path, "expected a non-empty array of values, got []")
+        texts: set[str] = set()
         for i, v in enumerate(value):
-            if cell_text(v) in [cell_text(w) for w in value[:i]]:
+            if cell_text(v) in texts:
                 raise SweepError(source, f"{path}[{i}]",
                                  f"expected distinct values, got {show_value(v)} twice")
+            texts.add(cell_text(v))
         axes.append(Axis(key, tuple(value)))
     return axes
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -51,7 +50,8 @@ from sar_viz.config import (
     SubjectConfig,
     WindZoneConfig,
 )
-from sar_viz.scenario import ScenarioError, scenario_from_dict, scenario_to_toml
+from sar_viz.scenario import ScenarioError, scenario_to_toml
+from sar_viz.scenario import scenario_from_text as _bounded_scenario_from_text
 from sar_viz.simulator.world import draw_belief_points, draw_subject_positions
 
 PlaceKind = Literal["subject", "belief point", "wind zone", "robot start", "R"]
@@ -338,14 +338,8 @@ def validated(scenario: Scenario, source: str = EDITED_SOURCE) -> Scenario:
 
 
 def scenario_from_text(text: str, source: str, default_name: str) -> Scenario:
-    """A scenario file's text, parsed and checked as `load_scenario` does a file."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:  # the loader's wording for the same problem
-        raise ScenarioError(source, "", f"TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise ScenarioError(source, "", "TOML nested too deeply") from None
-    return scenario_from_dict(data, source=source, default_name=default_name)
+    """A scenario file's text, bounded, parsed and checked as `load_scenario` does a file."""
+    return _bounded_scenario_from_text(text, source, default_name)
 
 
 def display_name(filename: str) -> str:
