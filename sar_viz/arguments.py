@@ -2,8 +2,10 @@
 
 `serve`'s options are built here for both `sar-viz serve` and `python -m sar_viz.app`, the
 listening options (`--host`, `--port`, `--allow-origin`, `--token`) for `serve` and `replay`,
-and the value types (`seed`, `port`, `positive_int`, `mpc_processes`) for every command, so a
-value is checked the same way wherever it is given. Nothing here starts anything.
+the figure options (`--plot-format`, `--plot-dpi`) for `run`, `sweep` and `experiment`, and
+the value types (`seed`, `port`, `positive_int`, `mpc_processes`, `plot_formats`, `plot_dpi`)
+for every command, so a value is checked the same way wherever it is given. Nothing here
+starts anything.
 """
 
 from __future__ import annotations
@@ -11,6 +13,15 @@ from __future__ import annotations
 import argparse
 
 from sar_viz.config import MAX_SEED
+from sar_viz.runs.figures import (
+    DEFAULT_DPI,
+    DEFAULT_FORMATS,
+    MAX_DPI,
+    MIN_DPI,
+    PLOT_FORMATS,
+    PlotOptions,
+    parse_formats,
+)
 
 DEFAULT_SCENARIO = "paper_default"
 """The scenario a command runs when none is named (the paper's, Table I)."""
@@ -57,6 +68,43 @@ def mpc_processes(text: str) -> int:
         return parse_processes(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def plot_formats(text: str) -> tuple[str, ...]:
+    """`--plot-format`: a comma-separated subset of png, pdf, svg."""
+    try:
+        return parse_formats(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def plot_dpi(text: str) -> int:
+    """`--plot-dpi`: the PNGs' resolution, MIN_DPI..MAX_DPI (bounded before a raster of that
+    size is allocated)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not MIN_DPI <= value <= MAX_DPI:
+        raise argparse.ArgumentTypeError(f"expected {MIN_DPI}..{MAX_DPI}, got {value}")
+    return value
+
+
+def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--plot-format` and `--plot-dpi` of the commands that draw figures (run, sweep,
+    experiment)."""
+    parser.add_argument("--plot-format", type=plot_formats, default=DEFAULT_FORMATS,
+                        metavar="FMT[,FMT]",
+                        help=f"write each figure in these formats, any of "
+                             f"{','.join(PLOT_FORMATS)} ({','.join(DEFAULT_FORMATS)})")
+    parser.add_argument("--plot-dpi", type=plot_dpi, default=DEFAULT_DPI, metavar="N",
+                        help=f"resolution of the PNGs, {MIN_DPI}..{MAX_DPI} dots per inch "
+                             f"({DEFAULT_DPI}: print quality at the figures' paper size)")
+
+
+def plot_options(args: argparse.Namespace) -> PlotOptions:
+    """The figure options `add_plot_arguments` parsed."""
+    return PlotOptions(formats=tuple(args.plot_format), dpi=int(args.plot_dpi))
 
 
 def add_mpc_processes_argument(parser: argparse.ArgumentParser) -> None:

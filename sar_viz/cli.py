@@ -12,13 +12,15 @@ import json
 import signal
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from sar_viz.arguments import (
     DEFAULT_SCENARIO,
     add_listen_arguments,
     add_mpc_processes_argument,
+    add_plot_arguments,
     add_serve_arguments,
+    plot_options,
     positive_int,
     seed,
 )
@@ -70,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="steer the run with a recorded session's commands.jsonl (each command "
                         "applied at its step, as the GUI did)")
     add_mpc_processes_argument(r)
+    add_plot_arguments(r)
     r.set_defaults(func=_cmd_run)
 
     rp = sub.add_parser("replay", help="scrub a recorded run in the browser")
@@ -99,6 +102,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=positive_int, default=2,
                    help="Dask LocalCluster workers (2); 1 runs in this process")
     e.add_argument("--out", type=Path, default=Path("runs/experiment"), help="output dir")
+    add_plot_arguments(e)
     e.set_defaults(func=_cmd_experiment)
 
     w = sub.add_parser("sweep", help="a parameter sweep (sweep file) on dask.distributed")
@@ -113,6 +117,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out: run only the pairs not in runs.csv")
     w.add_argument("--quiet", action="store_true", help="no progress line")
+    add_plot_arguments(w)
     w.set_defaults(func=_cmd_sweep)
 
     c = sub.add_parser("check", help="validate a scenario file and summarize it")
@@ -216,18 +221,39 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = run_mission(sc, seed, _options(args), out, steps=args.steps,
                           progress=not args.quiet, overwrite=args.overwrite,
                           record=not args.no_record, commands=commands,
-                          mpc_processes=args.mpc_processes)
+                          mpc_processes=args.mpc_processes, plots=plot_options(args))
     done = "complete" if summary.mission_complete else "not complete"
     state = f" (interrupted by {summary.stop_signal})" if summary.interrupted else ""
     print(f"{summary.steps_run} steps, mission {done}{state}; wrote {out}")
     for sid, info in summary.subjects.items():
-        print(f"  {sid}: found at step {info['found_step']}, rescued at step "
-              f"{info['rescued_step']} by {info['rescued_by']}")
+        print(f"  {sid}: {subject_outcome(info, summary.steps_run, summary.interrupted)}")
     if summary.terrain_std_reduction is not None:
         print(f"  terrain std reduction: {100 * summary.terrain_std_reduction:.1f} %")
     if summary.interrupted:
         return 128 + int(signal.Signals[summary.stop_signal or "SIGINT"])
     return 0
+
+
+_RESCUERS = {"quadrotor": "a quadrotor", "biped": "the bipeds"}
+
+
+def subject_outcome(info: dict[str, Any], steps_run: int, interrupted: bool = False) -> str:
+    """What happened to a subject in a run, from its summary.json entry: only what is true
+    ("found at step 38, not rescued (run stopped at step 60)", "not found (...)")."""
+    stopped = f"run {'interrupted' if interrupted else 'stopped'} at step {steps_run}"
+    found, picked = info.get("found_step"), info.get("picked_up_step")
+    rescued, by = info.get("rescued_step"), info.get("rescued_by")
+    if found is None:
+        return f"not found ({stopped})"
+    text = f"found at step {found}"
+    if rescued is not None:
+        who = f" by {_RESCUERS.get(str(by), by)}" if by else ""
+        return f"{text}, rescued at step {rescued}{who}"
+    if picked is not None:
+        text += f", picked up at step {picked}"
+    if info.get("unsatisfiable"):
+        return f"{text}, cannot be rescued under the environment observed ({stopped})"
+    return f"{text}, not rescued ({stopped})"
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -273,7 +299,7 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     try:
         table = run_experiment(sc, seeds=args.seeds, steps=args.steps, jobs=args.jobs,
-                               out=args.out)
+                               out=args.out, plots=plot_options(args))
     except ExperimentError as exc:
         print(f"error: experiment: {exc}", file=sys.stderr)
         return 1
@@ -294,7 +320,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
               file=sys.stderr)
     with stop_signals() as stop, DaskBackend(args.scheduler, workers=args.workers) as backend:
         report = run_sweep(sweep, out, backend, resume=args.resume, progress=not args.quiet,
-                           stop=stop)
+                           stop=stop, plots=plot_options(args))
     s = report.stats
     state = f"; interrupted by {stop.signal_name}, --resume continues" if report.interrupted \
         else ""

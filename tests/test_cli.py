@@ -56,7 +56,7 @@ def test_check_names_a_missing_scenario():
 def test_run_writes_a_complete_run_directory(tmp_path: Path):
     out_dir = tmp_path / "run"
     out = sar_viz("run", "--scenario", "tiny", "--steps", "12", "--seed", "3", "--out",
-                  str(out_dir), "--quiet")
+                  str(out_dir), "--quiet", "--plot-format", "svg,png,pdf", "--plot-dpi", "120")
     assert out.returncode == 0, out.stderr
     rows = list(csv.DictReader(open(out_dir / "metrics.csv")))
     assert [int(r["step"]) for r in rows] == list(range(13))
@@ -71,8 +71,45 @@ def test_run_writes_a_complete_run_directory(tmp_path: Path):
         assert {"found_step", "rescued_step", "rescued_by"} <= set(sub)
     assert (out_dir / "scenario.toml").read_text().strip()
     assert (out_dir / "events.jsonl").exists()
-    pngs = sorted(p.name for p in (out_dir / "plots").glob("*.png"))
-    assert {"avg_belief.png", "terrain_std.png", "lateral_slopes.png", "timeline.png"} <= set(pngs)
+    names = ("avg_belief", "terrain_std", "lateral_slopes", "timeline")
+    assert sorted(p.name for p in (out_dir / "plots").iterdir()) == sorted(
+        f"{n}.{ext}" for n in names for ext in ("png", "pdf", "svg"))
+    assert (out_dir / "plots" / "avg_belief.pdf").read_bytes().startswith(b"%PDF")
+    png = (out_dir / "plots" / "avg_belief.png").read_bytes()
+    assert int.from_bytes(png[16:20], "big") == round(3.5 * 120)  # 3.5 in at 120 dpi
+    # each subject's line says only what is true: here nobody is rescued within 12 steps
+    lines = out.stdout.splitlines()
+    assert lines[0] == f"12 steps, mission not complete; wrote {out_dir}"
+    for sid, sub in summary["subjects"].items():
+        assert sub["rescued_step"] is None
+        expected = ("not found" if sub["found_step"] is None
+                    else f"found at step {sub['found_step']}, not rescued")
+        assert f"  {sid}: {expected} (run stopped at step 12)" in lines
+    assert "None" not in out.stdout
+
+
+@pytest.mark.parametrize(("info", "expected"), [
+    ({"found_step": 22, "picked_up_step": 24, "rescued_step": 30, "rescued_by": "quadrotor"},
+     "found at step 22, rescued at step 30 by a quadrotor"),
+    ({"found_step": 56, "picked_up_step": 70, "rescued_step": 188, "rescued_by": "biped"},
+     "found at step 56, rescued at step 188 by the bipeds"),
+    ({"found_step": 38, "picked_up_step": None, "rescued_step": None, "rescued_by": None},
+     "found at step 38, not rescued (run stopped at step 60)"),
+    ({"found_step": 38, "picked_up_step": 45, "rescued_step": None, "rescued_by": None},
+     "found at step 38, picked up at step 45, not rescued (run stopped at step 60)"),
+    ({"found_step": None, "picked_up_step": None, "rescued_step": None, "rescued_by": None},
+     "not found (run stopped at step 60)"),
+    ({"found_step": 12, "rescued_step": None, "unsatisfiable": True},
+     "found at step 12, cannot be rescued under the environment observed (run stopped at "
+     "step 60)"),
+])
+def test_run_prints_what_happened_to_each_subject(info: dict[str, object], expected: str):
+    from sar_viz.cli import subject_outcome
+
+    assert subject_outcome(info, 60) == expected
+    if info["rescued_step"] is None:
+        assert subject_outcome(info, 60, interrupted=True) == expected.replace(
+            "run stopped", "run interrupted")
 
 
 def test_run_scenario_toml_is_the_resolved_scenario_and_loads_back(tmp_path: Path):
@@ -109,12 +146,20 @@ def test_bench_in_one_process_says_so():
 
 @pytest.mark.parametrize("args", [["run", "--steps", "0"], ["serve", "--port", "70000"],
                                   ["bench", "--mpc-processes", "3"],
-                                  ["run", "--mpc-processes", "many"]])
+                                  ["run", "--mpc-processes", "many"],
+                                  ["run", "--plot-format", "png,jpg"],
+                                  ["sweep", "s.toml", "--plot-dpi", "5000"],
+                                  ["experiment", "--plot-dpi", "0"]])
 def test_bad_arguments_exit_2_with_a_message(args: list[str]):
     out = sar_viz(*args)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     if "--mpc-processes" in args:
         assert "argument --mpc-processes: expected auto or 1 to 2, got" in out.stderr
+    if "--plot-format" in args:
+        assert ("argument --plot-format: expected a comma-separated list of png, pdf, svg, got "
+                "'png,jpg'") in out.stderr
+    if "--plot-dpi" in args:
+        assert f"argument --plot-dpi: expected 50..1200, got {args[-1]}" in out.stderr
 
 
 def test_ctrl_c_ends_a_run_after_the_current_step_and_the_summary_says_so(tmp_path: Path):

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from sar_viz.runs.figures import figure_style
 from sar_viz.scenario import load_scenario
-from sar_viz.sweeps.experiment import VARIANTS, run_experiment
-from sar_viz.sweeps.stats import mean_ci
+from sar_viz.sweeps.experiment import VARIANTS, RunResult, run_experiment
+from sar_viz.sweeps.plots import experiment_figures
+from sar_viz.sweeps.stats import mean_ci, proportion_difference, wilson_interval
 
 
 def test_mean_ci_matches_the_textbook_t_interval():
@@ -28,6 +30,47 @@ def test_mean_ci_ignores_nan_and_handles_tiny_samples():
     assert math.isnan(mean_ci([])[0])
     mean, half = mean_ci([3.0, float("nan")])
     assert mean == 3.0 and math.isnan(half)
+
+
+# Newcombe (1998), "Two-sided confidence intervals for the single proportion", Table I,
+# method 3 (the Wilson score interval), and the hand-computed 2 of 3:
+# p = 2/3, z = 1.959964: (p + z^2/6 -/+ z sqrt(p(1-p)/3 + z^2/36)) / (1 + z^2/3)
+WILSON_PUBLISHED = {(81, 263): (0.2553, 0.3662), (15, 148): (0.0624, 0.1605),
+                    (0, 20): (0.0, 0.1611), (1, 29): (0.0061, 0.1718), (2, 3): (0.2077, 0.9385)}
+# Newcombe (1998), "Interval estimation for the difference between independent proportions",
+# Table II, method 10 (the hybrid score interval)
+NEWCOMBE_PUBLISHED = {(56, 70, 48, 80): (0.0524, 0.3339), (9, 10, 3, 10): (0.1705, 0.8090),
+                      (5, 56, 0, 29): (-0.0381, 0.1926)}
+
+
+def test_wilson_interval_matches_scipy_and_the_published_values():
+    for (k, n), (low, high) in WILSON_PUBLISHED.items():
+        assert wilson_interval(k, n) == pytest.approx((low, high), abs=5e-5)
+    for n in (1, 2, 3, 5, 10, 20, 37):
+        for k in range(n + 1):
+            ref = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+            low, high = wilson_interval(k, n)
+            assert (low, high) == pytest.approx((ref.low, ref.high), abs=1e-12), (k, n)
+            assert 0.0 <= low <= k / n <= high <= 1.0
+    assert wilson_interval(3, 3)[1] == 1.0 and wilson_interval(0, 3)[0] == 0.0
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError, match="4 of 3"):
+        wilson_interval(4, 3)
+
+
+def test_proportion_difference_is_newcombes_hybrid_score_interval():
+    for (ka, na, kb, nb), (low, high) in NEWCOMBE_PUBLISHED.items():
+        d, lo, hi = proportion_difference(ka, na, kb, nb)
+        assert d == pytest.approx(ka / na - kb / nb)
+        assert (lo, hi) == pytest.approx((low, high), abs=5e-5)
+    assert all(math.isnan(v) for v in proportion_difference(1, 2, 0, 0))
+    proportion = pytest.importorskip("statsmodels.stats.proportion")
+    for ka, na, kb, nb in [(0, 3, 3, 3), (2, 3, 1, 3), (7, 10, 7, 10), (0, 10, 0, 20),
+                           (10, 10, 0, 20), (4, 9, 6, 11)]:
+        low, high = proportion.confint_proportions_2indep(ka, na, kb, nb, method="newcomb",
+                                                          compare="diff")
+        assert proportion_difference(ka, na, kb, nb)[1:] == pytest.approx((low, high),
+                                                                           abs=1e-12)
 
 
 def _t_interval(values: list[float]) -> tuple[float, float]:
@@ -73,8 +116,10 @@ def test_small_experiment_table_holds_the_runs_means_and_t_intervals(tmp_path: P
     sc = load_scenario("tiny")
     seeds = 3
     table = run_experiment(sc, seeds=seeds, steps=25, jobs=1, out=tmp_path, progress=False)
-    for name in ("table.md", "belief_conflict.png", "terrain_std.png", "lateral_slopes.png"):
-        assert (tmp_path / name).stat().st_size > 0
+    assert (tmp_path / "table.md").stat().st_size > 0
+    for name in ("belief_conflict", "terrain_std", "lateral_slopes"):
+        assert (tmp_path / f"{name}.png").read_bytes().startswith(b"\x89PNG")
+        assert (tmp_path / f"{name}.pdf").read_bytes().startswith(b"%PDF")
     with open(tmp_path / "runs.csv", newline="") as f:
         runs = list(csv.DictReader(f))
     assert len(runs) == seeds * len(VARIANTS)
@@ -123,15 +168,64 @@ def test_small_experiment_table_holds_the_runs_means_and_t_intervals(tmp_path: P
                          "seeds) [steps]"], _t_interval(both), 0)
     for variant in ("full", "wind_mid"):
         who = [by[(variant, s)]["s1_rescued_by"] for s in range(seeds)]
-        assert rows[f"S1 rescued by, {variant}"][0] == (
-            f"quadrotor {who.count('quadrotor')}, biped {who.count('biped')}, "
-            f"not rescued {who.count('')}")
+        mean_cell, ci_cell = rows[f"S1 rescued by, {variant}"]
+        assert mean_cell == (f"quadrotor {who.count('quadrotor')}, biped {who.count('biped')}, "
+                             f"not rescued {who.count('')}")
+        # each count's proportion with its Wilson interval, not a t-interval
+        assert ci_cell == (f"quadrotor {_wilson_text(who.count('quadrotor'), seeds)}, biped "
+                           f"{_wilson_text(who.count('biped'), seeds)}, not rescued "
+                           f"{_wilson_text(who.count(''), seeds)}")
     found = [s for s in range(seeds) if by[("wind_mid", s)]["s1_found_step"]]
     handed = [s for s in found if by[("wind_mid", s)]["s1_rescued_by"] == "biped"]
-    assert rows["wind_mid: S1 found, then handed to the bipeds"][0] == (
-        f"{len(handed)} of {len(found)} seeds where S1 was found")
+    assert rows["wind_mid: S1 found, then handed to the bipeds"] == (
+        f"{len(handed)} of {len(found)} seeds where S1 was found",
+        _wilson_text(len(handed), len(found)) if found else "-")
     complete = sum(by[("full", s)]["complete"] == "True" for s in range(seeds))
-    assert rows["missions complete (full)"][0] == f"{complete} of {seeds}"
+    assert rows["missions complete (full)"] == (f"{complete} of {seeds}",
+                                                _wilson_text(complete, seeds))
+    steps_rows = [label for label in rows if label.startswith("steps to complete (full")]
+    assert steps_rows == ([f"steps to complete (full; the {complete} of {seeds} completed), "
+                           "median [min, max]"] if complete else [])
+
+
+def _wilson_text(k: int, n: int) -> str:
+    """The table's spelling of scipy's Wilson interval of k of n."""
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return f"Wilson [{ci.low:.2f}, {ci.high:.2f}]"
+
+
+def _result(variant: str, seed: int, belief: float, slope: float) -> RunResult:
+    curve = tuple(belief * (1 - i / 300) for i in range(201))
+    return RunResult(variant=variant, seed=seed, steps_run=200, complete=False,
+                     complete_step=None, mean_belief_200=belief, belief_curve=curve,
+                     terrain_std_curve=tuple(0.2 * c for c in curve), std_reduction_200=0.5,
+                     mean_lateral_slope=slope, s1_rescued_by=None, tick_ms_p50=1.0)
+
+
+def test_experiment_panels_have_units_and_the_time_axis():
+    results = [_result(v, s, 0.05 + 0.01 * s, 0.07 + 0.01 * s)
+               for v in VARIANTS for s in range(3)]
+    with figure_style() as plt:
+        figures = experiment_figures(results, step_s=0.4)
+        try:
+            assert set(figures) == {"belief_conflict", "terrain_std", "lateral_slopes"}
+            ylabels = {name: fig.axes[0].get_ylabel() for name, fig in figures.items()}
+            assert ylabels == {"belief_conflict": "average belief [-]",
+                               "terrain_std": "average terrain std [m]",
+                               "lateral_slopes": "bipeds' mean |lateral slope| [m/m]"}
+            for name in ("belief_conflict", "terrain_std"):
+                ax = figures[name].axes[0]
+                assert ax.get_xlabel() == "step (D = 0.4 s)"
+                (top,) = ax.child_axes  # t = step x D on top
+                assert top.get_xlabel() == "time t = step × D [s]"
+                figures[name].canvas.draw()  # a secondary axis takes its limits when drawn
+                lo, hi = ax.get_xlim()
+                assert top.get_xlim() == pytest.approx((0.4 * lo, 0.4 * hi))
+            for fig in figures.values():  # a paper column, or the page, wide
+                assert fig.get_size_inches()[0] <= 7.16 + 1e-9
+        finally:
+            for fig in figures.values():
+                plt.close(fig)
 
 
 def test_experiment_on_a_2_worker_cluster_gives_the_runs_of_this_process(tmp_path: Path):

@@ -1,17 +1,21 @@
 """Run directories: rows written as the run goes; an interrupted run keeps them and says so.
-The progress bar: silent unless stderr is a terminal or it is asked for."""
+The progress bar: silent unless stderr is a terminal or it is asked for. The plots: units,
+time in seconds, the subjects' events, the automata's meanings, PNG + PDF (+ SVG)."""
 
 from __future__ import annotations
 
 import csv
 import json
+import struct
 from pathlib import Path
 
 import pytest
 
 from sar_viz.mission import Mission
 from sar_viz.runs import progress
+from sar_viz.runs.figures import PlotOptions, figure_style, parse_formats, unit_of_key
 from sar_viz.runs.metrics_csv import metrics_columns
+from sar_viz.runs.plots import RUN_FIGURES, run_figures, write_plots
 from sar_viz.runs.progress import ProgressBar
 from sar_viz.runs.rundir import RunWriter
 from sar_viz.scenario import load_scenario, scenario_to_toml
@@ -72,3 +76,107 @@ def test_progress_bar_is_silent_off_a_terminal_unless_asked(capsys: pytest.Captu
     assert "0/4" in lines[0] and "<?" in lines[0]  # the ETA, unknown before the first run
     assert "4/4" in lines[-1] and "2 failed" in lines[-1] and "<00:00" in lines[-1]
     assert sum("4/4" in line for line in lines) == 1  # the final state once, not twice
+
+
+# --------------------------------------------------------------------------------------------
+# plots/
+# --------------------------------------------------------------------------------------------
+
+D_S = 0.5  # the synthetic run's mpc.step_s
+
+
+def _synthetic_run(run_dir: Path, steps: int = 20) -> None:
+    """A run directory as RunWriter leaves it, with known events: S1 found at step 4 and
+    rescued at 9 (its automaton: 0 waiting for `found`, 1 for `rescued_quad`, 3 accepted), S2
+    never found."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    waits = {0: "found", 1: "rescued_quad", 3: "accepted"}
+    with open(run_dir / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "t_s", "avg_belief", "avg_terrain_std", "lateral_slope_b0",
+                    "task_b0", "task_q0", "automaton_S1", "automaton_S2", "waiting_for_S1",
+                    "waiting_for_S2"])
+        for k in range(steps + 1):
+            state = 0 if k < 4 else 1 if k < 9 else 3
+            w.writerow([k, k * D_S, 0.1 / (1 + k), 0.2 - 0.005 * k, 0.01 * k, "SEARCH",
+                        "RESCUE_QUAD" if 4 <= k < 9 else "SEARCH", state, 0, waits[state],
+                        "found"])
+    (run_dir / "scenario.toml").write_text(f"[mpc]\nstep_s = {D_S}\n")
+    (run_dir / "summary.json").write_text(json.dumps({"subjects": {
+        "S1": {"found_step": 4, "rescued_step": 9, "rescued_by": "quadrotor"},
+        "S2": {"found_step": None, "rescued_step": None, "rescued_by": None}}}))
+
+
+def test_run_figures_have_units_time_in_seconds_events_and_automaton_meanings(tmp_path: Path):
+    _synthetic_run(tmp_path)
+    with figure_style() as plt:
+        figures = run_figures(tmp_path)
+        try:
+            assert list(figures) == list(RUN_FIGURES)
+            assert {n: f.axes[0].get_ylabel() for n, f in figures.items() if n != "timeline"} \
+                == {"avg_belief": "average belief [-]", "terrain_std": "average terrain std [m]",
+                    "lateral_slopes": "|lateral slope| [m/m]"}
+            for name, fig in figures.items():
+                ax = fig.axes[0]
+                fig.canvas.draw()  # a secondary axis takes its limits when drawn
+                (top,) = ax.child_axes
+                assert top.get_xlabel() == "time t = step × D [s]"
+                lo, hi = ax.get_xlim()
+                assert top.get_xlim() == pytest.approx((D_S * lo, D_S * hi)), name
+                # S1's found (step 4, dotted) and rescued (step 9, solid) lines, named
+                lines = {(tuple(line.get_xdata()), line.get_linestyle()) for line in ax.lines}
+                assert ((4, 4), ":") in lines and ((9, 9), "-") in lines, name
+                texts = {t.get_text() for t in ax.texts}
+                assert {"S1 found", "S1 rescued"} <= texts, name
+                assert not any(t.startswith("S2") for t in texts)  # S2 was never found
+                assert fig.get_size_inches()[0] in (pytest.approx(3.5), pytest.approx(7.16))
+            timeline = figures["timeline"]
+            automata = timeline.axes[1]
+            assert automata.get_xlabel() == f"step (D = {D_S:g} s)"
+            legend = automata.get_legend()
+            assert legend.get_title().get_text() == "automaton waits for"
+            assert [t.get_text() for t in legend.get_texts()] == [
+                "nothing: accepted (done)", "found", "rescued_quad"]
+            assert {t.get_text() for t in automata.texts} >= {"q0", "q1", "q3"}
+        finally:
+            for fig in figures.values():
+                plt.close(fig)
+
+
+def test_plots_are_png_and_pdf_at_the_dpi_asked_and_svg_when_asked(tmp_path: Path):
+    _synthetic_run(tmp_path)
+    written = write_plots(tmp_path)  # the default: PNG at 300 dpi and PDF
+    assert sorted(p.name for p in written) == sorted(
+        f"{n}.{ext}" for n in RUN_FIGURES for ext in ("png", "pdf"))
+    for name in RUN_FIGURES:
+        pdf = (tmp_path / "plots" / f"{name}.pdf").read_bytes()
+        assert pdf.startswith(b"%PDF") and pdf.rstrip().endswith(b"%%EOF")
+        assert b"/FontFile2" in pdf and b"/Type3" not in pdf  # TrueType embedded, as asked
+        assert b"CreationDate" not in pdf  # the same run draws the same file
+    assert _png_size(tmp_path / "plots" / "avg_belief.png") == (1050, 690)  # 3.5 x 2.3 in
+    assert _png_size(tmp_path / "plots" / "timeline.png")[0] == round(7.16 * 300)
+    written = write_plots(tmp_path, PlotOptions(formats=("png", "svg"), dpi=100))
+    assert {p.suffix for p in written} == {".png", ".svg"}
+    assert _png_size(tmp_path / "plots" / "avg_belief.png") == (350, 230)
+    svg = (tmp_path / "plots" / "lateral_slopes.svg").read_text()
+    assert svg.startswith("<?xml") and "<svg" in svg
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data.startswith(b"\x89PNG\r\n\x1a\n")
+    return struct.unpack(">II", data[16:24])
+
+
+def test_plot_options_refuse_what_they_cannot_draw():
+    assert parse_formats(" PDF, png ,svg") == ("png", "pdf", "svg")
+    with pytest.raises(ValueError, match="'png,jpg'"):
+        parse_formats("png,jpg")
+    with pytest.raises(ValueError, match="expected 50..1200, got 5000"):
+        PlotOptions(dpi=5000)
+    with pytest.raises(ValueError, match="got tiff"):
+        PlotOptions(formats=("tiff",))
+    assert [unit_of_key(k) for k in ("mpc.step_s", "map.size_m", "biped.v_max_mps",
+                                     "assignment.alpha_b", "options.wind",
+                                     "sensors.quad_terrain_every_steps")] == [
+        "s", "m", "m/s", None, None, "steps"]

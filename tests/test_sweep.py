@@ -339,24 +339,123 @@ def test_summary_effects_are_means_over_seeds_with_student_t_intervals(
     rows = [dict(zip(AXES, k[:2], strict=True)) | {"seed": k[2]} | v
             for k, v in reference.items()]
     text, effects, heatmap = sweep_summary(sweep, rows)
-    label = "mean avg. belief, steps 1-200"
+    name = "mean_belief_200"
     for axis, values in (("assignment.alpha_b", ["1.0", "3.0"]),
                          ("options.conflict_resolution", ["true", "false"])):
-        assert [p[0] for p in effects[axis][label]] == values
-        for value, mean, half in effects[axis][label]:
+        assert [p.label for p in effects[axis][name]] == values
+        for point in effects[axis][name]:
             per_seed = [np.mean([float(r["mean_belief_200"]) for r in rows
-                                 if r[axis] == value and r["seed"] == s]) for s in ("0", "1")]
+                                 if r[axis] == point.label and r["seed"] == s])
+                        for s in ("0", "1")]
             lo, hi = stats.t.interval(0.95, 1, loc=np.mean(per_seed),
                                       scale=stats.sem(per_seed))
-            assert mean == pytest.approx(np.mean(per_seed), rel=1e-12)
-            assert half == pytest.approx((hi - lo) / 2, rel=1e-9)
+            assert point.estimate == pytest.approx(np.mean(per_seed), rel=1e-12)
+            assert (point.low, point.high) == pytest.approx((lo, hi), rel=1e-9)
         assert f"## {axis}" in text
     assert heatmap is not None
     a_key, a_labels, b_key, b_labels, grids = heatmap
     assert (a_key, b_key, a_labels, b_labels) == (*AXES, ["1.0", "3.0"], ["true", "false"])
     cell = [float(r["mean_belief_200"]) for r in rows
             if r[AXES[0]] == "3.0" and r[AXES[1]] == "false"]
-    assert grids[label][1][1] == pytest.approx(np.mean(cell))
+    assert grids[name][1][1] == pytest.approx(np.mean(cell))
+
+
+def _with_outcomes(reference: dict[tuple[str, ...], dict[str, str]]) -> list[dict[str, str]]:
+    """The reference rows, three of them made complete (at steps 4, 5, 6) and S1 rescued by a
+    quadrotor in two: yes/no outcomes that are neither all yes nor all no."""
+    rows = [dict(zip(AXES, k[:2], strict=True)) | {"seed": k[2]} | v
+            for k, v in reference.items()]
+    for row, step in zip(rows[:3], (4, 5, 6), strict=True):
+        row |= {"mission_complete": "true", "complete_step": str(step)}
+    for row in rows[1:3]:
+        row["s1_rescued_by"] = "quadrotor"
+    return rows
+
+
+def _wilson(k: int, n: int) -> tuple[float, float]:
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def test_summary_gives_yes_no_outcomes_wilson_intervals_and_says_how_many_completed(
+        reference: dict[tuple[str, ...], dict[str, str]], tmp_path: Path):
+    sweep = load_sweep(_write(tmp_path, SWEEP))
+    rows = _with_outcomes(reference)
+    text, effects, heatmap = sweep_summary(sweep, rows)
+    for axis in AXES:
+        groups = {p.label: p for p in effects[axis]["mission_complete"]}
+        for label, point in groups.items():
+            members = [r for r in rows if r[axis] == label]
+            k = sum(r["mission_complete"] == "true" for r in members)
+            assert point.estimate == k / len(members)
+            assert (point.low, point.high) == pytest.approx(_wilson(k, len(members)), abs=1e-12)
+            assert 0.0 <= point.low <= point.high <= 1.0  # never a t-interval below 0
+    # alpha_b = 1.0 holds rows 0, 1 (seed 0, 1 of conflict_resolution true) ... as in the file
+    alpha = {label: [r for r in rows if r[AXES[0]] == label] for label in ("1.0", "3.0")}
+    done = {label: sum(r["mission_complete"] == "true" for r in members)
+            for label, members in alpha.items()}
+    low, high = _wilson(done["1.0"], 4)
+    section = text.split("## assignment.alpha_b")[1].split("## ")[0]
+    value_row = next(line for line in section.splitlines() if line.startswith("| 1.0 |"))
+    cells = [c.strip() for c in value_row.split("|")[1:-1]]
+    assert cells[2] == f"{done['1.0'] / 4:.3g} [{low:.3g}, {high:.3g}] ({done['1.0']} of 4)"
+    assert cells[3].endswith(f"({done['1.0']} of 4 completed)")  # steps to complete
+    # the difference of the fractions: Newcombe's interval (statsmodels, if installed)
+    diff_row = next(line for line in section.splitlines() if line.startswith("| 3.0 - 1.0 |"))
+    d, lo, hi = (done["3.0"] - done["1.0"]) / 4, *_newcombe(done["3.0"], 4, done["1.0"], 4)
+    assert [c.strip() for c in diff_row.split("|")[1:-1]][2] == f"{d:.3g} [{lo:.3g}, {hi:.3g}]"
+    assert heatmap is not None
+    assert heatmap[4]["mission_complete"] == [
+        [float(np.mean([r["mission_complete"] == "true" for r in rows
+                        if r[AXES[0]] == a and r[AXES[1]] == b])) for b in ("true", "false")]
+        for a in ("1.0", "3.0")]
+    assert "Wilson score interval" in text and "completed runs only" in text
+
+
+def _newcombe(ka: int, na: int, kb: int, nb: int) -> tuple[float, float]:
+    """Newcombe's hybrid score interval of ka/na - kb/nb from scipy's Wilson intervals."""
+    pa, pb = ka / na, kb / nb
+    (la, ua), (lb, ub) = _wilson(ka, na), _wilson(kb, nb)
+    return (pa - pb - math.hypot(pa - la, ub - pb), pa - pb + math.hypot(ua - pa, pb - lb))
+
+
+def test_sweep_figures_have_units_and_wilson_error_bars(
+        reference: dict[tuple[str, ...], dict[str, str]], tmp_path: Path):
+    from sar_viz.runs.figures import PlotOptions, figure_style
+    from sar_viz.sweeps.plots import sweep_figures, write_sweep_plots
+
+    sweep = load_sweep(_write(tmp_path, SWEEP))
+    _, effects, heatmap = sweep_summary(sweep, _with_outcomes(reference))
+    with figure_style() as plt:
+        figures = sweep_figures(effects, heatmap)
+        try:
+            fig = figures["effect_assignment_alpha_b"]
+            axes = [ax for ax in fig.axes if ax.get_visible()]
+            assert [ax.get_ylabel().replace("\n", " ") for ax in axes] == [
+                "mission complete [fraction]", "steps to complete, completed runs only [steps]",
+                "mean avg. belief, steps 1-200 [-]", "terrain-std reduction after 200 steps [-]",
+                "bipeds' mean abs. lateral slope [m/m]", "S1 rescued by a quadrotor [fraction]"]
+            assert {ax.get_xlabel() for ax in axes} == {"assignment.alpha_b"}  # a weight: no unit
+            # the fractions' error bars are their Wilson intervals
+            (bars,) = axes[0].containers
+            segments = bars.lines[2][0].get_segments()
+            expected = [v for p in effects["assignment.alpha_b"]["mission_complete"]
+                        for v in (p.low, p.high)]
+            assert [v for s in segments for v in (s[0][1], s[1][1])] == pytest.approx(
+                expected, abs=1e-12)
+            heat = figures["heatmap_mean_lateral_slope"]
+            assert heat.axes[0].get_xlabel() == "options.conflict_resolution"
+            assert heat.axes[1].get_ylabel().replace("\n", " ") == (
+                "bipeds' mean abs. lateral slope [m/m]")
+            for f in figures.values():
+                assert f.get_size_inches()[0] <= 7.16 + 1e-9
+        finally:
+            for f in figures.values():
+                plt.close(f)
+    written = write_sweep_plots(tmp_path / "plots", effects, heatmap,
+                                PlotOptions(formats=("pdf",), dpi=72))
+    assert len(written) == 2 + 6  # two axes' effects, six metrics' heatmaps
+    assert all(p.suffix == ".pdf" and p.read_bytes().startswith(b"%PDF") for p in written)
 
 
 # --------------------------------------------------------------------------------------------
@@ -389,9 +488,10 @@ def test_local_cluster_of_2_workers_gives_the_rows_of_this_process(
     summary = (out / "summary.md").read_text()
     assert "grid of 4 cells x 2 seeds = 8 runs" in summary and "0 failed" in summary
     assert "## assignment.alpha_b" in summary and "## options.conflict_resolution" in summary
-    for name in ("effect_assignment_alpha_b.png", "effect_options_conflict_resolution.png",
-                 "heatmap_mean_avg__belief__steps_1_200.png"):
-        assert (out / "plots" / name).stat().st_size > 0
+    for name in ("effect_assignment_alpha_b", "effect_options_conflict_resolution",
+                 "heatmap_mean_belief_200"):
+        assert (out / "plots" / f"{name}.png").read_bytes().startswith(b"\x89PNG")
+        assert (out / "plots" / f"{name}.pdf").read_bytes().startswith(b"%PDF")
     pq = pytest.importorskip("pyarrow.parquet")
     table = pq.read_table(out / "runs.parquet")
     assert table.num_rows == 8

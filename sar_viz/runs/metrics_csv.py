@@ -19,7 +19,8 @@ __all__ = ["metrics_columns", "metrics_row", "read_metrics"]
 
 def metrics_columns(scenario: Scenario) -> list[str]:
     """CSV columns: the fixed ones, one lateral-slope column per walking robot (the bipeds),
-    then timings, tasks and automaton states."""
+    then timings, tasks, automaton states and what each automaton waits for (the plots'
+    timeline labels each state with it)."""
     walkers = [r.id for r in scenario.robots if profile(r.kind).walks_on_terrain]
     return (
         ["step", "t_s", "avg_belief", "avg_terrain_std", "n_terrain_points", "n_belief_points"]
@@ -27,6 +28,7 @@ def metrics_columns(scenario: Scenario) -> list[str]:
         + ["mpc_status", "mpc_ms", "tick_ms"]
         + [f"task_{r.id}" for r in scenario.robots]
         + [f"automaton_{s.id}" for s in scenario.subjects]
+        + [f"waiting_for_{s.id}" for s in scenario.subjects]
     )
 
 
@@ -48,6 +50,7 @@ def metrics_row(record: StepRecord) -> dict[str, Any]:
         row[f"task_{robot.id}"] = robot.task
     for subject in record.subjects:
         row[f"automaton_{subject.id}"] = subject.automaton_state
+        row[f"waiting_for_{subject.id}"] = subject.automaton_waiting_for
     return row
 
 

@@ -18,6 +18,7 @@ from typing import Any
 from sar_viz.config import Scenario
 from sar_viz.loop import Observer
 from sar_viz.record import MissionView, StepRecord
+from sar_viz.runs.figures import PlotOptions
 from sar_viz.runs.metrics_csv import metrics_columns, metrics_row
 from sar_viz.runs.plots import write_plots
 from sar_viz.summary import COMPARISON_STEPS, MissionMetrics
@@ -136,11 +137,12 @@ class RunWriter(Observer):
     manager fed with `write(record)`."""
 
     def __init__(self, out_dir: Path, scenario: Scenario, scenario_toml: str, seed: int,
-                 options: dict[str, Any], overwrite: bool = False, plots: bool = False) -> None:
+                 options: dict[str, Any], overwrite: bool = False,
+                 plots: PlotOptions | None = None) -> None:
         """Claims `out_dir` for this run: RunDirError if another run is writing it, or if it
         holds an earlier run and `overwrite` is False (with it, the earlier run's files are
         replaced; nothing else in the directory is touched). `plots`: `close()` draws the
-        plots/ panels of a run that was not interrupted."""
+        plots/ panels of a run that was not interrupted, in these formats (None: no plots)."""
         self.plots = plots
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -219,8 +221,8 @@ class RunWriter(Observer):
         self._events_file.close()
         try:
             (self.out_dir / "summary.json").write_text(json.dumps(asdict(s), indent=2) + "\n")
-            if self.plots and not interrupted:
-                write_plots(self.out_dir)
+            if self.plots is not None and not interrupted:
+                write_plots(self.out_dir, self.plots)
         finally:
             self._lock.release()
         return s

@@ -21,6 +21,7 @@ from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
 from sar_viz.record import MissionView, StepRecord
 from sar_viz.runs.command_log import CommandLogWriter
+from sar_viz.runs.figures import PlotOptions
 from sar_viz.runs.progress import ProgressBar, ProgressSetting
 from sar_viz.runs.rundir import RunSummary, RunWriter
 from sar_viz.runs.statelog import StateRecorder
@@ -32,6 +33,9 @@ from sar_viz.timing import p50_p99_dict
 # STOP_SIGNALS, Interrupt and stop_signals live in sar_viz.runs.stop; importable from here too
 __all__ = ["STOP_SIGNALS", "Interrupt", "Progress", "WriteRows", "bench_mission", "peak_rss_mb",
            "run_mission", "stop_signals"]
+
+DEFAULT_PLOTS = PlotOptions()
+"""`run_mission`'s plots/ (PNG at 300 dpi and PDF); None draws none."""
 
 
 class Progress(Observer):
@@ -52,7 +56,8 @@ class Progress(Observer):
 
 def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Path,
                 steps: int | None = None, progress: ProgressSetting = True,
-                plots: bool = True, overwrite: bool = False, record: bool = True,
+                plots: PlotOptions | None = DEFAULT_PLOTS, overwrite: bool = False,
+                record: bool = True,
                 commands: Sequence[ScheduledCommand] = (),
                 mpc_processes: int = 1) -> RunSummary:
     """Run until the mission completes or `steps` (default: the scenario's `max_steps`);
@@ -60,7 +65,7 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     run goes, and a stop signal (SIGINT, SIGTERM, SIGHUP) ends it after the current step with
     the summary saying so. `out` must not hold an earlier run unless `overwrite`
     (rundir.RunDirError). `progress`: a bar on stderr if it is a terminal ("always": even if
-    not; False: none).
+    not; False: none). `plots`: the formats and resolution of plots/ (None: no plots).
 
     `commands` steer the run as a viewer did: each is given to the mission right before its
     step (`steering.ApplyCommands`), appears as a `command` event of that step, and the

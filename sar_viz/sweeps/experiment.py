@@ -9,7 +9,9 @@ switch away from `full`, so each effect is measured on its own:
   no_terrain          both off (the paper's comparison, Fig. 5b) -> bipeds' lateral slopes
   paper_slope_weight  the MPC slope term at the paper's unit weight (ours: 10)
   wind_mid            wind rises at S1 right after it is found    -> the hand-over (Fig. 5e)
-Effects are paired differences over seeds (mean, Student-t 95 % CI).
+Effects are paired differences over seeds (mean, Student-t 95 % CI); a yes/no outcome over
+seeds (mission complete, S1 rescued by the quadrotor, handed to the bipeds) is a count with its
+95 % Wilson score interval (`sar_viz.sweeps.stats.wilson_interval`).
 
 It is a preset sweep: one cell per variant, run by the sweep engine (`sar_viz.sweeps.engine`) in
 this process (`jobs = 1`) or on a Dask LocalCluster of `jobs` workers; the intervals are
@@ -29,13 +31,14 @@ import numpy as np
 
 from sar_viz.config import Scenario
 from sar_viz.mission import MissionOptions
+from sar_viz.runs.figures import PlotOptions
 from sar_viz.runs.progress import ProgressSetting
 from sar_viz.sweeps.cells import Cell, CellBuilder
 from sar_viz.sweeps.engine import Backend, InProcessBackend, Outcome, Task, execute, run_progress
 from sar_viz.sweeps.errors import ExperimentError
 from sar_viz.sweeps.measure import measure
 from sar_viz.sweeps.plots import write_experiment_panels
-from sar_viz.sweeps.stats import mean_ci
+from sar_viz.sweeps.stats import mean_ci, wilson_interval
 
 __all__ = ["VARIANTS", "RunResult", "mean_ci", "run_experiment", "run_one", "run_variant",
            "summarize", "variant", "variant_cells", "write_experiment"]
@@ -121,10 +124,12 @@ def run_variant(task: Task) -> RunResult:
 
 
 def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: Path,
-                   progress: ProgressSetting = True, backend: Backend | None = None) -> str:
+                   progress: ProgressSetting = True, backend: Backend | None = None,
+                   plots: PlotOptions | None = None) -> str:
     """Every variant x seeds 0..seeds-1 on the sweep engine: in this process (`jobs` 1) or on
     a Dask LocalCluster of `jobs` workers (or on `backend`); writes table.md, runs.csv and the
-    panels into `out` and returns the table."""
+    panels (in the formats of `plots`; default PNG at 300 dpi and PDF) into `out` and returns
+    the table."""
     tasks = [Task(cell, seed, steps) for seed in range(seeds) for cell in variant_cells(scenario)]
     results: list[RunResult] = []
     failures: list[str] = []
@@ -164,12 +169,14 @@ def run_experiment(scenario: Scenario, seeds: int, steps: int, jobs: int, out: P
     if failures:
         table += (f"\n\n{len(failures)} run(s) failed; their seeds are left out of the table:\n"
                   + "\n".join(f"- {f}" for f in failures))
-    write_experiment(out, scenario.name, results, table)
+    write_experiment(out, scenario.name, results, table, step_s=scenario.mpc.step_s,
+                     plots=plots)
     return table
 
 
 def summarize(results: list[RunResult]) -> str:
-    """The table: each figure and each effect (paired over seeds) with its 95 % CI."""
+    """The table: each figure and each effect (paired over seeds) with its 95 % CI (a count of
+    seeds with an outcome: the Wilson score interval of its proportion)."""
     by = {(r.variant, r.seed): r for r in results}
     seeds = sorted({r.seed for r in results})
 
@@ -207,14 +214,17 @@ def summarize(results: list[RunResult]) -> str:
         who = [by[(v, s)].s1_rescued_by for s in seeds]
         counts = {k: who.count(k) for k in ("quadrotor", "biped", None)}
         lines.append(f"| S1 rescued by, {v} | quadrotor {counts['quadrotor']}, biped "
-                     f"{counts['biped']}, not rescued {counts[None]} | |")
+                     f"{counts['biped']}, not rescued {counts[None]} | quadrotor "
+                     f"{_wilson(counts['quadrotor'], len(seeds))}, biped "
+                     f"{_wilson(counts['biped'], len(seeds))}, not rescued "
+                     f"{_wilson(counts[None], len(seeds))} |")
     # wind_mid raises the wind in the step S1 is found, so every S1 found before its pick-up
     # (always: it is picked up later) must be handed to the bipeds
     mid = [by[("wind_mid", s)] for s in seeds]
     found = [r for r in mid if r.s1_found_step is not None]
     handed = [r for r in found if r.s1_rescued_by == "biped"]
     lines.append(f"| wind_mid: S1 found, then handed to the bipeds | {len(handed)} of "
-                 f"{len(found)} seeds where S1 was found | |")
+                 f"{len(found)} seeds where S1 was found | {_wilson(len(handed), len(found))} |")
     both = [s for s in seeds if by[("wind_mid", s)].s1_rescued_step is not None
             and by[("full", s)].s1_rescued_step is not None]
     cost = mean_ci([float(by[("wind_mid", s)].s1_rescued_step or 0)
@@ -223,20 +233,30 @@ def summarize(results: list[RunResult]) -> str:
         "{:.0f}")
     full = [by[("full", s)] for s in seeds]
     done = [r.complete_step for r in full if r.complete and r.complete_step is not None]
-    lines.append(f"| missions complete (full) | {len(done)} of {len(full)} | |")
+    lines.append(f"| missions complete (full) | {len(done)} of {len(full)} | "
+                 f"{_wilson(len(done), len(full))} |")
     if done:
-        lines.append(f"| steps to complete (full), median [min, max] | {int(np.median(done))} "
-                     f"[{min(done)}, {max(done)}] | |")
+        lines.append(f"| steps to complete (full; the {len(done)} of {len(full)} completed), "
+                     f"median [min, max] | {int(np.median(done))} [{min(done)}, {max(done)}] | |")
     return "\n".join(lines)
+
+
+def _wilson(successes: int, trials: int) -> str:
+    """A count's 95 % Wilson score interval of the proportion, as the table shows it."""
+    if trials == 0:
+        return "-"
+    low, high = wilson_interval(successes, trials)
+    return f"Wilson [{low:.2f}, {high:.2f}]"
 
 
 def _num(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-def write_experiment(out: Path, scenario_name: str, results: list[RunResult], table: str) -> None:
+def write_experiment(out: Path, scenario_name: str, results: list[RunResult], table: str,
+                     step_s: float | None = None, plots: PlotOptions | None = None) -> None:
     """An experiment directory: table.md, runs.csv (one row per run, its scalar fields) and the
-    figure panels (`plots.write_experiment_panels`)."""
+    figure panels (`plots.write_experiment_panels`; `step_s`: D [s] for their time axis)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(f"# {scenario_name}\n\n{table}\n")
@@ -246,4 +266,4 @@ def write_experiment(out: Path, scenario_name: str, results: list[RunResult], ta
         w.writeheader()
         for r in results:
             w.writerow({k: getattr(r, k) for k in scalar})
-    write_experiment_panels(out, results)
+    write_experiment_panels(out, results, step_s, plots)

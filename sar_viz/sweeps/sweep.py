@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sar_viz.runs.figures import PlotOptions
 from sar_viz.runs.progress import ProgressSetting
 from sar_viz.runs.rundir import RunDirLock
 from sar_viz.runs.stop import stop_signals
@@ -98,9 +99,11 @@ def preflight(sweep: Sweep, out: Path, resume: bool) -> None:
 
 def run_sweep(sweep: Sweep, out: Path, backend: Backend, resume: bool = False,
               progress: ProgressSetting = True, stop: threading.Event | None = None,
-              fn: Callable[[Task], Any] = run_cell) -> SweepReport:
+              fn: Callable[[Task], Any] = run_cell,
+              plots: PlotOptions | None = None) -> SweepReport:
     """Run the sweep's missing (cell, seed) pairs on `backend` into `out` (locked meanwhile):
-    runs.csv as runs finish, then runs.parquet, summary.md and plots/ (also when stopped).
+    runs.csv as runs finish, then runs.parquet, summary.md and plots/ (also when stopped; in
+    the formats of `plots`, default PNG at 300 dpi and PDF).
     `progress`: a line on stderr saying what runs where, and a bar if stderr is a terminal
     ("always": even if not)."""
     out = Path(out)
@@ -137,7 +140,7 @@ def run_sweep(sweep: Sweep, out: Path, backend: Backend, resume: bool = False,
         (out / "summary.md").write_text(text)
         written.append(out / "summary.md")
         if rows:
-            written += write_sweep_plots(out / "plots", effects, heatmap)
+            written += write_sweep_plots(out / "plots", effects, heatmap, plots)
         return SweepReport(out=out, total=len(tasks), already=len(tasks) - len(todo),
                            stats=stats, written=written)
     finally:
