@@ -398,6 +398,30 @@ def test_a_piece_that_does_not_fit_leaves_the_file_as_it_was(tmp_path: Path) -> 
     assert path.read_bytes() == b"A" * 300 + b"B" * 300 + b"C" * 300
 
 
+def test_a_command_that_does_not_fit_leaves_commands_jsonl_readable(tmp_path: Path) -> None:
+    """Under a real file size limit commands.jsonl keeps its whole lines only, so the run
+    directory stays rerunnable (`read_commands` reads what was written)."""
+    script = ("import resource, signal, sys\n"
+              "from pathlib import Path\n"
+              "from sar_viz.record import SetAlphas\n"
+              "from sar_viz.runs.command_log import CommandLogWriter\n"
+              "from sar_viz.runs.steering import ScheduledCommand\n"
+              "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+              "resource.setrlimit(resource.RLIMIT_FSIZE, (300, 300))\n"
+              "log = CommandLogWriter(Path(sys.argv[1]))\n"
+              "try:\n"
+              "    for k in range(1, 100):\n"
+              "        log.write(ScheduledCommand(k, SetAlphas(alpha_b=1.5, alpha_t=0.25)))\n"
+              "except OSError as exc:\n"
+              "    print(exc.errno, log.count)\n")
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)
+    errno_text, count = done.stdout.split()
+    assert errno_text == str(errno.EFBIG) and int(count) >= 1, done.stdout + done.stderr
+    entries = read_commands(tmp_path / "commands.jsonl")
+    assert [e.step for e in entries] == list(range(1, int(count) + 1))
+
+
 def test_a_step_whose_events_do_not_fit_leaves_no_row_either(tmp_path: Path,
                                                               monkeypatch: pytest.MonkeyPatch
                                                               ) -> None:

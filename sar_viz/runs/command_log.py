@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from sar_viz.runs.append_file import AppendFile
 from sar_viz.runs.steering import (
     ScheduledCommand,
     SteeringError,
@@ -34,16 +35,16 @@ BOM = "\ufeff"
 
 
 class CommandLogWriter:
-    """Writes commands.jsonl as the commands come (flushed line by line, like the rows)."""
+    """Writes commands.jsonl as the commands come, a whole line at a time (`AppendFile`: a line
+    that does not fit on the disk is not left half written, so the file stays readable)."""
 
     def __init__(self, out_dir: Path) -> None:
         self.path = Path(out_dir) / COMMANDS_NAME
-        self._file = open(self.path, "w")  # noqa: SIM115 (closed by close())
+        self._file = AppendFile(self.path)
         self.count = 0
 
     def write(self, entry: ScheduledCommand) -> None:
-        self._file.write(command_to_json(entry) + "\n")
-        self._file.flush()
+        self._file.append((command_to_json(entry) + "\n").encode())
         self.count += 1
 
     def close(self) -> None:
