@@ -11,8 +11,9 @@ starts anything.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
-from sar_viz.config import MAX_SEED
+from sar_viz.config import MAX_SEED, MAX_STEPS
 from sar_viz.runs.figures import (
     DEFAULT_DPI,
     DEFAULT_FORMATS,
@@ -25,6 +26,10 @@ from sar_viz.runs.figures import (
 
 DEFAULT_SCENARIO = "paper_default"
 """The scenario a command runs when none is named (the paper's, Table I)."""
+MAX_SEEDS = 10_000
+"""Seeds of one `experiment` (each variant runs each seed: 10 000 is hours of missions)."""
+MAX_WORKERS = 256
+"""Worker processes started on this machine (`--jobs`, `--workers`)."""
 
 
 def seed(text: str) -> int:
@@ -58,6 +63,28 @@ def positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def int_at_most(limit: int, what: str) -> Callable[[str], int]:
+    """A positive integer of at most `limit` (`what` says where the bound comes from)."""
+
+    def parse(text: str) -> int:
+        value = positive_int(text)
+        if value > limit:
+            raise argparse.ArgumentTypeError(
+                f"expected at most {limit} ({what}), got {value}")
+        return value
+
+    parse.__name__ = "positive_int"  # argparse names the type in its messages
+    return parse
+
+
+steps = int_at_most(MAX_STEPS, "the longest mission a scenario may set")
+"""Mission steps (`run --steps`, `bench --steps`, `experiment --steps`, `export --every`)."""
+seed_count = int_at_most(MAX_SEEDS, "seeds of one experiment")
+"""`experiment --seeds`."""
+workers = int_at_most(MAX_WORKERS, "local worker processes")
+"""`experiment --jobs`, `sweep --workers`: processes on this machine."""
 
 
 def mpc_processes(text: str) -> int:

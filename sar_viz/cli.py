@@ -21,8 +21,10 @@ from sar_viz.arguments import (
     add_plot_arguments,
     add_serve_arguments,
     plot_options,
-    positive_int,
     seed,
+    seed_count,
+    steps,
+    workers,
 )
 from sar_viz.runs.statelog import StateLogError
 from sar_viz.runs.steering import SteeringError
@@ -57,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run one mission headless and write a run directory")
     _scenario_arg(r)
-    r.add_argument("--steps", type=positive_int, default=None,
+    r.add_argument("--steps", type=steps, default=None,
                    help="step limit (default: scenario's mission.max_steps)")
     r.add_argument("--seed", type=seed, default=None, help="mission seed (default: scenario's)")
     r.add_argument("--out", type=Path, default=None,
@@ -85,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="print speed figures of the tick and its components")
     _scenario_arg(b)
-    b.add_argument("--steps", type=positive_int, default=200, help="mission steps (200)")
+    b.add_argument("--steps", type=steps, default=200, help="mission steps (200)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--no-components", action="store_true",
                    help="skip the GP / MPC / auction / scene micro-benchmarks")
@@ -97,9 +99,9 @@ def _parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("experiment", help="the paper's comparisons over many seeds")
     _scenario_arg(e)
-    e.add_argument("--seeds", type=positive_int, default=20, help="number of seeds (20)")
-    e.add_argument("--steps", type=positive_int, default=1000, help="step limit per run (1000)")
-    e.add_argument("--jobs", type=positive_int, default=2,
+    e.add_argument("--seeds", type=seed_count, default=20, help="number of seeds (20)")
+    e.add_argument("--steps", type=steps, default=1000, help="step limit per run (1000)")
+    e.add_argument("--jobs", type=workers, default=2,
                    help="Dask LocalCluster workers (2); 1 runs in this process")
     e.add_argument("--out", type=Path, default=Path("runs/experiment"), help="output dir")
     add_plot_arguments(e)
@@ -112,7 +114,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--scheduler", default="local",
                    help="'local' (a LocalCluster on 127.0.0.1) or a scheduler address such as "
                         "tcp://HOST:8786")
-    w.add_argument("--workers", type=positive_int, default=None,
+    w.add_argument("--workers", type=workers, default=None,
                    help="LocalCluster worker processes (default: the cores)")
     w.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out: run only the pairs not in runs.csv")
@@ -142,11 +144,11 @@ def _export_args(p: argparse.ArgumentParser) -> None:
                    help="a run directory (with statelog.bin) or a state log file")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="the folder to write (new, empty, or an earlier export)")
-    p.add_argument("--every", type=positive_int, default=1, metavar="K",
+    p.add_argument("--every", type=steps, default=1, metavar="K",
                    help="a frame every K steps (1)")
     p.add_argument("--fps", type=float, default=1.0,
                    help="steps per second at the player's 1x (1: its clock counts steps)")
-    p.add_argument("--grid-every", type=positive_int, default=5, metavar="G",
+    p.add_argument("--grid-every", type=steps, default=5, metavar="G",
                    help="refresh the terrain mesh at most every G steps (5)")
 
 
@@ -309,12 +311,12 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from sar_viz.sweeps.dask_backend import DaskBackend
     from sar_viz.sweeps.sweep import load_sweep, preflight, run_sweep, stop_signals
 
     sweep = load_sweep(args.sweep)  # every key and cell checked before anything starts
     out = args.out or Path("runs") / args.sweep.stem
     preflight(sweep, out, args.resume)  # the output dir too, before a cluster is started
+    from sar_viz.sweeps.dask_backend import DaskBackend  # Dask (~1 s) only for a good file
     if args.scheduler != "local" and args.workers is not None:
         print("note: --workers is for the local cluster; the scheduler's workers are used",
               file=sys.stderr)

@@ -152,7 +152,11 @@ def test_bench_in_one_process_says_so():
                                   ["run", "--mpc-processes", "many"],
                                   ["run", "--plot-format", "png,jpg"],
                                   ["sweep", "s.toml", "--plot-dpi", "5000"],
-                                  ["experiment", "--plot-dpi", "0"]])
+                                  ["experiment", "--plot-dpi", "0"],
+                                  ["run", "--steps", "100000"],
+                                  ["experiment", "--seeds", "99999999"],
+                                  ["sweep", "s.toml", "--workers", "100000"],
+                                  ["export", "d", "--out", "o", "--every", "10000000"]])
 def test_bad_arguments_exit_2_with_a_message(args: list[str]):
     out = sar_viz(*args)
     assert out.returncode == 2 and "Traceback" not in out.stderr
@@ -163,6 +167,8 @@ def test_bad_arguments_exit_2_with_a_message(args: list[str]):
                 "'png,jpg'") in out.stderr
     if "--plot-dpi" in args:
         assert f"argument --plot-dpi: expected 50..1200, got {args[-1]}" in out.stderr
+    if args[-1] in ("100000", "99999999", "10000000"):
+        assert "expected at most" in out.stderr and f"got {args[-1]}" in out.stderr
 
 
 def test_ctrl_c_ends_a_run_after_the_current_step_and_the_summary_says_so(tmp_path: Path):
