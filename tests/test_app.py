@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
+from html.parser import HTMLParser
 
 import fake_mission as fm
 import numpy as np
@@ -317,7 +319,9 @@ def test_display_settings_recolour_terrain(app: ViserApp) -> None:
     belief = app.mission.belief_grid().layers["mean"]
     np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
                                   expected(belief, colors.HEAT, 0.0, 1.0))
-    app.panels.show_belief.value = False
+    # One "Terrain colour" choice (belief, std, slope): nothing else overrides it.
+    assert app.panels.terrain_colour.value == "belief"
+    app.panels.terrain_colour.value = "std"
     assert app.wait_idle()
     sigma_f = app.scenario.terrain_gp.signal_std_m
     np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
@@ -335,6 +339,13 @@ def test_display_settings_recolour_terrain(app: ViserApp) -> None:
     app.panels.show_truth.value = False
     assert app.wait_idle()
     assert app.scene.truth_mesh.visible is False
+    app.panels.terrain_colour.value = "belief"
+    assert app.wait_idle()
+    np.testing.assert_array_equal(_vertex_rgb(app.scene.terrain_mesh.glb_data),
+                                  expected(belief, colors.HEAT, 0.0, 1.0))
+    # the GUI offers exactly what the scene can colour by
+    from sar_viz.app.scene.settings import COLOUR_MODES
+    assert tuple(app.panels.terrain_colour.options) == COLOUR_MODES == gui_mod.COLOUR_MODES
 
 
 # -- pieces --------------------------------------------------------------------------------------
@@ -383,17 +394,148 @@ def test_robot_meshes_have_their_parts() -> None:
     assert len(quad.split(only_watertight=False)) >= 5
 
 
+class _Tables(HTMLParser):
+    """The Status panel's tables: {data-table name: [header, *rows]}, each row its cells' text,
+    and which of them sit in a horizontal scroller."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tables: dict[str, list[list[str]]] = {}
+        self.scrolled: set[str] = set()
+        self._name: str | None = None
+        self._row: list[str] | None = None
+        self._cell: list[str] | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if tag == "div" and a.get("data-table"):
+            self._name = str(a["data-table"])
+            self.tables[self._name] = []
+            if "overflow-x:auto" in (a.get("style") or ""):
+                self.scrolled.add(self._name)
+        elif tag == "tr":
+            self._row = []
+        elif tag in ("td", "th"):
+            self._cell = []
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag in ("td", "th") and self._row is not None and self._cell is not None:
+            self._row.append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "tr" and self._name is not None and self._row is not None:
+            self.tables[self._name].append(self._row)
+            self._row = None
+
+    def handle_data(self, data: str) -> None:
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def status_tables(text: str) -> _Tables:
+    parser = _Tables()
+    parser.feed(text)
+    return parser
+
+
 def test_status_markdown_lists_automata_tasks_and_timings() -> None:
     mission = fm.make_mission(fm.fake_scenario(), 0)
     record = mission.step()
     text = gui_mod.status_markdown(record, playing=True, steps_per_s=5, scenario_label="x",
                                    seed=0, fallbacks=2, last_fallback_step=7, done=False,
                                    recent_events=["step 1: hello"])
-    for s in record.subjects:
-        assert f"| {s.id} | {s.status} | q{s.automaton_state} | {s.automaton_waiting_for}" in text
-    for r in record.robots:
-        assert f"| {r.id} | {r.task}" in text
+    tables = status_tables(text)
+    # every table scrolls sideways inside the panel rather than being cut off
+    assert tables.scrolled == set(tables.tables) == {"subjects", "tasks", "scores"}
+    subjects = tables.tables["subjects"]
+    assert subjects[0] == ["subject", "status", "state", "wind", "untrav.", "waits for"]
+    assert subjects[1:] == [[s.id, s.status, f"q{s.automaton_state}",
+                             "yes" if s.wind else "no", "yes" if s.untraversable else "no",
+                             s.automaton_waiting_for] for s in record.subjects]
+    tasks = tables.tables["tasks"]
+    assert [row[0] for row in tasks[1:]] == [r.id for r in record.robots]
+    for row, r in zip(tasks[1:], record.robots, strict=True):
+        assert row[1] == f"({r.target_m[0]:.1f}, {r.target_m[1]:.1f})"
+        assert row[2].startswith(r.task)
+    choice = {t.robot_id: t for t in record.targets}
+    searching = [r for r in record.robots if r.task == "SEARCH" and r.id in choice]
+    assert searching, "the fake's first step has searchers"
+    assert tables.tables["scores"][1:] == [
+        [r.id, f"{choice[r.id].total:.2f}", f"{choice[r.id].belief:.2f}",
+         f"{choice[r.id].traversability:.2f}", f"{choice[r.id].time:.2f}"] for r in searching]
     assert "sense 0.1" in text and "fallbacks so far: 2, last at step 7" in text
+
+
+def test_status_cells_are_escaped_and_on_one_line() -> None:
+    import dataclasses
+
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    record = mission.step()
+    s0 = dataclasses.replace(record.subjects[0], automaton_waiting_for="found & <b>x</b>\n\ny")
+    text = gui_mod.status_markdown(dataclasses.replace(record, subjects=(s0,)), playing=False,
+                                   steps_per_s=5, scenario_label="x", seed=0, fallbacks=0,
+                                   last_fallback_step=None, done=False, recent_events=[])
+    # a blank line would end the raw HTML block in the markdown; markup stays text
+    assert "\n\n" not in text[text.index("<div"):text.index("</div>")]
+    assert status_tables(text).tables["subjects"][1][-1] == "found & <b>x</b> y"
+
+
+def test_status_says_the_achieved_rate_and_when_it_falls_behind() -> None:
+    mission = fm.make_mission(fm.fake_scenario(), 0)
+    record = mission.step()
+
+    def status(**kw: object) -> str:
+        args: dict[str, object] = dict(playing=True, steps_per_s=5.0, scenario_label="x",
+                                       seed=0, fallbacks=0, last_fallback_step=None,
+                                       done=False, recent_events=[])
+        args.update(kw)
+        return gui_mod.status_markdown(record, **args)  # type: ignore[arg-type]
+
+    behind = status(achieved_steps_per_s=2.3)
+    assert "playing at 2.3 steps/s achieved (5 chosen)" in behind
+    assert "**Falling behind:** a step takes 0.43 s, longer than the chosen 0.20 s" in behind
+    on_time = status(achieved_steps_per_s=4.8)
+    assert "playing at 4.8 steps/s achieved (5 chosen)" in on_time
+    assert "Falling behind" not in on_time
+    assert "paused (5 steps/s chosen)" in status(playing=False, achieved_steps_per_s=None)
+    assert "playing (5 steps/s chosen)" in status(achieved_steps_per_s=None)
+
+
+def test_step_pace_measures_played_steps_only() -> None:
+    from sar_viz.app.status import PACE_STEPS, StatusBoard
+
+    board = StatusBoard()
+    assert board.achieved_rate(playing=True) is None
+    for k in range(PACE_STEPS + 5):  # 0.5 s a step, then one slow step of 2 s
+        board.pace.stepped(0.5 * k, playing=True)
+    assert board.achieved_rate(playing=True) == pytest.approx(2.0)
+    board.pace.stepped(0.5 * (PACE_STEPS + 4) + 2.0, playing=True)
+    assert board.achieved_rate(playing=True) == pytest.approx(PACE_STEPS / (0.5 * 9 + 2.0))
+    # a pause ends the run: the time across it is not a step's
+    assert board.achieved_rate(playing=False) is None
+    board.pace.stepped(100.0, playing=True)
+    assert board.achieved_rate(playing=True) is None
+    board.pace.stepped(100.25, playing=True)
+    assert board.achieved_rate(playing=True) == pytest.approx(4.0)
+    board.pace.stepped(101.0, playing=False)  # a Step click
+    assert board.achieved_rate(playing=True) is None
+
+
+def test_a_slow_mission_shows_that_it_falls_behind(app: ViserApp) -> None:
+    step = app.mission.step
+
+    def slow_step():
+        time.sleep(0.1)  # at most 10 steps/s, against the 30 chosen
+        return step()
+
+    app.mission.step = slow_step
+    app.panels.play.value = True
+    assert wait_until(lambda: "Falling behind" in app.panels.status.content, 20.0), \
+        app.panels.status.content
+    text = app.panels.status.content
+    rate = float(re.search(r"playing at ([\d.]+) steps/s achieved \(30 chosen\)", text)[1])
+    assert 3.0 < rate < 10.5, text
+    app.panels.pause.value = True
+    assert wait_until(lambda: "paused (30 steps/s chosen)" in app.panels.status.content)
 
 
 @pytest.mark.parametrize("host", ["0.0.0.0", "0", "::", "::0", "", "0:0::0"])
@@ -695,46 +837,136 @@ def test_opening_camera_frames_the_whole_map_left_of_the_panel(size) -> None:
     np.testing.assert_allclose(mine[:, :2], ndc[:, :2], atol=1e-9)
 
 
-def test_cluster_labels_are_the_close_pairs_connected_components() -> None:
+def _label_boxes(texts: list[str]) -> np.ndarray:
+    """Half widths [px] of labels (the scene's estimate: a character is 0.6 em of 10.2 px)."""
+    from sar_viz.app.scene.labels import label_half_width_px
+
+    return np.array([label_half_width_px(t) for t in texts])
+
+
+def _boxes_overlap(centres: np.ndarray, half: np.ndarray) -> np.ndarray:
+    from sar_viz.app.scene.labels import LABEL_EM_PX, LABEL_GAP_PX, LINE_HEIGHT_EM
+
+    dx = np.abs(centres[:, None, 0] - centres[None, :, 0])
+    dy = np.abs(centres[:, None, 1] - centres[None, :, 1])
+    return (dx < half[:, None] + half[None, :] + LABEL_GAP_PX) & (
+        dy < LINE_HEIGHT_EM * LABEL_EM_PX + LABEL_GAP_PX)
+
+
+def test_project_to_pixels_agrees_with_the_gl_reference() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        eye = rng.uniform(-30, 30, 3) + np.array([0, 0, 40.0])
+        target = rng.uniform(-10, 10, 3)
+        fov, width, height = float(rng.uniform(0.5, 1.4)), 1600.0, 1000.0
+        view = scene_mod.LabelView(tuple(eye), tuple(target), fov, width, height)
+        pts = rng.uniform(-20, 20, (30, 3))
+        px, in_front = scene_mod.project_to_pixels(pts, view)
+        ndc = _gl_ndc(pts, eye, target, fov, width / height)
+        front = (pts - eye) @ (target - eye) > 0
+        np.testing.assert_array_equal(in_front, front)
+        np.testing.assert_allclose(px[front], ndc[front, :2] * [width / 2, height / 2],
+                                   rtol=1e-9, atol=1e-6)
+
+
+def test_labels_that_overlap_on_screen_merge_and_no_shown_ones_overlap() -> None:
     from scipy.sparse.csgraph import connected_components
 
     rng = np.random.default_rng(5)
-    for _ in range(50):
-        pts = rng.uniform(0, 10, size=(rng.integers(1, 12), 2))
-        radius = float(rng.uniform(0.5, 3.0))
-        leader = scene_mod.cluster_labels(pts, radius)
-        dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-        _, comp = connected_components(dist <= radius, directed=False)
-        for i in range(len(pts)):
-            members = np.flatnonzero(comp == comp[i])
-            assert leader[i] == members.min()  # the earliest of its component leads
+    for _ in range(80):
+        n = int(rng.integers(1, 16))
+        centres = rng.uniform(0, 400, size=(n, 2))
+        texts = [f"{rng.choice(['biped_', 'quad_', 'S'])}{k}" for k in range(n)]
+        leader = scene_mod.cluster_on_screen(centres, texts)
+        half = _label_boxes(texts)
+        # labels whose own boxes overlap share a cluster (the overlap graph's components
+        # are never split) and the earliest member leads
+        _, comp = connected_components(_boxes_overlap(centres, half), directed=False)
+        for i in range(n):
+            for j in range(n):
+                if comp[i] == comp[j]:
+                    assert leader[i] == leader[j]
+            members = [k for k in range(n) if leader[k] == leader[i]]
+            assert leader[i] == min(members)
+        # the labels shown, with their merged texts, do not overlap one another
         leaders = sorted(set(leader))
-        for a in leaders:  # no two shown labels within the radius
-            for b in leaders:
-                if a < b:
-                    assert dist[a, b] > radius
+        merged = [scene_mod.merged_text([texts[k] for k in range(n) if leader[k] == a])
+                  for a in leaders]
+        overlap = _boxes_overlap(centres[leaders], _label_boxes(merged))
+        assert not np.triu(overlap, 1).any()
+
+
+def test_a_label_behind_the_camera_merges_with_nothing() -> None:
+    leader = scene_mod.cluster_on_screen(np.zeros((3, 2)), ["a", "b", "c"],
+                                         np.array([True, False, True]))
+    assert leader == [0, 1, 0]
+
+
+def test_merged_text_folds_long_lists_of_robots_into_ranges() -> None:
+    assert scene_mod.merged_text(["biped_0", "biped_1", "S2 carried"]) == \
+        "biped_0 · biped_1 · S2 carried"
+    team = [f"biped_{k}" for k in range(6)] + [f"quad_{k}" for k in range(6)]
+    assert scene_mod.merged_text(team) == "biped_0–5 · quad_0–5"
+    assert scene_mod.merged_text(["biped_0", "biped_1", "biped_3", "biped_4", "biped_5",
+                                  "quad_7", "quad_9", "S1 found", "S3 unknown"]) == \
+        "biped_0,1,3–5 · quad_7,9 · +2 more"
+    many = [f"S{k} unknown" for k in range(12)]
+    text = scene_mod.merged_text(many)
+    assert text.startswith("S0 unknown · S1 unknown") and text.endswith("more")
+    assert len(text) <= 40 + len(" · +12 more")
+
+
+def _reference_leaders(app: ViserApp, view) -> dict[str, int]:
+    """Each label's leader for `view`, from the scene's labels projected by the GL reference."""
+    items = app.scene.labels.items
+    xyz = np.array([i.xyz for i in items])
+    ndc = _gl_ndc(xyz, np.array(view.position), np.array(view.look_at), view.fov_rad,
+                  view.width_px / view.height_px)
+    centres = ndc[:, :2] * [view.width_px / 2, view.height_px / 2]
+    leader = scene_mod.cluster_on_screen(centres, [i.text for i in items])
+    return {items[k].handle.name: leader[k] for k in range(len(items))}
 
 
 def test_labels_merge_near_the_start_and_split_when_apart(app: ViserApp) -> None:
     scene = app.scene
-    # step 0: the four robots stand within 1.5 m of each other: one label names them all
-    visible = [h for h in scene.robot_labels.values() if h.visible]
-    assert len(visible) == 1
-    assert all(r.id in visible[0].text for r in app.scenario.robots)
+    # no browser yet: laid out for the opening view
+    assert scene.label_view == scene.camera.opening_label_view()
     app.panels.play.value = True
     assert wait_until(lambda: app.ticks >= 30, 20.0)
     app.panels.pause.value = True
     assert app.wait_idle()
-    pos = {r.id: np.array(r.position_m[:2]) for r in app.record.robots}
-    radius = scene_mod.LABEL_CLUSTER_FRACTION * max(app.scenario.map.size_m)
-    for rid, handle in scene.robot_labels.items():
-        alone = all(np.linalg.norm(pos[rid] - p) > radius for o, p in pos.items() if o != rid)
-        near_static = any(np.linalg.norm(pos[rid] - np.array(xy)) <= radius
-                          for xy in [scene._rescue_xy])
-        near_subject = any(np.linalg.norm(pos[rid] - np.array(s.position_m)) <= radius
-                           for s in app.record.subjects)
-        if alone and not near_static and not near_subject:
-            assert handle.visible and handle.text == rid
+    leaders = _reference_leaders(app, scene.label_view)
+    items = scene.labels.items
+    for k, item in enumerate(items):
+        lead = leaders[item.handle.name]
+        assert item.handle.visible == (lead == k)
+        if lead == k:
+            members = [i.text for i in items if leaders[i.handle.name] == k]
+            assert item.handle.text == scene_mod.merged_text(members)
+
+
+def test_labels_recluster_when_a_browser_zooms(app: ViserApp) -> None:
+    """Labels merged in the whole-map view split when the camera comes close, and merge back
+    when it leaves: the layout follows the view a browser reports."""
+    app.panels.scenario_dropdown.value = "fake_large"  # 100 m: the team is one spot
+    assert app.wait_idle()
+    scene, panels = app.scene, app.scene_panels
+    robots = [h for h in scene.robot_labels.values()]
+    far = scene.label_view
+    merged = sum(h.visible for h in robots)
+    assert merged < len(robots)  # from afar, some labels name several robots
+    team = np.array([r.position_m for r in app.record.robots])
+    centre = team.mean(0)
+    near = scene_mod.LabelView(tuple(centre + [0.0, -4.0, 5.0]), tuple(centre),
+                               math.radians(50.0), 1600.0, 1000.0)
+    panels.note_view(near)  # what a browser's camera message does
+    assert wait_until(lambda: scene.label_view == near)
+    assert all(h.visible and h.text == rid for rid, h in scene.robot_labels.items())
+    leaders = _reference_leaders(app, near)
+    assert len(set(leaders.values())) == len(leaders)
+    panels.note_view(far)
+    assert wait_until(lambda: scene.label_view == far)
+    assert sum(h.visible for h in robots) == merged
 
 
 def test_candidates_grow_with_score_and_rings_mark_targets(app: ViserApp) -> None:
@@ -762,7 +994,7 @@ def test_candidates_grow_with_score_and_rings_mark_targets(app: ViserApp) -> Non
 def test_legend_follows_the_display_mode(app: ViserApp) -> None:
     legend = app.scene_panels.legend
     assert 'data-layer="belief"' in legend.content and "[-]" in legend.content
-    app.panels.show_belief.value = False
+    app.panels.terrain_colour.value = "std"
     assert app.wait_idle()
     assert 'data-layer="terrain_std"' in legend.content and "[m]" in legend.content
     sigma_f = app.scenario.terrain_gp.signal_std_m
@@ -802,6 +1034,146 @@ def test_clicks_select_and_the_panel_shows_the_details(app: ViserApp) -> None:
     app.enqueue(SetDisplay("selected", None))
     assert app.wait_idle()
     assert not app.scene_panels.selected_folder.visible and not scene.selection_ring.visible
+
+
+def test_selected_folder_opens_under_the_mission_folder(app: ViserApp) -> None:
+    """Above the long Status folder, so a click on a robot shows its details in view."""
+    order = app.scene_panels.selected_folder.order
+    assert app.panels.mission_folder.order < order < app.panels.status_folder.order
+    # nothing else sits between Mission and Selected (viser 1.1 keeps the panel's top-level
+    # elements in its root container)
+    top = [h.order for h in app.server.gui._container_handle_from_uuid["root"]._children
+           .values()]
+    assert order in top
+    assert not [o for o in top if app.panels.mission_folder.order < o < order]
+
+
+def test_selected_robot_shows_the_score_sum_it_was_chosen_by(app: ViserApp) -> None:
+    from sar_viz.app.scene.panels import robot_details_html
+
+    app.panels.step.value = True
+    assert wait_until(lambda: app.ticks == 1)
+    choice = next(t for t in app.record.targets)
+    text = robot_details_html(app.record, choice.robot_id)
+    assert (f"S_total {choice.total:.2f} = w_b S_b + w_t S_t + w_d S_d, with S_b "
+            f"{choice.belief:.2f}, S_t {choice.traversability:.2f}, S_d {choice.time:.2f}"
+            in text)
+
+
+def test_every_weight_says_what_it_weighs(app: ViserApp) -> None:
+    equation = {"w_b": ("belief", "S_b = mu_b + alpha_b sigma_b", "Eq. 12"),
+                "w_t": ("traversability", "S_t = -mu - alpha_t sigma", "Eq. 13"),
+                "w_d": ("time", "S_d = -distance / v_max", "Eq. 14")}
+    for kind, sliders in app.panels.weights.items():
+        for name, slider in sliders.items():
+            hint = slider.hint or ""
+            assert hint.startswith(f"Weight of the {equation[name][0]} score"), hint
+            assert all(part in hint for part in equation[name][1:]) and "Eq. 15" in hint, hint
+            assert kind in hint
+    assert "alpha_b sigma_b" in (app.panels.alpha_b.hint or "") and \
+        "Eq. 12" in (app.panels.alpha_b.hint or "")
+    assert "alpha_t sigma" in (app.panels.alpha_t.hint or "") and \
+        "Eq. 13" in (app.panels.alpha_t.hint or "")
+    assert "S_total = w_b S_b + w_t S_t + w_d S_d (paper Eq. 15)" in \
+        app.panels.weights_help.content
+
+
+def test_legend_names_the_footprint_rings_and_the_plan_lines(app: ViserApp) -> None:
+    from sar_viz.kinds import profile
+
+    legend = app.scene_panels.legend.content
+    for mark in ("footprint", "plan", "target", "assignment"):
+        assert f'data-mark="{mark}"' in legend, mark
+    assert "sensing footprint" in legend and "MPC plan" in legend
+    assert f"its next {app.scenario.mpc.horizon} planned positions" in legend
+    for kind in ("biped", "quadrotor"):
+        r = profile(kind).sensing(app.scenario).footprint_radius_m()
+        assert f"{kind} {r:.1f} m" in legend
+        # the ring drawn has that radius
+    rid = next(r.id for r in app.scenario.robots if r.kind == "biped")
+    ring = np.asarray(app.scene.footprints[rid].points).reshape(-1, 3)
+    assert np.hypot(ring[:, 0], ring[:, 1]).max() == pytest.approx(
+        profile("biped").sensing(app.scenario).footprint_radius_m(), rel=1e-3)
+
+
+def test_a_carried_subject_is_smaller_than_its_carriers(app: ViserApp) -> None:
+    import dataclasses
+
+    from sar_viz.kinds import profile
+
+    app.panels.scenario_dropdown.value = "fake_large"  # 100 m: map-sized markers are big
+    assert app.wait_idle()
+    scene, record = app.scene, app.record
+    lying = scene.subject_layer.radius_m
+    assert lying == pytest.approx(0.3 * 100.0 / 20.0)  # an uncarried marker grows with the map
+    carried = dataclasses.replace(record.subjects[0], status="carried")
+    with app.server.atomic():
+        scene.update(dataclasses.replace(record, subjects=(carried, *record.subjects[1:])),
+                     app.mission)
+    spheres = scene.subjects
+    biped_height = profile("biped").body_height_m(app.scenario)
+    assert spheres[carried.id].radius <= 0.5 * biped_height
+    assert all(spheres[s.id].radius == pytest.approx(lying) for s in record.subjects[1:])
+    with app.server.atomic():
+        scene.update(record, app.mission)  # put down again: the map-sized marker
+    assert spheres[carried.id].radius == pytest.approx(lying)
+
+
+class _FakeCamera:
+    """A browser's camera as viser 1.1 moves it (`CameraHandle`): assigning `position`
+    carries `look_at` along (the orientation stays); assigning `look_at` turns the camera."""
+
+    def __init__(self, position, look_at, fov: float) -> None:
+        self._position = np.asarray(position, float)
+        self.look_at = np.asarray(look_at, float)
+        self.fov = fov
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._position
+
+    @position.setter
+    def position(self, value) -> None:
+        value = np.asarray(value, float)
+        self.look_at = self.look_at + (value - self._position)
+        self._position = value
+
+
+def test_follow_zooms_to_the_robot_once_then_only_follows(app: ViserApp) -> None:
+    from types import SimpleNamespace
+
+    from sar_viz.kinds import profile
+
+    camera = _FakeCamera((10.0, -30.0, 40.0), (10.0, 10.0, 0.0), math.radians(50.0))
+    direction = (camera.position - camera.look_at) / np.linalg.norm(camera.position
+                                                                    - camera.look_at)
+    app.scene.camera.server = SimpleNamespace(
+        get_clients=lambda: {7: SimpleNamespace(camera=camera)})
+    app.scene_panels.follow.value = "quad_0"
+    assert app.wait_idle()
+    robot = next(r for r in app.record.robots if r.id == "quad_0")
+    np.testing.assert_allclose(camera.look_at, robot.position_m, atol=1e-9)
+    back = camera.position - camera.look_at
+    distance = float(np.linalg.norm(back))
+    np.testing.assert_allclose(back / distance, direction, atol=1e-9)  # same viewing direction
+    # close: three footprint radii of ground around the robot span half the view's height
+    footprint = profile("quadrotor").sensing(app.scenario).footprint_radius_m()
+    assert 3.0 * footprint / (distance * math.tan(camera.fov / 2)) == pytest.approx(1.0)
+    assert distance < float(np.linalg.norm(  # closer than the whole-map view
+        np.asarray(app.server.initial_camera.position) - app.server.initial_camera.look_at))
+    # the user zooms out; the next steps keep that zoom and only follow
+    camera._position = camera.look_at + 2.5 * back
+    app.panels.step.value = True
+    assert wait_until(lambda: app.ticks == 1) and app.wait_idle()
+    robot = next(r for r in app.record.robots if r.id == "quad_0")
+    np.testing.assert_allclose(camera.look_at, robot.position_m, atol=1e-9)
+    assert float(np.linalg.norm(camera.position - camera.look_at)) == pytest.approx(2.5 * distance)
+    # Follow off and on again: close again
+    app.scene_panels.follow.value = "none"
+    assert app.wait_idle()
+    app.scene_panels.follow.value = "quad_0"
+    assert app.wait_idle()
+    assert float(np.linalg.norm(camera.position - camera.look_at)) == pytest.approx(distance)
 
 
 def test_automata_panel_steps_with_the_automaton(app: ViserApp) -> None:

@@ -65,7 +65,7 @@ def server_command(port: int, backend: str | None = None,
         return ([sys.executable, "-m", "sar_viz.app", "--backend", "fake_mission",
                  "--scenario", scenario or "fake_tiny", "--host", "127.0.0.1",
                  "--port", str(port)], env)
-    return ([sys.executable, "-m", "sar_viz", "serve", "--scenario", "tiny",
+    return ([sys.executable, "-m", "sar_viz", "serve", "--scenario", scenario or "tiny",
              "--host", "127.0.0.1", "--port", str(port)], env)
 
 
@@ -139,8 +139,8 @@ def browser() -> Iterator[object]:
             chromium.close()
 
 
-def open_page(browser, url: str):
-    page = browser.new_page(viewport={"width": 960, "height": 640})
+def open_page(browser, url: str, viewport: tuple[int, int] = (960, 640)):
+    page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
     page.goto(url)
     page.get_by_text("Play", exact=True).wait_for(timeout=60_000)
     # viser runs a browser's GUI callbacks only once it has registered the client (after its
@@ -436,13 +436,13 @@ def test_legend_shows_colour_bars_with_units(page) -> None:
     assert "Belief" in first["belief"]["title"] and "[-]" in first["belief"]["title"], first
     assert (first["belief"]["lo"], first["belief"]["hi"]) == ("0", "1")
     assert "Candidate scores" in first["candidate_scores"]["title"]
-    page.get_by_text("Colour by belief", exact=True).click()
+    choose(page, "Terrain colour", "std")
     page.wait_for_function(
         "() => document.querySelector('.scene-legend .colour-bar[data-layer=terrain_std]')",
         timeout=30_000)
     std = {b["layer"]: b for b in bars()}["terrain_std"]
     assert "Terrain std" in std["title"] and "[m]" in std["title"], std
-    page.get_by_text("Colour by belief", exact=True).click()
+    choose(page, "Terrain colour", "belief")
     page.wait_for_function(
         "() => document.querySelector('.scene-legend .colour-bar[data-layer=belief]')",
         timeout=30_000)
@@ -609,6 +609,191 @@ def test_opening_view_frames_a_100_m_map(browser) -> None:
             other.close()
     finally:
         big.kill()
+
+
+# -- a first-time user's window: 1600 x 1000 ---------------------------------------------------
+
+WIDE = (1600, 1000)
+"""The window a first-time user tried the GUI in."""
+
+
+def _wait_step(page, target: int, timeout_ms: int = 120_000) -> None:
+    page.wait_for_function(
+        f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+        f" return m && Number(m[1]) >= {target}; }}", timeout=timeout_ms, polling=250)
+
+
+TABLES_JS = """() => [...document.querySelectorAll('.status-table')].map(box => {
+  const panel = box.closest('.mantine-ScrollArea-root').getBoundingClientRect();
+  const rows = [...box.querySelectorAll('tr')];
+  const last = () => rows.map(r => r.cells[r.cells.length - 1].getBoundingClientRect());
+  const inBox = () => { const b = box.getBoundingClientRect();
+    return last().every(c => c.left >= b.left - 1 && c.right <= b.right + 1); };
+  const visible = inBox();
+  const overflow = getComputedStyle(box).overflowX;
+  box.scrollLeft = box.scrollWidth;  // what a user's sideways scroll reaches
+  const reached = inBox();
+  box.scrollLeft = 0;
+  const b = box.getBoundingClientRect();
+  return {name: box.dataset.table, visible, reached, overflow,
+          scrolls: box.scrollWidth > box.clientWidth,
+          inPanel: b.left >= panel.left && b.right <= panel.right,
+          lineHeights: [...box.querySelectorAll('td')].map(td => td.getBoundingClientRect().height),
+          lastHeader: rows[0].cells[rows[0].cells.length - 1].innerText.trim()};
+})"""
+
+
+def test_status_panel_fits_a_1600_px_window(browser) -> None:
+    """paper_default after some steps in a 1600 x 1000 window: every Status table's last
+    column is in view or a sideways scroll away, no cell wraps, the achieved steps per second
+    is shown while playing, the slope plot's axis label is not cut off, and a click on a robot
+    opens the Selected folder in view."""
+    srv = ServerProcess(scenario="paper_default")
+    try:
+        page = open_page(browser, srv.wait_ready(), WIDE)
+        page.get_by_text("Play", exact=True).click()
+        start = status_step(page)
+        _wait_step(page, start + 6)
+        page.wait_for_function(
+            "() => /playing at [\\d.]+ steps\\/s achieved \\(5 chosen\\)/"
+            ".test(document.body.innerText)", timeout=60_000, polling=250)
+        ARTIFACTS.mkdir(exist_ok=True)
+        _close_notifications(page)
+        _folder_screenshot(page, "Status", ARTIFACTS / "browser_status_1600.png")
+        page.get_by_text("Pause", exact=True).click()
+        page.wait_for_function("() => /paused \\(5 steps\\/s chosen\\)/"
+                               ".test(document.body.innerText)", timeout=30_000)
+        tables = page.evaluate(TABLES_JS)
+        assert {t["name"] for t in tables} >= {"subjects", "tasks"}, tables
+        for t in tables:
+            assert t["inPanel"], t
+            assert t["visible"] or (t["overflow"] in ("auto", "scroll") and t["scrolls"]
+                                    and t["reached"]), t
+            assert max(t["lineHeights"]) < 2 * 12 + 4, t  # one line per cell: nothing wraps
+        assert {t["name"]: t["lastHeader"] for t in tables}.get("subjects") == "waits for"
+        # The slope plot's y label fits its plot (uPlot clips what does not).
+        fits = page.evaluate(
+            "() => Object.values(window.__viserTestpoints.uplots).map(({chart}) => {"
+            " const root = chart.root.getBoundingClientRect();"
+            " return [...chart.root.querySelectorAll('.u-axis .u-label')].map(l => {"
+            " const r = l.getBoundingClientRect(); const a = l.closest('.u-axis')"
+            ".getBoundingClientRect(); return r.top >= a.top - 1 && r.bottom <= a.bottom + 1; });"
+            " })")
+        assert fits and all(all(f) for f in fits), fits
+        # A click on a robot opens the Selected folder where the user looks: in the window.
+        # (Another object may stand in front of a robot: try each in turn.)
+        for rid in ("quad_0", "quad_1", "biped_0", "biped_1"):
+            where = screen_point(page, f"/robots/{rid}/body")
+            page.mouse.click(where["px"], where["py"])
+            try:
+                page.wait_for_function(
+                    "() => document.querySelector('.selection[data-kind=robot]')",
+                    timeout=10_000)
+                break
+            except sync_api.TimeoutError:
+                continue
+        else:
+            pytest.fail("clicking a robot did not select it")
+        box = page.evaluate("() => { const r = document.querySelector('.selection')"
+                            ".getBoundingClientRect(); return [r.top, r.bottom]; }")
+        assert 0 <= box[0] and box[1] <= WIDE[1], box
+        page.get_by_text("Clear selection", exact=True).click()
+        page.wait_for_function("() => !document.querySelector('.selection')", timeout=30_000)
+        page.close()
+    finally:
+        srv.kill()
+
+
+def _close_notifications(page) -> None:
+    """Close viser's notices (a software renderer gets one) so a screenshot shows the scene."""
+    for button in page.locator(".mantine-Notification-closeButton").all():
+        button.click()
+
+
+def _folder_screenshot(page, title: str, path: Path) -> None:
+    """The GUI folder titled `title`, scrolled to the top of the panel, as a PNG."""
+    page.evaluate(  # the folder's title sits above its frame: scroll a little past it
+        "(title) => { const label = [...document.querySelectorAll('.mantine-Paper-root')]"
+        ".find(p => p.innerText.trim() === title); label.parentElement.scrollIntoView();"
+        " const view = label.closest('.mantine-ScrollArea-viewport');"
+        " if (view) view.scrollTop = Math.max(view.scrollTop - 16, 0); }", title)
+    time.sleep(0.5)
+    rect = page.evaluate(
+        "(title) => { const label = [...document.querySelectorAll('.mantine-Paper-root')]"
+        ".find(p => p.innerText.trim() === title); const r = label.parentElement"
+        ".getBoundingClientRect(); const top = Math.max(r.top - 12, 0);"  # its title too
+        " return {x: r.left, y: top, width: r.width,"
+        " height: Math.min(r.bottom, window.innerHeight) - top}; }", title)
+    page.screenshot(path=str(path), clip=rect)
+
+
+LABELS_ON_SCREEN_JS = """() => {
+  // Each visible label: its text and where its anchor is drawn (as viser's label renderer
+  // places it: the node's pose in its parent's frame).
+  const m = window.__viserMutable, tree = window.__viserSceneTree.getState();
+  const r = m.canvas.getBoundingClientRect();
+  const out = [];
+  for (const [name, node] of Object.entries(tree)) {
+    if (!name.endsWith('/label') || node.visibility === false) continue;
+    const parent = m.nodeRefFromName[name.slice(0, name.lastIndexOf('/'))];
+    const pose = m.nodePoseData[name];
+    if (!parent || !pose) continue;
+    parent.updateWorldMatrix(true, false);
+    const v = new parent.position.constructor(...pose.position);
+    parent.localToWorld(v);
+    v.project(m.camera);
+    out.push({name, text: node.message.props.text, px: r.left + (v.x + 1) / 2 * r.width,
+              py: r.top + (1 - v.y) / 2 * r.height});
+  }
+  return out;
+}"""
+
+
+def test_large_area_opening_view_at_1600_px(browser) -> None:
+    """large_area (100 x 100 m, 12 robots) as it opens: the team's labels are one short
+    label, every label is in the free view left of the panel, and none covers another."""
+    from sar_viz.app.scene.labels import LABEL_EM_PX, LINE_HEIGHT_EM, label_half_width_px
+
+    srv = ServerProcess(scenario="large_area")
+    try:
+        page = open_page(browser, srv.wait_ready(), WIDE)
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.camera &&"
+            " window.__viserMutable.nodeRefFromName['/map/boundary']", timeout=60_000)
+        # the layout for this browser's view arrives after its first camera message
+        page.wait_for_function(
+            "() => { const t = window.__viserSceneTree.getState()['/robots/biped_0/label'];"
+            " return t && t.message.props.text.includes('–'); }", timeout=60_000)
+        time.sleep(1.0)
+        labels = page.evaluate(LABELS_ON_SCREEN_JS)
+        assert {"/rescue/label", *(f"/subjects/S{k}/label" for k in range(1, 7))} <= {
+            lab["name"] for lab in labels}, labels
+        robots = [lab for lab in labels if lab["name"].startswith("/robots/")]
+        assert [lab["text"] for lab in robots] == ["biped_0–5 · quad_0–5"], robots
+        panel = page.evaluate(
+            "() => { const b = [...document.querySelectorAll('button')]"
+            ".find(b => b.innerText.trim() === 'Play');"
+            " return b.closest('.mantine-ScrollArea-root').getBoundingClientRect().left; }")
+        height = LINE_HEIGHT_EM * LABEL_EM_PX
+        boxes = []
+        for lab in labels:
+            half = label_half_width_px(lab["text"])
+            assert lab["px"] - half >= 0 and lab["px"] + half <= panel, (lab, panel)
+            assert lab["py"] - height >= 0 and lab["py"] <= WIDE[1], lab
+            boxes.append((lab["px"] - half, lab["px"] + half, lab["py"] - height, lab["py"]))
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                apart = a[1] <= b[0] or b[1] <= a[0] or a[3] <= b[2] or b[3] <= a[2]
+                assert apart, (a, b, labels)
+        _close_notifications(page)
+        page.mouse.move(600, 500)  # a software renderer draws the labels on the next frame
+        page.mouse.move(610, 505)
+        time.sleep(1.5)
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "browser_large_area_1600.png"))
+        page.close()
+    finally:
+        srv.kill()
 
 
 # -- planning the mission in the browser --------------------------------------------------------

@@ -9,6 +9,7 @@ resulting callbacks from echoing commands back into the queue.
 from __future__ import annotations
 
 import contextlib
+import html
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -50,6 +51,39 @@ PLOT_HISTORY = 2000
 """Points kept per live plot (older ones scroll out)."""
 AUTO_SCORE_ROBOT = "auto"
 """`Candidate scores of` choice: the first robot that has scores (one searching)."""
+COLOUR_MODES = ("belief", "std", "slope")
+"""`Terrain colour` choices, the default first (the scene's `settings.COLOUR_MODES`: the
+GUI does not import the scene)."""
+BEHIND_FRACTION = 0.9
+"""Achieved below this fraction of the chosen steps per second: the mission is behind."""
+
+WEIGHT_HINTS = {
+    "w_b": "Weight of the belief score S_b = mu_b + alpha_b sigma_b (paper Eq. 12) in the "
+           "target's total score S_total = w_b S_b + w_t S_t + w_d S_d (Eq. 15): higher "
+           "sends the robot where a subject is more likely.",
+    "w_t": "Weight of the traversability score S_t = -mu - alpha_t sigma of the terrain slopes "
+           "between the robot and the target (Eq. 13) in S_total (Eq. 15): higher avoids "
+           "steep ground on the way.",
+    "w_d": "Weight of the time score S_d = -distance / v_max (Eq. 14) in S_total (Eq. 15): "
+           "higher prefers nearer targets.",
+    "alpha_b": "alpha_b in the belief score S_b = mu_b + alpha_b sigma_b (paper Eq. 12): how "
+               "much the belief's uncertainty sigma_b counts next to its mean (exploration).",
+    "alpha_t": "alpha_t in the traversability score S_t = -mu - alpha_t sigma (paper Eq. 13): "
+               "how much the spread of the slopes on the way counts next to their mean.",
+}
+"""The Weights folder's hints: what each control weighs, with the paper's symbol."""
+WEIGHTS_HELP = (
+    "<div style='font-size:12px'>Each searching robot takes the candidate target with the "
+    "highest S_total = w_b S_b + w_t S_t + w_d S_d (paper Eq. 15): belief "
+    "S_b = mu_b + alpha_b sigma_b (Eq. 12), traversability S_t = -mu - alpha_t sigma of the "
+    "slopes on the way (Eq. 13), time S_d = -distance / v_max (Eq. 14). Weights per robot "
+    "kind; changes apply at the next assignment. Hover a slider for its meaning.</div>")
+"""What the Weights folder says above its sliders."""
+
+
+def weight_hint(name: str, kind: str) -> str:
+    """Hint of the `name` slider (`w_b`, `w_t`, `w_d`) of robot kind `kind`."""
+    return f"{WEIGHT_HINTS[name]} For every {kind} (next assignment)."
 
 
 def clamp(value: object, lo: float, hi: float, default: float) -> float:
@@ -106,25 +140,29 @@ class Panels:
             options = list(dict.fromkeys([scenario_label, *scenario_options]))
             self.scenario_dropdown = gui.add_dropdown("Scenario", options,
                                                       initial_value=scenario_label)
-        with gui.add_folder("Status"):
+        with gui.add_folder("Status") as self.status_folder:
             self.status = gui.add_markdown("*starting...*")
         with gui.add_folder("Plots") as self.plots_folder:
             self.plot_metrics = self._build_metrics_plot()
             self.plot_slopes: viser.GuiUplotHandle | None = None
         with gui.add_folder("Weights", expand_by_default=False) as self.weights_folder:
+            self.weights_help = gui.add_markdown(WEIGHTS_HELP)
             self.weights: dict[str, dict[str, viser.GuiSliderHandle[float]]] = {}
             for kind in ROBOT_KINDS:
                 w = getattr(scenario.assignment, kind)
                 self.weights[kind] = {
                     name: gui.add_slider(f"{name} {kind}", *WEIGHT_RANGE, 0.1,
-                                         clamp(getattr(w, name), *WEIGHT_RANGE, 0.0))
+                                         clamp(getattr(w, name), *WEIGHT_RANGE, 0.0),
+                                         hint=weight_hint(name, kind))
                     for name in ("w_b", "w_t", "w_d")
                 }
             a = scenario.assignment
             self.alpha_b = gui.add_slider("alpha_b", *ALPHA_RANGE, 0.1,
-                                          clamp(a.alpha_b, *ALPHA_RANGE, 3.0))
+                                          clamp(a.alpha_b, *ALPHA_RANGE, 3.0),
+                                          hint=WEIGHT_HINTS["alpha_b"])
             self.alpha_t = gui.add_slider("alpha_t", *ALPHA_RANGE, 0.1,
-                                          clamp(a.alpha_t, *ALPHA_RANGE, 1.0))
+                                          clamp(a.alpha_t, *ALPHA_RANGE, 1.0),
+                                          hint=WEIGHT_HINTS["alpha_t"])
         with gui.add_folder("Environment") as self.environment_folder:
             self.wind = gui.add_checkbox("Wind (O_E1)", False,
                                          hint="Checked: wind at every subject. Unchecked: "
@@ -137,14 +175,16 @@ class Panels:
             self.traversability = gui.add_checkbox("Traversability score", a.traversability)
             self.slope_cost = gui.add_checkbox("Slope cost (MPC)", scenario.mpc.slope_cost)
         with gui.add_folder("View") as self.view_folder:
-            self.terrain_colour = gui.add_dropdown("Terrain colour", ("std", "slope"))
+            # One choice for what colours the mesh (a checkbox for belief used to override
+            # this dropdown without saying so).
+            self.terrain_colour = gui.add_dropdown(
+                "Terrain colour", COLOUR_MODES, initial_value=COLOUR_MODES[0],
+                hint="What colours the terrain estimate: belief (the belief map, where a "
+                     "subject may be), std (the terrain GP's std: how well the ground is "
+                     "known) or slope (|grad| of the GP mean). The Legend shows the scale.")
             # Off by default: the costliest layer for a software renderer (measured with
             # `python -m sar_viz.app.bench.browser_fps`), and the estimate is what the robots know.
             self.show_truth = gui.add_checkbox("Show true terrain", False)
-            self.show_belief = gui.add_checkbox(
-                "Colour by belief", True,
-                hint="Checked: the terrain estimate is coloured by the belief map. Unchecked: "
-                     "by the terrain colour above (std or slope).")
             ids = [AUTO_SCORE_ROBOT, *(r.id for r in scenario.robots)]
             self.score_robot = gui.add_dropdown(
                 "Candidate scores of", ids,
@@ -194,8 +234,6 @@ class Panels:
             SetDisplay("terrain_colour", str(self.terrain_colour.value))))
         self.show_truth.on_update(
             lambda _: self._send(lambda: SetDisplay("show_truth", bool(self.show_truth.value))))
-        self.show_belief.on_update(
-            lambda _: self._send(lambda: SetDisplay("show_belief", bool(self.show_belief.value))))
         self.score_robot.on_update(
             lambda _: self._send(lambda: SetDisplay("score_robot", str(self.score_robot.value))))
 
@@ -320,8 +358,10 @@ class Panels:
                                       width=2, scale="slope")
                    for i, rid in enumerate(bipeds))),
                 title="Bipeds' |lateral slope|", aspect=1.4, scales=_step_scales("slope"),
+                # The title names the quantity: a long axis label did not fit the plot's
+                # height and was cut off.
                 axes=(_step_axis(),
-                      viser.uplot.Axis(scale="slope", label="|lateral slope| [m/m]")))
+                      viser.uplot.Axis(scale="slope", label="slope [m/m]")))
 
     def record_history(self, record: StepRecord) -> None:
         h = self.history
@@ -384,38 +424,113 @@ def _escape(text: str) -> str:
     return text.replace("<", "&lt;").replace(">", "&gt;")
 
 
+def _cell(text: str) -> str:
+    """Text for an HTML table cell: escaped, on one line (a blank line would end the HTML
+    block in the markdown)."""
+    return html.escape(" ".join(text.split()), quote=False)
+
+
+STATUS_CELL_STYLE = "padding:1px 4px;white-space:nowrap"
+"""Status table cells: tight, and never wrapped (a target "(5.0, 1.0)" stays on one line)."""
+
+
+def _status_table(name: str, header: Sequence[tuple[str, str]],
+                  rows: Sequence[Sequence[str]]) -> str:
+    """An HTML table (the panel's markdown renders raw HTML) in its own horizontal scroller:
+    the panel is about 300 px wide, and a long cell ("RESCUE S2 (carrying S2)") must leave the
+    last columns reachable rather than cut off. `header`: (column, what it means), the meaning
+    shown when hovering the column's name. Cells are already escaped."""
+    head = "".join(f'<th title="{html.escape(tip, True)}" style="{STATUS_CELL_STYLE}">'
+                   f"{html.escape(col)}</th>" for col, tip in header)
+    body = "".join("<tr>" + "".join(f'<td style="{STATUS_CELL_STYLE}">{cell}</td>'
+                                    for cell in row) + "</tr>" for row in rows)
+    return (f'<div class="status-table" data-table="{name}" style="overflow-x:auto;'
+            f'max-width:100%"><table style="font-size:12px"><thead><tr>{head}</tr></thead>'
+            f"<tbody>{body}</tbody></table></div>")
+
+
+SUBJECT_COLUMNS = (
+    ("subject", "subject id"),
+    ("status", "unknown, found, carried, rescued or unsatisfiable"),
+    ("state", "the subject's automaton state (Automata folder)"),
+    ("wind", "O_E1: wind at the subject"),
+    ("untrav.", "O_E2: the terrain at the subject is untraversable"),
+    ("waits for", "the observation its automaton needs next (accepted: done)"),
+)
+"""The subjects table: the free-text column last, so the fixed ones always fit the panel."""
+TASK_COLUMNS = (
+    ("robot", "robot id"),
+    ("target [m]", "where it is heading (x, y)"),
+    ("task", "SEARCH, or the rescue it is on"),
+)
+SCORE_COLUMNS = (
+    ("searcher", "a searching robot"),
+    ("S_total", "score of its target: w_b S_b + w_t S_t + w_d S_d (paper Eq. 15)"),
+    ("S_b", "belief score mu_b + alpha_b sigma_b (Eq. 12), unweighted"),
+    ("S_t", "traversability score -mu - alpha_t sigma of the slopes (Eq. 13), unweighted"),
+    ("S_d", "time score -distance / v_max [s] (Eq. 14), unweighted"),
+)
+"""The score terms of each searching robot's target, in a table of their own: one robots
+table with all seven columns was wider than the panel."""
+
+
+def pace_text(playing: bool, done: bool, steps_per_s: float,
+              achieved_steps_per_s: float | None) -> tuple[str, str | None]:
+    """(the state shown after the step, a warning line or None): the chosen speed and, while
+    playing, the achieved one; the warning when the mission falls behind the chosen speed."""
+    if done:
+        return "complete", None
+    if not playing:
+        return f"paused ({steps_per_s:g} steps/s chosen)", None
+    if achieved_steps_per_s is None:
+        return f"playing ({steps_per_s:g} steps/s chosen)", None
+    rate = achieved_steps_per_s
+    state = f"playing at {rate:.1f} steps/s achieved ({steps_per_s:g} chosen)"
+    if rate >= BEHIND_FRACTION * steps_per_s:
+        return state, None
+    return state, (f"**Falling behind:** a step takes {1.0 / rate:.2f} s, longer than the "
+                   f"chosen {1.0 / steps_per_s:.2f} s; the mission runs at {rate:.1f} of "
+                   f"{steps_per_s:g} steps/s")
+
+
 def status_markdown(record: StepRecord | None, *, playing: bool, steps_per_s: float,
                     scenario_label: str, seed: int, fallbacks: int, last_fallback_step: int | None,
-                    done: bool, recent_events: Sequence[str], n_clients: int = 0) -> str:
-    """The Status panel: subjects' automata, robots' tasks and score terms, timings, solver."""
+                    done: bool, recent_events: Sequence[str], n_clients: int = 0,
+                    achieved_steps_per_s: float | None = None) -> str:
+    """The Status panel: subjects' automata, robots' tasks and score terms, timings, solver;
+    the chosen and the achieved steps per second."""
     if record is None:
         return "*no mission*"
-    state = "complete" if done else ("playing" if playing else "paused")
+    state, behind = pace_text(playing, done, steps_per_s, achieved_steps_per_s)
     lines = [
-        f"**Step {record.step}** - t = {record.t_s:.1f} s - {state} "
-        f"({steps_per_s:g} steps/s) - `{scenario_label}` seed {seed} - "
+        f"**Step {record.step}** - t = {record.t_s:.1f} s - {state} - "
+        f"`{scenario_label}` seed {seed} - "
         f"{n_clients} browser{'s' if n_clients != 1 else ''} connected",
-        "",
-        "| subject | status | automaton | waits for | wind | untrav. |",
-        "|---|---|---|---|---|---|",
     ]
+    if behind:
+        lines += ["", behind]
+    subjects = []
     for s in record.subjects:
-        by = f" by {s.rescued_by}" if s.rescued_by else ""
-        lines.append(f"| {s.id} | {s.status}{by} | q{s.automaton_state} | "
-                     f"{_escape(s.automaton_waiting_for)} | {'yes' if s.wind else 'no'} | "
-                     f"{'yes' if s.untraversable else 'no'} |")
+        # who rescued it goes in the last (free-text) column: the status column stays narrow
+        by = f" (rescued by {_cell(s.rescued_by)})" if s.rescued_by else ""
+        subjects.append((_cell(s.id), _cell(s.status), f"q{s.automaton_state}",
+                         "yes" if s.wind else "no", "yes" if s.untraversable else "no",
+                         _cell(s.automaton_waiting_for) + by))
     choice = {t.robot_id: t for t in record.targets}
-    lines += ["", "| robot | task | target [m] | total | S_b | S_t | S_d |",
-              "|---|---|---|---|---|---|---|"]
+    tasks, scores = [], []
     for r in record.robots:
-        task = r.task + (f" {r.subject}" if r.subject else "")
+        task = _cell(r.task) + (f" {_cell(r.subject)}" if r.subject else "")
         if r.carrying:
-            task += f" (carrying {r.carrying})"
+            task += f" (carrying {_cell(r.carrying)})"
+        tasks.append((_cell(r.id), f"({r.target_m[0]:.1f}, {r.target_m[1]:.1f})", task))
         c = choice.get(r.id)
-        terms = (f"{c.total:.2f} | {c.belief:.2f} | {c.traversability:.2f} | {c.time:.2f}"
-                 if c is not None and r.task == "SEARCH" else "- | - | - | -")
-        lines.append(f"| {r.id} | {task} | ({r.target_m[0]:.1f}, {r.target_m[1]:.1f}) | "
-                     f"{terms} |")
+        if c is not None and r.task == "SEARCH":
+            scores.append((_cell(r.id), f"{c.total:.2f}", f"{c.belief:.2f}",
+                           f"{c.traversability:.2f}", f"{c.time:.2f}"))
+    lines += ["", _status_table("subjects", SUBJECT_COLUMNS, subjects), "",
+              _status_table("tasks", TASK_COLUMNS, tasks)]
+    if scores:
+        lines += ["", _status_table("scores", SCORE_COLUMNS, scores)]
     stages = " - ".join(f"{k} {v:.1f}" for k, v in record.stage_ms.items())
     last = f", last at step {last_fallback_step}" if last_fallback_step is not None else ""
     lines += [

@@ -53,6 +53,7 @@ from sar_viz.app.edit.panel import Editor
 from sar_viz.app.recording import LiveRecording
 from sar_viz.app.scene.panels import ScenePanels
 from sar_viz.app.scene.scene import MissionScene, SceneSettings
+from sar_viz.app.scene.settings import COLOUR_MODES
 from sar_viz.app.status import StatusBoard
 from sar_viz.app.widgets import set_value
 from sar_viz.config import Scenario
@@ -234,7 +235,8 @@ class ViserApp:
                                          self.seed, self.steps_per_s)
             self.scene_panels = ScenePanels(server, self.commands.put,
                                             after_order=self.panels.status.order,
-                                            view_folder=self.panels.view_folder)
+                                            view_folder=self.panels.view_folder,
+                                            selected_order=self.panels.status_folder.order - 0.5)
             self._start_editor()
             self._add_panels(server)
             self._install(mission, record)
@@ -326,6 +328,7 @@ class ViserApp:
                 self._guarded(self._handle, command)
             now = time.monotonic()
             if self._step_requested or (self.playing and now >= next_step_s):
+                self.status.pace.stepped(now, playing=self.playing and not self._step_requested)
                 self._step_requested = False
                 self._guarded(self._step_once)
                 period = 1.0 / self.steps_per_s
@@ -385,10 +388,10 @@ class ViserApp:
         self.command_log.append((self.mission.step_index, command))
 
     def _set_display(self, name: str, value: object) -> None:
-        if name == "terrain_colour" and value in ("std", "slope"):
+        if name == "terrain_colour" and value in COLOUR_MODES:
             self.settings.terrain_colour = str(value)
-        elif name in ("show_truth", "show_belief"):
-            setattr(self.settings, name, bool(value))
+        elif name == "show_truth":
+            self.settings.show_truth = bool(value)
         elif name == "score_robot":
             self.settings.score_robot = str(value)
         elif name in ("follow", "selected"):
@@ -438,8 +441,9 @@ class ViserApp:
         if self.panels is None:
             return
         if self.scene_panels is not None and self.scene is not None:
-            self.scene_panels.frame_new_clients(self.scene)
+            self.scene_panels.track_cameras(self.scene)
         status = self.status
+        achieved = status.achieved_rate(self.playing)  # every pass: a pause ends the run
         if status.status_due(now):
             done = bool(self.mission is not None and self.mission.done)
             self.panels.refresh_status(gui_mod.status_markdown(
@@ -447,7 +451,8 @@ class ViserApp:
                 scenario_label=self.scenario_label, seed=self.seed, fallbacks=status.fallbacks,
                 last_fallback_step=status.last_fallback_step, done=done,
                 recent_events=list(status.events),
-                n_clients=len(self.server.get_clients()) if self.server is not None else 0))
+                n_clients=len(self.server.get_clients()) if self.server is not None else 0,
+                achieved_steps_per_s=achieved))
         # Only when a step added to the history: a paused server sends idle clients nothing.
         if status.plots_due(now):
             self.panels.refresh_plots()

@@ -3,7 +3,9 @@
 The tick thread notes every step (`on_record`) and every notable command (`note`); the panel and
 the live plots are redrawn at most `STATUS_HZ` / `PLOT_HZ` times a second, and only when
 something changed, so a paused server sends an idle browser nothing. The live server and the
-replay (which rebuilds the board for the step it jumps to) share it.
+replay (which rebuilds the board for the step it jumps to) share it. `StepPace` measures the
+steps per second actually achieved while playing: a mission whose step takes longer than the
+chosen period falls behind, and the panel says so.
 """
 
 from __future__ import annotations
@@ -20,6 +22,40 @@ RECENT_EVENTS = 6
 """Lines of the Status panel's event list."""
 EVENTS_PER_STEP = 3
 """A step's newest events that enter the list (a busy step does not push out the others)."""
+PACE_STEPS = 10
+"""The achieved rate is measured over the last this many played steps (a few seconds at the
+usual speeds: it follows a mission that slows down as its maps grow)."""
+
+
+class StepPace:
+    """Steps per second the tick thread achieves while playing.
+
+    The start times of consecutive played steps; a Step click or a pause breaks the run (the
+    interval across a pause is not a step's), so the rate is that of the current run only.
+    """
+
+    def __init__(self) -> None:
+        self.starts: deque[float] = deque(maxlen=PACE_STEPS + 1)
+        """`time.monotonic()` at the start of each played step of the current run."""
+
+    def stepped(self, now_s: float, playing: bool) -> None:
+        """A step started at `now_s`; `playing`: as part of Play (not a single Step)."""
+        if playing:
+            self.starts.append(now_s)
+        else:
+            self.starts.clear()
+
+    def stopped(self) -> None:
+        """Paused (or a new mission): the next played step starts a new run."""
+        self.starts.clear()
+
+    def rate(self) -> float | None:
+        """Achieved steps per second over the run's last `PACE_STEPS` steps (None: fewer than
+        two played steps yet)."""
+        if len(self.starts) < 2:
+            return None
+        span = self.starts[-1] - self.starts[0]
+        return (len(self.starts) - 1) / span if span > 0.0 else None
 
 
 class StatusBoard:
@@ -35,12 +71,22 @@ class StatusBoard:
         self.plots_dirty = True
         self._last_status_s = -1e9
         self._last_plot_s = -1e9
+        self.pace = StepPace()
+        """The steps per second achieved while playing."""
 
     def clear(self) -> None:
         """A new mission: nothing happened yet."""
         self.fallbacks, self.last_fallback_step = 0, None
         self.events.clear()
+        self.pace.stopped()
         self.status_dirty = True
+
+    def achieved_rate(self, playing: bool) -> float | None:
+        """Steps per second achieved while playing (None when paused: a pause ends the run)."""
+        if not playing:
+            self.pace.stopped()
+            return None
+        return self.pace.rate()
 
     def note(self, line: str) -> None:
         self.events.append(line)

@@ -1,7 +1,11 @@
 """The cameras: the opening view that frames the whole map, and following a robot.
 
-`framing_camera` and `project_to_ndc` are pure numpy (unit-tested against an OpenGL
-reference); `SceneCamera` applies them to viser's initial camera and to connected browsers.
+`framing_camera`, `project_to_ndc` and `follow_distance_m` are pure numpy (the first two
+unit-tested against an OpenGL reference); `SceneCamera` applies them to viser's initial camera
+and to connected browsers. Following a robot first brings each browser's camera to
+`follow_distance_m` from it (a robot on a 100 m map is a speck from the opening view), along
+the browser's own viewing direction; after that it only translates the camera, so the user's
+own orbit and zoom stay.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from sar_viz.app.scene.labels import LabelView, xyz_of
 from sar_viz.config import Scenario
 from sar_viz.kinds import profile
 from sar_viz.record import GridView, StepRecord
@@ -29,6 +34,11 @@ NARROW_VIEWPORT_PX = 768.0
 OPENING_FOV_DEG = 50.0
 """Vertical field of view of the opening camera: less perspective than three.js's 75 deg, so
 the map's near edge is not drawn much larger than its far edge."""
+FOLLOW_VIEW_FOOTPRINTS = 3.0
+"""Following a robot shows the ground within this many sensing-footprint radii of it (the
+footprint, the MPC plan and the targets nearby)."""
+FOLLOW_MIN_VIEW_M = 4.0
+"""...and at least this far around it [m]."""
 
 
 def _look_at_frame(position: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -113,6 +123,21 @@ def project_to_ndc(points: np.ndarray, position: np.ndarray, look_at: np.ndarray
                      depth], 1)
 
 
+def follow_distance_m(footprint_radius_m: float, map_scale_m: float, fov_rad: float) -> float:
+    """Camera distance for following a robot: the ground within `FOLLOW_VIEW_FOOTPRINTS`
+    footprint radii (at least `FOLLOW_MIN_VIEW_M`, at most half the map) spans the view's
+    half-height."""
+    radius = max(FOLLOW_VIEW_FOOTPRINTS * footprint_radius_m, FOLLOW_MIN_VIEW_M)
+    radius = min(radius, max(0.5 * map_scale_m, 1.0))
+    return radius / math.tan(0.5 * fov_rad)
+
+
+def label_view_of(camera: viser.CameraHandle) -> LabelView:
+    """The view a browser's camera shows (raises AssertionError before it has reported)."""
+    return LabelView(xyz_of(camera.position), xyz_of(camera.look_at), float(camera.fov),
+                     float(camera.image_width), float(camera.image_height))
+
+
 class SceneCamera:
     """The cameras of one mission's scene: viser's initial camera (what new browsers and
     "Reset view" start from), each connected browser's framing, and following a robot.
@@ -130,6 +155,16 @@ class SceneCamera:
         self.height_range_m = ((float(np.nanmin(z)), float(np.nanmax(z))) if z.size
                                else (0.0, 0.0))
         """(lowest, highest) true ground of the map [m] (the truth does not change)."""
+        self.zoomed_to: dict[int, str] = {}
+        """Robot each browser's camera was brought close to (by client id) since Follow chose
+        it: the zoom happens once, then the camera only follows."""
+
+    def opening_label_view(self) -> LabelView:
+        """The opening view in the nominal canvas (labels' layout before any browser says
+        what it shows)."""
+        position, look_at = self.opening_camera()
+        return LabelView(xyz_of(position), xyz_of(look_at), math.radians(OPENING_FOV_DEG),
+                         *NOMINAL_VIEWPORT_PX)
 
     def opening_camera(self, viewport_px: tuple[float, float] = NOMINAL_VIEWPORT_PX,
                        fov_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -172,18 +207,39 @@ class SceneCamera:
                 continue
 
     def follow(self, record: StepRecord, robot_id: str) -> None:
-        """Bring the robot to the centre of every browser's view."""
+        """Bring the robot to the centre of every browser's view; the first time for this
+        robot (per browser), also to `follow_distance_m` from it."""
         robot = next((r for r in record.robots if r.id == robot_id), None)
         if robot is None:
             return
         target = np.asarray(robot.position_m, dtype=np.float64)
-        for client in self.server.get_clients().values():
+        footprint = profile(robot.kind).sensing(self.scenario).footprint_radius_m()
+        for cid, client in self.server.get_clients().items():
             try:
                 cam = client.camera
-                offset = target - np.asarray(cam.look_at, dtype=np.float64)
+                position = np.asarray(cam.position, dtype=np.float64)
+                look_at = np.asarray(cam.look_at, dtype=np.float64)
+                if self.zoomed_to.get(cid) != robot_id:
+                    back = position - look_at
+                    norm = float(np.linalg.norm(back))
+                    back = back / norm if norm > 1e-9 else np.array([0.0, -0.6, 0.8])
+                    distance = follow_distance_m(footprint, max(self.scenario.map.size_m),
+                                                 float(cam.fov))
+                    # position first (it carries look_at along), then look_at: the camera
+                    # keeps the browser's viewing direction, at the new distance.
+                    cam.position = target + distance * back
+                    cam.look_at = target
+                    self.zoomed_to[cid] = robot_id
+                    continue
+                offset = target - look_at
                 if float(np.linalg.norm(offset)) > 1e-3:
                     # Translating the position moves look_at with it: the user's angle and
                     # zoom stay, the robot comes to the centre.
-                    cam.position = np.asarray(cam.position, dtype=np.float64) + offset
+                    cam.position = position + offset
             except (AssertionError, ValueError):
                 continue
+
+    def stop_following(self) -> None:
+        """Follow is off: choosing a robot again brings the cameras close to it again."""
+        if self.zoomed_to:
+            self.zoomed_to.clear()

@@ -3,7 +3,9 @@
 A bar is the layer's colour map as a CSS gradient (the very stops the scene interpolates, see
 `colors.css_gradient`), the scale's ends with units, and a bracket over the part of the scale the
 data cover now ("now 0.02 - 0.41 m"), so a fixed scale still tells how far the map has come.
-Categorical keys (subject status, robots) follow as swatches.
+Categorical keys (subject status, robots) follow as swatches, then the marks drawn in each
+robot's colour (sensing footprint, MPC plan, target ring, assignment line), each with a small
+drawing of its shape.
 """
 
 from __future__ import annotations
@@ -85,9 +87,40 @@ def swatches_html(title: str, items: Sequence[tuple[str, colors.RGB]], shape: st
             f"{html.escape(title)}:</span> {cells}</div>")
 
 
+MARK_GLYPHS = {
+    # thin ring: the sensing footprint on the ground
+    "footprint": '<circle cx="11" cy="7" r="5.5" fill="none" stroke-width="1"/>',
+    # a line of dots ahead of the robot: the MPC's planned positions
+    "plan": '<polyline points="2,11 8,8 14,5 20,3" fill="none" stroke-width="2.2"/>',
+    # thick ring: the current target
+    "target": '<circle cx="11" cy="7" r="4.5" fill="none" stroke-width="2.6"/>',
+    # hairline: robot -> target
+    "assignment": '<line x1="2" y1="11" x2="20" y2="3" stroke-width="0.8"/>',
+}
+"""Small drawings (22 x 14 px SVG bodies) of the marks drawn in a robot's colour."""
+MARK_RGB = (73, 80, 87)
+"""The marks' drawings are grey: each robot draws them in its own colour (swatches above)."""
+
+
+def marks_html(title: str, marks: Sequence[tuple[str, str]]) -> str:
+    """(mark, what it shows) rows, each with a drawing of the mark (`MARK_GLYPHS`)."""
+    stroke = colors.css_rgb(MARK_RGB)
+    rows = "".join(
+        f'<div class="mark" data-mark="{html.escape(mark, True)}" style="display:flex;'
+        f'align-items:center;gap:5px;margin:1px 0">'
+        f'<svg width="22" height="14" viewBox="0 0 22 14" stroke="{stroke}" '
+        f'style="flex:none">{MARK_GLYPHS.get(mark, "")}</svg>'
+        f"<span>{html.escape(text)}</span></div>" for mark, text in marks)
+    return (f'<div class="marks" style="margin:3px 0 6px 0"><span style="font-weight:600">'
+            f"{html.escape(title)}:</span>{rows}</div>")
+
+
 def legend_html(bars: Sequence[ColourBar],
-                keys: Sequence[tuple[str, Sequence[tuple[str, colors.RGB]]]] = ()) -> str:
+                keys: Sequence[tuple[str, Sequence[tuple[str, colors.RGB]]]] = (),
+                marks: Sequence[tuple[str, str]] = ()) -> str:
     body = "".join(colour_bar_html(b) for b in bars) + "".join(
         swatches_html(title, items) for title, items in keys)
+    if marks:
+        body += marks_html("In each robot's colour", marks)
     return (f'<div class="scene-legend" style="font-size:12px;line-height:1.3;padding:0 10px">'
             f"{body}</div>")

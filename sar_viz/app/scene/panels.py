@@ -21,6 +21,8 @@ import viser
 
 from sar_viz.app.commands import AnyCommand, CommandSender, SetDisplay
 from sar_viz.app.scene.automaton_svg import automaton_html
+from sar_viz.app.scene.camera import label_view_of
+from sar_viz.app.scene.labels import LabelView
 from sar_viz.app.scene.legend import legend_html
 from sar_viz.app.scene.scene import MissionScene
 from sar_viz.app.widgets import set_value
@@ -51,8 +53,9 @@ def robot_details_html(record: StepRecord, robot_id: str) -> str:
         ("target", f"({tx:.1f}, {ty:.1f}) m, {math.hypot(tx - x, ty - y):.1f} m away"),
     ]
     if choice is not None and robot.task == "SEARCH":
-        rows.append(("score of target", f"{_fmt(choice.total)} = S_b {_fmt(choice.belief)} · "
-                     f"S_t {_fmt(choice.traversability)} · S_d {_fmt(choice.time)} (weighted)"))
+        rows.append(("score of target", f"S_total {_fmt(choice.total)} = w_b S_b + w_t S_t + "
+                     f"w_d S_d, with S_b {_fmt(choice.belief)}, S_t "
+                     f"{_fmt(choice.traversability)}, S_d {_fmt(choice.time)}"))
     else:
         rows.append(("score of target", "- (not searching: the task fixes the target)"))
     if math.isfinite(robot.plan_cost):
@@ -106,7 +109,8 @@ class ScenePanels:
 
     def __init__(self, server: viser.ViserServer, enqueue: Callable[[AnyCommand], None], *,
                  after_order: float | None = None,
-                 view_folder: viser.GuiFolderHandle | None = None) -> None:
+                 view_folder: viser.GuiFolderHandle | None = None,
+                 selected_order: float | None = None) -> None:
         self.server = server
         self._enqueue = enqueue
         self._sender = CommandSender(enqueue)
@@ -123,7 +127,11 @@ class ScenePanels:
         def order(k: int) -> float | None:
             return None if after_order is None else after_order + 0.1 * k
 
-        with gui.add_folder("Selected", order=order(1), visible=False) as self.selected_folder:
+        # Near the top (`selected_order`: the app puts it under the Mission folder): it
+        # appears when the user clicks an object, and below the long Status folder it
+        # opened out of sight.
+        with gui.add_folder("Selected", order=order(1) if selected_order is None
+                            else selected_order, visible=False) as self.selected_folder:
             self.selected = gui.add_html("")
             self.clear = gui.add_button("Clear selection", icon=viser.Icon.X)
         with gui.add_folder("Legend", order=order(2)):
@@ -137,6 +145,10 @@ class ScenePanels:
         self._framed: set[int] = set()
         self._to_frame: list[int] = []
         self._framed_lock = threading.Lock()
+        self._latest_view: LabelView | None = None
+        """What the browser whose camera moved last shows (the labels are laid out for it)."""
+        self._view_pending = False
+        """`_latest_view` is not yet laid out (a camera moved, or the scene is new)."""
         server.on_client_connect(self._on_connect)
         self.clear.on_click(lambda _: self._send(lambda: SetDisplay("selected", None)))
         self.follow.on_update(lambda _: self._send(lambda: SetDisplay(
@@ -146,13 +158,27 @@ class ScenePanels:
         # The opening view is fitted to a nominal window; once a browser reports its own
         # canvas size (its first camera message), the tick thread re-fits it to that
         # (`frame_new_clients`). Not a command: it is the app's own doing, not the user's.
-        def first_camera(_: object) -> None:
+        # Every camera message (orbit, zoom, Follow) also notes what the browser now shows,
+        # for the tick thread to lay the labels out for (`track_cameras`).
+        def camera_moved(camera: viser.CameraHandle) -> None:
             with self._framed_lock:
                 if client.client_id not in self._framed:
                     self._framed.add(client.client_id)
                     self._to_frame.append(client.client_id)
+            try:
+                self.note_view(label_view_of(camera))
+            except (AssertionError, ValueError):  # not reported yet
+                pass
 
-        client.camera.on_update(first_camera)
+        client.camera.on_update(camera_moved)
+
+    def note_view(self, view: LabelView) -> None:
+        """A browser now shows `view` (any thread): the tick thread lays the labels out for
+        it at its next pass. A canvas without a size (not laid out yet) is ignored."""
+        if min(view.width_px, view.height_px) <= 0 or not math.isfinite(view.fov_rad):
+            return
+        with self._framed_lock:
+            self._latest_view, self._view_pending = view, True
 
     def frame_new_clients(self, scene: MissionScene) -> None:
         """From the tick thread: fit the opening view to each newly arrived browser."""
@@ -160,6 +186,17 @@ class ScenePanels:
             ids, self._to_frame = self._to_frame, []
         for client_id in ids:
             scene.frame_clients(client_id)
+
+    def track_cameras(self, scene: MissionScene) -> None:
+        """From the tick thread, each loop pass: frame new browsers, and lay the labels out
+        again for the camera that moved last (at most once a pass, however many camera
+        messages arrived)."""
+        self.frame_new_clients(scene)
+        with self._framed_lock:
+            view = self._latest_view if self._view_pending else None
+            self._view_pending = False
+        if view is not None and view != scene.label_view:
+            scene.relabel(view)
 
     def _send(self, command: AnyCommand | Callable[[], AnyCommand]) -> None:
         self._sender.send(command)
@@ -176,6 +213,8 @@ class ScenePanels:
         self._states.clear()
         self._previous.clear()
         self._last_step = -1
+        with self._framed_lock:  # the new scene's labels: for the view the browsers show
+            self._view_pending = self._latest_view is not None
         ids = [r.id for r in scenario.robots]
         with self.programmatic():
             self.follow.options = [NO_FOLLOW, *ids]
@@ -219,7 +258,8 @@ class ScenePanels:
     def update(self, record: StepRecord, scene: MissionScene, mission: MissionView) -> None:
         self._track_states(record)
         self._set("legend", self.legend,
-                  legend_html(scene.legend_bars(mission), scene.legend_keys()))
+                  legend_html(scene.legend_bars(mission), scene.legend_keys(),
+                              scene.legend_marks()))
         self._set("automata", self.automata, self.automata_html(record))
         sel = scene.settings.selected or ""
         kind, _, oid = sel.partition(":")

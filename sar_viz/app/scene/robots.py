@@ -18,7 +18,7 @@ import viser.transforms as vtf
 
 from sar_viz.app.scene import colors
 from sar_viz.app.scene.geometry import circle_segments, glb_bytes, polyline_segments
-from sar_viz.app.scene.labels import LabelItem
+from sar_viz.app.scene.labels import LABEL_FONT_SCALE, LabelItem
 from sar_viz.app.scene.meshes import mesh_for
 from sar_viz.app.scene.nodes import NodeGroup, on_click_select, place
 from sar_viz.app.scene.settings import SceneSettings, SceneSource
@@ -51,6 +51,8 @@ class RobotNodes:
     """`/candidates/chosen/<id>`: a ring on the robot's current target."""
     rgb: tuple[int, int, int]
     """The robot's colour (footprint, plan, target ring, assignment line)."""
+    label_height_m: float
+    """The label's height over the robot's position [m]."""
 
 
 class RobotsLayer:
@@ -65,6 +67,7 @@ class RobotsLayer:
         """`/assignments`: segment i joins robot i (scenario order) to its target."""
         self.terrain = terrain
         """What the robots' marks stand on."""
+        self._legend_marks: list[tuple[str, str]] | None = None
 
     @classmethod
     def build(cls, server: viser.ViserServer, scenario: Scenario, terrain: TerrainLayer,
@@ -89,7 +92,7 @@ class RobotsLayer:
             on_click_select(body, on_select, f"robot:{robot.id}")
             label = nodes.add(sc.add_label(
                 f"/robots/{robot.id}/label", robot.id, position=(0.0, 0.0, kind.label_height_m),
-                anchor="bottom-center", font_screen_scale=0.85))
+                anchor="bottom-center", font_screen_scale=LABEL_FONT_SCALE))
             radius = kind.sensing(scenario).footprint_radius_m()
             footprint = nodes.add(sc.add_line_segments(
                 f"/footprints/{robot.id}", circle_segments(radius), rgb, thickness=0.04,
@@ -101,7 +104,8 @@ class RobotsLayer:
             target_ring = nodes.add(sc.add_line_segments(
                 f"/candidates/chosen/{robot.id}", circle_segments(target_ring_radius_m, 32), rgb,
                 thickness=0.1, position=(x, y, ground + TARGET_LIFT_M)))
-            robots[robot.id] = RobotNodes(frame, body, label, footprint, plan, target_ring, rgb)
+            robots[robot.id] = RobotNodes(frame, body, label, footprint, plan, target_ring, rgb,
+                                          kind.label_height_m)
 
         start_pts = np.array([[r.start[0], r.start[1], 0.0] for r in scenario.robots])
         segment_rgb = np.repeat(np.array([n.rgb for n in robots.values()], np.uint8)
@@ -142,12 +146,29 @@ class RobotsLayer:
     def labels(self, record: StepRecord) -> list[LabelItem]:
         """The label of every robot in `record`, in the scenario's order."""
         by_id = {r.id: r for r in record.robots}
-        return [LabelItem(nodes.label, (robot.position_m[0], robot.position_m[1]), rid)
+        return [LabelItem(nodes.label, (robot.position_m[0], robot.position_m[1],
+                                        robot.position_m[2] + nodes.label_height_m), rid)
                 for rid, nodes in self.robots.items() if (robot := by_id.get(rid)) is not None]
 
     def legend_key(self) -> list[tuple[str, tuple[int, int, int]]]:
         """(robot id, colour) of every robot."""
         return [(rid, nodes.rgb) for rid, nodes in self.robots.items()]
+
+    def legend_marks(self, scenario: Scenario) -> list[tuple[str, str]]:
+        """(mark, what it shows) of the marks drawn in each robot's colour (`legend.
+        MARK_GLYPHS`), with the footprint radius of each kind on the team."""
+        if self._legend_marks is not None:
+            return self._legend_marks
+        kinds = dict.fromkeys(r.kind for r in scenario.robots)
+        radii = ", ".join(f"{kind} {profile(kind).sensing(scenario).footprint_radius_m():.1f} m"
+                          for kind in kinds)
+        self._legend_marks = [
+            ("footprint", f"sensing footprint: the ground its range sensor sees ({radii})"),
+            ("plan", f"MPC plan: its next {scenario.mpc.horizon} planned positions"),
+            ("target", "its current target (when searching: the chosen candidate)"),
+            ("assignment", "robot to its target"),
+        ]
+        return self._legend_marks
 
     def remove(self) -> None:
         self.nodes.remove()

@@ -10,8 +10,9 @@ The layers, built in this order and updated in this order each tick:
 - `zones.ZonesLayer`: R and the wind zones.
 - `selection.SelectionLayer`: the ring under the clicked robot or subject.
 
-Then `labels.LabelLayout` merges the labels that would overlap, and `camera.SceneCamera` frames
-the map or follows a robot. Every node is created when the scene is built, under a fixed name
+Then `labels.LabelLayout` merges the labels that would overlap in the view of the browser whose
+camera moved last (`relabel`; the opening view until one reports), and `camera.SceneCamera`
+frames the map or follows a robot. Every node is created when the scene is built, under a fixed name
 (`/robots/<id>/body`, `/plans/<id>`, `/terrain/estimate`, ...); a tick only assigns properties
 of the existing handles. The caller wraps `update` in `server.atomic()` so one tick's changes
 reach each browser together.
@@ -51,7 +52,13 @@ from sar_viz.app.scene.geometry import (
     shade,
     unlit_glb,
 )
-from sar_viz.app.scene.labels import LABEL_CLUSTER_FRACTION, LabelLayout, cluster_labels
+from sar_viz.app.scene.labels import (
+    LabelLayout,
+    LabelView,
+    cluster_on_screen,
+    merged_text,
+    project_to_pixels,
+)
 from sar_viz.app.scene.legend import ColourBar
 from sar_viz.app.scene.robots import RobotsLayer
 from sar_viz.app.scene.selection import SelectionLayer
@@ -64,10 +71,10 @@ from sar_viz.record import StepRecord
 
 __all__ = [  # what other modules and the tests import from here
     "CAMERA_AZIMUTH_DEG", "CAMERA_ELEVATION_DEG", "GUI_PANEL_PX", "HILLSHADE_EXAGGERATION",
-    "HILLSHADE_LIGHT", "LABEL_CLUSTER_FRACTION", "NOMINAL_VIEWPORT_PX", "SCORE_LOW_PERCENTILE",
-    "MissionScene", "SceneSettings", "SceneSource", "circle_segments", "cluster_labels",
-    "framing_camera", "grid_mesh", "hillshade", "polyline_segments", "project_to_ndc",
-    "score_range", "unlit_glb",
+    "HILLSHADE_LIGHT", "NOMINAL_VIEWPORT_PX", "SCORE_LOW_PERCENTILE", "LabelView",
+    "MissionScene", "SceneSettings", "SceneSource", "circle_segments", "cluster_on_screen",
+    "framing_camera", "grid_mesh", "hillshade", "merged_text", "polyline_segments",
+    "project_to_ndc", "project_to_pixels", "score_range", "unlit_glb",
 ]
 
 
@@ -102,9 +109,11 @@ class MissionScene:
         self.subject_layer = SubjectsLayer.build(server, self.scenario, terrain, on_select)
         self.zone_layer = ZonesLayer.build(server, self.scenario, terrain)
         self.selection_layer = SelectionLayer.build(server, self.scenario, terrain)
-        self.labels = LabelLayout(max(self.scenario.map.size_m))
+        self.labels = LabelLayout()
         self.camera = SceneCamera(server, self.scenario, terrain.truth)
         self.camera.apply_initial_camera()
+        self.label_view: LabelView = self.camera.opening_label_view()
+        """The view the labels are laid out for (`relabel` changes it)."""
 
     @property
     def layers(self) -> tuple[TerrainLayer, CandidatesLayer, RobotsLayer, SubjectsLayer,
@@ -125,10 +134,20 @@ class MissionScene:
         self.candidate_layer.update(record, mission, settings)
         self.subject_layer.update(record, mission, settings)
         self.labels.update(self.zone_layer.labels() + self.robot_layer.labels(record)
-                           + self.subject_layer.labels(record))
+                           + self.subject_layer.labels(record), self.label_view)
         self.selection_layer.update(record, mission, settings)
         if settings.follow:
             self.camera.follow(record, settings.follow)
+        else:
+            self.camera.stop_following()
+
+    def relabel(self, view: LabelView) -> None:
+        """Lay the labels out again for `view` (a browser's camera moved): labels merged
+        from afar split when zoomed in, and merge again when zoomed out."""
+        self.label_view = view
+        if self.record is not None:
+            with self.server.atomic():
+                self.labels.relayout(view)
 
     def refresh_grids(self, mission: SceneSource, record: StepRecord | None,
                       now_s: float | None = None, force: bool = False) -> bool:
@@ -163,6 +182,10 @@ class MissionScene:
     def legend_keys(self) -> list[tuple[str, Sequence[tuple[str, tuple[int, int, int]]]]]:
         return [("Subjects", list(colors.STATUS_RGB.items())),
                 ("Robots", self.robot_layer.legend_key())]
+
+    def legend_marks(self) -> list[tuple[str, str]]:
+        """(mark, what it shows) of the lines and rings drawn in each robot's colour."""
+        return self.robot_layer.legend_marks(self.scenario)
 
     def opening_camera(self, viewport_px: tuple[float, float] = NOMINAL_VIEWPORT_PX,
                        fov_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -24,17 +24,19 @@ class SceneSource(Protocol):
     def candidate_scores(self) -> dict[str, np.ndarray]: ...
 
 
+COLOUR_MODES = ("belief", "std", "slope")
+"""What can colour the terrain estimate: the belief map, the terrain GP's std or its slope."""
+
+
 @dataclass
 class SceneSettings:
     """Display choices set from the GUI (read by the tick thread only)."""
 
-    terrain_colour: str = "std"
-    """Terrain colour when not coloured by belief: the terrain GP's `std` or `slope`."""
+    terrain_colour: str = "belief"
+    """What colours the terrain estimate: one of `COLOUR_MODES`."""
     show_truth: bool = False
     """Show the true terrain as a faint wireframe (off: the costliest layer to draw in a
     software renderer, and not what the robots know)."""
-    show_belief: bool = True
-    """Colour the terrain estimate by the belief map (else by `terrain_colour`)."""
     score_robot: str | None = None
     """Whose candidate scores size and colour the candidates (None or unknown: the first robot
     that has scores)."""
@@ -48,6 +50,4 @@ class SceneSettings:
     @property
     def colour_mode(self) -> str:
         """What colours the terrain estimate: `belief`, `std` or `slope`."""
-        if self.show_belief:
-            return "belief"
-        return self.terrain_colour if self.terrain_colour in ("std", "slope") else "std"
+        return self.terrain_colour if self.terrain_colour in COLOUR_MODES else COLOUR_MODES[0]

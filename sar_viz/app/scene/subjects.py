@@ -1,7 +1,9 @@
 """The subjects layer: a sphere per subject, coloured by its status, and its label.
 
 Nodes of subject `<id>`: `/subjects/<id>` (clickable) with `/subjects/<id>/label`. A carried
-subject rides above its carrier; the others lie on the true ground.
+subject rides above its carriers at robot scale (`CARRIED_RADIUS_M`: the map-sized marker of a
+100 m map would dwarf the robots carrying it); the others lie on the true ground, as markers
+that grow with the map (`nodes.marker_size_m`).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 import viser
 
 from sar_viz.app.scene import colors
-from sar_viz.app.scene.labels import LabelItem
+from sar_viz.app.scene.labels import LABEL_FONT_SCALE, LabelItem
 from sar_viz.app.scene.nodes import NodeGroup, marker_size_m, on_click_select, place
 from sar_viz.app.scene.settings import SceneSettings, SceneSource
 from sar_viz.app.scene.terrain import TerrainLayer
@@ -22,6 +24,11 @@ from sar_viz.record import StepRecord
 
 CARRIED_LIFT_M = 1.2
 """A carried subject is drawn this far above the ground under it."""
+CARRIED_RADIUS_M = 0.3
+"""Radius of a carried subject's sphere at most [m]: smaller than its carriers (a biped stands
+about 1 m tall), on any map size."""
+LABEL_LIFT_M = 0.45
+"""A subject's label sits this far over its sphere's centre."""
 UNKNOWN_STATUS_RGB = (255, 0, 255)
 """Colour of a status `colors.STATUS_RGB` does not know (stands out on purpose)."""
 
@@ -47,6 +54,12 @@ class SubjectsLayer:
         self.terrain = terrain
         self.radius_m = marker_size_m(0.3, map_scale_m)
         """The spheres' radius (an uncarried subject's centre is this far above ground)."""
+        self.carried_radius_m = min(self.radius_m, CARRIED_RADIUS_M)
+        """A carried subject's sphere radius."""
+        self.radius_shown: dict[str, float] = {sid: self.radius_m for sid in subjects}
+        """The radius each sphere was last sent with."""
+        self.label_xyz: dict[str, tuple[float, float, float]] = {}
+        """Where each subject's label is anchored now [m] (over its sphere)."""
 
     @classmethod
     def build(cls, server: viser.ViserServer, scenario: Scenario, terrain: TerrainLayer,
@@ -63,7 +76,8 @@ class SubjectsLayer:
             on_click_select(sphere, on_select, f"subject:{subject.id}")
             label = nodes.add(nodes.api.add_label(
                 f"/subjects/{subject.id}/label", f"{subject.id} unknown",
-                position=(0.0, 0.0, 0.45), anchor="bottom-center", font_screen_scale=0.85))
+                position=(0.0, 0.0, LABEL_LIFT_M), anchor="bottom-center",
+                font_screen_scale=LABEL_FONT_SCALE))
             subjects[subject.id] = SubjectNodes(sphere, label)
         return cls(nodes, subjects, terrain, map_scale_m)
 
@@ -74,13 +88,21 @@ class SubjectsLayer:
             np.array([s.position_m for s, _ in present], dtype=np.float64))
         for j, (subject, nodes) in enumerate(present):
             x, y = subject.position_m
-            lift = CARRIED_LIFT_M if subject.status == "carried" else self.radius_m
-            place(nodes.sphere, (x, y, float(grounds[j]) + lift))
+            carried = subject.status == "carried"
+            z = float(grounds[j]) + (CARRIED_LIFT_M if carried else self.radius_m)
+            place(nodes.sphere, (x, y, z))
+            radius = self.carried_radius_m if carried else self.radius_m
+            if self.radius_shown.get(subject.id) != radius:
+                nodes.sphere.radius = radius
+                self.radius_shown[subject.id] = radius
             nodes.sphere.color = colors.STATUS_RGB.get(subject.status, UNKNOWN_STATUS_RGB)
+            self.label_xyz[subject.id] = (x, y, z + LABEL_LIFT_M)
 
     def labels(self, record: StepRecord) -> list[LabelItem]:
         """The label of every subject in `record`, in the record's order."""
-        return [LabelItem(self.subjects[s.id].label, s.position_m, f"{s.id} {s.status}")
+        return [LabelItem(self.subjects[s.id].label,
+                          self.label_xyz.get(s.id, (*s.position_m, LABEL_LIFT_M)),
+                          f"{s.id} {s.status}")
                 for s in record.subjects if s.id in self.subjects]
 
     def remove(self) -> None:

@@ -11,27 +11,34 @@ import numpy as np
 import viser
 
 from sar_viz.app.scene.geometry import circle_segments
-from sar_viz.app.scene.labels import LabelItem
+from sar_viz.app.scene.labels import LABEL_FONT_SCALE, LabelItem
 from sar_viz.app.scene.nodes import NodeGroup, marker_size_m
 from sar_viz.app.scene.terrain import TerrainLayer
 from sar_viz.config import Scenario
 
 RESCUE_RGB = (40, 200, 80)
 WIND_RGB = (90, 170, 255)
+RESCUE_LABEL_M = 2.1
+"""R's label sits this far over the ground (above its pole)."""
+WIND_LABEL_M = 0.5
+"""A wind zone's label sits this far over its ring."""
 
 
 class ZonesLayer:
     """R and the wind zones, and their labels. Made by `build`; nothing moves per tick."""
 
-    def __init__(self, nodes: NodeGroup, rescue_xy: tuple[float, float],
+    def __init__(self, nodes: NodeGroup, rescue_xyz: tuple[float, float, float],
                  rescue_label: viser.LabelHandle,
-                 wind_labels: list[tuple[tuple[float, float], viser.LabelHandle]]) -> None:
+                 wind_labels: list[tuple[tuple[float, float, float], viser.LabelHandle]]
+                 ) -> None:
         self.nodes = nodes
-        self.rescue_xy = rescue_xy
+        self.rescue_xy = rescue_xyz[:2]
         """R [m]."""
+        self.rescue_label_xyz = rescue_xyz
+        """Where R's label is anchored [m]."""
         self.rescue_label = rescue_label
         self.wind_labels = wind_labels
-        """(centre [m], label) of each wind zone."""
+        """(label anchor [m], label) of each wind zone."""
 
     @classmethod
     def build(cls, server: viser.ViserServer, scenario: Scenario,
@@ -47,24 +54,24 @@ class ZonesLayer:
         nodes.add(sc.add_line_segments("/rescue/pole", np.array([[[0, 0, 0], [0, 0, 2.0]]]),
                                        RESCUE_RGB, thickness=0.06, position=(rx, ry, rz)))
         rescue_label = nodes.add(sc.add_label(
-            "/rescue/label", "R (safe)", position=(rx, ry, rz + 2.1), anchor="bottom-center",
-            font_screen_scale=0.85))
-        wind_labels: list[tuple[tuple[float, float], viser.LabelHandle]] = []
+            "/rescue/label", "R (safe)", position=(rx, ry, rz + RESCUE_LABEL_M),
+            anchor="bottom-center", font_screen_scale=LABEL_FONT_SCALE))
+        wind_labels: list[tuple[tuple[float, float, float], viser.LabelHandle]] = []
         for k, zone in enumerate(scenario.environment.wind_zones):
             cx, cy = zone.center_m
             cz = float(terrain.ground_height(np.array([[cx, cy]]))[0])
             nodes.add(sc.add_line_segments(f"/wind/zone_{k}", circle_segments(zone.radius_m),
                                            WIND_RGB, thickness=0.06,
                                            position=(cx, cy, cz + 0.1)))
-            wind_labels.append(((cx, cy), nodes.add(sc.add_label(
-                f"/wind/zone_{k}/label", "wind (O_E1)", position=(0.0, 0.0, 0.5),
-                anchor="bottom-center", font_screen_scale=0.8))))
-        return cls(nodes, (rx, ry), rescue_label, wind_labels)
+            wind_labels.append(((cx, cy, cz + 0.1 + WIND_LABEL_M), nodes.add(sc.add_label(
+                f"/wind/zone_{k}/label", "wind (O_E1)", position=(0.0, 0.0, WIND_LABEL_M),
+                anchor="bottom-center", font_screen_scale=LABEL_FONT_SCALE))))
+        return cls(nodes, (rx, ry, rz + RESCUE_LABEL_M), rescue_label, wind_labels)
 
     def labels(self) -> list[LabelItem]:
         """R's label, then each wind zone's."""
-        return ([LabelItem(self.rescue_label, self.rescue_xy, "R (safe)")]
-                + [LabelItem(label, xy, "wind (O_E1)") for xy, label in self.wind_labels])
+        return ([LabelItem(self.rescue_label, self.rescue_label_xyz, "R (safe)")]
+                + [LabelItem(label, xyz, "wind (O_E1)") for xyz, label in self.wind_labels])
 
     def remove(self) -> None:
         self.nodes.remove()
