@@ -37,11 +37,14 @@ from sar_viz.app.edit.keepout import (
     union_edge,
     union_fill,
 )
-from sar_viz.app.scene.labels import LABEL_CLUSTER_FRACTION
 from sar_viz.app.scene.meshes import mesh_for
-from sar_viz.app.scene.scene import circle_segments, cluster_labels
+from sar_viz.app.scene.scene import circle_segments
 from sar_viz.config import WindZoneConfig
 from sar_viz.kinds import profile
+
+LABEL_CLUSTER_FRACTION = 0.07
+"""Edit labels closer than this fraction of the map's larger side merge into one (they are
+drawn once per edit, not re-laid out with the camera as the mission's are)."""
 
 SUBJECT_RGB = (190, 75, 230)
 DRAWN_SUBJECT_RGB = (215, 160, 240)
@@ -348,3 +351,23 @@ class EditDrawing:
             self._live_nodes.append(sc.add_label(
                 f"/edit/live/wind_{k}/label", "wind (dropped live)", position=(0.0, 0.0, 0.5),
                 anchor="bottom-center", font_screen_scale=0.8))
+
+
+def cluster_labels(xy: np.ndarray, radius_m: float) -> list[int]:
+    """Items closer than `radius_m` (transitively: single linkage) share one label; returns each
+    item's leader, the earliest item of its cluster (the items' order is their priority)."""
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    parent = list(range(len(pts)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    close = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)) <= radius_m
+    for i, j in zip(*np.nonzero(np.triu(close, 1)), strict=True):
+        a, b = root(int(i)), root(int(j))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    return [root(i) for i in range(len(pts))]
