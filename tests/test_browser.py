@@ -709,7 +709,7 @@ def test_status_panel_fits_a_1600_px_window(browser) -> None:
     opens the Selected folder in view."""
     srv = ServerProcess(scenario="paper_default")
     try:
-        page = open_page(browser, srv.wait_ready(), WIDE)
+        page = open_page(browser, srv.wait_ready(), viewport=WIDE)
         page.get_by_text("Play", exact=True).click()
         start = status_step(page)
         _wait_step(page, start + 6)
@@ -815,7 +815,7 @@ def test_large_area_opening_view_at_1600_px(browser) -> None:
 
     srv = ServerProcess(scenario="large_area")
     try:
-        page = open_page(browser, srv.wait_ready(), WIDE)
+        page = open_page(browser, srv.wait_ready(), viewport=WIDE)
         page.wait_for_function(
             "() => window.__viserMutable && window.__viserMutable.camera &&"
             " window.__viserMutable.nodeRefFromName['/map/boundary']", timeout=60_000)
@@ -1180,15 +1180,27 @@ def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, br
             return pos, path, where
 
         # The player's time box counts steps, as the corner label does (one second a step).
-        for _ in range(3):
-            box, label = page.evaluate(
-                "() => [[...document.querySelectorAll('input')].map(i => i.value)"
-                ".find(v => /^\\d+\\.\\d$/.test(v)), window.__viserSceneTree.getState()"
-                "['/export/status']?.message?.props?.text]")
-            assert box is not None and label is not None, (box, label)
-            shown = int(re.match(r"step (\d+) · t = ", label).group(1))
-            assert abs(int(float(box)) - shown) <= 1, (box, label)
-            time.sleep(0.7)
+        # The player hands messages to a queue the render loop drains, so on a slow machine the
+        # label trails the clock: pause (Space), then the label must catch up with the box.
+        read_box_and_label = (
+            "() => [[...document.querySelectorAll('input')].map(i => i.value)"
+            ".find(v => /^\\d+\\.\\d$/.test(v)), window.__viserSceneTree.getState()"
+            "['/export/status']?.message?.props?.text]")
+        page.wait_for_function(f"() => {{ const [box] = ({read_box_and_label})();"
+                               " return box !== undefined && Number(box) >= 3; }",
+                               timeout=60_000, polling=200)
+        page.mouse.click(300, 300)  # the canvas has focus, not a form field
+        page.keyboard.press("Space")
+        time.sleep(0.5)
+        box, _ = page.evaluate(read_box_and_label)
+        time.sleep(0.5)
+        assert page.evaluate(read_box_and_label)[0] == box, "Space did not pause the player"
+        page.wait_for_function(
+            f"() => {{ const [box, label] = ({read_box_and_label})();"
+            " const m = label && label.match(/^step (\\d+) · t = /);"
+            " return m && Math.abs(Math.floor(Number(box)) - Number(m[1])) <= 1; }",
+            timeout=60_000, polling=200)
+        page.keyboard.press("Space")  # playing again
 
         ARTIFACTS.mkdir(exist_ok=True)
         time.sleep(1.0)

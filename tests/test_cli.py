@@ -403,31 +403,39 @@ class Measured:
     """Its peak resident memory (ru_maxrss, the same figure getrusage(RUSAGE_CHILDREN) gives)."""
 
 
+# A small launcher between the test and sar-viz: a child's ru_maxrss starts from the RSS of the
+# process that forked it (the copied address space counts until exec), and this pytest process
+# can hold several hundred MB. The launcher is a fresh interpreter of a few MB, so the peak it
+# reports for its own child is sar-viz's.
+_LAUNCHER = """
+import json, os, subprocess, sys
+proc = subprocess.Popen(sys.argv[2:])
+pid, status, usage = os.wait4(proc.pid, 0)
+proc.returncode = 0
+with open(sys.argv[1], "w") as f:
+    json.dump([os.waitstatus_to_exitcode(status), usage.ru_utime + usage.ru_stime,
+               usage.ru_maxrss / 1024], f)
+"""
+
+
 def measured(tmp_path: Path, *args: str, timeout: float = 120.0) -> Measured:
-    """`sar-viz ARGS` as a subprocess, with its own rusage: os.wait4 reaps exactly this child,
-    where RUSAGE_CHILDREN would give the largest of every child this test process ever had."""
-    out, err = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
+    """`sar-viz ARGS` as a subprocess with its own exit code, CPU time and peak RSS."""
+    out, err, usage = tmp_path / "stdout.txt", tmp_path / "stderr.txt", tmp_path / "usage.json"
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     t0 = time.monotonic()
     with open(out, "w") as o, open(err, "w") as e:
-        proc = subprocess.Popen([sys.executable, "-m", "sar_viz", *args], stdout=o, stderr=e,
-                                cwd=ROOT, env=env)
+        proc = subprocess.Popen([sys.executable, "-c", _LAUNCHER, str(usage), sys.executable,
+                                 "-m", "sar_viz", *args], stdout=o, stderr=e, cwd=ROOT, env=env,
+                                start_new_session=True)
     try:
-        deadline = t0 + timeout
-        while True:
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-            if pid:
-                break
-            if time.monotonic() > deadline:
-                proc.kill()
-                pid, status, usage = os.wait4(proc.pid, 0)
-                pytest.fail(f"sar-viz {' '.join(args)[:200]} still running after {timeout} s")
-            time.sleep(0.02)
-    finally:
-        proc.returncode = 0  # reaped above: Popen must not wait for it again
-    return Measured(os.waitstatus_to_exitcode(status), out.read_text(), err.read_text(),
-                    time.monotonic() - t0, usage.ru_utime + usage.ru_stime,
-                    usage.ru_maxrss / 1024)
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)  # the launcher and sar-viz under it
+        proc.wait()
+        pytest.fail(f"sar-viz {' '.join(args)[:200]} still running after {timeout} s")
+    assert proc.returncode == 0, f"the launcher failed: {err.read_text()[-2000:]}"
+    code, cpu_s, rss_mb = json.loads(usage.read_text())
+    return Measured(code, out.read_text(), err.read_text(), time.monotonic() - t0, cpu_s, rss_mb)
 
 
 def assert_one_bounded_line(m: Measured, starts: str, contains: str = "") -> None:
