@@ -115,6 +115,8 @@ MAX_SEED = 2**31 - 1
 the CLI's `--seed` use it too."""
 MAX_ID_CHARS = 64
 """Robot, subject, task and formula names."""
+MAX_POLICY_NAME_CHARS = 40
+"""A search or motion policy's name (`sar_viz.planner.policies.registry.POLICY_NAME`)."""
 MAX_DESCRIPTION_CHARS = 300
 """`description` and `name`: one line in `sar-viz scenarios` and the GUI."""
 MAX_WEIGHT = 10.0
@@ -684,6 +686,18 @@ class EnvironmentConfig:
 
 
 @dataclass(frozen=True)
+class PlannerConfig:
+    """Which search and motion policies plan (`sar-viz policies` lists them)."""
+
+    search: str = field(default="auction", metadata=text(MAX_POLICY_NAME_CHARS))
+    """The search policy: `auction` (the paper's consensus-based auction, Sec. V-A), a
+    baseline, or a plugin's name."""
+    motion: str = field(default="mpc", metadata=text(MAX_POLICY_NAME_CHARS))
+    """The motion policy: `mpc` (the paper's terrain-aware team MPC, Sec. VI), `direct`, or a
+    plugin's name."""
+
+
+@dataclass(frozen=True)
 class MissionConfig:
     max_steps: int = field(default=1000, metadata=int_range(1, MAX_STEPS))
     """Step limit."""
@@ -725,6 +739,7 @@ class Scenario:
     assignment: AssignmentConfig = AssignmentConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
     mission: MissionConfig = MissionConfig()
+    planner: PlannerConfig = PlannerConfig()
     tasks: tuple[TaskConfig, ...] = field(
         default_factory=_default_tasks, metadata=count(MAX_TASKS, "tasks")
     )

@@ -56,3 +56,5 @@ class EventKind(StrEnum):
     ENVIRONMENT = "environment"
     TASK_WAIT = "task_wait"
     MISSION_COMPLETE = "mission_complete"
+    POLICY_ERROR = "policy_error"
+    """A search or motion policy failed this step (the message names it and what it did)."""

@@ -21,13 +21,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sar_viz.config import MAX_WIND_ZONES, ROBOT_KINDS, Scenario, WindZoneConfig
-from sar_viz.enums import SubjectStatus
+from sar_viz.enums import EventKind, SubjectStatus
 from sar_viz.estimator.estimator import METRICS_GRID, Estimator
 from sar_viz.estimator.maps import BeliefMap, TerrainMap
 from sar_viz.events import EventLog
 from sar_viz.kinds import profile
 from sar_viz.messages import PickUp, RescueTeam
 from sar_viz.planner.planner import Planner, RobotView
+from sar_viz.planner.policies import registry
 from sar_viz.record import (
     AddWindZone,
     AutomatonView,
@@ -39,6 +40,7 @@ from sar_viz.record import (
     SetAblation,
     SetAlphas,
     SetEnvironment,
+    SetPolicy,
     SetWeights,
     StepRecord,
     SubjectState,
@@ -107,7 +109,7 @@ class Mission:
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
         """Stop the MPC's helper process, if any (the mission still steps, in one process)."""
-        self.planner.mpc.close()
+        self.planner.close()
 
     def reset(self, seed: int | None = None) -> StepRecord:
         """A new mission with `seed` (None: the current one); returns its step-0 record."""
@@ -131,11 +133,14 @@ class Mission:
                                               sc.assignment.conflict_resolution),
                     traversability=_pick(opt.traversability, sc.assignment.traversability)),
             _pick(opt.slope_cost, sc.mpc.slope_cost),
+            self.seed,
         )
         self._update_environment(initial=True)
         self._allocate()
         self.planner.assign_search_targets(self._robot_views(), self.belief_map, self.terrain_map,
                                            self._rng, force=True)
+        if self.planner.policy_failure is not None:
+            self.events.emit(EventKind.POLICY_ERROR, str(self.planner.policy_failure))
         self._wind_rising: list[str] = []
         """Subjects at which `wind_mid` raises wind at the end of this step."""
         self.initial_record = self._record(self.estimator.metrics(),
@@ -210,6 +215,13 @@ class Mission:
                 raise ValueError(f"RemoveWindZone.index: expected an index of a wind zone "
                                  f"(0 to {n - 1}), got {index!r}" if n else
                                  f"RemoveWindZone.index: there is no wind zone, got {index!r}")
+        elif isinstance(command, SetPolicy):
+            roles: tuple[tuple[registry.Role, str | None], ...] = (
+                ("search", command.search), ("motion", command.motion))
+            for role, name in roles:
+                if name is not None and name not in registry.names(role):
+                    raise ValueError(f"SetPolicy.{role}: expected one of "
+                                     f"{', '.join(registry.names(role))}, got {name!r}")
         elif not isinstance(command, SetAblation):
             raise ValueError(f"not a mission command: {command!r}")
         self._pending.append(command)
@@ -248,10 +260,13 @@ class Mission:
         with clock("assign"):
             robots = self._robot_views()
             plan.set_task_targets(robots, self._subject_xy(), self._statuses(), self._step)
-            plan.assign_search_targets(robots, self.belief_map, self.terrain_map, self._rng)
+            plan.assign_search_targets(robots, self.belief_map, self.terrain_map, self._rng,
+                                       step=self._step)
         with clock("mpc"):
             motion = plan.plan_motion(robots, self.terrain_map, self._carrying_pairs(),
                                       self.events)
+        if plan.policy_failure is not None:
+            self.events.emit(EventKind.POLICY_ERROR, str(plan.policy_failure))
         with clock("move"):
             sim.move(motion)
             self._hand_over()

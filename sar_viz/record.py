@@ -202,7 +202,18 @@ class RemoveWindZone:
     index: int
 
 
-Command = SetWeights | SetAlphas | SetEnvironment | SetAblation | AddWindZone | RemoveWindZone
+@dataclass(frozen=True)
+class SetPolicy:
+    """Switch the search and / or motion policy (None: keep it), as a reset of the planner's
+    choices: every searcher gets a new target from the new search policy, a new motion policy
+    starts cold (`sar-viz policies` lists the names)."""
+
+    search: str | None = None
+    motion: str | None = None
+
+
+Command = (SetWeights | SetAlphas | SetEnvironment | SetAblation | AddWindZone | RemoveWindZone
+           | SetPolicy)
 
 
 @runtime_checkable

@@ -150,6 +150,7 @@ from sar_viz.config import (
     rule_of,
 )
 from sar_viz.keys import closest, did_you_mean, join_path, key_text, show_value, unknown_key_detail
+from sar_viz.planner.policies import registry
 from sar_viz.supervisor.scltl import MAX_FORMULA_CHARS, ScltlError, compile_scltl
 from sar_viz.toml_text import TomlLimits, TomlTextError, parse_toml
 
@@ -580,6 +581,18 @@ def _check(s: Scenario) -> None:
     _check_tasks(s)
     _check_formulas(s)
     _check_team(s)
+    _check_policies(s)
+
+
+def _check_policies(s: Scenario) -> None:
+    """`[planner] search / motion` name registered policies (built-ins or installed plugins)."""
+    roles: tuple[tuple[registry.Role, str], ...] = (("search", s.planner.search),
+                                                    ("motion", s.planner.motion))
+    for role, name in roles:
+        usable = registry.names(role)
+        if name not in usable:
+            raise _Invalid(f"planner.{role}", f"expected one of {', '.join(usable)} (see "
+                           f"`sar-viz policies`), got {show_value(name)}")
 
 
 def _check_fields(s: Scenario) -> None:

@@ -5,9 +5,12 @@ searchers, the subject or R for rescuers, an orbit around the carriers for the m
 plans the team's next N steps with the terrain-aware MPC (paper Sec. VI), building each walking
 robot's terrain window from the terrain estimate. It reads the maps, never the ground truth.
 
-`Planner` is the role's composition root: it takes the `Scenario` and hands each part its own
-sections (the auction its `AssignmentConfig` and `MapConfig`, the MPC its `MPCConfig`, kind
-sections and the team's ids through `TeamMPC.for_scenario`).
+`Planner` is the role's composition root: it takes the `Scenario`, makes its search and motion
+policies (`[planner] search / motion`, `sar_viz.planner.policies`; the paper's auction and MPC
+by default) from the scenario as a planner may know it (`knowable_scenario`: no subject's true
+position), and asks them every step. What a policy returns is checked before the planner's
+state changes (`sar_viz.planner.policies.checks`): a failing policy is reported
+(`policy_failure`, a `policy_error` event) and the team keeps its targets, or stops for a step.
 """
 
 from __future__ import annotations
@@ -27,7 +30,27 @@ from sar_viz.messages import BeliefEstimate, Plan, TerrainEstimate
 from sar_viz.planner import auction
 from sar_viz.planner.mpc.team import SlopeWindow, TeamMPC, window_spacing_m
 from sar_viz.planner.orbit import mapping_target
-from sar_viz.record import Command, SetAblation, SetAlphas, SetWeights, TargetChoice
+from sar_viz.planner.policies import registry
+from sar_viz.planner.policies.checks import check_plan, checked_scores, checked_targets, stop_plan
+from sar_viz.planner.policies.mpc_motion import MPCMotion
+from sar_viz.planner.policies.protocol import (
+    MotionPolicy,
+    MotionRequest,
+    PolicyError,
+    PolicySetup,
+    SearchContext,
+    Searcher,
+    SearchPolicy,
+    knowable_scenario,
+)
+from sar_viz.record import (
+    Command,
+    SetAblation,
+    SetAlphas,
+    SetPolicy,
+    SetWeights,
+    TargetChoice,
+)
 
 FloatArray = NDArray[np.float64]
 NEW_TARGET_NOW = 10**9
@@ -68,9 +91,15 @@ class Planner:
 
     def __init__(self, scenario: Scenario, *, mpc_processes: int = 1) -> None:
         """`mpc_processes=2` solves the MPC's blocks on two processes (the same plans;
-        `sar_viz.planner.mpc.pool`)."""
+        `sar_viz.planner.mpc.pool`). The policies are `scenario.planner`'s; PolicyError when
+        one cannot be made."""
         self.scenario = scenario
-        self.mpc = TeamMPC.for_scenario(scenario, processes=mpc_processes)
+        self._setup = PolicySetup(knowable_scenario(scenario), mpc_processes)
+        self.search_name = scenario.planner.search
+        self.motion_name = scenario.planner.motion
+        self.search: SearchPolicy = registry.make_search(self.search_name, self._setup)
+        self._motions: dict[str, MotionPolicy] = {}
+        self.motion: MotionPolicy = self._motion(self.motion_name)
         self.candidates = auction.candidate_grid(scenario.map.size_m,
                                                  scenario.assignment.n_candidates)
         self.assign_cfg: AssignmentConfig = scenario.assignment
@@ -80,23 +109,82 @@ class Planner:
         self.plan: Plan | None = None
         self.retired = np.zeros(len(self.candidates), dtype=bool)
         """Candidates some robot has reached (`AssignmentConfig.retire_reached`)."""
+        self.policy_failure: PolicyError | None = None
+        """The last step's policy failure (None: both policies answered)."""
         self._force_retarget = False
+        self._seed = scenario.seed
         self._v_max = {k.value: p.v_max_mps(scenario) for k, p in PROFILES.items()}
+        self._input_dims = {r.id: PROFILES[r.kind].input_dim  # type: ignore[index]
+                            for r in scenario.robots}
+        self._kinds = {r.id: r.kind for r in scenario.robots}
         self._carry_sides: dict[str, tuple[str, ...]] = {}
         """Per subject, its rescue team ordered along the offset normal (see `_carry_offset`)."""
 
-    def reset(self, assign_cfg: AssignmentConfig, slope_cost: bool) -> None:
-        """A new mission: targets at the robots' starts, a cold MPC."""
+    def _motion(self, name: str) -> MotionPolicy:
+        """The motion policy of that name, made once per planner (the MPC's build is costly)."""
+        if name not in self._motions:
+            self._motions[name] = registry.make_motion(name, self._setup)
+        return self._motions[name]
+
+    @property
+    def mpc(self) -> TeamMPC | None:
+        """The team MPC, when the motion policy is `mpc` (None otherwise)."""
+        return self.motion.mpc if isinstance(self.motion, MPCMotion) else None
+
+    @mpc.setter
+    def mpc(self, value: TeamMPC) -> None:
+        if not isinstance(self.motion, MPCMotion):
+            raise AttributeError("the motion policy is not the team MPC")
+        self.motion.mpc = value
+
+    def close(self) -> None:
+        """Stop every motion policy's helper process."""
+        for motion in self._motions.values():
+            motion.close()
+
+    def reset(self, assign_cfg: AssignmentConfig, slope_cost: bool, seed: int | None = None,
+              ) -> None:
+        """A new mission: targets at the robots' starts, a cold MPC, the scenario's policies."""
         self.assign_cfg = assign_cfg
         self.slope_cost = slope_cost
+        self._seed = self._seed if seed is None else seed
+        if (self.search_name, self.motion_name) != (self.scenario.planner.search,
+                                                    self.scenario.planner.motion):
+            self.search_name = self.scenario.planner.search
+            self.search = registry.make_search(self.search_name, self._setup)
+            self.motion_name = self.scenario.planner.motion
+            self.motion = self._motion(self.motion_name)
         self.robots = {r.id: RobotPlanState(target=(r.start[0], r.start[1]))
                        for r in self.scenario.robots}
         self.last_scores = {}
         self.plan = None
         self.retired[:] = False
+        self.policy_failure = None
         self._force_retarget = False
         self._carry_sides = {}
-        self.mpc.reset()
+        self.search.reset(self._seed)
+        self.motion.reset()
+
+    def set_policies(self, search: str | None, motion: str | None) -> None:
+        """Switch policies mid-mission, as a reset of the planner's choices: every searcher gets
+        a new target from the new search policy at the next assignment, and a new motion policy
+        starts cold. PolicyError (nothing changed) when a name cannot be made."""
+        new_search = (registry.make_search(search, self._setup)
+                      if search is not None and search != self.search_name else None)
+        new_motion = (self._motion(motion)
+                      if motion is not None and motion != self.motion_name else None)
+        if new_search is not None:
+            assert search is not None
+            self.search, self.search_name = new_search, search
+            self.search.reset(self._seed)
+            for state in self.robots.values():
+                state.choice, state.target_index = None, -1
+            self.last_scores = {}
+            self._force_retarget = True
+        if new_motion is not None:
+            assert motion is not None
+            self.motion, self.motion_name = new_motion, motion
+            self.motion.reset()
 
     def apply(self, command: Command) -> None:
         """Weights, alphas and ablations take effect at the next assignment, for everyone."""
@@ -112,6 +200,9 @@ class Planner:
             self.assign_cfg = replace(cfg, conflict_resolution=command.conflict_resolution,
                                       traversability=command.traversability)
             self.slope_cost = command.slope_cost
+        elif isinstance(command, SetPolicy):
+            self.set_policies(command.search, command.motion)
+            return
         else:
             return
         self._force_retarget = True
@@ -179,9 +270,11 @@ class Planner:
     # -- search assignment (paper Sec. V-A) -----------------------------------------------------
     def assign_search_targets(self, robots: Sequence[RobotView], belief: BeliefEstimate,
                               terrain: TerrainEstimate, rng: np.random.Generator,
-                              force: bool = False) -> None:
-        """Consensus-based auction when a searching robot reached its target, changed task, or
-        has held its target for `retarget_every_steps` (SPEC 2)."""
+                              force: bool = False, step: int = 0) -> None:
+        """Ask the search policy (the consensus-based auction by default) when a searching
+        robot reached its target, changed task, or has held its target for
+        `retarget_every_steps` (SPEC 2)."""
+        self.policy_failure = None
         cfg = self.assign_cfg
         searchers = [r for r in robots if r.behaviour is TaskBehaviour.SEARCH]
         for state in self.robots.values():
@@ -201,39 +294,51 @@ class Planner:
         }
         if not due:
             return
-        result = auction.assign(auction.AssignmentInputs(
-            robot_ids=[r.id for r in searchers],
-            robot_xy=np.array([r.xy for r in searchers]),
-            robot_kinds=[r.profile.kind.value for r in searchers],
-            candidates=self.candidates,
-            # only where the auction needs it (bounded mode scores a bounded set per robot)
-            belief_ucb=lambda idx: belief.ucb(self.candidates[idx], cfg.alpha_b),
-            slope_magnitude=terrain.slope_magnitude_lookup,
-            cfg=cfg,
-            v_max_by_kind=self._v_max,
-            map_cfg=self.scenario.map,
-            step_s=self.scenario.mpc.step_s,
-            retired=self.retired if cfg.retire_reached else None,
-            keep={r.id: self.robots[r.id].target_index for r in searchers if r.id not in due},
-        ), rng)
+        context = SearchContext(
+            step=step,
+            searchers=tuple(
+                Searcher(id=r.id, kind=r.profile.kind.value, state=r.state.copy(), task=r.task,
+                         due=r.id in due, target_m=self.robots[r.id].target,
+                         target_index=self.robots[r.id].target_index)
+                for r in searchers),
+            candidates=self._candidates_view(), retired=self.retired.copy(), belief=belief,
+            terrain=terrain, assignment=cfg, v_max_mps=dict(self._v_max), rng=rng)
+        ordered_due = [r.id for r in searchers if r.id in due]
+        try:
+            outcome = self.search.choose(context)
+            chosen = checked_targets(self.search_name, outcome, ordered_due,
+                                     len(self.candidates), self.scenario.map.size_m)
+        except PolicyError as exc:
+            self._fail(exc)
+            return
+        except Exception as exc:  # a plugin may raise anything: the mission goes on
+            self._fail(PolicyError(f"search policy {self.search_name!r} raised "
+                                   f"{type(exc).__name__}: {str(exc)[:300]}"))
+            return
         # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
-        # theirs and the consensus plans around them. Re-auctioning the whole team whenever a
+        # theirs (the auction plans around them). Re-auctioning the whole team whenever a
         # fast quadrotor reached its target made slow bipeds turn back and forth.
-        for i, r in enumerate(searchers):
-            self.last_scores[r.id] = result.total_scores[i]
-            if r.id not in due:
-                continue
+        self.last_scores.update(checked_scores(outcome, [r.id for r in searchers],
+                                               len(self.candidates)))
+        for rid in ordered_due:
+            t = chosen[rid]
             choice = TargetChoice(
-                robot_id=r.id,
-                target_m=(float(result.target_xy[i][0]), float(result.target_xy[i][1])),
-                total=float(result.total[i]),
-                belief=float(result.belief[i]),
-                traversability=float(result.traversability[i]),
-                time=float(result.time[i]),
-            )
-            state = self.robots[r.id]
+                robot_id=rid, target_m=(float(t.target_m[0]), float(t.target_m[1])),
+                total=float(t.total), belief=float(t.belief),
+                traversability=float(t.traversability), time=float(t.time))
+            state = self.robots[rid]
             state.target, state.choice, state.steps_since_target = choice.target_m, choice, 0
-            state.target_index = int(result.target_index[i])
+            state.target_index = int(t.candidate_index)
+
+    def _candidates_view(self) -> FloatArray:
+        view = self.candidates.view()
+        view.flags.writeable = False
+        return view
+
+    def _fail(self, failure: PolicyError) -> None:
+        """Keep the first failure of the step (the one that explains the rest)."""
+        if self.policy_failure is None:
+            self.policy_failure = failure
 
     def _retire_reached(self, robots: Sequence[RobotView]) -> None:
         """Candidates within `reach_m` of any robot are explored: no longer targets, until
@@ -258,20 +363,33 @@ class Planner:
 
     def plan_motion(self, robots: Sequence[RobotView], terrain: TerrainEstimate,
                     carrying_pairs: set[frozenset[str]], events: EventLog) -> Plan:
-        """Plan every robot's next N steps toward its target."""
+        """Plan every robot's next N steps toward its target (the team MPC by default)."""
         states = {r.id: r.state for r in robots}
         targets = {r.id: self.robots[r.id].target for r in robots}
         windows: dict[str, SlopeWindow] = {}
         ground: dict[str, float] = {}
         for r in robots:
             if r.profile.walks_on_terrain:
-                windows[r.id] = self._window(r.xy, terrain)
+                if self.motion.uses_terrain_windows:
+                    windows[r.id] = self._window(r.xy, terrain)
             else:
                 ground[r.id] = float(terrain.elevation_mean(r.xy[None, :])[0])
-        plan = self.mpc.solve(states, targets, windows, carrying_pairs=carrying_pairs,
-                              quad_ground_m=ground, slope_cost=self.slope_cost)
-        if plan.fallback is not None:
-            events.emit(EventKind.SOLVER_FALLBACK,
-                        f"MPC {plan.status}: fell back to {plan.fallback}")
+        request = MotionRequest(
+            states=states, kinds={r.id: r.profile.kind.value for r in robots}, targets=targets,
+            windows=windows, ground_m=ground, carrying_pairs=frozenset(carrying_pairs),
+            slope_cost=self.slope_cost, terrain=terrain)
+        try:
+            plan = check_plan(self.motion_name, self.motion.solve(request), states,
+                              self._input_dims)
+        except Exception as exc:  # a plugin may raise anything: the team stops for a step
+            failure = exc if isinstance(exc, PolicyError) else PolicyError(
+                f"motion policy {self.motion_name!r} raised {type(exc).__name__}: "
+                f"{str(exc)[:300]}")
+            self._fail(failure)
+            plan = stop_plan(self.scenario, states, self._kinds, "policy_error")
+        else:
+            if plan.fallback is not None:
+                events.emit(EventKind.SOLVER_FALLBACK,
+                            f"MPC {plan.status}: fell back to {plan.fallback}")
         self.plan = plan
         return plan

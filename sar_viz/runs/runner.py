@@ -148,8 +148,9 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
         # tick.
         drive(mission, StopRule.fixed(steps), [times])
         run_s = time.perf_counter() - t_run
-        processes = mission.planner.mpc.processes
-        helper_rss = mission.planner.mpc.helper_peak_rss_mb() or 0.0
+        mpc = mission.planner.mpc  # None: a motion policy that is not the team MPC
+        processes = mpc.processes if mpc is not None else 1
+        helper_rss = (mpc.helper_peak_rss_mb() if mpc is not None else None) or 0.0
     finally:
         mission.close()
     ticks = times.ticks
