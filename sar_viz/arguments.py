@@ -3,6 +3,7 @@
 `serve`'s options are built here for both `sar-viz serve` and `python -m sar_viz.app`, the
 listening options (`--host`, `--port`, `--allow-origin`, `--token`) for `serve` and `replay`,
 the figure options (`--plot-format`, `--plot-dpi`) for `run`, `sweep` and `experiment`, and
+the policy options (`--search`, `--motion`) for `run`, `serve` and `bench`, and
 the value types (`seed`, `port`, `positive_int`, `mpc_processes`, `plot_formats`, `plot_dpi`)
 for every command, so a value is checked the same way wherever it is given. Nothing here
 starts anything.
@@ -11,9 +12,12 @@ starts anything.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from collections.abc import Callable
 
-from sar_viz.config import MAX_SEED, MAX_STEPS
+from sar_viz.config import MAX_SEED, MAX_STEPS, Scenario
+from sar_viz.planner.policies import registry
+from sar_viz.planner.policies.protocol import PolicyError
 from sar_viz.runs.figures import (
     DEFAULT_DPI,
     DEFAULT_FORMATS,
@@ -169,3 +173,31 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the only folder Save scenario writes into (scenarios; created "
                              "on the first save)")
     add_mpc_processes_argument(parser)
+    add_policy_arguments(parser)
+
+
+def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--search NAME` and `--motion NAME`: the policies instead of the scenario's
+    `[planner]` ones (`sar-viz policies` lists the names)."""
+    parser.add_argument("--search", default=None, metavar="NAME",
+                        help="search policy (default: the scenario's [planner] search, auction; "
+                             "`sar-viz policies` lists them)")
+    parser.add_argument("--motion", default=None, metavar="NAME",
+                        help="motion policy (default: the scenario's [planner] motion, mpc)")
+
+
+def with_policies(scenario: Scenario, search: str | None, motion: str | None) -> Scenario:
+    """The scenario with `--search` / `--motion` in its `[planner]` table; PolicyError naming
+    the flag when a name is not registered."""
+    flags: tuple[tuple[str, registry.Role, str | None], ...] = (
+        ("--search", "search", search), ("--motion", "motion", motion))
+    for flag, role, name in flags:
+        if name is not None and name not in registry.names(role):
+            shown = name if len(name) <= 60 else name[:57] + "..."
+            raise PolicyError(f"{flag}: expected one of {', '.join(registry.names(role))}, "
+                              f"got {shown!r} (see `sar-viz policies`)")
+    planner = dataclasses.replace(
+        scenario.planner,
+        search=scenario.planner.search if search is None else search,
+        motion=scenario.planner.motion if motion is None else motion)
+    return dataclasses.replace(scenario, planner=planner)

@@ -1,5 +1,5 @@
 """`sar-viz` command line: serve | run | replay | export | bench | experiment | sweep | check |
-scenarios.
+scenarios | policies.
 
 Every command turns a bad scenario or bad argument into one clear line on stderr and exit
 status 1 (2 for argument syntax, argparse's convention), never a traceback.
@@ -19,13 +19,16 @@ from sar_viz.arguments import (
     add_listen_arguments,
     add_mpc_processes_argument,
     add_plot_arguments,
+    add_policy_arguments,
     add_serve_arguments,
     plot_options,
     seed,
     seed_count,
     steps,
+    with_policies,
     workers,
 )
+from sar_viz.planner.policies.protocol import PolicyError
 from sar_viz.runs.statelog import StateLogError
 from sar_viz.runs.steering import SteeringError
 from sar_viz.scenario import ScenarioError, list_scenarios, load_scenario
@@ -38,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ScenarioError, StateLogError, SteeringError) as exc:
+    except (ScenarioError, StateLogError, SteeringError, PolicyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:  # an --out that cannot be created, or is in use (RunDirError)
@@ -74,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="steer the run with a recorded session's commands.jsonl (each command "
                         "applied at its step, as the GUI did)")
     add_mpc_processes_argument(r)
+    add_policy_arguments(r)
     add_plot_arguments(r)
     r.set_defaults(func=_cmd_run)
 
@@ -95,6 +99,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="instead: the tick and its stages over areas 20/40/100 m and teams "
                         "4/6/12 (--steps each; a markdown table, or JSON with --json)")
     add_mpc_processes_argument(b)
+    add_policy_arguments(b)
     b.set_defaults(func=_cmd_bench)
 
     e = sub.add_parser("experiment", help="the paper's comparisons over many seeds")
@@ -128,6 +133,10 @@ def _parser() -> argparse.ArgumentParser:
 
     ls = sub.add_parser("scenarios", help="list the bundled scenarios")
     ls.set_defaults(func=_cmd_scenarios)
+
+    pol = sub.add_parser("policies", help="list the search and motion policies (built-in and "
+                                          "plugins)")
+    pol.set_defaults(func=_cmd_policies)
     return p
 
 
@@ -187,6 +196,21 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_policies(args: argparse.Namespace) -> int:
+    from sar_viz.planner.policies import registry
+
+    for role in ("search", "motion"):
+        infos = registry.policies(role)
+        width = max(len(p.name) for p in infos)
+        print(f"{role} policies ([planner] {role} = NAME, --{role} NAME):")
+        for p in infos:
+            default = (registry.DEFAULT_SEARCH if role == "search"
+                       else registry.DEFAULT_MOTION)
+            default = " (default)" if p.name == default else ""
+            print(f"  {p.name:<{width}}  {p.description()}{default}  [{p.origin}]")
+    return 0
+
+
 def _cmd_check(args: argparse.Namespace) -> int:
     from sar_viz.supervisor.scltl import compile_scltl
 
@@ -202,6 +226,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     print("  subjects: " + ", ".join(f"{s.id} [{s.formula}]" for s in sc.subjects))
     print("  formulas: " + ", ".join(f"{name} ({len(compile_scltl(text).states)} states)"
                                      for name, text in sc.formulas.items()))
+    print(f"  planner: search {sc.planner.search}, motion {sc.planner.motion}")
     print(f"  wind zones: {len(sc.environment.wind_zones)}; MPC N={sc.mpc.horizon}, "
           f"D={sc.mpc.step_s:g} s; T={sc.assignment.n_candidates}, "
           f"M={sc.assignment.n_ellipse_samples}")
@@ -212,7 +237,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from sar_viz.runs.rundir import fresh_run_dir
     from sar_viz.runs.runner import run_mission
 
-    sc = load_scenario(args.scenario)
+    sc = with_policies(load_scenario(args.scenario), args.search, args.motion)
     seed = sc.seed if args.seed is None else args.seed
     commands = []
     if args.commands is not None:
@@ -267,8 +292,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         rows = scaling.run(args.steps, mpc_processes=args.mpc_processes)
         print(json.dumps(rows) if args.json else scaling.format_table(rows))
         return 0
-    sc = load_scenario(args.scenario)
+    sc = with_policies(load_scenario(args.scenario), args.search, args.motion)
     result = bench_mission(sc, steps=args.steps, mpc_processes=args.mpc_processes)
+    result["search"], result["motion"] = sc.planner.search, sc.planner.motion
     if not args.no_components:
         from sar_viz.benchmarks import run_components
 
@@ -277,7 +303,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"{sc.name}: {args.steps} steps, {result['steps_per_s']:.1f} steps/s, "
+    print(f"{sc.name} (search {sc.planner.search}, motion {sc.planner.motion}): {args.steps} "
+          f"steps, {result['steps_per_s']:.1f} steps/s, "
           f"{result['n_terrain_points']} terrain points at the end")
     print(f"  {'stage':<10} {'p50 ms':>8} {'p99 ms':>8}")
     for name, fig in [*result["stages"].items(), ("tick", result["tick"])]:
@@ -350,7 +377,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     args.scenario = args.scenario or [DEFAULT_SCENARIO]
     for name in args.scenario:  # fail early, with a clear message, before starting anything
-        load_scenario(name)
+        with_policies(load_scenario(name), args.search, args.motion)
     try:
         return run_serve(args)  # 0 after Ctrl-C, SIGTERM or SIGHUP (docs/commands.md)
     except ServeError as exc:

@@ -154,6 +154,11 @@ class Mission:
         return self._step
 
     @property
+    def policies(self) -> tuple[str, str]:
+        """The search and motion policies planning now (the scenario's, or a `SetPolicy`'s)."""
+        return self.planner.search_name, self.planner.motion_name
+
+    @property
     def complete(self) -> bool:
         """Every subject is rescued (its automaton accepted) or cannot be (unsatisfiable)."""
         return self.supervisor.complete

@@ -336,13 +336,18 @@ def _looks_like_path(s: str) -> bool:
 
 
 def scenario_from_dict(
-    data: dict[str, Any], source: str = "<dict>", default_name: str = "scenario"
+    data: dict[str, Any], source: str = "<dict>", default_name: str = "scenario", *,
+    installed_policies: bool = True,
 ) -> Scenario:
-    """Build and check a Scenario from parsed TOML (nested dicts / lists / scalars)."""
+    """Build and check a Scenario from parsed TOML (nested dicts / lists / scalars).
+
+    `installed_policies=False` accepts any well-formed `[planner]` name, for a recorded run's
+    scenario: replaying a run needs no policy, so a run planned by a plugin replays where the
+    plugin is not installed."""
     try:
         _check_nesting(data)
         scenario = _parse_scenario(data, source, default_name)
-        _check(scenario)
+        _check(scenario, installed_policies)
     except _Invalid as exc:
         raise ScenarioError(source, exc.key, exc.detail) from None
     return scenario
@@ -570,7 +575,7 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def _check(s: Scenario) -> None:
+def _check(s: Scenario, installed_policies: bool = True) -> None:
     _check_fields(s)
     _check_map_positions(s)
     _check_robots(s)
@@ -581,7 +586,8 @@ def _check(s: Scenario) -> None:
     _check_tasks(s)
     _check_formulas(s)
     _check_team(s)
-    _check_policies(s)
+    if installed_policies:
+        _check_policies(s)
 
 
 def _check_policies(s: Scenario) -> None:

@@ -42,6 +42,7 @@ from sar_viz.record import (
     SetAblation,
     SetAlphas,
     SetEnvironment,
+    SetPolicy,
     SetWeights,
     StepRecord,
     SubjectState,
@@ -152,6 +153,7 @@ class FakeMission:
         self.forced_untrav: bool | None = None
         self.weights = {"biped": sc.assignment.biped, "quadrotor": sc.assignment.quadrotor}
         self.ablation = SetAblation()
+        self.policies = (self.scenario.planner.search, self.scenario.planner.motion)
         self.scores: dict[str, np.ndarray] = {}
         self._candidates = np.stack(np.meshgrid(np.linspace(1, 19, 10) * self.k[0],
                                                 np.linspace(1, 19, 10) * self.k[1]),
@@ -185,6 +187,9 @@ class FakeMission:
             self.ablation = command
         elif isinstance(command, SetAlphas):
             pass
+        elif isinstance(command, SetPolicy):
+            self.policies = (command.search or self.policies[0],
+                             command.motion or self.policies[1])
 
     # -- grids -------------------------------------------------------------------------------
     def terrain_grid(self) -> GridView:

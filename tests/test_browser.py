@@ -57,23 +57,25 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def server_command(port: int, backend: str | None = None,
-                   scenario: str | None = None) -> tuple[list[str], dict[str, str]]:
+def server_command(port: int, backend: str | None = None, scenario: str | None = None,
+                   python: str = sys.executable) -> tuple[list[str], dict[str, str]]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     if (backend or os.environ.get("SAR_VIZ_BROWSER_BACKEND")) == "fake":
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "tests"), env.get("PYTHONPATH", "")])
         return ([sys.executable, "-m", "sar_viz.app", "--backend", "fake_mission",
                  "--scenario", scenario or "fake_tiny", "--host", "127.0.0.1",
                  "--port", str(port)], env)
-    return ([sys.executable, "-m", "sar_viz", "serve", "--scenario", scenario or "tiny",
+    if python != sys.executable:  # another environment (the plugin's): its own packages only
+        env = {k: v for k, v in env.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    return ([python, "-m", "sar_viz", "serve", "--scenario", scenario or "tiny",
              "--host", "127.0.0.1", "--port", str(port)], env)
 
 
 class ServerProcess:
     def __init__(self, extra_args: tuple[str, ...] = (), backend: str | None = None,
-                 scenario: str | None = None) -> None:
+                 scenario: str | None = None, python: str = sys.executable) -> None:
         self.port = free_port()
-        cmd, env = server_command(self.port, backend, scenario)
+        cmd, env = server_command(self.port, backend, scenario, python)
         cmd += list(extra_args)
         self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
@@ -1227,3 +1229,26 @@ def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, br
         page.close()
         static.terminate()
         static.wait(timeout=10)
+
+
+def test_a_pip_installed_plugin_is_in_the_planner_dropdown_and_plans(browser,
+                                                                     plugin_python) -> None:
+    """The plugin's environment serves; its policy is offered beside the built-ins, choosing
+    it switches the planner (the Status says so), and the robots' targets become its own."""
+    srv = ServerProcess(python=str(plugin_python))
+    try:
+        page = open_page(browser, srv.wait_ready())
+        page.get_by_text("Planner", exact=True).click()  # open the folder
+        page.get_by_label("Search policy", exact=True).click()
+        offered = page.get_by_role("option").all_inner_texts()
+        assert {"auction", "lawnmower", "expanding_square"} <= set(offered), offered
+        page.get_by_role("option", name="expanding_square", exact=True).click()
+        page.get_by_text("Step", exact=True).click()
+        page.wait_for_function(
+            "() => document.body.innerText.includes('search expanding_square')",
+            timeout=60_000, polling=250)
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "plugin_dropdown.png"))
+        assert "Error" not in page.locator("body").inner_text()
+    finally:
+        srv.kill()

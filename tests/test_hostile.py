@@ -173,6 +173,8 @@ def test_every_bad_value_into_every_widget_leaves_a_working_consistent_gui(app, 
                                            late.widget("Traversability score").value,
                                            late.widget("Slope cost (MPC)").value)
     assert app.settings.show_truth == late.widget("Show true terrain").value
+    assert mission.policies == (late.widget("Search policy").value,
+                                late.widget("Motion policy").value)
     assert app.scenario_label == late.widget("Scenario").value == "fake_tiny"
     late.click("Reset")
     assert wait_until(lambda: app.seed == late.widget("Seed").value)

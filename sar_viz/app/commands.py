@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sar_viz.record import Command as MissionCommand
-from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetWeights
+from sar_viz.record import SetAblation, SetAlphas, SetEnvironment, SetPolicy, SetWeights
 
 GUI_READ_LOCK = threading.Lock()
 """Held while a callback reads widget values and enqueues the command built from them.
@@ -267,6 +267,8 @@ def supersedes_key(command: AnyCommand) -> Hashable | None:
         return ("environment", command.subject)
     if isinstance(command, (SetAlphas, SetAblation)):
         return (type(command).__name__,)
+    if isinstance(command, SetPolicy):  # a search switch and a motion switch both count
+        return ("policy", command.search is not None, command.motion is not None)
     if isinstance(command, MoveItem) and not command.final:
         return ("edit-move", command.key)  # a drag's intermediate poses
     return None

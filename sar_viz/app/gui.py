@@ -34,11 +34,13 @@ from sar_viz.app.commands import (
 from sar_viz.app.widgets import set_value
 from sar_viz.config import MAX_SEED, MAX_WEIGHT, ROBOT_KINDS, Scenario
 from sar_viz.kinds import profile
+from sar_viz.planner.policies import registry
 from sar_viz.record import (
     Command,
     SetAblation,
     SetAlphas,
     SetEnvironment,
+    SetPolicy,
     SetWeights,
     StepRecord,
 )
@@ -84,6 +86,14 @@ WEIGHTS_HELP = (
 def weight_hint(name: str, kind: str) -> str:
     """Hint of the `name` slider (`w_b`, `w_t`, `w_d`) of robot kind `kind`."""
     return f"{WEIGHT_HINTS[name]} For every {kind} (next assignment)."
+
+
+def policy_hint(role: registry.Role) -> str:
+    """The dropdown's hint: what switching does, and each policy's one line."""
+    lines = "; ".join(f"{p.name}: {p.description()}" for p in registry.policies(role)
+                      if p.problem is None)
+    return (f"The {role} policy (switching applies at the next step, like a Reset of the "
+            f"planner's choices; it is recorded like any command). {lines}")
 
 
 def clamp(value: object, lo: float, hi: float, default: float) -> float:
@@ -140,6 +150,13 @@ class Panels:
             options = list(dict.fromkeys([scenario_label, *scenario_options]))
             self.scenario_dropdown = gui.add_dropdown("Scenario", options,
                                                       initial_value=scenario_label)
+        with gui.add_folder("Planner", expand_by_default=False) as self.planner_folder:
+            self.search_policy = gui.add_dropdown(
+                "Search policy", registry.names("search"),
+                initial_value=scenario.planner.search, hint=policy_hint("search"))
+            self.motion_policy = gui.add_dropdown(
+                "Motion policy", registry.names("motion"),
+                initial_value=scenario.planner.motion, hint=policy_hint("motion"))
         with gui.add_folder("Status") as self.status_folder:
             self.status = gui.add_markdown("*starting...*")
         with gui.add_folder("Plots") as self.plots_folder:
@@ -230,12 +247,27 @@ class Panels:
         self.untraversable.on_update(lambda _: self._send(lambda: self.environment_command()))
         for box in (self.conflict, self.traversability, self.slope_cost):
             box.on_update(lambda _: self._send(lambda: self.ablation_command()))
+        self.search_policy.on_update(lambda _: self._send_policy("search"))
+        self.motion_policy.on_update(lambda _: self._send_policy("motion"))
         self.terrain_colour.on_update(lambda _: self._send(lambda:
             SetDisplay("terrain_colour", str(self.terrain_colour.value))))
         self.show_truth.on_update(
             lambda _: self._send(lambda: SetDisplay("show_truth", bool(self.show_truth.value))))
         self.score_robot.on_update(
             lambda _: self._send(lambda: SetDisplay("score_robot", str(self.score_robot.value))))
+
+    def _send_policy(self, role: registry.Role) -> None:
+        """A dropdown's value as a SetPolicy, if it names a registered policy (a browser can
+        send any string); otherwise the dropdown goes back to the policy that runs."""
+        widget = self.search_policy if role == "search" else self.motion_policy
+        name = widget.value
+        if isinstance(name, str) and name in registry.names(role):
+            self._send(lambda: SetPolicy(search=name) if role == "search"
+                       else SetPolicy(motion=name))
+        else:
+            with self.programmatic():
+                set_value(widget, self.scenario.planner.search if role == "search"
+                          else self.scenario.planner.motion)
 
     # -- the GUI's state as mission commands ----------------------------------------------------
 
@@ -275,17 +307,22 @@ class Panels:
                 set_value(self.conflict, command.conflict_resolution)
                 set_value(self.traversability, command.traversability)
                 set_value(self.slope_cost, command.slope_cost)
+            elif isinstance(command, SetPolicy):
+                if command.search is not None:
+                    set_value(self.search_policy, command.search)
+                if command.motion is not None:
+                    set_value(self.motion_policy, command.motion)
 
     def steering_folders(self) -> list[viser.GuiFolderHandle]:
         """Folders whose every widget steers the live mission (a replay hides them)."""
-        return [self.weights_folder, self.environment_folder]
+        return [self.weights_folder, self.environment_folder, self.planner_folder]
 
     def steering_widgets(self) -> list[Any]:
         """Every widget that steers or replaces the live mission (a replay disables them)."""
         return [*(s for sliders in self.weights.values() for s in sliders.values()),
                 self.alpha_b, self.alpha_t, self.wind, self.untraversable, self.conflict,
-                self.traversability, self.slope_cost, self.reset, self.seed,
-                self.scenario_dropdown]
+                self.traversability, self.slope_cost, self.search_policy, self.motion_policy,
+                self.reset, self.seed, self.scenario_dropdown]
 
     # -- updates from the tick thread ------------------------------------------------------------
 
@@ -309,6 +346,8 @@ class Panels:
             set_value(self.conflict, a.conflict_resolution)
             set_value(self.traversability, a.traversability)
             set_value(self.slope_cost, scenario.mpc.slope_cost)
+            set_value(self.search_policy, scenario.planner.search)
+            set_value(self.motion_policy, scenario.planner.motion)
             ids = [AUTO_SCORE_ROBOT, *(r.id for r in scenario.robots)]
             self.score_robot.options = ids
             set_value(self.score_robot, ids[0])
@@ -493,10 +532,16 @@ def pace_text(playing: bool, done: bool, steps_per_s: float,
                    f"{steps_per_s:g} steps/s")
 
 
+def _score(value: float) -> str:
+    """A score term for the table; `-` where the search policy computes none (NaN)."""
+    return "-" if math.isnan(value) else f"{value:.2f}"
+
+
 def status_markdown(record: StepRecord | None, *, playing: bool, steps_per_s: float,
                     scenario_label: str, seed: int, fallbacks: int, last_fallback_step: int | None,
                     done: bool, recent_events: Sequence[str], n_clients: int = 0,
-                    achieved_steps_per_s: float | None = None) -> str:
+                    achieved_steps_per_s: float | None = None,
+                    policies: tuple[str, str] | None = None) -> str:
     """The Status panel: subjects' automata, robots' tasks and score terms, timings, solver;
     the chosen and the achieved steps per second."""
     if record is None:
@@ -525,8 +570,8 @@ def status_markdown(record: StepRecord | None, *, playing: bool, steps_per_s: fl
         tasks.append((_cell(r.id), f"({r.target_m[0]:.1f}, {r.target_m[1]:.1f})", task))
         c = choice.get(r.id)
         if c is not None and r.task == "SEARCH":
-            scores.append((_cell(r.id), f"{c.total:.2f}", f"{c.belief:.2f}",
-                           f"{c.traversability:.2f}", f"{c.time:.2f}"))
+            scores.append((_cell(r.id), *(_score(v) for v in (c.total, c.belief,
+                                                               c.traversability, c.time))))
     lines += ["", _status_table("subjects", SUBJECT_COLUMNS, subjects), "",
               _status_table("tasks", TASK_COLUMNS, tasks)]
     if scores:
@@ -538,6 +583,8 @@ def status_markdown(record: StepRecord | None, *, playing: bool, steps_per_s: fl
         f"**Stage ms:** {stages or '-'}",
         "",
         f"**MPC:** {record.mpc_status} - solver fallbacks so far: {fallbacks}{last}",
+        *(["", f"**Planner:** search `{_cell(policies[0])}`, motion `{_cell(policies[1])}`"]
+          if policies is not None else []),
         "",
         f"**Maps:** avg belief {record.metrics.avg_belief:.3f} - avg terrain std "
         f"{record.metrics.avg_terrain_std:.3f} m - {record.metrics.n_terrain_points} terrain / "

@@ -31,6 +31,7 @@ from typing import Any
 
 import viser
 
+from sar_viz import scenario as scenario_mod
 from sar_viz.app import guard
 from sar_viz.app import gui as gui_mod
 from sar_viz.app.catalog import CatalogError, ScenarioCatalog, scenario_files
@@ -56,7 +57,9 @@ from sar_viz.app.scene.scene import MissionScene, SceneSettings
 from sar_viz.app.scene.settings import COLOUR_MODES
 from sar_viz.app.status import StatusBoard
 from sar_viz.app.widgets import set_value
+from sar_viz.arguments import with_policies
 from sar_viz.config import Scenario
+from sar_viz.enums import EventKind
 from sar_viz.loop import StepObserver, StopRule, advance
 from sar_viz.record import Command, SteerableMission, StepRecord
 
@@ -432,6 +435,11 @@ class ViserApp:
         self._show(record)
         if StopRule.of(self.mission).finished(self.mission):
             self.playing = False
+        failed = next((e for e in record.events if e.kind == EventKind.POLICY_ERROR), None)
+        if failed is not None:  # the step completed (targets kept, or a stop); the user decides
+            self.playing = False
+            self.show_error(f"step {record.step}: {failed.message}; paused. Choose another "
+                            "policy under Planner, or press Play to try again.")
 
     def _show(self, record: StepRecord) -> None:
         self.record = record
@@ -458,7 +466,7 @@ class ViserApp:
                 last_fallback_step=status.last_fallback_step, done=done,
                 recent_events=list(status.events),
                 n_clients=len(self.server.get_clients()) if self.server is not None else 0,
-                achieved_steps_per_s=achieved))
+                achieved_steps_per_s=achieved, policies=getattr(self.mission, "policies", None)))
         # Only when a step added to the history: a paused server sends idle clients nothing.
         if status.plots_due(now):
             self.panels.refresh_plots()
@@ -714,6 +722,10 @@ def run_serve(args: argparse.Namespace, mission_factory: MissionFactory | None =
         files = scenario_files(scenarios, getattr(args, "scenarios_dir", None))
     except CatalogError as exc:
         raise ServeError(str(exc)) from None
+    search, motion = getattr(args, "search", None), getattr(args, "motion", None)
+    if search is not None or motion is not None:  # every scenario the catalog loads by name
+        load = kwargs.pop("load_scenario", None) or scenario_mod.load_scenario
+        kwargs["load_scenario"] = lambda name: with_policies(load(name), search, motion)
     if mission_factory is None:
         processes = getattr(args, "mpc_processes", 1)
         mission_factory = functools.partial(default_mission_factory, mpc_processes=processes)

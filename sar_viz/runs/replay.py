@@ -31,6 +31,11 @@ class ReplayMission:
         self.seek(self.log.first_step if step is None else step)
 
     # -- moving through the run ---------------------------------------------------------------
+    @property
+    def policies(self) -> tuple[str, str]:
+        """The search and motion policies the run started with (as `Mission.policies`)."""
+        return self.scenario.planner.search, self.scenario.planner.motion
+
     def clamp(self, step: int) -> int:
         """`step` within the recorded steps."""
         return min(max(int(step), self.log.first_step), self.log.last_step)

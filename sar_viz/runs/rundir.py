@@ -214,6 +214,9 @@ class RunSummary:
     avg_belief_final: float | None = None
     tick_ms_p50: float | None = None
     tick_ms_p99: float | None = None
+    planner: dict[str, str] = field(default_factory=dict)
+    """The search and motion policies the run started with (`{"search": "auction", "motion":
+    "mpc"}`); a `SetPolicy` command that switched them is in events.jsonl."""
 
 
 class RunWriter(Observer):
@@ -262,7 +265,9 @@ class RunWriter(Observer):
                     getattr(self, part).close()
             self._lock.release()
             raise
-        self.summary = RunSummary(scenario=scenario.name, seed=seed, options=options)
+        self.summary = RunSummary(scenario=scenario.name, seed=seed, options=options,
+                                  planner={"search": scenario.planner.search,
+                                           "motion": scenario.planner.motion})
         self.metrics = MissionMetrics(scenario)
         """The run's summary figures, computed where every other summary computes them."""
         self.summary.subjects = self.metrics.subject_dicts()

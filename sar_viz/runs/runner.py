@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import resource
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from sar_viz.config import Scenario
-from sar_viz.enums import SubjectStatus
+from sar_viz.enums import EventKind, SubjectStatus
 from sar_viz.loop import Observer, StopRule, drive
 from sar_viz.mission import STAGES, Mission, MissionOptions
+from sar_viz.planner.policies.protocol import PolicyError
 from sar_viz.record import MissionView, StepRecord
 from sar_viz.runs.command_log import CommandLogWriter
 from sar_viz.runs.figures import PlotOptions
@@ -32,7 +34,7 @@ from sar_viz.timing import p50_p99_dict
 
 # STOP_SIGNALS, Interrupt and stop_signals live in sar_viz.runs.stop; importable from here too
 __all__ = ["STOP_SIGNALS", "Interrupt", "Progress", "WriteRows", "bench_mission", "peak_rss_mb",
-           "run_mission", "stop_signals"]
+           "StopOnPolicyError", "run_mission", "stop_signals"]
 
 DEFAULT_PLOTS = PlotOptions()
 """`run_mission`'s plots/ (PNG at 300 dpi and PDF); None draws none."""
@@ -78,6 +80,7 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
         writers: list[Observer] = [WriteRows(writer)]
         recorder: StateRecorder | None = None
         mission: Mission | None = None
+        failures = StopOnPolicyError(interrupted)
         try:
             if len(schedule):
                 log = CommandLogWriter(out)
@@ -92,16 +95,45 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
             rule = StopRule.of(mission, steps)
             observers: list[Observer] = [ApplyCommands(mission, schedule),
                                          CommandEvents(writers, schedule),
-                                         Progress(rule.max_steps, progress)]
+                                         Progress(rule.max_steps, progress), failures]
             drive(mission, rule, observers, interrupted)
         finally:
             if mission is not None:
                 mission.close()  # its MPC helper process, if any
             if recorder is not None:  # already closed by the loop, unless the mission failed
                 recorder.close(interrupted=True)
+            failure = failures.message
             summary = writer.close(interrupted=interrupted.is_set() or sys.exc_info()[0]
-                                   is not None, stop_signal=interrupted.signal_name)
+                                   is not None, stop_signal=interrupted.signal_name,
+                                   stop_reason=None if failure is None
+                                   else f"{POLICY_ERROR}: {failure}")
+    if failure is not None:
+        raise PolicyError(f"{failure} (at step {failures.step}; the run in {out} ends at that "
+                          "step)")
     return summary
+
+
+POLICY_ERROR = "policy error"
+
+
+class StopOnPolicyError(Observer):
+    """Ends a headless run after the step in which a search or motion policy failed: a run's
+    numbers are the method's, and a method that failed has none to give. (The step itself
+    completed: the robots kept their targets or stopped, the rows are whole.)"""
+
+    def __init__(self, interrupted: threading.Event) -> None:
+        self.interrupted = interrupted
+        self.message: str | None = None
+        self.step: int | None = None
+
+    def on_start(self, mission: MissionView, record: StepRecord) -> None:
+        self.on_step(mission, record)
+
+    def on_step(self, mission: MissionView, record: StepRecord) -> None:
+        failed = next((e for e in record.events if e.kind == EventKind.POLICY_ERROR), None)
+        if failed is not None and self.message is None:
+            self.message, self.step = failed.message, record.step
+            self.interrupted.set()
 
 
 class WriteRows(Observer):

@@ -890,7 +890,8 @@ class StateLog:
         try:
             sc = scenario_from_dict(tomllib.loads(self.scenario_toml),
                                     source=str(meta["scenario_source"]),
-                                    default_name=str(meta["scenario_name"]))
+                                    default_name=str(meta["scenario_name"]),
+                                    installed_policies=False)  # a replay plans nothing
         except (ScenarioError, tomllib.TOMLDecodeError) as exc:
             raise ValueError(f"its scenario does not load: {exc}") from None
         self.scenario: Scenario = sc

@@ -49,12 +49,14 @@ from sar_viz.config import (
 )
 from sar_viz.keys import MAX_SHOWN_CHARS, show_value
 from sar_viz.loop import Observer, StepObserver
+from sar_viz.planner.policies import registry
 from sar_viz.record import (
     AddWindZone,
     Command,
     Event,
     MissionView,
     RemoveWindZone,
+    SetPolicy,
     SteerableMission,
     StepRecord,
 )
@@ -222,6 +224,14 @@ def _check_values(command: Command) -> None:
     if name == "SetWeights" and kind not in ROBOT_KINDS:
         raise SteeringError(f"args of {name}: kind: expected one of {', '.join(ROBOT_KINDS)}, "
                             f"got {show_value(kind)}")
+    if isinstance(command, SetPolicy):
+        roles: tuple[tuple[registry.Role, str | None], ...] = (
+            ("search", command.search), ("motion", command.motion))
+        for role, policy in roles:
+            if policy is not None and policy not in registry.names(role):
+                raise SteeringError(f"args of {name}: {role}: expected one of "
+                                    f"{', '.join(registry.names(role))} (the policies "
+                                    f"installed here), got {show_value(policy)}")
     if isinstance(command, RemoveWindZone) and not 0 <= command.index < MAX_WIND_ZONES:
         raise SteeringError(f"args of {name}: index: expected an index of a wind zone (0 to "
                             f"{MAX_WIND_ZONES - 1}), got {show_value(command.index)}")
