@@ -316,11 +316,13 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
     return scenario_from_dict(_parse_toml(text, source), source=source, default_name=stem)
 
 
-def scenario_from_text(text: str, source: str, default_name: str = "scenario") -> Scenario:
-    """A scenario file's text (an upload, say), bounded, parsed and checked as `load_scenario`
-    does a file; `source` names it in messages."""
+def scenario_from_text(text: str, source: str, default_name: str = "scenario", *,
+                       installed_policies: bool = True) -> Scenario:
+    """A scenario file's text (an upload, a recorded run's copy), bounded, parsed and checked as
+    `load_scenario` does a file; `source` names it in messages (`installed_policies` as in
+    `scenario_from_dict`)."""
     return scenario_from_dict(_parse_toml(text, source), source=source,
-                              default_name=default_name)
+                              default_name=default_name, installed_policies=installed_policies)
 
 
 def _parse_toml(text: str, source: str) -> dict[str, Any]:

@@ -563,7 +563,7 @@ BOUNDED_LINES = [
     (_line(2, "SetWeights", '{"kind": "%s", "w_b": 1, "w_t": 1, "w_d": 1}' % ("x" * 900)),
      "args of SetWeights: kind: expected one of biped, quadrotor, got '" + "x" * 76 + "..."),
     (_line(2, "x" * 900, "{}"), "command: expected one of AddWindZone, RemoveWindZone, "
-     "SetAblation, SetAlphas, SetEnvironment, SetWeights, got '" + "x" * 76 + "..."),
+     "SetAblation, SetAlphas, SetEnvironment, SetPolicy, SetWeights, got '" + "x" * 76 + "..."),
 ]
 
 

@@ -705,3 +705,18 @@ def test_size_per_step_of_a_paper_default_run(tmp_path: Path) -> None:
     assert per_step * 1000 <= 20e6, f"{per_step:.0f} bytes a step"
     parts = log.size_breakdown()
     assert sum(parts.values()) == log.size_bytes  # every byte accounted for
+
+
+def test_a_header_scenario_bomb_is_refused_as_a_scenario_file_is(fake_log: FakeLog) -> None:
+    """The scenario a log carries is a file the user was sent: the same linear pre-scan as any
+    scenario file (a dotted key of 20 000 parts took tomllib 12 s and 1.6 GB)."""
+    import time
+
+    path, _ = fake_log
+    bomb = ".".join(["a"] * 20_000) + " = 1\n"
+    hl.edit_log(path, lambda fr: fr[0].meta.__setitem__("scenario_toml", bomb))
+    t0 = time.process_time()
+    with pytest.raises(StateLogError, match="expected a key of at most 4 dotted parts, got "
+                                            "20000"):
+        read_state_log(path)
+    assert time.process_time() - t0 < 2.0

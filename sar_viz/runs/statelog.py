@@ -44,7 +44,6 @@ import math
 import mmap
 import struct
 import threading
-import tomllib
 import zlib
 from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Mapping
@@ -867,7 +866,7 @@ class StateLog:
         self._frames.append(frame)
 
     def _read_header(self, frame: _Frame) -> None:
-        from sar_viz.scenario import ScenarioError, scenario_from_dict
+        from sar_viz.scenario import ScenarioError, scenario_from_text
 
         meta, body = frame.meta, frame.body
         if meta["format"] != FORMAT_VERSION:
@@ -888,11 +887,12 @@ class StateLog:
         self.score_quantum: float | None = None if quantum is None else float(quantum)
         """Quantization step of the candidate scores (None: stored as floats)."""
         try:
-            sc = scenario_from_dict(tomllib.loads(self.scenario_toml),
-                                    source=str(meta["scenario_source"]),
+            # bounded as any scenario file is (a log is a file a user may have been sent);
+            # a replay plans nothing, so its policies need not be installed
+            sc = scenario_from_text(self.scenario_toml, source=str(meta["scenario_source"]),
                                     default_name=str(meta["scenario_name"]),
-                                    installed_policies=False)  # a replay plans nothing
-        except (ScenarioError, tomllib.TOMLDecodeError) as exc:
+                                    installed_policies=False)
+        except ScenarioError as exc:
             raise ValueError(f"its scenario does not load: {exc}") from None
         self.scenario: Scenario = sc
         self.limits = BlobLimits.for_scenario(sc)
