@@ -30,6 +30,7 @@ nav:
       - Scenario format: scenarios.md
       - Sweeps and experiments: sweeps.md
       - Use from Python: python.md
+      - Learned search policies: learned.md
   - The method:
       - Choices where the paper is silent: choices.md
       - Fidelity: fidelity.md
