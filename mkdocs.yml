@@ -31,6 +31,7 @@ nav:
       - Sweeps and experiments: sweeps.md
       - Search and motion policies: policies.md
       - Use from Python: python.md
+      - Learned search policies: learned.md
   - The method:
       - Choices where the paper is silent: choices.md
       - Fidelity: fidelity.md
