@@ -1,5 +1,5 @@
 """`sar-viz` command line: serve | run | replay | export | bench | experiment | sweep | check |
-scenarios.
+generate | scenarios.
 
 Every command turns a bad scenario or bad argument into one clear line on stderr and exit
 status 1 (2 for argument syntax, argparse's convention), never a traceback.
@@ -126,6 +126,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("scenario", help="bundled scenario name or path to a .toml file")
     c.set_defaults(func=_cmd_check)
 
+    g = sub.add_parser("generate", help="write a procedural scenario file (docs/scenarios.md)")
+    _generate_args(g)
+    g.set_defaults(func=_cmd_generate)
+
     ls = sub.add_parser("scenarios", help="list the bundled scenarios")
     ls.set_defaults(func=_cmd_scenarios)
     return p
@@ -150,6 +154,26 @@ def _export_args(p: argparse.ArgumentParser) -> None:
                    help="steps per second at the player's 1x (1: its clock counts steps)")
     p.add_argument("--grid-every", type=steps, default=5, metavar="G",
                    help="refresh the terrain mesh at most every G steps (5)")
+
+
+def _generate_args(p: argparse.ArgumentParser) -> None:
+    # values are parsed by sar_viz.generate, so that a bad one (not a number, or out of range)
+    # is one line naming the flag, exit status 1
+    p.add_argument("--out", type=Path, required=True, metavar="FILE",
+                   help="the scenario file to write (an existing one only with --force)")
+    p.add_argument("--size", default="20x20", metavar="WxH",
+                   help="map size in metres, each side 10..500 (20x20)")
+    p.add_argument("--bipeds", default="2", metavar="N", help="bipeds (2)")
+    p.add_argument("--quadrotors", default="2", metavar="N",
+                   help="quadrotors (2; 1 to 24 robots in all)")
+    p.add_argument("--subjects", default="2", metavar="N", help="subjects, 1..24 (2)")
+    p.add_argument("--roughness", default="0.5", metavar="R",
+                   help="0 (flat) .. 1: scales the hills, ridges and tilt by 2R (0.5: the "
+                        "bundled scenarios' terrain)")
+    p.add_argument("--wind", action="store_true",
+                   help="wind zones over half of the S1 subjects (needs 2 bipeds, 1 quadrotor)")
+    p.add_argument("--seed", default="0", metavar="K", help="seed of every draw (0)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
@@ -205,6 +229,38 @@ def _cmd_check(args: argparse.Namespace) -> int:
     print(f"  wind zones: {len(sc.environment.wind_zones)}; MPC N={sc.mpc.horizon}, "
           f"D={sc.mpc.step_s:g} s; T={sc.assignment.n_candidates}, "
           f"M={sc.assignment.n_ellipse_samples}")
+    return 0
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from sar_viz.generate import GenerateError, generate_scenario, options_from_flags
+    from sar_viz.runs.files import SaveFolder
+    from sar_viz.scenario import scenario_from_text
+
+    try:
+        options = options_from_flags(size=args.size, bipeds=args.bipeds,
+                                     quadrotors=args.quadrotors, subjects=args.subjects,
+                                     roughness=args.roughness, wind=args.wind, seed=args.seed)
+        text = generate_scenario(options)
+    except GenerateError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    out: Path = args.out
+    if out.name in ("", ".", ".."):
+        print(f"error: --out {out}: expected a file name, got a folder", file=sys.stderr)
+        return 1
+    sc = scenario_from_text(text, source=str(out), default_name=out.stem)  # what check will say
+    try:
+        # a fresh file renamed into place: an existing file (or a link) is never written through
+        SaveFolder(out.parent).write_file(out.name, text, overwrite=args.force)
+    except FileExistsError:
+        print(f"error: --out {out}: the file exists (left as it was); pass --force to replace "
+              "it", file=sys.stderr)
+        return 1
+    except (OSError, ValueError) as exc:  # a folder, a link or a FIFO in its place, ...
+        print(f"error: --out {out}: {exc} (nothing was written)", file=sys.stderr)
+        return 1
+    print(f"wrote {out}: {sc.description}")
     return 0
 
 
