@@ -97,6 +97,10 @@ class Planner:
         self._setup = PolicySetup(knowable_scenario(scenario), mpc_processes)
         self.search_name = scenario.planner.search
         self.motion_name = scenario.planner.motion
+        self._installed: dict[str, SearchPolicy] = {}
+        """Search policies given as objects (`install_search`), by the name they show."""
+        self._default_search = scenario.planner.search
+        """The search policy a reset returns to (the scenario's, or an installed one)."""
         self.search: SearchPolicy = registry.make_search(self.search_name, self._setup)
         self._motions: dict[str, MotionPolicy] = {}
         self.motion: MotionPolicy = self._motion(self.motion_name)
@@ -119,6 +123,18 @@ class Planner:
         self._kinds = {r.id: r.kind for r in scenario.robots}
         self._carry_sides: dict[str, tuple[str, ...]] = {}
         """Per subject, its rescue team ordered along the offset normal (see `_carry_offset`)."""
+
+    def install_search(self, name: str, policy: SearchPolicy) -> None:
+        """Make a search policy object (not a registered name: a trained policy, a learning
+        environment's) the one that plans, shown as `name`, and the one every reset returns to.
+        Call `Mission.reset` next."""
+        self._installed[name] = policy
+        self._default_search = name
+        self.search, self.search_name = policy, name
+
+    def _make_search(self, name: str) -> SearchPolicy:
+        installed = self._installed.get(name)
+        return installed if installed is not None else registry.make_search(name, self._setup)
 
     def _motion(self, name: str) -> MotionPolicy:
         """The motion policy of that name, made once per planner (the MPC's build is costly)."""
@@ -148,10 +164,10 @@ class Planner:
         self.assign_cfg = assign_cfg
         self.slope_cost = slope_cost
         self._seed = self._seed if seed is None else seed
-        if (self.search_name, self.motion_name) != (self.scenario.planner.search,
+        if (self.search_name, self.motion_name) != (self._default_search,
                                                     self.scenario.planner.motion):
-            self.search_name = self.scenario.planner.search
-            self.search = registry.make_search(self.search_name, self._setup)
+            self.search_name = self._default_search
+            self.search = self._make_search(self.search_name)
             self.motion_name = self.scenario.planner.motion
             self.motion = self._motion(self.motion_name)
         self.robots = {r.id: RobotPlanState(target=(r.start[0], r.start[1]))
@@ -169,7 +185,7 @@ class Planner:
         """Switch policies mid-mission, as a reset of the planner's choices: every searcher gets
         a new target from the new search policy at the next assignment, and a new motion policy
         starts cold. PolicyError (nothing changed) when a name cannot be made."""
-        new_search = (registry.make_search(search, self._setup)
+        new_search = (self._make_search(search)
                       if search is not None and search != self.search_name else None)
         new_motion = (self._motion(motion)
                       if motion is not None and motion != self.motion_name else None)
