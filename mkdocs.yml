@@ -29,6 +29,7 @@ nav:
       - Who can reach the server: network.md
       - Scenario format: scenarios.md
       - Sweeps and experiments: sweeps.md
+      - Policy benchmarks: benchmark.md
       - Use from Python: python.md
   - The method:
       - Choices where the paper is silent: choices.md

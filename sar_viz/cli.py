@@ -122,6 +122,22 @@ def _parser() -> argparse.ArgumentParser:
     add_plot_arguments(w)
     w.set_defaults(func=_cmd_sweep)
 
+    bm = sub.add_parser("benchmark", help="search x motion policies over scenarios: a "
+                                          "leaderboard (docs/benchmark.md)")
+    bm.add_argument("suite", help="suite file (.toml), or a bundled suite's name (default, quick)")
+    bm.add_argument("--out", type=Path, default=None,
+                    help="output dir (default: runs/benchmark-<suite's stem>)")
+    bm.add_argument("--scheduler", default="local",
+                    help="'local' (a LocalCluster on 127.0.0.1) or a scheduler address such as "
+                         "tcp://HOST:8786")
+    bm.add_argument("--workers", type=workers, default=None,
+                    help="LocalCluster worker processes (default: the cores)")
+    bm.add_argument("--resume", action="store_true",
+                    help="continue the benchmark in --out: run only the runs not in runs.csv")
+    bm.add_argument("--quiet", action="store_true", help="no progress line")
+    add_plot_arguments(bm)
+    bm.set_defaults(func=_cmd_benchmark)
+
     c = sub.add_parser("check", help="validate a scenario file and summarize it")
     c.add_argument("scenario", help="bundled scenario name or path to a .toml file")
     c.set_defaults(func=_cmd_check)
@@ -330,6 +346,34 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     names += ["plots/"] if any(p.parent != out for p in report.written) else []
     print(f"{s.done} runs ({s.failed} failed) of {report.total}, {report.already} already in "
           f"the table{state}; wrote {out}: {', '.join(names)}")
+    return stop.exit_status if report.interrupted else 0
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    import shlex
+
+    from sar_viz.sweeps.benchmark.run import preflight, run_benchmark
+    from sar_viz.sweeps.benchmark.suite import load_suite
+    from sar_viz.sweeps.sweep import stop_signals
+
+    suite = load_suite(args.suite)  # every key, scenario and cell checked before anything starts
+    out = args.out or Path("runs") / f"benchmark-{Path(args.suite).stem}"
+    preflight(out, args.resume)  # the output dir too, before a cluster is started
+    from sar_viz.sweeps.dask_backend import DaskBackend  # Dask (~1 s) only for a good file
+    if args.scheduler != "local" and args.workers is not None:
+        print("note: --workers is for the local cluster; the scheduler's workers are used",
+              file=sys.stderr)
+    where = ["--scheduler", args.scheduler] if args.scheduler != "local" else \
+        ["--workers", str(args.workers)] if args.workers is not None else []
+    command = shlex.join(["sar-viz", "benchmark", args.suite, "--out", str(out), *where])
+    with stop_signals() as stop, DaskBackend(args.scheduler, workers=args.workers) as backend:
+        report = run_benchmark(suite, out, backend, resume=args.resume, progress=not args.quiet,
+                               stop=stop, plots=plot_options(args), command=command)
+    s = report.stats
+    state = f"; interrupted by {stop.signal_name}, --resume continues" if report.interrupted \
+        else ""
+    print(f"{s.done} runs ({s.failed} failed) of {report.total}, {report.already} already in "
+          f"the table{state}; wrote {out}: runs.csv, leaderboard.csv, leaderboard.md, plots/")
     return stop.exit_status if report.interrupted else 0
 
 

@@ -57,7 +57,8 @@ def test_the_wheel_holds_every_subpackage_and_the_bundled_scenarios(installed: P
     names = set(zipfile.ZipFile(wheel).namelist())
     for init in ROOT.joinpath("sar_viz").rglob("__init__.py"):
         assert init.relative_to(ROOT).as_posix() in names
-    for toml in ROOT.joinpath("sar_viz", "scenarios").glob("*.toml"):
+    for toml in [*ROOT.joinpath("sar_viz", "scenarios").glob("*.toml"),
+                 *ROOT.joinpath("sar_viz", "suites").glob("*.toml")]:
         assert toml.relative_to(ROOT).as_posix() in names
     assert "sar_viz/py.typed" in names
 

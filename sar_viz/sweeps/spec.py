@@ -41,8 +41,8 @@ from sar_viz.sweeps.errors import SweepError
 from sar_viz.sweeps.table import table_columns
 from sar_viz.toml_text import TomlTextError, parse_toml
 
-__all__ = ["MAX_SWEEP_CELLS", "MAX_SWEEP_RUNS", "TOP_KEYS", "Axis", "Sweep", "load_sweep",
-           "sweep_from_dict"]
+__all__ = ["MAX_SWEEP_CELLS", "MAX_SWEEP_RUNS", "TOP_KEYS", "Axis", "Sweep", "load_named_scenario",
+           "load_sweep", "parse_seeds", "read_toml_file", "sweep_from_dict"]
 
 TOP_KEYS = ("scenario", "description", "seeds", "steps", "axes", "random")
 
@@ -102,10 +102,18 @@ class Sweep:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and check a sweep file; every cell's scenario is built (and checked) here."""
+    return sweep_from_dict(read_toml_file(path, "sweep file"), source=str(path),
+                           base_dir=Path(path).parent)
+
+
+def read_toml_file(path: str | Path, what: str = "sweep file") -> dict[str, Any]:
+    """A sweep file's (or a benchmark suite's) TOML, parsed within the scenario loader's bounds
+    (`MAX_FILE_BYTES` checked before reading, `TEXT_LIMITS` before parsing); SweepError naming
+    the file otherwise."""
     source = str(path)
     p = Path(path)
     if not p.is_file():
-        raise SweepError(source, "", "no such sweep file")
+        raise SweepError(source, "", f"no such {what}")
     try:
         size = p.stat().st_size
         if size > MAX_FILE_BYTES:
@@ -115,10 +123,9 @@ def load_sweep(path: str | Path) -> Sweep:
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepError(source, "", f"cannot read the file: {exc}") from None
     try:
-        data = parse_toml(text, TEXT_LIMITS)  # bounded as a scenario file is; a BOM dropped
+        return parse_toml(text, TEXT_LIMITS)  # bounded as a scenario file is; a BOM dropped
     except TomlTextError as exc:
         raise SweepError(source, "", str(exc)) from None
-    return sweep_from_dict(data, source=source, base_dir=p.parent)
 
 
 def sweep_from_dict(data: dict[str, Any], source: str = "<dict>",
@@ -130,11 +137,11 @@ def sweep_from_dict(data: dict[str, Any], source: str = "<dict>",
     if "scenario" not in data:
         raise SweepError(source, "scenario", "missing required key (expected a bundled "
                                              "scenario name or a path to a .toml file)")
-    scenario = _load_base(source, data["scenario"], base_dir)
+    scenario = load_named_scenario(source, data["scenario"], base_dir)
     description = data.get("description", "")
     if not isinstance(description, str):
         raise SweepError(source, "description", f"expected a string, got {show_value(description)}")
-    seeds = _seeds(source, data.get("seeds"))
+    seeds = parse_seeds(source, data.get("seeds"))
     steps = data.get("steps", scenario.mission.max_steps)
     if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
         raise SweepError(source, "steps", f"expected an integer in [1, {MAX_STEPS}] (the "
@@ -175,10 +182,13 @@ def _unknown(source: str, key: str, valid: list[str], prefix: str) -> NoReturn:
     raise SweepError(source, key_path(prefix, key), unknown_key_detail(key, valid))
 
 
-def _load_base(source: str, name: Any, base_dir: Path | None) -> Scenario:
+def load_named_scenario(source: str, name: Any, base_dir: Path | None,
+                        key: str = "scenario") -> Scenario:
+    """The scenario a sweep file's (or suite's) `key` names: a bundled name, or a path
+    (relative to `base_dir`, the file's folder, when it is there); SweepError at `key`."""
     if not isinstance(name, str) or not name:
-        raise SweepError(source, "scenario", "expected a bundled scenario name or a path to a "
-                                             f".toml file, got {show_value(name)}")
+        raise SweepError(source, key, "expected a bundled scenario name or a path to a "
+                                      f".toml file, got {show_value(name)}")
     target: str | Path = name
     if base_dir is not None and ("/" in name or name.endswith(".toml")) and \
             not Path(name).is_absolute() and (base_dir / name).is_file():
@@ -186,10 +196,12 @@ def _load_base(source: str, name: Any, base_dir: Path | None) -> Scenario:
     try:
         return load_scenario(target)
     except ScenarioError as exc:
-        raise SweepError(source, "scenario", str(exc)) from None
+        raise SweepError(source, key, str(exc)) from None
 
 
-def _seeds(source: str, value: Any) -> tuple[int, ...]:
+def parse_seeds(source: str, value: Any) -> tuple[int, ...]:
+    """`seeds = [..]` or `{ count = N, start = S }`, checked (distinct, in [0, MAX_SEED], at
+    most MAX_SWEEP_RUNS) before a seed is listed."""
     if value is None:
         raise SweepError(source, "seeds", "missing required key (expected an array of seeds "
                                           "or { count = N, start = 0 })")

@@ -7,6 +7,8 @@ per-seed differences); a yes/no outcome (mission complete, S1 rescued by a quadr
 a count of runs with `wilson_interval`, since a t-interval on 0/1 values leaves [0, 1] and is
 meaningless for a few runs (2 of 3 gave 0.67 ± 1.4). A difference of two proportions has
 Newcombe's hybrid score interval (`proportion_difference`), built from the two Wilson intervals.
+A median (a benchmark's steps to first find, say) has the distribution-free interval between
+two order statistics (`median_ci`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["CI_LEVEL", "mean_ci", "proportion_difference", "wilson_interval"]
+__all__ = ["CI_LEVEL", "mean_ci", "median_ci", "proportion_difference", "wilson_interval"]
 
 CI_LEVEL = 0.95
 """The confidence level of every interval reported."""
@@ -75,3 +77,23 @@ def proportion_difference(successes_a: int, trials_a: int, successes_b: int, tri
     lb, ub = wilson_interval(successes_b, trials_b, level)
     d = pa - pb
     return d, d - math.hypot(pa - la, ub - pb), d + math.hypot(ua - pa, pb - lb)
+
+
+def median_ci(values: list[float], level: float = CI_LEVEL) -> tuple[float, float, float]:
+    """Median and the distribution-free confidence interval (median, low, high) between two
+    order statistics: with x_(1) <= ... <= x_(n), [x_(k), x_(n+1-k)] for the largest k with
+    2 P(B <= k - 1) <= 1 - level, B ~ Binomial(n, 1/2) (the number of values below the true
+    median; Conover, "Practical Nonparametric Statistics", 3rd ed., Sec. 3.2). It holds at
+    least `level` for any continuous distribution, with no resampling and no seed; fewer than 6
+    values cannot reach 95 % (even [x_(1), x_(n)] holds only 1 - 2^(1-n)): then the interval is
+    (NaN, NaN). NaNs are left out; no value: (NaN, NaN, NaN)."""
+    arr = np.sort(np.asarray([v for v in values if not math.isnan(v)], float))
+    n = len(arr)
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    median = float(np.median(arr))
+    below = stats.binom.cdf(np.arange(n), n, 0.5)  # below[j] = P(B <= j)
+    k = int(np.count_nonzero(2 * below <= 1 - level))  # ranks 1..k reach the level
+    if k == 0:
+        return median, math.nan, math.nan
+    return median, float(arr[k - 1]), float(arr[n - k])
