@@ -30,6 +30,7 @@ nav:
       - Scenario format: scenarios.md
       - Sweeps and experiments: sweeps.md
       - Search and motion policies: policies.md
+      - Policy benchmarks: benchmark.md
       - Use from Python: python.md
       - Learned search policies: learned.md
   - The method:
