@@ -1,5 +1,5 @@
-"""`sar-viz` command line: serve | run | replay | export | bench | experiment | sweep | check |
-generate | scenarios | policies.
+"""`sar-viz` command line: serve | run | replay | export | bench | benchmark | experiment | sweep |
+check | generate | scenarios | policies.
 
 Every command turns a bad scenario or bad argument into one clear line on stderr and exit
 status 1 (2 for argument syntax, argparse's convention), never a traceback.
