@@ -35,6 +35,7 @@ nav:
       - Fidelity: fidelity.md
       - Results on paper_default: results.md
       - Speed: speed.md
+      - Search and motion policies: policies.md
   - The code:
       - Architecture: architecture.md
       - Dependencies and why: dependencies.md

@@ -19,6 +19,7 @@ from sar_viz.messages import Delivery, PickUp, RescueTeam
 from sar_viz.mission import Mission
 from sar_viz.planner.orbit import mapping_target
 from sar_viz.planner.planner import Planner, RobotView
+from sar_viz.planner.policies import registry
 from sar_viz.record import StepRecord
 from sar_viz.scenario import load_scenario
 from sar_viz.simulator.simulator import Simulator
@@ -397,12 +398,22 @@ def _robot_fingerprint(record: StepRecord) -> tuple:
     )
 
 
-@pytest.mark.parametrize("name, seed", [("paper_default", 0), ("paper_default", 3),
-                                        ("large_team", 1)])
-def test_where_hidden_subjects_are_changes_nothing_until_someone_detects_one(name, seed):
-    """Sensors report only what they can observe (SPEC 2): two missions that differ only in
-    where the subjects hide are identical, step by step, until the first detection."""
+_BUILTIN_SEARCH = tuple(p.name for p in registry.policies("search") if p.builtin)
+"""Every built-in search policy reads only what the robots could know. Each runs both
+paper_default cases; large_team (~30 s a policy) runs the default and the one baseline that
+keeps state between steps (its strips)."""
+
+
+@pytest.mark.parametrize("name, seed, search", [
+    *((case, seed, search) for search in _BUILTIN_SEARCH
+      for case, seed in (("paper_default", 0), ("paper_default", 3))),
+    ("large_team", 1, "auction"), ("large_team", 1, "lawnmower")])
+def test_where_hidden_subjects_are_changes_nothing_until_someone_detects_one(name, seed, search):
+    """Sensors report only what they can observe (SPEC 2), and a search policy reads only the
+    estimates: two missions that differ only in where the subjects hide are identical, step by
+    step, until the first detection."""
     base = load_scenario(name)
+    base = replace(base, planner=replace(base.planner, search=search))
     rng = np.random.default_rng(100 + seed)
     far = []
     for _ in base.subjects:  # two different hiding places per subject, away from the starts
