@@ -28,7 +28,7 @@ from sar_viz.events import EventLog
 from sar_viz.kinds import profile
 from sar_viz.messages import PickUp, RescueTeam
 from sar_viz.planner.planner import Planner, RobotView
-from sar_viz.planner.policies import registry
+from sar_viz.planner.policies import PolicyError, registry
 from sar_viz.record import (
     AddWindZone,
     AutomatonView,
@@ -297,7 +297,10 @@ class Mission:
                 zones = self.world.wind_zones
                 self.world.wind_zones = zones[:cmd.index] + zones[cmd.index + 1:]
             else:
-                self.planner.apply(cmd)
+                try:
+                    self.planner.apply(cmd)
+                except PolicyError as exc:  # a plugin that cannot be made: keep the policies
+                    self.events.emit(EventKind.POLICY_ERROR, str(exc))
         self._pending = []
 
     def _subject_xy(self) -> dict[str, FloatArray]:

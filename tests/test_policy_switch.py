@@ -64,6 +64,14 @@ def test_policies(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(registry._BUILTIN_SEARCH, "nearest_test",
                         f"{__name__}:NearestCandidate")
     monkeypatch.setitem(registry._BUILTIN_SEARCH, "raises_test", f"{__name__}:Raises")
+    monkeypatch.setitem(registry._BUILTIN_SEARCH, "unmakeable_test", f"{__name__}:Unmakeable")
+
+
+class Unmakeable:
+    """Test policy: its factory raises (a plugin whose constructor fails)."""
+
+    def __init__(self, setup: PolicySetup) -> None:
+        raise ValueError("no model file")
 
 
 def _fingerprint(record) -> tuple:
@@ -170,3 +178,16 @@ def test_names_that_are_not_installed_are_refused_before_anything_runs(tmp_path)
 
     back = scenario_from_dict(tomllib.loads(scenario_to_toml(sc)), installed_policies=False)
     assert back.planner.search == "not_here"
+
+
+def test_a_switch_to_a_policy_that_cannot_be_made_keeps_the_policies_and_says_so() -> None:
+    mission = Mission(load_scenario("tiny"), seed=0)
+    for _ in range(3):
+        before = mission.step()
+    mission.apply(SetPolicy(search="unmakeable_test"))
+    record = mission.step()
+    assert record.step == before.step + 1 and mission.policies == ("auction", "mpc")
+    failed = [e.message for e in record.events if e.kind == "policy_error"]
+    assert failed == ["search policy 'unmakeable_test' (built-in): could not be made: "
+                      "ValueError: no model file"], failed
+    assert mission.step().step == record.step + 1  # and it goes on

@@ -61,7 +61,7 @@ from sar_viz.arguments import with_policies
 from sar_viz.config import Scenario
 from sar_viz.enums import EventKind
 from sar_viz.loop import StepObserver, StopRule, advance
-from sar_viz.record import Command, SteerableMission, StepRecord
+from sar_viz.record import Command, SetPolicy, SteerableMission, StepRecord
 
 MissionFactory = Callable[[Scenario, "int | None"], SteerableMission]
 """(scenario, seed) -> an object with the `sar_viz.mission.Mission` interface (the
@@ -438,6 +438,9 @@ class ViserApp:
         failed = next((e for e in record.events if e.kind == EventKind.POLICY_ERROR), None)
         if failed is not None:  # the step completed (targets kept, or a stop); the user decides
             self.playing = False
+            policies = getattr(self.mission, "policies", None)
+            if policies is not None and self.panels is not None:  # a switch may have failed
+                self.panels.show_command(SetPolicy(*policies))
             self.show_error(f"step {record.step}: {failed.message}; paused. Choose another "
                             "policy under Planner, or press Play to try again.")
 
