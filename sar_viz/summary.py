@@ -47,6 +47,9 @@ class MissionMetrics(Observer):
     """Whole-tick wall time of steps 1, 2, ... [ms]."""
     lateral_slopes: dict[str, list[float]] = field(default_factory=dict)
     """|lateral slope| under each walking robot at steps 1, 2, ... (Fig. 5b)."""
+    search_lateral_slopes: list[float] = field(default_factory=list)
+    """|lateral slope| under the walking robots at the steps (1, 2, ...) on which their task is a
+    search task, pooled: where the traversability score S_t acts (paper Eq. 13)."""
     subjects: dict[str, SubjectOutcome] = field(default_factory=dict)
     steps_run: int = 0
     complete_step: int | None = None
@@ -58,6 +61,7 @@ class MissionMetrics(Observer):
         self.lateral_slopes = {r.id: [] for r in self.scenario.robots
                                if profile(r.kind).walks_on_terrain}
         self.subjects = {s.id: SubjectOutcome() for s in self.scenario.subjects}
+        self._search_tasks = {t.name for t in self.scenario.tasks if t.behaviour == "search"}
 
     # -- observing ------------------------------------------------------------------------------
     def on_start(self, mission: MissionView, record: StepRecord) -> None:
@@ -85,6 +89,8 @@ class MissionMetrics(Observer):
             for robot in record.robots:
                 if robot.id in self.lateral_slopes:
                     self.lateral_slopes[robot.id].append(abs(robot.lateral_slope))
+                    if robot.task in self._search_tasks:
+                        self.search_lateral_slopes.append(abs(robot.lateral_slope))
         if record.mission_complete and self.complete_step is None:
             self.complete_step = record.step
         self.complete_at_end = record.mission_complete
@@ -126,6 +132,11 @@ class MissionMetrics(Observer):
         """Mean |lateral slope| over every walking robot's steps."""
         pooled = [x for v in self.lateral_slopes.values() for x in v]
         return float(np.mean(pooled)) if pooled else math.nan
+
+    def search_lateral_slope(self) -> float | None:
+        """Mean |lateral slope| under the walking robots while they search (None: never)."""
+        v = self.search_lateral_slopes
+        return float(np.mean(v)) if v else None
 
     def rescued_by(self, subject_id: str) -> str | None:
         return self.subjects[subject_id].rescued_by

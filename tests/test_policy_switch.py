@@ -191,3 +191,20 @@ def test_a_switch_to_a_policy_that_cannot_be_made_keeps_the_policies_and_says_so
     assert failed == ["search policy 'unmakeable_test' (built-in): could not be made: "
                       "ValueError: no model file"], failed
     assert mission.step().step == record.step + 1  # and it goes on
+
+
+def test_summary_has_the_lateral_slope_while_searching(tmp_path) -> None:
+    """Recomputed from the state log: the bipeds' |lateral slope| on the steps their task was
+    SEARCH, pooled; beside the whole-mission figure."""
+    sc = load_scenario("tiny")
+    summary = run_mission(sc, 0, MissionOptions(), tmp_path / "run", steps=60, progress=False,
+                          plots=None)
+    from sar_viz.runs.replay import ReplayMission
+
+    replay = ReplayMission(tmp_path / "run")
+    slopes = [abs(r.lateral_slope) for k in range(1, 61) for r in replay.seek(k).robots
+              if r.kind == "biped" and r.task == "SEARCH"]
+    assert slopes and summary.mean_lateral_slope_search == pytest.approx(np.mean(slopes),
+                                                                          rel=1e-12)
+    data = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert data["mean_lateral_slope_search"] == summary.mean_lateral_slope_search

@@ -210,6 +210,9 @@ class RunSummary:
     """(initial - final) / initial of the average terrain std."""
     terrain_std_reduction_at_200: float | None = None
     mean_abs_lateral_slope: dict[str, float | None] = field(default_factory=dict)
+    mean_lateral_slope_search: float | None = None
+    """Mean |lateral slope| under the walking robots over the steps they searched (pooled), where
+    the traversability score acts; `mean_abs_lateral_slope` pools the whole mission."""
     avg_belief_initial: float | None = None
     avg_belief_final: float | None = None
     tick_ms_p50: float | None = None
@@ -332,6 +335,7 @@ class RunWriter(Observer):
         s.terrain_std_reduction = m.std_reduction()
         s.terrain_std_reduction_at_200 = m.std_reduction_at(COMPARISON_STEPS)
         s.mean_abs_lateral_slope = m.mean_abs_lateral_slope()
+        s.mean_lateral_slope_search = m.search_lateral_slope()
         if m.tick_ms:
             s.tick_ms_p50, s.tick_ms_p99 = m.tick_p50_p99()
         self._rows.close()
