@@ -44,11 +44,26 @@ class CommandSender:
     def __init__(self, enqueue: Callable[[Any], None]) -> None:
         self._enqueue = enqueue
         self._local = threading.local()
+        self._last_sent: dict[Hashable, Any] = {}
+        """Per `supersedes_key`, the last command the widgets sent."""
 
     def send(self, make: Any) -> None:
         """`make`: a command, or a thunk that reads the widgets."""
-        if not getattr(self._local, "quiet", False):
-            send_current(self._enqueue, make)
+        if getattr(self._local, "quiet", False):
+            return
+        with GUI_READ_LOCK:
+            command = make() if callable(make) else make
+            key = supersedes_key(command)
+            if key is not None:
+                self._last_sent[key] = command
+            self._enqueue(command)
+
+    def superseded(self, command: Any) -> bool:
+        """A newer command of the same key was sent after `command`: the widgets already show
+        that one (showing `command` now would move a slider back under the user's hand)."""
+        with GUI_READ_LOCK:
+            key = supersedes_key(command)
+            return key in self._last_sent and self._last_sent[key] != command
 
     @contextlib.contextmanager
     def programmatic(self) -> Iterator[None]:

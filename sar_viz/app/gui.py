@@ -150,6 +150,12 @@ class Panels:
             options = list(dict.fromkeys([scenario_label, *scenario_options]))
             self.scenario_dropdown = gui.add_dropdown("Scenario", options,
                                                       initial_value=scenario_label)
+        with gui.add_folder("Status") as self.status_folder:
+            self.status = gui.add_markdown("*starting...*")
+        with gui.add_folder("Plots") as self.plots_folder:
+            self.plot_metrics = self._build_metrics_plot()
+            self.plot_slopes: viser.GuiUplotHandle | None = None
+        # Below Status and Plots: the Selected folder opens right under Mission.
         with gui.add_folder("Planner", expand_by_default=False) as self.planner_folder:
             self.search_policy = gui.add_dropdown(
                 "Search policy", registry.names("search"),
@@ -157,11 +163,6 @@ class Panels:
             self.motion_policy = gui.add_dropdown(
                 "Motion policy", registry.names("motion"),
                 initial_value=scenario.planner.motion, hint=policy_hint("motion"))
-        with gui.add_folder("Status") as self.status_folder:
-            self.status = gui.add_markdown("*starting...*")
-        with gui.add_folder("Plots") as self.plots_folder:
-            self.plot_metrics = self._build_metrics_plot()
-            self.plot_slopes: viser.GuiUplotHandle | None = None
         with gui.add_folder("Weights", expand_by_default=False) as self.weights_folder:
             self.weights_help = gui.add_markdown(WEIGHTS_HELP)
             self.weights: dict[str, dict[str, viser.GuiSliderHandle[float]]] = {}
@@ -291,7 +292,10 @@ class Panels:
 
     def show_command(self, command: Command) -> None:
         """Set the widgets to what `command` just put in effect (without echoing commands), so
-        the panel shows what runs even when a command was in flight across a Reset."""
+        the panel shows what runs even when a command was in flight across a Reset. A command
+        a newer one of the same kind has followed is not shown: the widgets hold the newer."""
+        if self._sender.superseded(command):
+            return
         with self.programmatic():
             if isinstance(command, SetWeights) and command.kind in self.weights:
                 sliders = self.weights[command.kind]
