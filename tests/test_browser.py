@@ -592,6 +592,11 @@ def test_click_robot_and_subject_show_details(page) -> None:
 
 
 def test_follow_keeps_the_robot_in_view(page) -> None:
+    # From a fresh start: the module's earlier tests may have run tiny's mission to its end
+    # (81 steps), and a complete mission does not play.
+    page.get_by_text("Reset", exact=True).click()
+    page.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)", timeout=60_000,
+                           polling=250)
     page.get_by_label("Follow").first.click()
     page.get_by_role("option", name="quad_0", exact=True).click()
     page.get_by_text("Play", exact=True).click()

@@ -38,7 +38,7 @@ MOTION_GROUP = "sar_viz.motion_policies"
 """The entry-point group third-party motion policies register in."""
 
 
-class PolicyError(RuntimeError):
+class PolicyError(ValueError):
     """A policy failed (raised, or returned what the mission cannot use): one line naming the
     policy and what it did."""
 
