@@ -41,6 +41,8 @@ def test_run_with_the_plugin_plans_with_it(plugin_python: Path, tmp_path: Path) 
                     "--search", PLUGIN_POLICY, "--out", "out", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert f'search = "{PLUGIN_POLICY}"' in (tmp_path / "out" / "scenario.toml").read_text()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["planner"] == {"search": PLUGIN_POLICY, "motion": "mpc"}, summary
     from sar_viz.runs.statelog import read_state_log
 
     with read_state_log(tmp_path / "out") as log:
@@ -101,11 +103,3 @@ def test_the_square_legs_grow_by_one_spacing_every_second_leg(expanding_square) 
                       (14.0, 8.0), (14.0, 14.0)]
     # a quarter turn later for the next robot
     assert expanding_square.square_waypoint((10.0, 10.0), 1, spacing, 1) == (10.0, 12.0)
-
-
-def test_summary_records_the_policies(plugin_python: Path, tmp_path: Path) -> None:
-    done = _sar_viz(plugin_python, "run", "--scenario", "tiny", "--steps", "3", "--quiet",
-                    "--search", PLUGIN_POLICY, "--motion", "mpc", "--out", "o", cwd=tmp_path)
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert summary["planner"] == {"search": PLUGIN_POLICY, "motion": "mpc"}, summary

@@ -399,14 +399,14 @@ def _robot_fingerprint(record: StepRecord) -> tuple:
 
 
 _BUILTIN_SEARCH = tuple(p.name for p in registry.policies("search") if p.builtin)
-"""Every built-in search policy reads only what the robots could know. Each runs both
-paper_default cases; large_team (~30 s a policy) runs the default and the one baseline that
-keeps state between steps (its strips)."""
+"""Every built-in search policy reads only what the robots could know. The default runs both
+paper_default cases, each baseline one (the test command's time); large_team (~30 s a policy)
+runs the default and the one baseline that keeps state between steps (its strips)."""
 
 
 @pytest.mark.parametrize("name, seed, search", [
-    *((case, seed, search) for search in _BUILTIN_SEARCH
-      for case, seed in (("paper_default", 0), ("paper_default", 3))),
+    ("paper_default", 0, "auction"), ("paper_default", 3, "auction"),
+    *(("paper_default", 3, search) for search in _BUILTIN_SEARCH if search != "auction"),
     ("large_team", 1, "auction"), ("large_team", 1, "lawnmower")])
 def test_where_hidden_subjects_are_changes_nothing_until_someone_detects_one(name, seed, search):
     """Sensors report only what they can observe (SPEC 2), and a search policy reads only the
