@@ -18,7 +18,6 @@ Rows are appended and flushed as runs finish, a run that raised becomes a row wi
 
 from __future__ import annotations
 
-import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,6 +51,7 @@ from sar_viz.sweeps.table import (
     TRAILING_COLUMNS,
     SweepTable,
     outcome_row,
+    run_missing,
     write_parquet,
 )
 
@@ -113,35 +113,15 @@ def run_sweep(sweep: Sweep, out: Path, backend: Backend, resume: bool = False,
     try:
         table = SweepTable(out, sweep.columns(), len(sweep.axes))
         table.open(resume)
-        tasks = sweep.tasks()
-        todo = [t for t in tasks if t.key not in table.rows]
-        by_key = {t.key: t for t in todo}
-        if progress:
-            print(f"{sweep.source}: {len(sweep.cells)} cells x {len(sweep.seeds)} seeds = "
-                  f"{len(tasks)} runs; {len(tasks) - len(todo)} in the table, {len(todo)} to "
-                  f"run ({backend.describe()})", file=sys.stderr, flush=True)
-
-        def record(outcome: Outcome) -> None:
-            task = by_key.get(outcome.key)
-            if task is not None:
-                table.append(outcome_row(task, outcome))
-
-        try:
-            stats = execute(backend, fn, todo, record, stop,
-                            run_progress(len(todo), progress))
-        finally:
-            table.close()
-        written = []
-        parquet = write_parquet(out)
-        if parquet is not None:
-            written.append(parquet)
-        rows = [table.rows[t.key] for t in tasks if t.key in table.rows]
+        run = run_missing(out, table, sweep.tasks(), outcome_row, backend, fn, stop, progress,
+                          f"{sweep.source}: {len(sweep.cells)} cells x {len(sweep.seeds)} seeds")
+        stats, rows, written = run.stats, run.rows, list(run.written)
         text, effects, heatmap = sweep_summary(sweep, rows, interrupted=stats.interrupted)
         (out / "summary.md").write_text(text)
         written.append(out / "summary.md")
         if rows:
             written += write_sweep_plots(out / "plots", effects, heatmap, plots)
-        return SweepReport(out=out, total=len(tasks), already=len(tasks) - len(todo),
-                           stats=stats, written=written)
+        return SweepReport(out=out, total=run.total, already=run.already, stats=stats,
+                           written=written)
     finally:
         lock.release()

@@ -4,17 +4,22 @@ appended and flushed as runs finish; and runs.parquet made from it."""
 from __future__ import annotations
 
 import csv
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sar_viz.runs.files import replaced_atomically
+from sar_viz.runs.progress import ProgressSetting
 from sar_viz.runs.rundir import RunDirError
 from sar_viz.sweeps.cells import cell_text
-from sar_viz.sweeps.engine import Outcome, Task
+from sar_viz.sweeps.engine import Backend, ExecuteStats, Outcome, Task, execute, run_progress
 from sar_viz.sweeps.measure import METRIC_COLUMNS
 
-__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "TRAILING_COLUMNS", "SweepTable", "outcome_row",
-           "table_columns", "write_parquet"]
+__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "TRAILING_COLUMNS", "SweepTable", "TableRun",
+           "outcome_row", "run_missing", "table_columns", "write_parquet"]
 
 TRAILING_COLUMNS = ("run_s", "worker", "error")
 TIMING_COLUMNS = ("tick_p50_ms", "run_s")
@@ -122,3 +127,43 @@ def write_parquet(out_dir: Path) -> Path | None:
                             convert_options=pa_csv.ConvertOptions(strings_can_be_null=True))
     pq.write_table(table, path)
     return path
+
+
+@dataclass(frozen=True)
+class TableRun:
+    """What `run_missing` did: every task, how many were already in the table, the engine's
+    counts, the rows now in the table (in task order) and the files it wrote."""
+
+    total: int
+    already: int
+    stats: ExecuteStats
+    rows: list[dict[str, Any]]
+    written: list[Path]
+
+
+def run_missing(out: Path, table: SweepTable, tasks: Sequence[Task],
+                row_of: Callable[[Task, Outcome], dict[str, Any]], backend: Backend,
+                fn: Callable[[Task], Any], stop: threading.Event | None,
+                progress: ProgressSetting, what: str) -> TableRun:
+    """The part `sweep` and `benchmark` share: run the tasks not yet in `table` on `backend`,
+    appending one row (`row_of`) per outcome as it arrives, then runs.parquet. `what` begins the
+    progress line (`study.toml: 3 cells x 4 seeds`)."""
+    todo = [t for t in tasks if t.key not in table.rows]
+    by_key = {t.key: t for t in todo}
+    if progress:
+        print(f"{what} = {len(tasks)} runs; {len(tasks) - len(todo)} in the table, {len(todo)} "
+              f"to run ({backend.describe()})", file=sys.stderr, flush=True)
+
+    def record(outcome: Outcome) -> None:
+        task = by_key.get(outcome.key)
+        if task is not None:
+            table.append(row_of(task, outcome))
+
+    try:
+        stats = execute(backend, fn, todo, record, stop, run_progress(len(todo), progress))
+    finally:
+        table.close()
+    parquet = write_parquet(out)
+    return TableRun(total=len(tasks), already=len(tasks) - len(todo), stats=stats,
+                    rows=[table.rows[t.key] for t in tasks if t.key in table.rows],
+                    written=[] if parquet is None else [parquet])

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import math
-import sys
 import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -28,8 +27,8 @@ from sar_viz.sweeps.benchmark.plots import write_benchmark_plots
 from sar_viz.sweeps.benchmark.report import leaderboard_markdown
 from sar_viz.sweeps.benchmark.suite import Suite
 from sar_viz.sweeps.cells import cell_text
-from sar_viz.sweeps.engine import Backend, ExecuteStats, Outcome, Task, execute, run_progress
-from sar_viz.sweeps.table import SweepTable, write_parquet
+from sar_viz.sweeps.engine import Backend, ExecuteStats, Outcome, Task
+from sar_viz.sweeps.table import SweepTable, run_missing
 
 __all__ = ["BenchmarkReport", "benchmark_row", "preflight", "run_benchmark"]
 
@@ -96,29 +95,10 @@ def run_benchmark(suite: Suite, out: Path, backend: Backend, resume: bool = Fals
     try:
         table = _table(out)
         table.open(resume)
-        tasks = suite.tasks()
-        todo = [t for t in tasks if t.key not in table.rows]
-        by_key = {t.key: t for t in todo}
-        if progress:
-            print(f"{suite.source}: {len(suite.scenarios)} scenarios x {len(suite.methods)} "
-                  f"methods x {len(suite.seeds)} seeds = {len(tasks)} runs; "
-                  f"{len(tasks) - len(todo)} in the table, {len(todo)} to run "
-                  f"({backend.describe()})", file=sys.stderr, flush=True)
-
-        def record(outcome: Outcome) -> None:
-            task = by_key.get(outcome.key)
-            if task is not None:
-                table.append(benchmark_row(task, outcome))
-
-        try:
-            stats = execute(backend, fn, todo, record, stop, run_progress(len(todo), progress))
-        finally:
-            table.close()
-        written = []
-        parquet = write_parquet(out)
-        if parquet is not None:
-            written.append(parquet)
-        rows = [table.rows[t.key] for t in tasks if t.key in table.rows]
+        run = run_missing(out, table, suite.tasks(), benchmark_row, backend, fn, stop, progress,
+                          f"{suite.source}: {len(suite.scenarios)} scenarios x "
+                          f"{len(suite.methods)} methods x {len(suite.seeds)} seeds")
+        stats, rows, written = run.stats, run.rows, list(run.written)
         entries = leaderboard(suite, rows)
         with replaced_atomically(out / "leaderboard.csv", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(LEADERBOARD_COLUMNS),
@@ -133,7 +113,7 @@ def run_benchmark(suite: Suite, out: Path, backend: Backend, resume: bool = Fals
         written += [out / "leaderboard.csv", out / "leaderboard.md"]
         if any(e.runs for e in entries):
             written += write_benchmark_plots(out / "plots", entries, plots)
-        return BenchmarkReport(out=out, total=len(tasks), already=len(tasks) - len(todo),
-                               stats=stats, written=written)
+        return BenchmarkReport(out=out, total=run.total, already=run.already, stats=stats,
+                               written=written)
     finally:
         lock.release()
