@@ -616,6 +616,11 @@ class AssignmentConfig:
     """Weights of quadrotors."""
     conflict_resolution: bool = True
     """Consensus phase on/off (ablation)."""
+    consensus: Literal["due_only", "paper"] = "due_only"
+    """Which robots of a conflicting pair the consensus phase may re-assign. `paper` (Sec. V-A2
+    as written): both, each over all its targets, whether or not it was due for a new target.
+    `due_only`: a robot that is not due keeps its target, so only the due one of a pair moves
+    (docs/fidelity.md#the-consensus-rule)."""
     traversability: bool = True
     """Traversability score on/off (ablation)."""
     max_rounds: int = field(default=20, metadata=int_range(1, MAX_ROUNDS))

@@ -395,6 +395,7 @@ class Mission:
             subjects=tuple(subjects), targets=targets, events=self.events.events(),
             metrics=metrics, stage_ms=ms, mpc_status=mpc_status,
             terrain_changed=terrain_changed, mission_complete=self.complete,
+            conflicts=plan.conflicts,
         )
 
     def terrain_grid(self) -> GridView:

@@ -97,6 +97,33 @@ class Metrics:
 
 
 @dataclass(frozen=True)
+class ConflictCounts:
+    """The consensus phase's conflicts (paper Sec. V-A2): of one step, or summed over a mission.
+
+    A conflict is a pair of searching robots whose robot-to-target segments intersect; counted
+    in the auction's bids, before the consensus phase (so the counts are the same whether the
+    phase is on or off)."""
+
+    same_target: int = 0
+    """Conflicting pairs that bid on the same candidate."""
+    crossing: int = 0
+    """Conflicting pairs whose segments cross (or touch) on different candidates."""
+    resolved: int = 0
+    """Pairs the consensus phase gave new targets (a pair may be handled in several rounds)."""
+    rounds: int = 0
+    """Consensus rounds that found a conflict."""
+
+    def __add__(self, other: ConflictCounts) -> ConflictCounts:
+        return ConflictCounts(self.same_target + other.same_target,
+                              self.crossing + other.crossing,
+                              self.resolved + other.resolved, self.rounds + other.rounds)
+
+    def as_dict(self) -> dict[str, int]:
+        return {"same_target": self.same_target, "crossing": self.crossing,
+                "resolved": self.resolved, "rounds": self.rounds}
+
+
+@dataclass(frozen=True)
 class StepRecord:
     step: int
     t_s: float
@@ -115,6 +142,9 @@ class StepRecord:
     """The terrain estimate changed this step (viewers refresh their mesh only then)."""
     mission_complete: bool = False
     extra: dict[str, object] = field(default_factory=dict)
+    conflicts: ConflictCounts = ConflictCounts()
+    """The search policy's conflicts this step (the auction's; zero for a policy that reports
+    none, and in a state log written before this field)."""
 
 
 @dataclass(frozen=True)

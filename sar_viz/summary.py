@@ -17,7 +17,7 @@ from sar_viz.config import Scenario
 from sar_viz.enums import SubjectStatus
 from sar_viz.kinds import profile
 from sar_viz.loop import Observer
-from sar_viz.record import MissionView, StepRecord
+from sar_viz.record import ConflictCounts, MissionView, StepRecord
 from sar_viz.timing import p50_p99
 
 COMPARISON_STEPS = 200
@@ -51,6 +51,8 @@ class MissionMetrics(Observer):
     """|lateral slope| under the walking robots at the steps (1, 2, ...) on which their task is a
     search task, pooled: where the traversability score S_t acts (paper Eq. 13)."""
     subjects: dict[str, SubjectOutcome] = field(default_factory=dict)
+    conflicts: ConflictCounts = ConflictCounts()
+    """The search policy's conflicts summed over the mission (paper Sec. V-A2)."""
     steps_run: int = 0
     complete_step: int | None = None
     """First step at which the mission was complete."""
@@ -74,6 +76,7 @@ class MissionMetrics(Observer):
         self.steps_run = record.step
         self.belief.append(record.metrics.avg_belief)
         self.terrain_std.append(record.metrics.avg_terrain_std)
+        self.conflicts = self.conflicts + record.conflicts
         for s in record.subjects:
             out = self.subjects[s.id]
             if s.status != SubjectStatus.UNKNOWN and out.found_step is None:

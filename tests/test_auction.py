@@ -1027,3 +1027,79 @@ def test_filtered_exact_clash_matrix_equals_the_rational_test():
     ]:
         want = np.array([[ref_intersect_exact(p, a, q, b) for b in cands] for a in cands])
         assert np.array_equal(_exact_clash_matrix(p, q, cands), want)
+
+
+# ------------------------------------------------------------------- the consensus rule (#27)
+
+
+def _kept_pair_case(rng, rule):
+    """Two robots, the first not due: it keeps a target the second one also bids on (a
+    same-target conflict) or whose segment the second's bid crosses."""
+    ids, robots, kinds, cands, ucb = _random_instance(rng, 2, 36, map_m=12.0)
+    cfg = replace(AssignmentConfig(), consensus=rule)
+    free = assign(AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn, cfg, V_MAX),
+                  np.random.default_rng(0))
+    kept = int(free.target_index[1]) if rng.random() < 0.5 else int(rng.integers(len(cands)))
+    inputs = AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn, cfg, V_MAX,
+                              keep={ids[0]: kept})
+    return inputs, robots, cands, kept
+
+
+@pytest.mark.parametrize("rule", ["paper", "due_only"])
+def test_consensus_rule_matches_brute_force_on_a_kept_pair(rule):
+    # paper (Sec. V-A2): both robots of the conflicting pair are re-optimized over all T x T
+    # target pairs, the one that was not due included; due_only: it keeps its target and only
+    # the due robot moves. Both against enumeration in exact arithmetic.
+    rng = np.random.default_rng(27)
+    checked = moved = 0
+    for _ in range(400):
+        inputs, robots, cands, kept = _kept_pair_case(rng, rule)
+        res = assign(inputs, np.random.default_rng(1))
+        if not res.bid_conflicts:
+            assert res.target_index[0] == kept
+            continue
+        checked += 1
+        far = np.linalg.norm(cands[None] - robots[:, None], axis=2) > inputs.cfg.reach_m
+        far[0, kept] = True  # the kept target stays a choice (the planner re-targets a robot
+        # that comes within reach_m of its target, so there it never is within reach)
+        scores = np.where(far, res.total_scores, -np.inf)
+        fixed = {0: kept} if rule == "due_only" else None
+        best, pair = _brute_force(robots, cands, scores, fixed)
+        if pair is None:
+            continue
+        got = float(res.total_scores[0, res.target_index[0]]
+                    + res.total_scores[1, res.target_index[1]])
+        assert got == pytest.approx(best, rel=1e-12, abs=1e-12)
+        assert res.conflict_free
+        moved += int(res.target_index[0] != kept)
+        counts = res.conflict_counts()
+        assert counts.same_target + counts.crossing == 1 and counts.resolved >= 1
+        same = res.auction_target_index[0] == res.auction_target_index[1]
+        assert counts.same_target == int(same)
+    assert checked >= 40
+    if rule == "paper":
+        assert moved > 0  # the robot that was not due is re-assigned in some conflicts
+    else:
+        assert moved == 0
+
+
+def test_conflict_counts_are_those_of_the_bids_with_the_consensus_off():
+    rng = np.random.default_rng(5)
+    seen = 0
+    for _ in range(200):
+        ids, robots, kinds, cands, ucb = _random_instance(rng, 4, 49, map_m=12.0)
+        on = assign(AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn,
+                                     AssignmentConfig(), V_MAX), np.random.default_rng(2))
+        off = assign(AssignmentInputs(ids, robots, kinds, cands, ucb, slope_fn,
+                                      replace(AssignmentConfig(), conflict_resolution=False),
+                                      V_MAX), np.random.default_rng(2))
+        ref = _final_conflicts_ref(robots, cands[off.auction_target_index])
+        a, b = on.conflict_counts(), off.conflict_counts()
+        assert a.same_target + a.crossing == b.same_target + b.crossing == len(ref)
+        assert (a.same_target, a.crossing) == (b.same_target, b.crossing)
+        same = sum(off.auction_target_index[i] == off.auction_target_index[j] for i, j in ref)
+        assert b.same_target == same
+        assert (b.resolved, b.rounds) == (0, 0)
+        assert a.resolved == len(on.conflicts) and a.rounds == on.rounds_used
+        seen += bool(ref)
+    assert seen >= 20

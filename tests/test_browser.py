@@ -1103,7 +1103,11 @@ def test_replay_step_slider_moves_the_robots(replay_page, recorded_run: Path) ->
     assert len(set(image.get_flattened_data())) > 200  # the scene rendered
 
 
-def test_replay_play_advances_the_step(replay_page) -> None:
+def test_replay_play_advances_the_step(replay_page, recorded_run: Path) -> None:
+    from sar_viz.runs.statelog import read_state_log
+
+    with read_state_log(recorded_run) as log:
+        last_step = log.last_step
     page = replay_page
     _go_to_step(page, 5)
     page.get_by_text("Play", exact=True).click()
@@ -1111,8 +1115,16 @@ def test_replay_play_advances_the_step(replay_page) -> None:
         "() => { const m = document.body.innerText.match(/Step (\\d+)/);"
         " return m && Number(m[1]) >= 15; }", timeout=60_000, polling=200)
     page.get_by_text("Pause", exact=True).click()
-    time.sleep(0.5)
-    paused_at = status_step(page)
+    # The Pause travels through the command queue; on a loaded machine a step or two may still
+    # be drawn after the click. Paused means: the step stops moving, well before the log's end.
+    deadline = time.monotonic() + 20
+    paused_at, settled = status_step(page), False
+    while time.monotonic() < deadline and not settled:
+        time.sleep(1.0)
+        now = status_step(page)
+        settled, paused_at = now == paused_at, now
+    assert settled, f"the replay kept playing after Pause (step {paused_at})"
+    assert paused_at < last_step - 10  # stopped by the Pause, not by the end of the log
     time.sleep(1.5)
     assert status_step(page) == paused_at
 

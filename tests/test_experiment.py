@@ -13,6 +13,7 @@ from scipy import stats
 from sar_viz.runs.figures import figure_style
 from sar_viz.scenario import load_scenario
 from sar_viz.sweeps.experiment import VARIANTS, RunResult, run_experiment
+from sar_viz.sweeps.experiment import variant as experiment_variant
 from sar_viz.sweeps.plots import experiment_figures
 from sar_viz.sweeps.stats import mean_ci, proportion_difference, wilson_interval
 
@@ -155,8 +156,24 @@ def test_small_experiment_table_holds_the_runs_means_and_t_intervals(tmp_path: P
         "  effect of the MPC slope cost at the paper's unit weight: paper_slope_weight - "
         "no_slope_cost": paired("paper_slope_weight", "no_slope_cost", "mean_lateral_slope"),
     }
-    for label, per_seed in {**belief, **slopes}.items():
+    searching = {
+        "mean bipeds' abs. lateral slope while searching, full":
+            values("full", "mean_lateral_slope_search"),
+        "  effect of S_t while searching: full - no_traversability":
+            paired("full", "no_traversability", "mean_lateral_slope_search"),
+        "paper_literal - full: mean avg. belief, steps 1-200":
+            paired("paper_literal", "full", "mean_belief_200"),
+        "paper_literal - full: bipeds' lateral slope while searching":
+            paired("paper_literal", "full", "mean_lateral_slope_search"),
+    }
+    for label, per_seed in {**belief, **slopes, **searching}.items():
         _assert_printed(rows[label], _t_interval(per_seed), 4)
+    conflicts = [a + b for a, b in zip(values("full", "conflicts_same_target"),
+                                       values("full", "conflicts_crossing"), strict=True)]
+    _assert_printed(rows["conflicts per run in the bids (same target + crossing), full"],
+                    _t_interval(conflicts), 1)
+    _assert_printed(rows["  pairs re-assigned by the consensus phase per run"],
+                    _t_interval(values("full", "conflicts_resolved")), 1)
     # the effects are real numbers with intervals (else the comparison above proves little)
     assert all(not math.isnan(float(rows[label][1])) for label in belief)
     assert len({rows[label][0] for label in belief}) == len(belief)
@@ -183,6 +200,9 @@ def test_small_experiment_table_holds_the_runs_means_and_t_intervals(tmp_path: P
     complete = sum(by[("full", s)]["complete"] == "True" for s in range(seeds))
     assert rows["missions complete (full)"] == (f"{complete} of {seeds}",
                                                 _wilson_text(complete, seeds))
+    literal = sum(by[("paper_literal", s)]["complete"] == "True" for s in range(seeds))
+    assert rows["missions complete (paper_literal)"] == (f"{literal} of {seeds}",
+                                                         _wilson_text(literal, seeds))
     steps_rows = [label for label in rows if label.startswith("steps to complete (full")]
     assert steps_rows == ([f"steps to complete (full; the {complete} of {seeds} completed), "
                            "median [min, max]"] if complete else [])
@@ -243,3 +263,42 @@ def test_experiment_on_a_2_worker_cluster_gives_the_runs_of_this_process(tmp_pat
     assert len(runs[1]) == len(VARIANTS)
     assert runs[1] == runs[2]
     assert tables[1] == tables[2]
+
+
+def test_paper_literal_sets_every_literal_reading():
+    sc = load_scenario("paper_default")
+    lit, _ = experiment_variant(sc, "paper_literal")
+    s2 = sc.terrain_gp.signal_std_m ** 2
+    assert lit.assignment.consensus == "paper" and not lit.assignment.retire_reached
+    assert lit.mpc.heading_weight == 0.0 and lit.mpc.solver == "ipopt"
+    assert lit.assignment.biped.w_t == pytest.approx(sc.assignment.biped.w_t * s2)
+    assert lit.mpc.slope_weight == pytest.approx(s2 * s2)
+    assert lit.assignment.quadrotor == sc.assignment.quadrotor
+
+
+def test_eq10_sigma_f2_factor_is_the_biped_w_t_times_sigma_f2():
+    # Eq. 10 as printed scales every gradient by sigma_f^2; S_t (Eq. 13) is linear in |grad|,
+    # so the auction with the scaled gradient equals the auction with w_t scaled instead.
+    from dataclasses import replace
+
+    from sar_viz.config import AssignmentConfig
+    from sar_viz.planner.auction import AssignmentInputs, assign, candidate_grid
+
+    c = 0.45 ** 2
+    cand = candidate_grid((20.0, 20.0), 100)
+    rng = np.random.default_rng(0)
+    robots, ucb = rng.uniform(0, 20, (3, 2)), rng.uniform(0, 1, 100)
+
+    def slope(points):
+        return np.abs(np.sin(points[:, 0] / 3.0) * np.cos(points[:, 1] / 4.0))
+
+    cfg = AssignmentConfig()
+    scaled = replace(cfg, biped=replace(cfg.biped, w_t=cfg.biped.w_t * c))
+    kinds = ["biped", "biped", "quadrotor"]
+    v = {"biped": 0.4, "quadrotor": 1.5}
+    a = assign(AssignmentInputs(["a", "b", "q"], robots, kinds, cand, ucb,
+                                lambda p: c * slope(p), cfg, v), np.random.default_rng(1))
+    b = assign(AssignmentInputs(["a", "b", "q"], robots, kinds, cand, ucb, slope, scaled, v),
+               np.random.default_rng(1))
+    np.testing.assert_allclose(a.total_scores, b.total_scores, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(a.target_index, b.target_index)

@@ -474,6 +474,15 @@ class SilentSearch(RaisingSearch):
         return SearchOutcome(())
 
 
+class DoubleSearch(RaisingSearch):
+    """Answers for a due robot twice: as its target and as a re-assignment."""
+
+    def choose(self, context):
+        due = [s for s in context.searchers if s.due]
+        targets = tuple(SearchTarget(s.id, (1.0, 1.0)) for s in due)
+        return SearchOutcome(targets, reassigned=targets[:1])
+
+
 class RaisingMotion:
     uses_terrain_windows = False
 
@@ -494,7 +503,8 @@ class RaisingMotion:
 def fake_policies(monkeypatch):
     """The fakes registered as built-ins (`_loaded` holds a loaded factory by name)."""
     fakes = {("search", "raising"): RaisingSearch, ("search", "outside"): OutsideSearch,
-             ("search", "silent"): SilentSearch, ("motion", "raising"): RaisingMotion}
+             ("search", "silent"): SilentSearch, ("search", "double"): DoubleSearch,
+             ("motion", "raising"): RaisingMotion}
     for (role, name), factory in fakes.items():
         table = registry._BUILTIN_SEARCH if role == "search" else registry._BUILTIN_MOTION
         monkeypatch.setitem(table, name, f"tests.fake:{factory.__name__}")
@@ -503,7 +513,8 @@ def fake_policies(monkeypatch):
 
 @pytest.mark.parametrize("name, says", [("raising", "raised RuntimeError: the plugin broke"),
                                         ("outside", "outside the map"),
-                                        ("silent", "returned no target for")])
+                                        ("silent", "returned no target for"),
+                                        ("double", "which is due or not searching")])
 def test_a_failing_search_policy_is_reported_and_the_robots_keep_their_targets(
         fake_policies, name, says):
     sc = _with(load_scenario("tiny"), motion="direct")

@@ -31,7 +31,13 @@ from sar_viz.planner import auction
 from sar_viz.planner.mpc.team import SlopeWindow, TeamMPC, window_spacing_m
 from sar_viz.planner.orbit import mapping_target
 from sar_viz.planner.policies import registry
-from sar_viz.planner.policies.checks import check_plan, checked_scores, checked_targets, stop_plan
+from sar_viz.planner.policies.checks import (
+    check_plan,
+    checked_reassigned,
+    checked_scores,
+    checked_targets,
+    stop_plan,
+)
 from sar_viz.planner.policies.mpc_motion import MPCMotion
 from sar_viz.planner.policies.protocol import (
     MotionPolicy,
@@ -45,6 +51,7 @@ from sar_viz.planner.policies.protocol import (
 )
 from sar_viz.record import (
     Command,
+    ConflictCounts,
     SetAblation,
     SetAlphas,
     SetPolicy,
@@ -114,6 +121,8 @@ class Planner:
         self.retired = np.zeros(len(self.candidates), dtype=bool)
         """Candidates some robot has reached (`AssignmentConfig.retire_reached`)."""
         self.policy_failure: PolicyError | None = None
+        self.conflicts = ConflictCounts()
+        """The search policy's conflicts in this step's assignment (zero when none ran)."""
         """The last step's policy failure (None: both policies answered)."""
         self._force_retarget = False
         self._seed = scenario.seed
@@ -176,6 +185,7 @@ class Planner:
         self.plan = None
         self.retired[:] = False
         self.policy_failure = None
+        self.conflicts = ConflictCounts()
         self._force_retarget = False
         self._carry_sides = {}
         self.search.reset(self._seed)
@@ -291,6 +301,7 @@ class Planner:
         robot reached its target, changed task, or has held its target for
         `retarget_every_steps` (SPEC 2)."""
         self.policy_failure = None
+        self.conflicts = ConflictCounts()
         cfg = self.assign_cfg
         searchers = [r for r in robots if r.behaviour is TaskBehaviour.SEARCH]
         for state in self.robots.values():
@@ -324,6 +335,9 @@ class Planner:
             outcome = self.search.choose(context)
             chosen = checked_targets(self.search_name, outcome, ordered_due,
                                      len(self.candidates), self.scenario.map.size_m)
+            moved = checked_reassigned(self.search_name, outcome,
+                                       [r.id for r in searchers if r.id not in due],
+                                       len(self.candidates), self.scenario.map.size_m)
         except PolicyError as exc:
             self._fail(exc)
             return
@@ -332,12 +346,14 @@ class Planner:
                                    f"{type(exc).__name__}: {str(exc)[:300]}"))
             return
         # Only the robots that are due get a new target (SPEC 2: per robot); the others keep
-        # theirs (the auction plans around them). Re-auctioning the whole team whenever a
+        # theirs (the auction plans around them), unless the policy moved one of them in a
+        # conflict (`assignment.consensus = "paper"`). Re-auctioning the whole team whenever a
         # fast quadrotor reached its target made slow bipeds turn back and forth.
         self.last_scores.update(checked_scores(outcome, [r.id for r in searchers],
                                                len(self.candidates)))
-        for rid in ordered_due:
-            t = chosen[rid]
+        self.conflicts = outcome.conflicts if isinstance(outcome.conflicts, ConflictCounts) \
+            else ConflictCounts()
+        for rid, t in [*((rid, chosen[rid]) for rid in ordered_due), *moved.items()]:
             choice = TargetChoice(
                 robot_id=rid, target_m=(float(t.target_m[0]), float(t.target_m[1])),
                 total=float(t.total), belief=float(t.belief),

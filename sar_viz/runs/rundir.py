@@ -217,6 +217,10 @@ class RunSummary:
     avg_belief_final: float | None = None
     tick_ms_p50: float | None = None
     tick_ms_p99: float | None = None
+    conflicts: dict[str, int] = field(default_factory=dict)
+    """The search policy's conflicts over the mission (`same_target`, `crossing`: pairs whose
+    bids conflicted; `resolved`: pairs the consensus phase re-assigned; `rounds`), all zero for
+    a policy that reports none."""
     planner: dict[str, str] = field(default_factory=dict)
     """The search and motion policies the run started with (`{"search": "auction", "motion":
     "mpc"}`); a `SetPolicy` command that switched them is in events.jsonl."""
@@ -336,6 +340,7 @@ class RunWriter(Observer):
         s.terrain_std_reduction_at_200 = m.std_reduction_at(COMPARISON_STEPS)
         s.mean_abs_lateral_slope = m.mean_abs_lateral_slope()
         s.mean_lateral_slope_search = m.search_lateral_slope()
+        s.conflicts = m.conflicts.as_dict()
         if m.tick_ms:
             s.tick_ms_p50, s.tick_ms_p99 = m.tick_p50_p99()
         self._rows.close()

@@ -1,7 +1,7 @@
 """The paper's comparisons (Sec. VII) over many seeds, with 95 % confidence intervals.
 
-Each seed runs seven variants of the same mission (same terrain, belief and subjects), each one
-switch away from `full`, so each effect is measured on its own:
+Each seed runs eight variants of the same mission (same terrain, belief and subjects), each but
+the last one switch away from `full`, so each effect is measured on its own:
   full                everything on, wind from the scenario
   no_conflict         consensus phase off                        -> average belief (Fig. 5a)
   no_traversability   traversability score S_t off               -> bipeds' lateral slopes
@@ -9,6 +9,7 @@ switch away from `full`, so each effect is measured on its own:
   no_terrain          both off (the paper's comparison, Fig. 5b) -> bipeds' lateral slopes
   paper_slope_weight  the MPC slope term at the paper's unit weight (ours: 10)
   wind_mid            wind rises at S1 right after it is found    -> the hand-over (Fig. 5e)
+  paper_literal       every departure with a literal reading set to it (VARIANTS)
 Effects are paired differences over seeds (mean, Student-t 95 % CI); a yes/no outcome over
 seeds (mission complete, S1 rescued by the quadrotor, handed to the bipeds) is a count with its
 95 % Wilson score interval (`sar_viz.sweeps.stats.wilson_interval`).
@@ -40,8 +41,8 @@ from sar_viz.sweeps.measure import measure
 from sar_viz.sweeps.plots import write_experiment_panels
 from sar_viz.sweeps.stats import mean_ci, wilson_interval
 
-__all__ = ["VARIANTS", "RunResult", "mean_ci", "run_experiment", "run_one", "run_variant",
-           "summarize", "variant", "variant_cells", "write_experiment"]
+__all__ = ["VARIANTS", "RunResult", "literal_slope_values", "mean_ci", "run_experiment",
+           "run_one", "run_variant", "summarize", "variant", "variant_cells", "write_experiment"]
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "full": {},
@@ -51,9 +52,17 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no_terrain": {"options.traversability": False, "options.slope_cost": False},
     "paper_slope_weight": {"mpc.slope_weight": 1.0},
     "wind_mid": {"options.wind_mid": True},
+    "paper_literal": {
+        "assignment.consensus": "paper",        # Sec. V-A2: both robots of a pair re-optimized
+        "assignment.retire_reached": False,     # the paper never retires a candidate
+        "mpc.heading_weight": 0.0,              # the paper's cost has no heading term
+        "mpc.solver": "ipopt",                  # the paper's solver
+    },
 }
 """Each variant as sweep axis values (`options.<name>` or a scenario key path), applied to the
-experiment's scenario by the sweep's own cell builder (and so checked like a sweep file)."""
+experiment's scenario by the sweep's own cell builder (and so checked like a sweep file).
+`paper_literal` also takes the two values of `literal_slope_values` (they depend on the
+scenario's sigma_f)."""
 
 
 @dataclass(frozen=True)
@@ -73,12 +82,32 @@ class RunResult:
     s1_found_step: int | None = None
     s1_picked_up_step: int | None = None
     s1_rescued_step: int | None = None
+    mean_lateral_slope_search: float | None = None
+    """The bipeds' mean |lateral slope| on the steps they searched (where S_t acts)."""
+    conflicts_same_target: int = 0
+    conflicts_crossing: int = 0
+    conflicts_resolved: int = 0
+    """The run's conflict counts (`ConflictCounts`)."""
+
+
+def literal_slope_values(scenario: Scenario) -> dict[str, float]:
+    """The paper's slope terms read literally. Its Eq. 10 prints the terrain gradient with an
+    extra factor sigma_f^2 (we use the true derivative, docs/choices.md); S_t is linear in the
+    gradient and the MPC's slope cost quadratic, so that factor is exactly a biped w_t times
+    sigma_f^2 and an MPC slope weight of 1 (the paper's) times sigma_f^4. The observation O_E2
+    keeps the true derivative: it is a sensing threshold, not part of the method."""
+    s2 = scenario.terrain_gp.signal_std_m ** 2
+    return {"assignment.biped.w_t": scenario.assignment.biped.w_t * s2,
+            "mpc.slope_weight": 1.0 * s2 * s2}
 
 
 def variant(scenario: Scenario, name: str) -> tuple[Scenario, MissionOptions]:
     """The scenario and mission options of one variant of `scenario`."""
     builder = CellBuilder(f"experiment variant {name!r}", scenario)
-    return builder.scenario_and_options(tuple(VARIANTS[name].items()), f"variant {name}")
+    values = dict(VARIANTS[name])
+    if name == "paper_literal":
+        values |= literal_slope_values(scenario)
+    return builder.scenario_and_options(tuple(values.items()), f"variant {name}")
 
 
 def run_one(scenario: Scenario, variant_name: str, seed: int, steps: int) -> RunResult:
@@ -105,6 +134,10 @@ def _result(scenario: Scenario, options: MissionOptions, variant_name: str, seed
         tick_ms_p50=metrics.tick_p50_p99()[0],
         s1_found_step=s1.found_step, s1_picked_up_step=s1.picked_up_step,
         s1_rescued_step=s1.rescued_step,
+        mean_lateral_slope_search=metrics.search_lateral_slope(),
+        conflicts_same_target=metrics.conflicts.same_target,
+        conflicts_crossing=metrics.conflicts.crossing,
+        conflicts_resolved=metrics.conflicts.resolved,
     )
 
 
@@ -202,12 +235,23 @@ def summarize(results: list[RunResult]) -> str:
     row("  ... without conflict resolution", single("no_conflict", "mean_belief_200"))
     row("  difference (with - without; < 0: faster belief reduction)",
         paired("full", "no_conflict", "mean_belief_200"))
+    row("conflicts per run in the bids (same target + crossing), full",
+        mean_ci([float(by[("full", s)].conflicts_same_target
+                       + by[("full", s)].conflicts_crossing) for s in seeds]), "{:.1f}")
+    row("  ... of which same-target", single("full", "conflicts_same_target"), "{:.1f}")
+    row("  pairs re-assigned by the consensus phase per run", single("full", "conflicts_resolved"),
+        "{:.1f}")
     row("mean bipeds' abs. lateral slope, full", single("full", "mean_lateral_slope"))
     for other, what in (("no_traversability", "the traversability score S_t"),
                         ("no_slope_cost", "the MPC slope cost (weight 10)"),
                         ("no_terrain", "both terms (the paper's comparison)")):
         row(f"  effect of {what}: full - {other} (< 0: gentler paths)",
             paired("full", other, "mean_lateral_slope"))
+    row("mean bipeds' abs. lateral slope while searching, full",
+        single("full", "mean_lateral_slope_search"))
+    for other, what in (("no_traversability", "S_t"), ("no_terrain", "both terms")):
+        row(f"  effect of {what} while searching: full - {other}",
+            paired("full", other, "mean_lateral_slope_search"))
     row("  effect of the MPC slope cost at the paper's unit weight: paper_slope_weight - "
         "no_slope_cost", paired("paper_slope_weight", "no_slope_cost", "mean_lateral_slope"))
     for v in ("full", "wind_mid"):
@@ -231,13 +275,19 @@ def summarize(results: list[RunResult]) -> str:
                     - float(by[("full", s)].s1_rescued_step or 0) for s in both])
     row(f"  hand-over cost: S1 rescued step, wind_mid - full ({len(both)} seeds) [steps]", cost,
         "{:.0f}")
-    full = [by[("full", s)] for s in seeds]
-    done = [r.complete_step for r in full if r.complete and r.complete_step is not None]
-    lines.append(f"| missions complete (full) | {len(done)} of {len(full)} | "
-                 f"{_wilson(len(done), len(full))} |")
-    if done:
-        lines.append(f"| steps to complete (full; the {len(done)} of {len(full)} completed), "
-                     f"median [min, max] | {int(np.median(done))} [{min(done)}, {max(done)}] | |")
+    for v in ("full", "paper_literal"):
+        runs = [by[(v, s)] for s in seeds]
+        done = [r.complete_step for r in runs if r.complete and r.complete_step is not None]
+        lines.append(f"| missions complete ({v}) | {len(done)} of {len(runs)} | "
+                     f"{_wilson(len(done), len(runs))} |")
+        if done:
+            lines.append(f"| steps to complete ({v}; the {len(done)} of {len(runs)} completed), "
+                         f"median [min, max] | {int(np.median(done))} [{min(done)}, "
+                         f"{max(done)}] | |")
+    for attr, label in (("mean_belief_200", "mean avg. belief, steps 1-200"),
+                        ("mean_lateral_slope_search", "bipeds' lateral slope while searching"),
+                        ("std_reduction_200", "terrain-std reduction after 200 steps")):
+        row(f"paper_literal - full: {label}", paired("paper_literal", "full", attr))
     return "\n".join(lines)
 
 

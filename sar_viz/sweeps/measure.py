@@ -17,7 +17,9 @@ from sar_viz.sweeps.engine import Task
 __all__ = ["METRIC_COLUMNS", "RunMetrics", "measure", "run_cell"]
 
 METRIC_COLUMNS = ("steps_run", "mission_complete", "complete_step", "mean_belief_200",
-                  "std_reduction_200", "mean_lateral_slope", "s1_rescued_by", "tick_p50_ms")
+                  "std_reduction_200", "mean_lateral_slope", "mean_lateral_slope_search",
+                  "conflicts_same_target", "conflicts_crossing", "conflicts_resolved",
+                  "conflict_rounds", "s1_rescued_by", "tick_p50_ms")
 """A run's figures in the table, in order (RunMetrics' fields)."""
 
 
@@ -37,6 +39,16 @@ class RunMetrics:
     """Reduction of the average terrain std after 200 steps (Fig. 5d)."""
     mean_lateral_slope: float
     """Mean |lateral slope| over every biped's steps (Fig. 5b)."""
+    mean_lateral_slope_search: float | None
+    """...over the steps on which they searched, where S_t acts (None: they never did)."""
+    conflicts_same_target: int
+    """Pairs whose bids named the same candidate, over the run (`ConflictCounts`)."""
+    conflicts_crossing: int
+    """Pairs whose bids' segments crossed on different candidates."""
+    conflicts_resolved: int
+    """Pairs the consensus phase re-assigned."""
+    conflict_rounds: int
+    """Consensus rounds run."""
     s1_rescued_by: str | None
     """Who rescued the scenario's first subject: quadrotor, biped or nobody (None)."""
     tick_p50_ms: float
@@ -51,6 +63,11 @@ class RunMetrics:
             mean_belief_200=metrics.mean_belief_comparison(),
             std_reduction_200=metrics.std_reduction_comparison(),
             mean_lateral_slope=metrics.pooled_lateral_slope(),
+            mean_lateral_slope_search=metrics.search_lateral_slope(),
+            conflicts_same_target=metrics.conflicts.same_target,
+            conflicts_crossing=metrics.conflicts.crossing,
+            conflicts_resolved=metrics.conflicts.resolved,
+            conflict_rounds=metrics.conflicts.rounds,
             s1_rescued_by=metrics.rescued_by(scenario.subjects[0].id),
             tick_p50_ms=metrics.tick_p50_p99()[0],
         )

@@ -93,4 +93,5 @@ def _result(
         conflict_free=not outcome.unresolved,
         scored=scores.scored,
         work=work,
+        bid_conflicts=outcome.bid_conflicts,
     )

@@ -22,6 +22,10 @@ class Bids:
     """(R, T) S_total where eligible, -inf elsewhere: what the consensus phase maximises."""
     targets: IntArray
     """(R,) each robot's own best bid (the auction's targets, before the consensus phase)."""
+    consensus_scores: FloatArray
+    """(R, T) what the pair search maximises: `scores`, except that with `consensus = "paper"`
+    a robot that keeps its target may move to any candidate it could bid on when it is in a
+    conflict (the paper re-optimizes both robots of a pair, Sec. V-A2)."""
 
 
 def bid(problem: AssignmentProblem, scores: AuctionScores) -> Bids:
@@ -38,9 +42,16 @@ def bid(problem: AssignmentProblem, scores: AuctionScores) -> Bids:
         eligible = np.where(fresh.any(axis=1, keepdims=True), fresh, eligible)
     none_far = ~eligible.any(axis=1)
     eligible[none_far] = scored[none_far]
+    movable = eligible.copy() if problem.cfg.consensus == "paper" and problem.kept else None
     for row, index in problem.kept.items():
         eligible[row] = False
         eligible[row, index] = True
     bids = np.where(eligible, scores.total, -np.inf)
     targets = np.argmax(bids, axis=1) if problem.n_robots else np.zeros(0, dtype=np.intp)
-    return Bids(eligible=eligible, scores=bids, targets=targets)
+    if movable is None:
+        consensus_scores = bids
+    else:
+        movable |= eligible  # its kept target stays one of its choices
+        consensus_scores = np.where(movable, scores.total, -np.inf)
+    return Bids(eligible=eligible, scores=bids, targets=targets,
+                consensus_scores=consensus_scores)

@@ -155,6 +155,8 @@ class ConsensusOutcome:
     """`max_rounds` rounds ran and conflicts were left."""
     stats: PairStats
     """Tallies of the pair searches and conflict tests."""
+    bid_conflicts: tuple[tuple[int, int], ...] = ()
+    """Row pairs whose bids conflict, before the consensus phase."""
 
 
 def resolve_conflicts(problem: AssignmentProblem, bids: Bids) -> ConsensusOutcome:
@@ -164,13 +166,17 @@ def resolve_conflicts(problem: AssignmentProblem, bids: Bids) -> ConsensusOutcom
     p, cand, cfg = problem.robot_xy, problem.candidates, problem.cfg
     stats = PairStats(conflict_tests=[0])
     if cfg.conflict_resolution and problem.n_robots > 1:
+        # Counted apart from the phase's own tests (`stats`), which the benchmark reports.
+        in_bids = conflicting_pairs(p, cand[bids.targets], [0])
         targets, resolved, unresolved, rounds, hit_limit = run_consensus(
-            p, cand, bids.scores, bids.targets, cfg.max_rounds, problem.ids,
+            p, cand, bids.consensus_scores, bids.targets, cfg.max_rounds, problem.ids,
             problem.budget.pair_k, None if problem.full else problem.budget.pair_k_max, stats)
     else:
         targets = bids.targets.copy()
         resolved, rounds, hit_limit = [], 0, False
         unresolved = conflicting_pairs(p, cand[targets], stats.conflict_tests)
+        in_bids = unresolved
     return ConsensusOutcome(targets=targets, resolved=tuple(resolved),
                             unresolved=tuple(unresolved), rounds_used=rounds,
-                            hit_round_limit=hit_limit, stats=stats)
+                            hit_round_limit=hit_limit, stats=stats,
+                            bid_conflicts=tuple(in_bids))

@@ -9,6 +9,7 @@ from sar_viz.config import KindWeights
 from sar_viz.planner.auction.aliases import BoolArray, FloatArray, IntArray
 from sar_viz.planner.auction.budget import AssignmentWork
 from sar_viz.planner.auction.conflicts import ResolvedConflict
+from sar_viz.record import ConflictCounts
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +88,15 @@ class AssignmentResult:
     """(R, T) candidates with an exact S_total (all True in the full mode)."""
     work: AssignmentWork | None = None
     """Counts and timings of this call."""
+    bid_conflicts: tuple[tuple[int, int], ...] = ()
+    """Row pairs whose bids conflict (the auction's targets, before the consensus phase)."""
+
+    def conflict_counts(self) -> ConflictCounts:
+        """This call's conflicts: those of the bids by kind, the pairs re-assigned, the rounds."""
+        bids = self.auction_target_index
+        same = sum(1 for i, j in self.bid_conflicts if bids[i] == bids[j])
+        return ConflictCounts(same_target=same, crossing=len(self.bid_conflicts) - same,
+                              resolved=len(self.conflicts), rounds=self.rounds_used)
 
     def for_robot(self, robot_id: str) -> RobotAssignment:
         i = self.robot_ids.index(robot_id)

@@ -1,8 +1,11 @@
 """`auction`: the paper's consensus-based auction (Sec. V-A), the default search policy.
 
 Every searcher scores the candidates (Eq. 12-15) and bids on its best; conflicting pairs are
-re-assigned by the consensus phase (`sar_viz.planner.auction`). Robots that are not due keep
-their targets: each is the only candidate it may take, so the consensus plans around it.
+re-assigned by the consensus phase (`sar_viz.planner.auction`). Robots that are not due bid on
+the target they hold. With `assignment.consensus = "due_only"` that is the only candidate they
+may take, so the consensus plans around them; with `"paper"` a robot that is not due is
+re-optimized over all its candidates when it is in a conflict (Sec. V-A2 re-assigns both robots
+of a pair), and its new target is returned in `SearchOutcome.reassigned`.
 """
 
 from __future__ import annotations
@@ -44,9 +47,9 @@ class AuctionSearch:
             retired=context.retired if cfg.retire_reached else None,
             keep={s.id: s.target_index for s in searchers if not s.due},
         ), context.rng)
-        targets = tuple(
-            SearchTarget(
-                robot_id=s.id,
+        def target(i: int) -> SearchTarget:
+            return SearchTarget(
+                robot_id=searchers[i].id,
                 target_m=(float(result.target_xy[i][0]), float(result.target_xy[i][1])),
                 candidate_index=int(result.target_index[i]),
                 total=float(result.total[i]),
@@ -54,6 +57,10 @@ class AuctionSearch:
                 traversability=float(result.traversability[i]),
                 time=float(result.time[i]),
             )
-            for i, s in enumerate(searchers) if s.due)
-        return SearchOutcome(targets, {s.id: result.total_scores[i]
-                                       for i, s in enumerate(searchers)})
+
+        moved = tuple(target(i) for i, s in enumerate(searchers)
+                      if not s.due and int(result.target_index[i]) != s.target_index)
+        return SearchOutcome(
+            tuple(target(i) for i, s in enumerate(searchers) if s.due),
+            {s.id: result.total_scores[i] for i, s in enumerate(searchers)},
+            reassigned=moved, conflicts=result.conflict_counts())

@@ -9,7 +9,7 @@ one line naming the policy.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -32,32 +32,62 @@ def checked_targets(name: str, outcome: object, due: Sequence[str], n_candidates
     where = f"search policy {name!r}"
     if not isinstance(outcome, SearchOutcome):
         raise PolicyError(f"{where} returned {type(outcome).__name__}, expected a SearchOutcome")
-    got: dict[str, SearchTarget] = {}
-    for t in outcome.targets:
-        if not isinstance(t, SearchTarget):
-            raise PolicyError(f"{where} returned a {type(t).__name__} among its targets, "
-                              "expected SearchTarget")
-        if t.robot_id in due:
-            got[t.robot_id] = t
-    sx, sy = size_m
+    got = _by_robot(where, outcome.targets, due, "targets")
     for rid in due:
         if rid not in got:
             raise PolicyError(f"{where} returned no target for {rid}, which is due")
-        t = got[rid]
-        try:
-            x, y = (float(v) for v in t.target_m)
-        except (TypeError, ValueError):
-            raise PolicyError(f"{where} gave {rid} the target {t.target_m!r}, expected (x, y) "
-                              "in metres") from None
-        if not (math.isfinite(x) and math.isfinite(y) and 0.0 <= x <= sx and 0.0 <= y <= sy):
-            raise PolicyError(f"{where} gave {rid} the target ({x:.6g}, {y:.6g}), outside the "
-                              f"map [0, {sx:g}] x [0, {sy:g}]")
-        index = t.candidate_index
-        if isinstance(index, bool) or not isinstance(index, int | np.integer) or not (
-                -1 <= int(index) < n_candidates):
-            raise PolicyError(f"{where} gave {rid} the candidate index {index!r}, expected -1 "
-                              f"or 0 to {n_candidates - 1}")
+        _check_target(where, got[rid], n_candidates, size_m)
     return got
+
+
+def checked_reassigned(name: str, outcome: SearchOutcome, not_due: Sequence[str],
+                       n_candidates: int, size_m: tuple[float, float]) -> dict[str, SearchTarget]:
+    """The outcome's new targets for robots that were not due (`SearchOutcome.reassigned`),
+    checked like `checked_targets`; one for a robot that is due or not searching is a
+    PolicyError (it would say two things about one robot)."""
+    where = f"search policy {name!r}"
+    got = _by_robot(where, outcome.reassigned, not_due, "reassigned")
+    for t in outcome.reassigned:
+        if t.robot_id not in not_due:
+            raise PolicyError(f"{where} re-assigned {t.robot_id!r}, which is due or not "
+                              "searching (re-assign only robots that are not due)")
+    for t in got.values():
+        _check_target(where, t, n_candidates, size_m)
+    return got
+
+
+def _by_robot(where: str, targets: object, robots: Sequence[str],
+              field_name: str) -> dict[str, SearchTarget]:
+    if not isinstance(targets, Iterable):
+        raise PolicyError(f"{where} returned {field_name} as a {type(targets).__name__}, "
+                          "expected a tuple of SearchTarget")
+    items: tuple[object, ...] = tuple(targets)
+    got: dict[str, SearchTarget] = {}
+    for t in items:
+        if not isinstance(t, SearchTarget):
+            raise PolicyError(f"{where} returned a {type(t).__name__} among its {field_name}, "
+                              "expected SearchTarget")
+        if t.robot_id in robots:
+            got[t.robot_id] = t
+    return got
+
+
+def _check_target(where: str, t: SearchTarget, n_candidates: int,
+                  size_m: tuple[float, float]) -> None:
+    rid, (sx, sy) = t.robot_id, size_m
+    try:
+        x, y = (float(v) for v in t.target_m)
+    except (TypeError, ValueError):
+        raise PolicyError(f"{where} gave {rid} the target {t.target_m!r}, expected (x, y) "
+                          "in metres") from None
+    if not (math.isfinite(x) and math.isfinite(y) and 0.0 <= x <= sx and 0.0 <= y <= sy):
+        raise PolicyError(f"{where} gave {rid} the target ({x:.6g}, {y:.6g}), outside the "
+                          f"map [0, {sx:g}] x [0, {sy:g}]")
+    index = t.candidate_index
+    if isinstance(index, bool) or not isinstance(index, int | np.integer) or not (
+            -1 <= int(index) < n_candidates):
+        raise PolicyError(f"{where} gave {rid} the candidate index {index!r}, expected -1 "
+                          f"or 0 to {n_candidates - 1}")
 
 
 def checked_scores(outcome: SearchOutcome, searchers: Sequence[str],

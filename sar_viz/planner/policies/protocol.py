@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from sar_viz.config import AssignmentConfig, Scenario
 from sar_viz.messages import BeliefEstimate, Plan, TerrainEstimate
+from sar_viz.record import ConflictCounts
 
 if TYPE_CHECKING:  # the MPC (CasADi) is imported only by the policies that use it
     from sar_viz.planner.mpc.team import SlopeWindow
@@ -140,9 +141,15 @@ class SearchOutcome:
     """A search policy's answer for one step."""
 
     targets: tuple[SearchTarget, ...]
-    """One per due robot (robots not due keep theirs; a target for them is ignored)."""
+    """One per due robot (robots not due keep theirs; a target for them here is ignored)."""
     scores: Mapping[str, FloatArray] = field(default_factory=dict)
     """Per robot, (T,) scores of every candidate, for the GUI's colouring (optional)."""
+    reassigned: tuple[SearchTarget, ...] = ()
+    """New targets for robots that were not due, which the policy chose to move (the auction's
+    consensus with `assignment.consensus = "paper"` re-assigns both robots of a conflict);
+    applied like the due robots' targets. Empty for most policies."""
+    conflicts: ConflictCounts = ConflictCounts()
+    """The policy's conflicts this call, for the run's summary (zero: none reported)."""
 
 
 @runtime_checkable
