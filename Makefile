@@ -3,7 +3,9 @@
 #   make test   create .venv if needed, install with the test and docs extras, run ruff, mypy
 #               (strict, on sar_viz/, configured in pyproject.toml), the layer contract
 #               (lint-imports), build the docs (strict, into a scratch directory) and the full
-#               test suite
+#               test suite: the tests without a browser on two pytest-xdist workers (a file's
+#               tests stay on one worker), then the browser tests alone (they time a real
+#               Chromium against real servers, and must not share the two cores)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -25,7 +27,8 @@ test: $(STAMP)
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports --no-logo
 	d="$$(mktemp -d)" && trap 'rm -rf "$$d"' EXIT && NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir "$$d"
-	$(PY) -m pytest -q -ra
+	$(PY) -m pytest -q -ra -n 2 --dist loadfile -m "not browser" --durations=15
+	$(PY) -m pytest -q -ra -m browser --durations=10
 
 bench: $(STAMP)
 	$(VENV)/bin/sar-viz bench

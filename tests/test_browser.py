@@ -273,20 +273,21 @@ def step_until(page, target: int) -> None:
 
 
 def test_reset_gives_the_mission_a_fresh_server_gives(browser) -> None:
-    """Reset after 60 steps, then 60 steps, puts every robot where a fresh server's first 60
-    steps put it, to the bit (a Reset is a fresh start: docs/gui.md)."""
+    """Reset after 30 steps, then 30 steps, puts every robot where a fresh server's first 30
+    steps put it, to the bit (a Reset is a fresh start: docs/gui.md). The defect this guards
+    against (the GUI re-sending its defaults at step 1 after a Reset) showed from step 2 on."""
     steered, fresh = ServerProcess(), ServerProcess()
     try:
         a = open_page(browser, steered.wait_ready())
         b = open_page(browser, fresh.wait_ready())
         a.get_by_text("Pause", exact=True).click()
-        step_until(a, 60)
+        step_until(a, 30)
         a.get_by_text("Reset", exact=True).click()
         a.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)",
                             timeout=30_000, polling=100)
-        step_until(a, 60)
-        step_until(b, 60)
-        assert status_step(a) == status_step(b) == 60
+        step_until(a, 30)
+        step_until(b, 30)
+        assert status_step(a) == status_step(b) == 30
         after_reset = {n: node_position(a, n) for n in ROBOT_NODES}
         assert after_reset == {n: node_position(b, n) for n in ROBOT_NODES}
         assert all(p is not None for p in after_reset.values())

@@ -247,13 +247,13 @@ def summarize(results: list[RunResult]) -> str:
                         ("no_terrain", "both terms (the paper's comparison)")):
         row(f"  effect of {what}: full - {other} (< 0: gentler paths)",
             paired("full", other, "mean_lateral_slope"))
+    row("  effect of the MPC slope cost at the paper's unit weight: paper_slope_weight - "
+        "no_slope_cost", paired("paper_slope_weight", "no_slope_cost", "mean_lateral_slope"))
     row("mean bipeds' abs. lateral slope while searching, full",
         single("full", "mean_lateral_slope_search"))
     for other, what in (("no_traversability", "S_t"), ("no_terrain", "both terms")):
         row(f"  effect of {what} while searching: full - {other}",
             paired("full", other, "mean_lateral_slope_search"))
-    row("  effect of the MPC slope cost at the paper's unit weight: paper_slope_weight - "
-        "no_slope_cost", paired("paper_slope_weight", "no_slope_cost", "mean_lateral_slope"))
     for v in ("full", "wind_mid"):
         who = [by[(v, s)].s1_rescued_by for s in seeds]
         counts = {k: who.count(k) for k in ("quadrotor", "biped", None)}
