@@ -121,9 +121,9 @@ class Planner:
         self.retired = np.zeros(len(self.candidates), dtype=bool)
         """Candidates some robot has reached (`AssignmentConfig.retire_reached`)."""
         self.policy_failure: PolicyError | None = None
+        """The last step's policy failure (None: both policies answered)."""
         self.conflicts = ConflictCounts()
         """The search policy's conflicts in this step's assignment (zero when none ran)."""
-        """The last step's policy failure (None: both policies answered)."""
         self._force_retarget = False
         self._seed = scenario.seed
         self._v_max = {k.value: p.v_max_mps(scenario) for k, p in PROFILES.items()}

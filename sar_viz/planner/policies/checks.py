@@ -46,18 +46,18 @@ def checked_reassigned(name: str, outcome: SearchOutcome, not_due: Sequence[str]
     checked like `checked_targets`; one for a robot that is due or not searching is a
     PolicyError (it would say two things about one robot)."""
     where = f"search policy {name!r}"
-    got = _by_robot(where, outcome.reassigned, not_due, "reassigned")
-    for t in outcome.reassigned:
-        if t.robot_id not in not_due:
-            raise PolicyError(f"{where} re-assigned {t.robot_id!r}, which is due or not "
+    got = _by_robot(where, outcome.reassigned, None, "reassigned")
+    for rid, t in got.items():
+        if rid not in not_due:
+            raise PolicyError(f"{where} re-assigned {rid!r}, which is due or not "
                               "searching (re-assign only robots that are not due)")
-    for t in got.values():
         _check_target(where, t, n_candidates, size_m)
     return got
 
 
-def _by_robot(where: str, targets: object, robots: Sequence[str],
+def _by_robot(where: str, targets: object, robots: Sequence[str] | None,
               field_name: str) -> dict[str, SearchTarget]:
+    """The SearchTargets of `targets` by robot id, of `robots` only (None: all of them)."""
     if not isinstance(targets, Iterable):
         raise PolicyError(f"{where} returned {field_name} as a {type(targets).__name__}, "
                           "expected a tuple of SearchTarget")
@@ -67,7 +67,7 @@ def _by_robot(where: str, targets: object, robots: Sequence[str],
         if not isinstance(t, SearchTarget):
             raise PolicyError(f"{where} returned a {type(t).__name__} among its {field_name}, "
                               "expected SearchTarget")
-        if t.robot_id in robots:
+        if robots is None or t.robot_id in robots:
             got[t.robot_id] = t
     return got
 
