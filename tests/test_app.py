@@ -156,12 +156,24 @@ def test_weight_alpha_and_ablation_widgets(app: ViserApp) -> None:
     app.panels.weights["quadrotor"]["w_d"].value = 2.5
     app.panels.alpha_b.value = 4.0
     app.panels.conflict.value = False
-    assert app.wait_idle()
+    _settled(app, lambda: bool(app.mission.applied) and isinstance(app.mission.applied[-1],
+                                                                 SetAblation))
     applied = app.mission.applied
     assert SetWeights("quadrotor", 3.0, 0.0, 2.5) in applied
     assert SetAlphas(4.0, 1.0) in applied
     assert applied[-1] == SetAblation(conflict_resolution=False, traversability=True,
                                       slope_cost=True)
+
+
+def _settled(app: ViserApp, done: Callable[[], bool], timeout_s: float = 20.0) -> None:
+    """Wait until `done()` holds with the tick thread idle. viser runs widget callbacks on its
+    own threads, so a callback may enqueue its command after `wait_idle` saw an empty queue."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert app.wait_idle()
+        if done() or time.monotonic() > deadline:
+            return
+        time.sleep(0.05)
 
 
 def test_out_of_range_and_garbage_values_are_clamped(app: ViserApp) -> None:
@@ -171,9 +183,14 @@ def test_out_of_range_and_garbage_values_are_clamped(app: ViserApp) -> None:
     sliders["w_d"].value = float("nan")
     app.panels.speed.value = 1e6
     app.panels.seed.value = -7
-    assert app.wait_idle()
-    last = [c for c in app.mission.applied if isinstance(c, SetWeights)][-1]
-    assert last == SetWeights("biped", gui_mod.WEIGHT_RANGE[1], 0.0, 0.0)
+    expected = SetWeights("biped", gui_mod.WEIGHT_RANGE[1], 0.0, 0.0)
+
+    def last_weights() -> SetWeights:
+        return [c for c in app.mission.applied if isinstance(c, SetWeights)][-1]
+
+    _settled(app, lambda: last_weights() == expected
+             and app.steps_per_s == gui_mod.SPEED_RANGE[1])
+    assert last_weights() == expected
     assert app.steps_per_s == gui_mod.SPEED_RANGE[1]
     app.panels.reset.value = True
     assert app.wait_idle()
