@@ -65,6 +65,8 @@ def run_consensus(
     hit_limit = False
     while True:
         pairs = conflicting_pairs(robot_xy, candidates[targets], counter)
+        if rounds_used == 0:
+            stats.bid_conflicts = tuple(pairs)
         if not pairs:
             break
         if rounds_used >= max_rounds:
@@ -166,8 +168,6 @@ def resolve_conflicts(problem: AssignmentProblem, bids: Bids) -> ConsensusOutcom
     p, cand, cfg = problem.robot_xy, problem.candidates, problem.cfg
     stats = PairStats(conflict_tests=[0])
     if cfg.conflict_resolution and problem.n_robots > 1:
-        # Counted apart from the phase's own tests (`stats`), which the benchmark reports.
-        in_bids = conflicting_pairs(p, cand[bids.targets], [0])
         targets, resolved, unresolved, rounds, hit_limit = run_consensus(
             p, cand, bids.consensus_scores, bids.targets, cfg.max_rounds, problem.ids,
             problem.budget.pair_k, None if problem.full else problem.budget.pair_k_max, stats)
@@ -175,8 +175,8 @@ def resolve_conflicts(problem: AssignmentProblem, bids: Bids) -> ConsensusOutcom
         targets = bids.targets.copy()
         resolved, rounds, hit_limit = [], 0, False
         unresolved = conflicting_pairs(p, cand[targets], stats.conflict_tests)
-        in_bids = unresolved
+        stats.bid_conflicts = tuple(unresolved)
     return ConsensusOutcome(targets=targets, resolved=tuple(resolved),
                             unresolved=tuple(unresolved), rounds_used=rounds,
                             hit_round_limit=hit_limit, stats=stats,
-                            bid_conflicts=tuple(in_bids))
+                            bid_conflicts=stats.bid_conflicts)

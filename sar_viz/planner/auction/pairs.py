@@ -23,6 +23,8 @@ class PairStats:
     k_largest: int = 0
     capped: int = 0
     conflict_tests: list[int] | None = None
+    bid_conflicts: tuple[tuple[int, int], ...] = ()
+    """The conflicting pairs of the first round: those of the auction's bids."""
 
 
 def ranked_candidates(scores: FloatArray) -> list[tuple[IntArray, FloatArray]]:
