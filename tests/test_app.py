@@ -197,6 +197,40 @@ def test_out_of_range_and_garbage_values_are_clamped(app: ViserApp) -> None:
     assert app.seed == 0 and app.error is None
 
 
+def _last_weights(app: ViserApp) -> SetWeights:
+    return [c for c in app.mission.applied if isinstance(c, SetWeights)][-1]
+
+
+def test_showing_a_command_never_undoes_an_edit_whose_callback_is_pending(
+        app: ViserApp) -> None:
+    """viser sets a widget's value, then calls back; the tick thread may show the command it
+    just applied in between. Showing the last command sent then put its older value back
+    before the callback read the widget, and the user's edit was lost (seen in CI)."""
+    sliders = app.panels.weights["biped"]
+    sliders["w_b"].value = 7.0
+    _settled(app, lambda: _last_weights(app).w_b == 7.0)
+    first = _last_weights(app)
+    # the tick thread's show, run exactly between the value's set and the panel's callback
+    sliders["w_t"]._impl.update_cb.insert(0, lambda _: app.panels.show_command(first))
+    sliders["w_t"].value = 4.0
+    expected = SetWeights("biped", 7.0, 4.0, first.w_d)
+    _settled(app, lambda: _last_weights(app) == expected)
+    assert _last_weights(app) == expected
+    assert sliders["w_t"].value == 4.0 and sliders["w_b"].value == 7.0
+
+
+def test_a_command_sent_across_a_reset_is_what_the_panel_shows(app: ViserApp) -> None:
+    """Reset sets the widgets to the scenario's own settings; a slider moved just after the
+    click reaches the reset mission and the panel must show it, not the scenario's value."""
+    slider = app.panels.weights["biped"]["w_t"]
+    app.panels.reset.value = True
+    slider.value = 4.5
+    _settled(app, lambda: any(isinstance(c, SetWeights) and c.w_t == 4.5
+                              for c in app.mission.applied))
+    assert _last_weights(app).w_t == 4.5
+    assert slider.value == 4.5
+
+
 def test_rapid_input_from_many_threads_never_crashes(app: ViserApp) -> None:
     app.panels.play.value = True
     rng = np.random.default_rng(0)

@@ -46,6 +46,10 @@ class CommandSender:
         self._local = threading.local()
         self._last_sent: dict[Hashable, Any] = {}
         """Per `supersedes_key`, the last command the widgets sent."""
+        self._sent_in: dict[Hashable, int] = {}
+        """Per `supersedes_key`, the `_era` its last command was sent in."""
+        self._era = 0
+        """Counts `widgets_replaced` calls: a Reset or Load setting every widget at once."""
 
     def send(self, make: Any) -> None:
         """`make`: a command, or a thunk that reads the widgets."""
@@ -56,6 +60,7 @@ class CommandSender:
             key = supersedes_key(command)
             if key is not None:
                 self._last_sent[key] = command
+                self._sent_in[key] = self._era
             self._enqueue(command)
 
     def superseded(self, command: Any) -> bool:
@@ -64,6 +69,23 @@ class CommandSender:
         with GUI_READ_LOCK:
             key = supersedes_key(command)
             return key in self._last_sent and self._last_sent[key] != command
+
+    def on_screen(self, command: Any) -> bool:
+        """`command` is the last one the widgets sent, and no Reset or Load has set the widgets
+        since: they show it, or a value the user set after it whose callback has yet to run
+        (viser sets a widget's value before it calls back). Showing `command` then would put
+        the older value back before that callback reads the widget, and the user's edit would
+        be lost (a clean-clone CI run caught three slider moves collapsing to two)."""
+        with GUI_READ_LOCK:
+            key = supersedes_key(command)
+            return (key in self._last_sent and self._last_sent[key] == command
+                    and self._sent_in[key] == self._era)
+
+    def widgets_replaced(self) -> None:
+        """The tick thread has just set every widget from a scenario (Reset, Load): a command
+        sent before no longer shows unless it is shown again."""
+        with GUI_READ_LOCK:
+            self._era += 1
 
     @contextlib.contextmanager
     def programmatic(self) -> Iterator[None]:

@@ -293,8 +293,9 @@ class Panels:
     def show_command(self, command: Command) -> None:
         """Set the widgets to what `command` just put in effect (without echoing commands), so
         the panel shows what runs even when a command was in flight across a Reset. A command
-        a newer one of the same kind has followed is not shown: the widgets hold the newer."""
-        if self._sender.superseded(command):
+        a newer one of the same kind has followed is not shown: the widgets hold the newer;
+        nor is one the widgets still show, which may hold a newer edit not yet sent."""
+        if self._sender.superseded(command) or self._sender.on_screen(command):
             return
         with self.programmatic():
             if isinstance(command, SetWeights) and command.kind in self.weights:
@@ -355,6 +356,7 @@ class Panels:
             ids = [AUTO_SCORE_ROBOT, *(r.id for r in scenario.robots)]
             self.score_robot.options = ids
             set_value(self.score_robot, ids[0])
+        self._sender.widgets_replaced()
         self.history = _History()
         self._build_slope_plot(scenario)
 
