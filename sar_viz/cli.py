@@ -96,8 +96,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--no-components", action="store_true",
                    help="skip the GP / MPC / auction / scene micro-benchmarks")
     b.add_argument("--scaling", action="store_true",
-                   help="instead: the tick and its stages over areas 20/40/100 m and teams "
-                        "4/6/12 (--steps each; a markdown table, or JSON with --json)")
+                   help="instead: the tick and its stages over areas 20/40/100/240 m and teams "
+                        "4/6/12/24 (--steps each; a markdown table, or JSON with --json)")
     add_mpc_processes_argument(b)
     add_policy_arguments(b)
     b.set_defaults(func=_cmd_bench)

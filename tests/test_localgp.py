@@ -388,3 +388,33 @@ def test_map_memory_is_bounded_by_the_area():
     assert tm.n <= tm.max_points == 6400
     assert after["band"] == before["band"] and after["mu"] == before["mu"]
     assert after["data"] < 200 * tm.max_points
+
+
+def test_the_precision_band_is_phi_transpose_phi_over_the_noise():
+    """The band's tile-wise dense products against the definition P = I + Phi^T Phi / s_n^2,
+    Phi built point by point from the basis functions, after adding points that straddle the
+    tiles and removing some of them again."""
+    from sar_viz.estimator.localgp.basis import HALF, LatticeBasis
+    from sar_viz.estimator.localgp.lattice import BAND_TILE, Lattice
+
+    basis = LatticeBasis(lengthscale=1.75, signal_var=0.8, h=0.6 * 1.75)
+    noise = 0.01
+    lat = Lattice(basis, noise, 1, (0.0, 0.0, 60.0, 60.0), 12)
+    rng = np.random.default_rng(3)
+    # around a tile corner, so the points fall in four tiles, plus a far-away cluster
+    corner = BAND_TILE * 2 * basis.h
+    X = np.vstack([rng.uniform(corner - 6.0, corner + 6.0, (70, 2)),
+                   rng.uniform(50.0, 54.0, (5, 2))])
+    lat.band_update(X, 1.0)
+    removed = X[::4]
+    lat.band_update(removed, -1.0)
+    kept = np.delete(X, np.s_[::4], axis=0)
+    for lo_m, hi_m in ((corner - 6.0, corner + 6.0), (50.0, 54.0)):
+        a0 = int(np.floor(lo_m / basis.h)) - HALF - 2
+        n = int(np.ceil(hi_m / basis.h)) + HALF + 3 - a0
+        # P[u, v] between two of the window's nodes needs only the bumps on its nodes
+        phi = basis.window_phi(a0, a0, n, kept)
+        want = np.eye(n * n) + phi.T @ phi / noise
+        got = lat.precision(a0, a0, n)
+        assert np.count_nonzero(np.abs(want - np.eye(n * n)) > 1e-3) > 1000
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())

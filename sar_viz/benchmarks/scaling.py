@@ -1,7 +1,8 @@
 """How the tick and each stage grow with the area and the team (docs: Speed).
 
 Rows: the team of 4 (2 bipeds + 2 quadrotors) on 20, 40 and 100 m square areas, then 6 and 12
-robots on 100 m. 20 m / 4 is `paper_default` and 100 m / 12 is `large_area` themselves; the
+robots on 100 m, then the loader's largest team (24) on 240 x 200 m. 20 m / 4 is
+`paper_default`, 100 m / 12 is `large_area` and 240 m / 24 is `huge_area` themselves; the
 others follow large_area's recipe (`sar_viz.benchmarks.bounds.team_area`: paper_default's
 densities of hills, ridges, initial terrain samples (40 per 400 m^2) and candidates (100 per
 400 m^2, at most 2500), one subject per two robots, R in the far corner). Nothing is tuned per row.
@@ -26,12 +27,16 @@ ROWS: tuple[tuple[str, float, int, int], ...] = (
     ("area 100 m, 2+2", 100.0, 2, 2),
     ("area 100 m, 3+3", 100.0, 3, 3),
     ("large_area", 100.0, 6, 6),
+    ("huge_area", 240.0, 10, 14),
 )
-"""(label, side [m], bipeds, quadrotors)."""
+"""(label, longer side [m], bipeds, quadrotors)."""
+
+BUNDLED_ROWS = ("paper_default", "large_area", "huge_area")
+"""Rows that are bundled scenarios (the others are built here)."""
 
 
 def row_scenario(label: str, side_m: float, n_bipeds: int, n_quads: int) -> Scenario:
-    if label in ("paper_default", "large_area"):
+    if label in BUNDLED_ROWS:
         return load_scenario(label)
     per_400 = side_m * side_m / 400.0
     data = team_area((side_m, side_m), n_bipeds, n_quads, max(2, (n_bipeds + n_quads) // 2),

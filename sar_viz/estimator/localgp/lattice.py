@@ -20,6 +20,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _SW = STENCIL_WIDTH
+BAND_TILE = 16
+"""Side, in lattice nodes, of the tiles `band_update` groups points by (measured: 8, 16 and 32
+cost the same for a region's 32 points; 16 was fastest for 64-200 points spread over 20-40 m)."""
 
 
 class Lattice:
@@ -163,24 +166,43 @@ class Lattice:
     # ------------------------------------------------------------------- the band of P
 
     def band_update(self, X: FloatArray, sign: float) -> None:
-        """band += sign phi phi^T / sigma_n^2 for each point (one slice add per point)."""
+        """band += sign phi phi^T / sigma_n^2 summed over the points, as one dense product per
+        tile of the lattice.
+
+        phi is separable (a bump is an x factor times a y factor), so over a tile's nodes
+        band[a, b, da, db] = sum_i Ex_i(a) Ex_i(a + da) Ey_i(b) Ey_i(b + db - BAND): the
+        product of a (k, A (BAND + 1)) and a (k, B STENCIL_WIDTH) matrix of per-axis products.
+        Points are grouped by the tile (`BAND_TILE` nodes a side) of their patch's first node,
+        so a group's nodes span at most BAND_TILE + PATCH - 1 per axis. Measured against one
+        slice add of the 11 x 11 x 11 x 21 stencil per point: 32 points in an 8 m region 8.5 ->
+        0.6 ms, 8 points 1.2 -> 0.7 ms; the same band up to round-off (tests/test_localgp.py
+        checks it against Phi^T Phi)."""
         b = self.basis
         ia, ex = b.patch(X[:, 0])
         ib, ey = b.patch(X[:, 1])
         self.ensure(int(ia.min()) - BAND, int(ia.max()) + PATCH + BAND,
                     int(ib.min()) - BAND, int(ib.max()) + PATCH + BAND)
         scale = sign * b.c**2 / self.noise_var
-        for s0 in range(0, X.shape[0], 64):  # 64 points: ~14 MB of temporaries
-            sl = slice(s0, s0 + 64)
-            k = ex[sl].shape[0]
-            pad = np.zeros((k, PATCH + BAND, PATCH + 2 * BAND))
-            phi = ex[sl, :, None] * ey[sl, None, :]  # (k, PATCH, PATCH)
-            pad[:, :PATCH, BAND : BAND + PATCH] = phi
-            view = sliding_window_view(pad, (BAND + 1, _SW), axis=(1, 2))  # [i, p, q, da, db]
-            V = scale * phi[:, :, :, None, None] * view
-            for i in range(k):
-                a, c = int(ia[s0 + i]) - self.a0, int(ib[s0 + i]) - self.b0
-                self.band[a : a + PATCH, c : c + PATCH] += V[i]
+        ta, tb = ia // BAND_TILE, ib // BAND_TILE
+        order = np.lexsort((tb, ta))
+        cuts = np.flatnonzero((np.diff(ta[order]) != 0) | (np.diff(tb[order]) != 0)) + 1
+        offsets = np.arange(PATCH)
+        for group in np.split(order, cuts):
+            k = group.size
+            a_lo, b_lo = int(ia[group].min()), int(ib[group].min())
+            na = int(ia[group].max()) - a_lo + PATCH
+            nb = int(ib[group].max()) - b_lo + PATCH
+            rows = np.arange(k)[:, None]
+            # each point's axis factors over the group's nodes, with room for the offsets
+            fx = np.zeros((k, na + BAND))
+            fx[rows, (ia[group] - a_lo)[:, None] + offsets] = ex[group]
+            fy = np.zeros((k, nb + 2 * BAND))
+            fy[rows, BAND + (ib[group] - b_lo)[:, None] + offsets] = ey[group]
+            ax = fx[:, :na, None] * sliding_window_view(fx, BAND + 1, axis=1)[:, :na, :]
+            by = fy[:, BAND : BAND + nb, None] * sliding_window_view(fy, _SW, axis=1)[:, :nb, :]
+            block = (ax.reshape(k, -1).T @ by.reshape(k, -1)).reshape(na, BAND + 1, nb, _SW)
+            a, c = a_lo - self.a0, b_lo - self.b0
+            self.band[a : a + na, c : c + nb] += scale * block.transpose(0, 2, 1, 3)
 
     def precision(self, a0: int, b0: int, n: int) -> FloatArray:
         """P_WW = I + (data part) over the window's n x n nodes, from the band."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any, cast
@@ -333,24 +333,19 @@ def default_solver_options(solver: str, cfg: MPCConfig) -> dict[str, Any]:
     raise ValueError(f"unknown MPC solver {solver!r}; expected one of {', '.join(SOLVERS)}")
 
 
-class BlockNLP:
-    """The NLP of one block shape: `n_bipeds` biped slots, then `n_quads` quadrotor slots."""
+_LAYOUTS: dict[tuple[int, int, Hashable], BlockLayout] = {}
+"""This process's block layouts by (n_bipeds, n_quads, the models' sections), oldest first."""
+MAX_LAYOUTS = 32
+"""Layouts kept (a mission uses a handful of shapes; a sweep's cells may change the models)."""
 
-    def __init__(
-        self,
-        n_bipeds: int,
-        n_quads: int,
-        models: BlockModels,
-        solver: str,
-        solver_options: Mapping[str, object] | None = None,
-    ):
-        """Build the NLP and its solver (`solver` one of `SOLVERS`; `solver_options` update
-        `default_solver_options`, FATROP's own under the key `fatrop`)."""
-        t0 = time.perf_counter()
-        self.n_bipeds, self.n_quads = n_bipeds, n_quads
+
+class BlockLayout:
+    """The symbolic NLP of one block shape and its index maps: a pure function of the shape
+    and the models, built once per process (`cached`) and shared by every `BlockNLP` of them."""
+
+    def __init__(self, n_bipeds: int, n_quads: int, models: BlockModels):
         self.models = models
         self.horizon = models.cfg.horizon
-        self.solver_name = solver
         nlp = _StagewiseBuilder(self.horizon)
         slope_on, self.p_slope_on = nlp.parameter("slope_on", 1)
         built: list[_Built] = []
@@ -389,60 +384,33 @@ class BlockNLP:
         ]
         objective = sum(term_exprs, ca.SX(0)) + penalty
         self.nlp = {"x": layout.w, "p": layout.p, "f": objective, "g": layout.g}
+        # A Function, not the dict: nlpsol keeps the derivatives it generates in the Function's
+        # cache, so the next solver of this layout skips that work (measured on a 2-biped
+        # block: 0.17 -> 0.12 s).
+        self.nlp_fn = ca.Function("nlp", [layout.w, layout.p], [objective, layout.g],
+                                  ["x", "p"], ["f", "g"])
         self.lbw, self.ubw = layout.lbw, layout.ubw
         self.lbg, self.ubg = layout.lbg, layout.ubg
+        for bound in (self.lbw, self.ubw, self.lbg, self.ubg):
+            bound.flags.writeable = False  # shared by every block of the layout
         self.n_w, self.n_p, self.n_g = layout.w.shape[0], nlp.n_p, layout.g.shape[0]
         self.stage_nx, self.stage_nu, self.stage_ng = layout.nx, layout.nu, layout.ng
         lateral_all = ca.vertcat(*lateral) if lateral else ca.SX.zeros(0)
         self.terms_fn = ca.Function(
             "terms", [layout.w, layout.p], [ca.vertcat(*term_exprs), objective, lateral_all]
         )
-        self.solver = self._make_solver(solver, solver_options or {})
-        self.build_ms = (time.perf_counter() - t0) * 1e3
 
-    # -- solver ---------------------------------------------------------------------------------
-    def _make_solver(self, solver: str, overrides: Mapping[str, object]) -> ca.Function:
-        opts = default_solver_options(solver, self.models.cfg)
-        if solver == "fatrop":
-            opts.update(N=self.horizon, nx=self.stage_nx, nu=self.stage_nu, ng=self.stage_ng)
-            fat = {**opts["fatrop"], **dict(_as_dict(overrides.get("fatrop", {})))}
-            opts.update({k: v for k, v in overrides.items() if k != "fatrop"})
-            opts["fatrop"] = fat
-            return ca.nlpsol("block_mpc", "fatrop", self.nlp, opts)
-        opts.update(overrides)
-        plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
-        return ca.nlpsol("block_mpc", plugin, self.nlp, opts)
-
-    def solve(
-        self,
-        w0: np.ndarray,
-        lam_x0: np.ndarray,
-        lam_g0: np.ndarray,
-        p: np.ndarray,
-        ubg: np.ndarray,
-    ) -> SimpleNamespace:
-        """One call of the solver; raises RuntimeError as casadi does (e.g. NaN evaluations)."""
-        sol = self.solver(
-            x0=w0, p=p, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=ubg,
-            lam_x0=lam_x0, lam_g0=lam_g0,
-        )
-        try:
-            stats = self.solver.stats()
-        except RuntimeError:  # sqpmethod (3.8) cannot report a status its QP solver lacks
-            stats = {"return_status": "unknown (no solver status)", "success": False}
-        status = str(stats.get("return_status", "unknown"))
-        if self.solver_name == "fatrop":  # FATROP reports its integer return flag
-            status = _FATROP_STATUS.get(status, f"fatrop_return_{status}")
-        return SimpleNamespace(
-            w=np.asarray(sol["x"]).ravel(),
-            g=np.asarray(sol["g"]).ravel(),
-            lam_x=np.asarray(sol["lam_x"]).ravel(),
-            lam_g=np.asarray(sol["lam_g"]).ravel(),
-            status=status,
-            iterations=int(stats.get("iter_count", 0)),
-            converged=status in OK_STATUSES or bool(stats.get("success", False)),
-            at_max_iter=status in MAX_ITER_STATUSES,
-        )
+    @classmethod
+    def cached(cls, n_bipeds: int, n_quads: int, models: BlockModels) -> BlockLayout:
+        """The layout of this shape and models, built here on first use."""
+        key = (n_bipeds, n_quads, (models.cfg, models.biped, models.quad))
+        layout = _LAYOUTS.pop(key, None)
+        if layout is None:
+            layout = cls(n_bipeds, n_quads, models)
+        _LAYOUTS[key] = layout  # the newest last
+        while len(_LAYOUTS) > MAX_LAYOUTS:
+            del _LAYOUTS[next(iter(_LAYOUTS))]
+        return layout
 
     # -- decision variables, parameters, objective, dynamics -------------------------------------
     def _build_biped(self, nlp: _StagewiseBuilder, name: str, slope_on: ca.SX) -> _Built:
@@ -565,6 +533,87 @@ class BlockNLP:
 # numpy twins: cold-start guesses and fallback plans (no solver)
 # ---------------------------------------------------------------------------------------------
 
+
+class BlockNLP:
+    """The NLP of one block shape: `n_bipeds` biped slots, then `n_quads` quadrotor slots."""
+
+    def __init__(
+        self,
+        n_bipeds: int,
+        n_quads: int,
+        models: BlockModels,
+        solver: str,
+        solver_options: Mapping[str, object] | None = None,
+    ):
+        """Build the NLP and its solver (`solver` one of `SOLVERS`; `solver_options` update
+        `default_solver_options`, FATROP's own under the key `fatrop`).
+
+        The symbolic NLP (its layout, objective, rows and the terms' function) is taken from
+        this process's `_LAYOUTS` when a block of this shape and these models was built before:
+        it is a pure function of them. The solver is always new: FATROP carries state from one
+        solve to the next (`sar_viz.planner.mpc.pool`), so a fresh solver is what makes a
+        reset or a new mission start like the first one."""
+        t0 = time.perf_counter()
+        self.n_bipeds, self.n_quads = n_bipeds, n_quads
+        self.models = models
+        self.horizon = models.cfg.horizon
+        self.solver_name = solver
+        layout = BlockLayout.cached(n_bipeds, n_quads, models)
+        self.p_slope_on = layout.p_slope_on
+        self.slots, self.pairs, self.term_names = layout.slots, layout.pairs, layout.term_names
+        self.nlp, self._nlp_fn = layout.nlp, layout.nlp_fn
+        self.lbw, self.ubw = layout.lbw, layout.ubw
+        self.lbg, self.ubg = layout.lbg, layout.ubg
+        self.n_w, self.n_p, self.n_g = layout.n_w, layout.n_p, layout.n_g
+        self.stage_nx, self.stage_nu = layout.stage_nx, layout.stage_nu
+        self.stage_ng = layout.stage_ng
+        self.terms_fn = layout.terms_fn
+        self.solver = self._make_solver(solver, solver_options or {})
+        self.build_ms = (time.perf_counter() - t0) * 1e3
+
+    # -- solver ---------------------------------------------------------------------------------
+    def _make_solver(self, solver: str, overrides: Mapping[str, object]) -> ca.Function:
+        opts = default_solver_options(solver, self.models.cfg)
+        if solver == "fatrop":
+            opts.update(N=self.horizon, nx=self.stage_nx, nu=self.stage_nu, ng=self.stage_ng)
+            fat = {**opts["fatrop"], **dict(_as_dict(overrides.get("fatrop", {})))}
+            opts.update({k: v for k, v in overrides.items() if k != "fatrop"})
+            opts["fatrop"] = fat
+            return ca.nlpsol("block_mpc", "fatrop", self._nlp_fn, opts)
+        opts.update(overrides)
+        plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
+        return ca.nlpsol("block_mpc", plugin, self._nlp_fn, opts)
+
+    def solve(
+        self,
+        w0: np.ndarray,
+        lam_x0: np.ndarray,
+        lam_g0: np.ndarray,
+        p: np.ndarray,
+        ubg: np.ndarray,
+    ) -> SimpleNamespace:
+        """One call of the solver; raises RuntimeError as casadi does (e.g. NaN evaluations)."""
+        sol = self.solver(
+            x0=w0, p=p, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=ubg,
+            lam_x0=lam_x0, lam_g0=lam_g0,
+        )
+        try:
+            stats = self.solver.stats()
+        except RuntimeError:  # sqpmethod (3.8) cannot report a status its QP solver lacks
+            stats = {"return_status": "unknown (no solver status)", "success": False}
+        status = str(stats.get("return_status", "unknown"))
+        if self.solver_name == "fatrop":  # FATROP reports its integer return flag
+            status = _FATROP_STATUS.get(status, f"fatrop_return_{status}")
+        return SimpleNamespace(
+            w=np.asarray(sol["x"]).ravel(),
+            g=np.asarray(sol["g"]).ravel(),
+            lam_x=np.asarray(sol["lam_x"]).ravel(),
+            lam_g=np.asarray(sol["lam_g"]).ravel(),
+            status=status,
+            iterations=int(stats.get("iter_count", 0)),
+            converged=status in OK_STATUSES or bool(stats.get("success", False)),
+            at_max_iter=status in MAX_ITER_STATUSES,
+        )
 
 def row_violation(nlp: BlockNLP, g: np.ndarray, ubg: np.ndarray) -> float:
     """Largest violation of the block's rows (same units as the rows)."""
