@@ -18,6 +18,7 @@ path constraints, solver.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Hashable, Mapping
@@ -40,6 +41,7 @@ from sar_viz.kinds.dynamics import (
     quad_hover_input,
     quad_step_linear,
 )
+from sar_viz.planner.mpc import compiled as compiled_mod
 from sar_viz.planner.mpc.window import basis, fit_matrix
 
 BAND_PENALTY = 1e4
@@ -400,6 +402,13 @@ class BlockLayout:
             "terms", [layout.w, layout.p], [ca.vertcat(*term_exprs), objective, lateral_all]
         )
 
+    @functools.cached_property
+    def nlp_text(self) -> str:
+        """The NLP function serialized: what a compiled solver of it is keyed by and built
+        from (`sar_viz.planner.mpc.compiled`)."""
+        text: str = self.nlp_fn.serialize()
+        return text
+
     @classmethod
     def cached(cls, n_bipeds: int, n_quads: int, models: BlockModels) -> BlockLayout:
         """The layout of this shape and models, built here on first use."""
@@ -561,7 +570,7 @@ class BlockNLP:
         layout = BlockLayout.cached(n_bipeds, n_quads, models)
         self.p_slope_on = layout.p_slope_on
         self.slots, self.pairs, self.term_names = layout.slots, layout.pairs, layout.term_names
-        self.nlp, self._nlp_fn = layout.nlp, layout.nlp_fn
+        self.nlp, self._layout = layout.nlp, layout
         self.lbw, self.ubw = layout.lbw, layout.ubw
         self.lbg, self.ubg = layout.lbg, layout.ubg
         self.n_w, self.n_p, self.n_g = layout.n_w, layout.n_p, layout.n_g
@@ -573,16 +582,27 @@ class BlockNLP:
 
     # -- solver ---------------------------------------------------------------------------------
     def _make_solver(self, solver: str, overrides: Mapping[str, object]) -> ca.Function:
+        """The compiled solver from this machine's cache if there is one (the same iterates,
+        3-5x faster: `sar_viz.planner.mpc.compiled`), else one in CasADi's virtual machine."""
         opts = default_solver_options(solver, self.models.cfg)
         if solver == "fatrop":
             opts.update(N=self.horizon, nx=self.stage_nx, nu=self.stage_nu, ng=self.stage_ng)
             fat = {**opts["fatrop"], **dict(_as_dict(overrides.get("fatrop", {})))}
             opts.update({k: v for k, v in overrides.items() if k != "fatrop"})
             opts["fatrop"] = fat
-            return ca.nlpsol("block_mpc", "fatrop", self._nlp_fn, opts)
-        opts.update(overrides)
-        plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
-        return ca.nlpsol("block_mpc", plugin, self._nlp_fn, opts)
+            plugin = "fatrop"
+        else:
+            opts.update(overrides)
+            plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
+        compiled = None
+        if compiled_mod.policy() != "off":
+            compiled = compiled_mod.COMPILED.solver("block_mpc", plugin, self._layout.nlp_fn,
+                                                    self._layout.nlp_text, opts)
+        self.compiled = compiled is not None
+        """The solver is the compiled one."""
+        if compiled is not None:
+            return compiled
+        return ca.nlpsol("block_mpc", plugin, self._layout.nlp_fn, opts)
 
     def solve(
         self,
