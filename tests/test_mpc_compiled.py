@@ -50,7 +50,8 @@ def test_a_shape_compiles_in_the_background_and_the_next_build_loads_it(monkeypa
     assert worker is not None
     worker.join(timeout=600)
     (folder,) = [p for p in (cache / "mpc").iterdir() if (p / compiled.BLOB).exists()]
-    assert not list(folder.glob("*.o")) and list(folder.glob("*.so"))
+    assert not list(folder.glob("*.o")) and not list(folder.glob("*.c"))
+    assert list(folder.glob("*.so"))
     assert not (folder / compiled.LOCK).exists()
     blob_mtime = (folder / compiled.BLOB).stat().st_mtime_ns
     second = BlockNLP(0, 1, models, sc.mpc.solver)

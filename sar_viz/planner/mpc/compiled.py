@@ -49,6 +49,10 @@ _log = logging.getLogger(__name__)
 POLICIES = ("background", "wait", "off")
 COMPILE_FLAGS = ("-O1",)
 """gcc flags (measured on a pair block: -O1 compiles in ~25 s; the solve is 3-5x faster)."""
+MAX_COMPILED_BIPEDS = 6
+"""Blocks of more bipeds solve in the virtual machine: their C grows with the pairs (a 6-biped
+block's 15 pairs: ~80 s of gcc and 1 GB of compiler memory, measured), and such blocks are
+the transient start of a large team, when every biped stands in the start corner."""
 LOCK_STALE_S = 1800.0
 """A compile lock older than this is taken to be left by a process that died."""
 COMPILE_TIMEOUT_S = 3600.0
@@ -166,12 +170,14 @@ def _compile_in_child(folder: Path, plugin: str, nlp_text: str,
     if not _take_lock(folder / LOCK):
         return
     work = Path(tempfile.mkdtemp(prefix="sar_viz_mpc_"))
+    started = False
     try:
         job = work / "job.json"
         job.write_text(json.dumps({"folder": str(folder), "plugin": plugin, "nlp": nlp_text,
                                    "options": options}, default=str))
         cmd = [sys.executable, "-m", "sar_viz.planner.mpc.compiled", str(job)]
         try:
+            started = True  # from here the child removes the lock and `work`
             done = subprocess.run(cmd, cwd=work, capture_output=True, text=True,
                                   timeout=COMPILE_TIMEOUT_S, preexec_fn=_lower_priority)
             error = None if done.returncode == 0 else (done.stderr or done.stdout)[-2000:]
@@ -183,8 +189,9 @@ def _compile_in_child(folder: Path, plugin: str, nlp_text: str,
                          "CasADi's virtual machine", folder / FAILED)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-        with contextlib.suppress(OSError):
-            (folder / LOCK).unlink()
+        if not started:
+            with contextlib.suppress(OSError):
+                (folder / LOCK).unlink()
 
 
 def _take_lock(path: Path) -> bool:
@@ -215,9 +222,20 @@ def _lower_priority() -> None:  # runs in the child before exec
 
 def _child(job_path: str) -> int:
     """The child: build the solver with `jit` in this (private, temporary) working directory,
-    the library in the cache folder, and write its serialized form there atomically."""
+    the library in the cache folder, and write its serialized form there atomically. It
+    cleans up after itself (its working directory, the lock): a parent that exits meanwhile
+    leaves it to finish the compile for the next process."""
     job = json.loads(Path(job_path).read_text())
     folder = Path(job["folder"])
+    try:
+        return _build(job, folder)
+    finally:
+        shutil.rmtree(Path(job_path).parent, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            (folder / LOCK).unlink()
+
+
+def _build(job: dict[str, Any], folder: Path) -> int:
     nlp = ca.Function.deserialize(job["nlp"])
     options = dict(job["options"])
     options.update(jit=True, compiler="shell", jit_serialize="link", jit_cleanup=True,
@@ -229,9 +247,10 @@ def _child(job_path: str) -> int:
     tmp = folder / (BLOB + f".{os.getpid()}.tmp")
     tmp.write_text(blob)
     os.replace(tmp, folder / BLOB)
-    for obj in folder.glob("*.o"):  # the library is what the blob loads
-        with contextlib.suppress(OSError):
-            obj.unlink()
+    for pattern in ("*.o", "*.c"):  # the library is what the blob loads
+        for leftover in folder.glob(pattern):
+            with contextlib.suppress(OSError):
+                leftover.unlink()
     return 0
 
 
