@@ -382,6 +382,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     for name, fig in [*result["stages"].items(), ("tick", result["tick"])]:
         print(f"  {name:<10} {fig['p50_ms']:8.2f} {fig['p99_ms']:8.2f}")
     print(f"  mpc_processes: {result['mpc_processes']}")
+    print(f"  MPC block shapes (bipeds+quadrotors) compiled: "
+          f"{', '.join(result['mpc_compiled_shapes']) or 'none'}; in CasADi's virtual machine: "
+          f"{', '.join(result['mpc_vm_shapes']) or 'none'} (SAR_VIZ_MPC_COMPILE, docs/speed.md)")
     for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio", "peak_rss_mb",
                 "helper_peak_rss_mb"):
         if key in result:

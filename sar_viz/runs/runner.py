@@ -183,6 +183,7 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
         mpc = mission.planner.mpc  # None: a motion policy that is not the team MPC
         processes = mpc.processes if mpc is not None else 1
         helper_rss = (mpc.helper_peak_rss_mb() if mpc is not None else None) or 0.0
+        shapes = mpc.compiled_shapes() if mpc is not None else {}
     finally:
         mission.close()
     ticks = times.ticks
@@ -204,6 +205,9 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
         result["tick_p50_ms_at_end"] = late
         result["tick_growth_ratio"] = late / early if early > 0 else float("nan")
     result["mpc_processes"] = processes
+    # which block shapes solved compiled (the rest in CasADi's virtual machine), as "n_b+n_q"
+    result["mpc_compiled_shapes"] = sorted(f"{b}+{q}" for (b, q), c in shapes.items() if c)
+    result["mpc_vm_shapes"] = sorted(f"{b}+{q}" for (b, q), c in shapes.items() if not c)
     result["main_peak_rss_mb"] = peak_rss_mb()
     result["helper_peak_rss_mb"] = helper_rss
     result["peak_rss_mb"] = result["main_peak_rss_mb"] + helper_rss

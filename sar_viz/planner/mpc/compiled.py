@@ -98,8 +98,6 @@ class CompiledSolvers:
         self._queue: list[tuple[Path, str, str, dict[str, Any]]] = []
         self._worker: threading.Thread | None = None
         self._said: set[str] = set()
-        self._blobs: dict[str, str] = {}
-        """Blobs read from the cache, by key (a reset loads every shape again)."""
 
     def solver(self, name: str, plugin: str, nlp_fn: ca.Function, nlp_text: str,
                options: Mapping[str, Any]) -> ca.Function | None:
@@ -127,12 +125,11 @@ class CompiledSolvers:
         return None
 
     def _load(self, key: str, folder: Path) -> ca.Function | None:
-        blob = self._blobs.get(key)
-        if blob is None:
-            try:
-                blob = (folder / BLOB).read_text()
-            except OSError:
-                return None
+        # read again each time (the page cache keeps it): a blob is 1-60 MB of text
+        try:
+            blob = (folder / BLOB).read_text()
+        except OSError:
+            return None
         try:
             fn = ca.Function.deserialize(blob)
         except Exception as exc:  # a cache from another build, a library removed since
@@ -141,7 +138,6 @@ class CompiledSolvers:
                              "CasADi's virtual machine", folder, exc)
                 self._said.add(key)
             return None
-        self._blobs[key] = blob
         return fn
 
     def _drain(self) -> None:
@@ -161,7 +157,17 @@ COMPILED = CompiledSolvers()
 def _compile_in_child(folder: Path, plugin: str, nlp_text: str,
                       options: Mapping[str, Any]) -> None:
     """Compile one solver into `folder` in a child process, unless another process holds
-    its lock; a failure is written to `folder/failed.txt`."""
+    its lock; a failure is written to `folder/failed.txt`. Never raises: a cache that cannot
+    be written (a full disk, no permission) leaves the virtual machine solving."""
+    try:
+        _compile_or_record(folder, plugin, nlp_text, options)
+    except OSError as exc:
+        _log.warning("compiling an MPC solver into %s failed (%s); its blocks solve in "
+                     "CasADi's virtual machine", folder, exc)
+
+
+def _compile_or_record(folder: Path, plugin: str, nlp_text: str,
+                       options: Mapping[str, Any]) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

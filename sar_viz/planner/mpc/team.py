@@ -208,6 +208,11 @@ class TeamMPC:
         """The helper's peak resident memory so far [MB] (None: no helper runs)."""
         return self._pool.helper_peak_rss_mb()
 
+    def compiled_shapes(self) -> dict[tuple[int, int], bool]:
+        """Each block shape built in this process so far, and whether its solver is the
+        compiled one (`sar_viz.planner.mpc.compiled`; the helper loads the same cache)."""
+        return {shape: nlp.compiled for shape, nlp in self._solvers.built.items()}
+
     @property
     def processes(self) -> int:
         """Processes solving the blocks: this one, and the helper while it runs."""
