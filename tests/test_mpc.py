@@ -567,3 +567,22 @@ def test_prebuilt_group_shapes_are_not_built_again() -> None:
                      windows_for(mpc, states, wavy_gradient))
     assert plan.ok and [b.robots for b in plan.blocks] == [tuple(states)]
     assert dict(mpc.builds) == {(1, 0): 1, (2, 0): 1, (3, 0): 1}
+
+
+def test_blocks_of_one_shape_share_the_symbolic_nlp_and_get_their_own_solver():
+    """`BlockLayout.cached`: the layout is built once per process, shape and models; every
+    block solver is new (FATROP keeps state between the solves of one solver)."""
+    from sar_viz.planner.mpc.block import BlockLayout, BlockModels, BlockNLP
+    from sar_viz.scenario import load_scenario
+
+    sc = load_scenario("tiny")
+    models = BlockModels.for_team(sc.mpc, sc.biped, sc.quadrotor)
+    a, b = BlockNLP(1, 0, models, "fatrop"), BlockNLP(1, 0, models, "fatrop")
+    assert a.terms_fn is b.terms_fn and a.nlp is b.nlp and a.solver is not b.solver
+    assert BlockLayout.cached(1, 0, models).terms_fn is a.terms_fn
+    other = BlockModels.for_team(replace(sc.mpc, horizon=sc.mpc.horizon - 2), sc.biped,
+                                 sc.quadrotor)
+    c = BlockNLP(1, 0, other, "fatrop")
+    assert c.terms_fn is not a.terms_fn and c.n_w < a.n_w
+    with pytest.raises(ValueError):  # the shared bounds are read-only
+        a.lbw[0] = 1.0

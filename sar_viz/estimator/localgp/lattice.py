@@ -174,8 +174,9 @@ class Lattice:
         product of a (k, A (BAND + 1)) and a (k, B STENCIL_WIDTH) matrix of per-axis products.
         Points are grouped by the tile (`BAND_TILE` nodes a side) of their patch's first node,
         so a group's nodes span at most BAND_TILE + PATCH - 1 per axis. Measured against one
-        slice add of the 11 x 11 x 11 x 21 stencil per point: 32 points in an 8 m region 8.5 ->
-        0.6 ms, 8 points 1.2 -> 0.7 ms; the same band up to round-off (tests/test_localgp.py
+        slice add of the 11 x 11 x 11 x 21 stencil per point (studies/speed26/band_update.py):
+        32 points in an 8 m region 3.5 -> 0.55 ms, 8 points 1.1 -> 0.5 ms; the same band up to
+        round-off (tests/test_localgp.py
         checks it against Phi^T Phi)."""
         b = self.basis
         ia, ex = b.patch(X[:, 0])

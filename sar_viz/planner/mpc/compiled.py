@@ -49,10 +49,11 @@ _log = logging.getLogger(__name__)
 POLICIES = ("background", "wait", "off")
 COMPILE_FLAGS = ("-O1",)
 """gcc flags (measured on a pair block: -O1 compiles in ~25 s; the solve is 3-5x faster)."""
-MAX_COMPILED_BIPEDS = 6
-"""Blocks of more bipeds solve in the virtual machine: their C grows with the pairs (a 6-biped
-block's 15 pairs: ~80 s of gcc and 1 GB of compiler memory, measured), and such blocks are
-the transient start of a large team, when every biped stands in the start corner."""
+MAX_COMPILED_BIPEDS = 10
+"""Blocks of more bipeds solve in the virtual machine: their C grows with the pairs (measured:
+6 bipeds, 15 pairs, ~80 s of gcc and 1 GB of compiler memory; 10 bipeds, 45 pairs, 196 s and
+2.5 GB; the loader's 24 would be 276 pairs), and such blocks are the transient start of a large
+team, when its bipeds stand together in the start corner."""
 LOCK_STALE_S = 1800.0
 """A compile lock older than this is taken to be left by a process that died."""
 COMPILE_TIMEOUT_S = 3600.0

@@ -1,0 +1,19 @@
+#!/bin/bash
+# Before/after pairs of `sar-viz bench --no-components --json`, one sitting.
+# usage (from the repository root): studies/speed26/run_table.sh OUTDIR BEFORE_TREE AFTER_TREE
+# (PYTHON: an interpreter with sar_viz installed; each tree is put first on PYTHONPATH)
+out=$1; shift
+trees=${*:?give the source trees to compare, e.g. /path/to/before /path/to/after}
+mkdir -p $out
+grep -E "^cpu " /proc/stat > $out/stat_start.txt
+for spec in "paper_default 200" "large_area 1000" "bench_scenarios/area_120x80.toml 1000" "huge_area 500"; do
+  set -- $spec
+  label=$(basename $1 .toml)
+  for tree in $trees; do
+    tag=$(basename $tree)
+    echo "$(date +%T) $label $tag"
+    (OPENBLAS_NUM_THREADS=1 PYTHONPATH=$tree ${PYTHON:-python} -m sar_viz.cli bench --scenario $1 --steps $2 --no-components --json > $out/${label}_${tag}.json 2> $out/${label}_${tag}.err)
+  done
+done
+grep -E "^cpu " /proc/stat > $out/stat_end.txt
+echo done
