@@ -596,8 +596,7 @@ class BlockNLP:
             plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
         compiled = None
         if compiled_mod.policy() != "off" and self.n_bipeds <= compiled_mod.MAX_COMPILED_BIPEDS:
-            compiled = compiled_mod.COMPILED.solver("block_mpc", plugin, self._layout.nlp_fn,
-                                                    self._layout.nlp_text, opts)
+            compiled = compiled_mod.COMPILED.solver(plugin, self._layout.nlp_text, opts)
         self.compiled = compiled is not None
         """The solver is the compiled one."""
         if compiled is not None:

@@ -100,7 +100,7 @@ class CompiledSolvers:
         self._worker: threading.Thread | None = None
         self._said: set[str] = set()
 
-    def solver(self, name: str, plugin: str, nlp_fn: ca.Function, nlp_text: str,
+    def solver(self, plugin: str, nlp_text: str,
                options: Mapping[str, Any]) -> ca.Function | None:
         """The compiled solver of this NLP and options, new (a fresh state), or None: not
         compiled yet (compiling is then started, or done now, as `policy()` says) or off."""
@@ -186,7 +186,7 @@ def _compile_or_record(folder: Path, plugin: str, nlp_text: str,
         try:
             started = True  # from here the child removes the lock and `work`
             done = subprocess.run(cmd, cwd=work, capture_output=True, text=True,
-                                  timeout=COMPILE_TIMEOUT_S, preexec_fn=_lower_priority)
+                                  timeout=COMPILE_TIMEOUT_S)
             error = None if done.returncode == 0 else (done.stderr or done.stdout)[-2000:]
         except (OSError, subprocess.SubprocessError) as exc:
             error = f"{type(exc).__name__}: {exc}"
@@ -222,16 +222,13 @@ def _take_lock(path: Path) -> bool:
     return False
 
 
-def _lower_priority() -> None:  # runs in the child before exec
-    with contextlib.suppress(OSError):
-        os.nice(10)
-
-
 def _child(job_path: str) -> int:
     """The child: build the solver with `jit` in this (private, temporary) working directory,
     the library in the cache folder, and write its serialized form there atomically. It
     cleans up after itself (its working directory, the lock): a parent that exits meanwhile
     leaves it to finish the compile for the next process."""
+    with contextlib.suppress(OSError):  # gcc inherits it; the tick keeps the cores it needs
+        os.nice(10)
     job = json.loads(Path(job_path).read_text())
     folder = Path(job["folder"])
     try:
