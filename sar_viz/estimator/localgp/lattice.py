@@ -176,8 +176,8 @@ class Lattice:
         so a group's nodes span at most BAND_TILE + PATCH - 1 per axis. Measured against one
         slice add of the 11 x 11 x 11 x 21 stencil per point (studies/speed26/band_update.py):
         32 points in an 8 m region 3.5 -> 0.55 ms, 8 points 1.1 -> 0.5 ms; the same band up to
-        round-off (tests/test_localgp.py
-        checks it against Phi^T Phi)."""
+        round-off (tests/test_localgp.py checks it against Phi^T Phi). A group's temporaries
+        are ~2.3 KB per point and 1.3 MB for its block."""
         b = self.basis
         ia, ex = b.patch(X[:, 0])
         ib, ey = b.patch(X[:, 1])
