@@ -177,7 +177,7 @@ class Lattice:
         slice add of the 11 x 11 x 11 x 21 stencil per point (studies/speed26/band_update.py):
         32 points in an 8 m region 3.5 -> 0.55 ms, 8 points 1.1 -> 0.5 ms; the same band up to
         round-off (tests/test_localgp.py checks it against Phi^T Phi). A group's temporaries
-        are ~2.3 KB per point and 1.3 MB for its block."""
+        are ~7 KB per point and ~2.5 MB for its block (and its scaled copy)."""
         b = self.basis
         ia, ex = b.patch(X[:, 0])
         ib, ey = b.patch(X[:, 1])
