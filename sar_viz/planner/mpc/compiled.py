@@ -4,12 +4,12 @@ in a per-machine cache.
 CasADi evaluates a block's objective, constraints and their derivatives in its virtual machine
 by default; with `jit` it generates C for them and compiles it (gcc), which makes a FATROP solve
 of a pair block 3-5x faster (measured: 13-18 ms -> 3.6-4.0 ms, the same iterate to the bit, the
-same iterations). Compiling costs ~25 s of gcc per block shape, so it is done once per machine
-and kept: a compiled solver is serialized with `jit_serialize = "link"` (the blob names the
-shared library it loads) under `cache_dir()`, keyed by a hash of the NLP, the solver and its
-options, and CasADi's version. A solver built later loads it (~0.2 s, as long as building it
-anew takes) and starts with a fresh state, as a new solver does (FATROP keeps state from one
-solve to the next: `sar_viz.planner.mpc.pool`).
+same iterations). Compiling costs 2 s (a quadrotor block) to 196 s (ten bipeds) of gcc per
+block shape, so it is done once per machine and kept: a compiled solver is serialized with
+`jit_serialize = "link"` (the blob names the shared library it loads) under `cache_dir()`,
+keyed by a hash of the NLP, the solver and its options, and CasADi's version. A solver built
+later loads it (~0.2 s, as long as building one anew takes) and starts with a fresh state, as a
+new solver does (FATROP keeps state from one solve to the next: `sar_viz.planner.mpc.pool`).
 
 Compiling runs in a child process (`python -m sar_viz.planner.mpc.compiled`), at low priority,
 in a private temporary folder: CasADi writes its C source into the working directory, which is
@@ -18,9 +18,9 @@ machine; a mission takes compiled solvers when it is built or reset, never mid-m
 either kind gives the same records.
 
 `SAR_VIZ_MPC_COMPILE` says what happens on a cache miss: `background` (the default: compile in
-a child while the mission goes on), `wait` (compile now and use it: `sar-viz bench`), `off`
-(neither load nor compile: the tests, or a machine without a C compiler). A failed compile is
-recorded in the cache (`failed.txt`) and not retried.
+a child while the mission goes on), `wait` (compile now and use it: how the figures in
+docs/speed.md were taken), `off` (neither load nor compile: the tests, or a machine without a C
+compiler). A failed compile is recorded in the cache (`failed.txt`) and not retried.
 """
 
 from __future__ import annotations
