@@ -595,6 +595,7 @@ class BlockNLP:
             opts.update(overrides)
             plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
         compiled = None
+        # checked here too so that with the cache off the NLP is not even serialized
         if compiled_mod.policy() != "off" and self.n_bipeds <= compiled_mod.MAX_COMPILED_BIPEDS:
             compiled = compiled_mod.COMPILED.solver(plugin, self._layout.nlp_text, opts)
         self.compiled = compiled is not None

@@ -26,6 +26,7 @@ compiler). A failed compile is recorded in the cache (`failed.txt`) and not retr
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import logging
@@ -83,9 +84,16 @@ def cache_dir() -> Path:
 def solver_key(nlp_text: str, plugin: str, options: Mapping[str, Any]) -> str:
     """What a compiled solver depends on: the NLP (its serialized graph), the solver plugin
     and options, the compile flags and CasADi's version."""
+    return _key(nlp_text, plugin, json.dumps(options, sort_keys=True, default=str))
+
+
+@functools.lru_cache(maxsize=64)
+def _key(nlp_text: str, plugin: str, options_json: str) -> str:
+    # cached: every reset builds each shape's solver again, and a 6-biped NLP is 2.8 MB of
+    # text to hash (its layout hands over the same str object, whose hash Python keeps)
     h = hashlib.sha256()
-    for part in (nlp_text, plugin, json.dumps(options, sort_keys=True, default=str),
-                 " ".join(COMPILE_FLAGS), str(getattr(ca, "__version__", "?"))):
+    for part in (nlp_text, plugin, options_json, " ".join(COMPILE_FLAGS),
+                 str(getattr(ca, "__version__", "?"))):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:32]
