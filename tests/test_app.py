@@ -176,6 +176,10 @@ def _settled(app: ViserApp, done: Callable[[], bool], timeout_s: float = 20.0) -
         time.sleep(0.05)
 
 
+def _last_weights(app: ViserApp) -> SetWeights:
+    return [c for c in app.mission.applied if isinstance(c, SetWeights)][-1]
+
+
 def test_out_of_range_and_garbage_values_are_clamped(app: ViserApp) -> None:
     sliders = app.panels.weights["biped"]
     sliders["w_b"].value = 1e9
@@ -184,21 +188,13 @@ def test_out_of_range_and_garbage_values_are_clamped(app: ViserApp) -> None:
     app.panels.speed.value = 1e6
     app.panels.seed.value = -7
     expected = SetWeights("biped", gui_mod.WEIGHT_RANGE[1], 0.0, 0.0)
-
-    def last_weights() -> SetWeights:
-        return [c for c in app.mission.applied if isinstance(c, SetWeights)][-1]
-
-    _settled(app, lambda: last_weights() == expected
+    _settled(app, lambda: _last_weights(app) == expected
              and app.steps_per_s == gui_mod.SPEED_RANGE[1])
-    assert last_weights() == expected
+    assert _last_weights(app) == expected
     assert app.steps_per_s == gui_mod.SPEED_RANGE[1]
     app.panels.reset.value = True
     assert app.wait_idle()
     assert app.seed == 0 and app.error is None
-
-
-def _last_weights(app: ViserApp) -> SetWeights:
-    return [c for c in app.mission.applied if isinstance(c, SetWeights)][-1]
 
 
 def test_showing_a_command_never_undoes_an_edit_whose_callback_is_pending(
