@@ -727,7 +727,9 @@ def test_status_panel_fits_a_1600_px_window(browser) -> None:
         ARTIFACTS.mkdir(exist_ok=True)
         _close_notifications(page)
         _folder_screenshot(page, "Status", ARTIFACTS / "browser_status_1600.png")
-        _pause(page)
+        page.get_by_text("Pause", exact=True).click()
+        page.wait_for_function("() => /paused \\(5 steps\\/s chosen\\)/"
+                               ".test(document.body.innerText)", timeout=30_000)
         tables = page.evaluate(TABLES_JS)
         assert {t["name"] for t in tables} >= {"subjects", "tasks"}, tables
         for t in tables:
@@ -767,21 +769,6 @@ def test_status_panel_fits_a_1600_px_window(browser) -> None:
         page.close()
     finally:
         srv.kill()
-
-
-def _pause(page, attempts: int = 3) -> None:
-    """Click Pause until the status says paused, as a user would click again: on a loaded
-    machine the panel can move between Playwright's stability check and its click (the events
-    list grows while playing), and one CI run's click never paused the mission."""
-    for attempt in range(attempts):
-        page.get_by_text("Pause", exact=True).click()
-        try:
-            page.wait_for_function("() => /paused \\(5 steps\\/s chosen\\)/"
-                                   ".test(document.body.innerText)", timeout=15_000)
-            return
-        except sync_api.TimeoutError:
-            if attempt == attempts - 1:
-                raise
 
 
 def _close_notifications(page) -> None:
