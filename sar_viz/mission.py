@@ -92,8 +92,8 @@ class MissionOptions:
 
 class Mission:
     """A whole mission. Expensive pieces (the team MPC) are built once and survive `reset`
-    (which rebuilds only the MPC's block solvers, whose FATROP state would otherwise carry over:
-    a reset mission is the same as a new one, to the bit)."""
+    (which renews only the MPC's block solvers' state, FATROP's, which would otherwise carry
+    over: a reset mission is the same as a new one, to the bit)."""
 
     def __init__(self, scenario: Scenario, seed: int | None = None,
                  options: MissionOptions | None = None, *, mpc_processes: int = 1) -> None:

@@ -686,3 +686,36 @@ def test_nan_free_reference_figures(reference: dict[tuple[str, ...], dict[str, s
     for figures in reference.values():
         assert not math.isnan(float(figures["mean_belief_200"]))
         assert int(figures["steps_run"]) == 6
+
+
+def test_a_workers_kept_mission_measures_as_new_missions_do():
+    """A process resets its last run's mission for the next run of the same scenario and
+    options (`sweeps.measure`): every run's figures equal those of a new mission's run, seeds
+    repeated and interleaved; other options or another scenario get a mission of their own."""
+    from sar_viz.sweeps import measure as measure_mod
+
+    def figures(metrics: Any) -> dict[str, Any]:
+        row = dataclasses.asdict(measure_mod.RunMetrics.of(metrics, sc))
+        row.pop("tick_p50_ms")
+        return row
+
+    def new_mission(seed: int, options: MissionOptions) -> dict[str, Any]:
+        measure_mod._kept.mission = None
+        got = figures(measure_mod.measure(sc, options, seed, 40))
+        measure_mod._kept.mission = None
+        return got
+
+    sc = load_scenario("tiny")
+    plain, windless = MissionOptions(), MissionOptions(wind=False)
+    expected = {(seed, o.wind): new_mission(seed, o) for seed in (1, 2) for o in (plain, windless)}
+    measure_mod._kept.mission = None
+    seen = []
+    for seed, options in ((1, plain), (2, plain), (1, plain), (2, windless), (1, windless)):
+        got = figures(measure_mod.measure(sc, options, seed, 40))
+        assert got == expected[(seed, options.wind)], (seed, options)
+        seen.append(measure_mod._kept.mission)
+    assert seen[0] is seen[1] is seen[2]
+    assert seen[3] is not seen[2] and seen[4] is seen[3]
+    measure_mod.measure(load_scenario("paper_default"), plain, 1, 2)
+    assert measure_mod._kept.mission is not seen[4]
+    measure_mod._kept.mission = None

@@ -2,10 +2,17 @@
 
 A run's figures come from `summary.MissionMetrics` (their one definition) and depend only on
 (scenario, cell, seed).
+
+A process keeps the mission of its last run and resets it for the next run of the same
+scenario and options (`Mission.reset` gives what a new mission gives, to the bit: the tests'
+reset test): the MPC's block solvers, their layouts and the terrain windows' structures are
+built once per worker, not once per run (~0.5 s of a paper_default run's ~6 s).
 """
 
 from __future__ import annotations
 
+import pickle
+import threading
 from dataclasses import dataclass
 
 from sar_viz.config import Scenario
@@ -77,10 +84,36 @@ def measure(scenario: Scenario, options: MissionOptions, seed: int, steps: int) 
     """One mission with the loop every run uses: stop when complete or at `steps`, but step
     on past completion until step 200 so the paper's 200-step comparisons are measured, not
     padded (everyone searches once the subjects are home)."""
-    mission = Mission(scenario, seed=seed, options=options)
+    mission = _mission(scenario, options, seed)
     metrics = MissionMetrics(scenario)
-    drive(mission, StopRule(steps, min_steps=COMPARISON_STEPS), [metrics])
+    try:
+        drive(mission, StopRule(steps, min_steps=COMPARISON_STEPS), [metrics])
+    except BaseException:
+        _kept.mission, _kept.key = None, None  # a run that failed leaves nothing to reuse
+        raise
     return metrics
+
+
+_kept = threading.local()
+"""This thread's last mission (`.mission`) and the pickle of its (scenario, options) (`.key`):
+a threaded worker's runs never share a mission, and a thread's mission goes with it."""
+
+
+def _mission(scenario: Scenario, options: MissionOptions, seed: int) -> Mission:
+    """A mission of `scenario` and `options` at its start with `seed`: the last run's, reset,
+    when it was of the same scenario and options (compared by their pickles, so a scenario
+    that differs in any value gets a new mission), else a new one, kept for the next run."""
+    key = pickle.dumps((scenario, options))
+    mission: Mission | None = getattr(_kept, "mission", None)
+    if mission is not None and _kept.key == key:
+        mission.reset(seed)
+        return mission
+    if mission is not None:
+        mission.close()
+    _kept.mission, _kept.key = None, None  # a failed build keeps nothing
+    mission = Mission(scenario, seed=seed, options=options)
+    _kept.mission, _kept.key = mission, key
+    return mission
 
 
 def run_cell(task: Task) -> RunMetrics:

@@ -42,6 +42,7 @@ from sar_viz.kinds.dynamics import (
     quad_step_linear,
 )
 from sar_viz.planner.mpc import compiled as compiled_mod
+from sar_viz.planner.mpc.buffered import BufferedCall
 from sar_viz.planner.mpc.window import basis, fit_matrix
 
 BAND_PENALTY = 1e4
@@ -50,6 +51,10 @@ multiplier the band takes in practice), so a feasible instance solves as if the 
 and an infeasible start (bipeds too close) gives the fastest recovery instead of a failure."""
 SLACK_QUADRATIC = 1e2
 """Small quadratic slack weight: keeps the slack's curvature positive for IPOPT."""
+
+MAX_RENEWALS = 8
+"""Fresh solver states one loaded solver gives (`BlockNLP.renew`) before it is loaded again:
+each keeps its predecessors' memories held, about what one state costs (bounded RSS)."""
 
 SOLVERS = ("ipopt", "fatrop", "sqp_qrqp", "sqp_osqp", "rti_qrqp", "rti_osqp")
 """Solvers a block can use. `sqp_*`: CasADi's `sqpmethod` to convergence with that QP solver;
@@ -416,6 +421,11 @@ class BlockLayout:
         )
 
     @functools.cached_property
+    def terms_call(self) -> BufferedCall:
+        """`terms_fn` on numpy arrays (stateless, so one buffer serves every block)."""
+        return BufferedCall(self.terms_fn)
+
+    @functools.cached_property
     def nlp_text(self) -> str:
         """The NLP function serialized: what a compiled solver of it is keyed by and built
         from (`sar_viz.planner.mpc.compiled`)."""
@@ -585,8 +595,9 @@ class BlockNLP:
         The symbolic NLP (its layout, objective, rows and the terms' function) is taken from
         this process's `_LAYOUTS` when a block of this shape and these models was built before:
         it is a pure function of them. The solver is always new: FATROP carries state from one
-        solve to the next (`sar_viz.planner.mpc.pool`), so a fresh solver is what makes a
-        reset or a new mission start like the first one."""
+        solve to the next (`sar_viz.planner.mpc.pool`), so a fresh solver state is what makes
+        a reset or a new mission start like the first one (`renew` gives one to a built
+        solver)."""
         t0 = time.perf_counter()
         self.n_bipeds, self.n_quads = n_bipeds, n_quads
         self.models = models
@@ -602,8 +613,23 @@ class BlockNLP:
         self.stage_nx, self.stage_nu = layout.stage_nx, layout.stage_nu
         self.stage_ng = layout.stage_ng
         self.terms_fn = layout.terms_fn
+        self.terms_call = layout.terms_call
         self.solver = self._make_solver(solver, solver_options or {})
+        self._call = BufferedCall(self.solver, work_per_call=True)
+        """The solver on numpy arrays, its state carried from call to call as CasADi's own
+        call carries it (`sar_viz.planner.mpc.buffered`)."""
         self.build_ms = (time.perf_counter() - t0) * 1e3
+
+    def renew(self) -> bool:
+        """Give the solver a fresh state, as a newly built solver has, without building it
+        again (~0.2 s saved per shape and reset): the memory object that holds its state
+        (FATROP's among it) is kept taken, and the next solve starts in a new one
+        (`BufferedCall.hold`). False once `MAX_RENEWALS` are held: build a new `BlockNLP`
+        then (dropping this one frees them all)."""
+        if self._call.held >= MAX_RENEWALS:
+            return False
+        self._call.hold()
+        return True
 
     # -- solver ---------------------------------------------------------------------------------
     def _make_solver(self, solver: str, overrides: Mapping[str, object]) -> ca.Function:
@@ -637,23 +663,25 @@ class BlockNLP:
         p: np.ndarray,
         ubg: np.ndarray,
     ) -> SimpleNamespace:
-        """One call of the solver; raises RuntimeError as casadi does (e.g. NaN evaluations)."""
-        sol = self.solver(
-            x0=w0, p=p, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=ubg,
-            lam_x0=lam_x0, lam_g0=lam_g0,
-        )
+        """One call of the solver; raises RuntimeError as casadi does (e.g. NaN evaluations).
+
+        Through a `BufferedCall`: the arrays are the solver's inputs and outputs in place, with
+        no conversion to and from CasADi's DM (the same numbers, the same plans)."""
+        call = self._call
+        # nlpsol's inputs x0 p lbx ubx lbg ubg lam_x0 lam_g0; outputs x f g lam_x lam_g lam_p
+        w, _, g, lam_x, lam_g, _ = call(w0, p, self.lbw, self.ubw, self.lbg, ubg, lam_x0, lam_g0)
         try:
-            stats = self.solver.stats()
+            stats = call.stats()
         except RuntimeError:  # sqpmethod (3.8) cannot report a status its QP solver lacks
             stats = {"return_status": "unknown (no solver status)", "success": False}
         status = str(stats.get("return_status", "unknown"))
         if self.solver_name == "fatrop":  # FATROP reports its integer return flag
             status = _FATROP_STATUS.get(status, f"fatrop_return_{status}")
         return SimpleNamespace(
-            w=np.asarray(sol["x"]).ravel(),
-            g=np.asarray(sol["g"]).ravel(),
-            lam_x=np.asarray(sol["lam_x"]).ravel(),
-            lam_g=np.asarray(sol["lam_g"]).ravel(),
+            w=w,
+            g=g,
+            lam_x=lam_x,
+            lam_g=lam_g,
             status=status,
             iterations=int(stats.get("iter_count", 0)),
             converged=status in OK_STATUSES or bool(stats.get("success", False)),

@@ -176,8 +176,10 @@ class BlockSolvers:
         return self._nlps
 
     def fresh(self, shapes: Sequence[Shape] = ()) -> None:
-        """Drop every solver (and FATROP's state with it); build `shapes` now."""
-        self._nlps = {}
+        """Every solver in a fresh state, as if built anew (FATROP's state is dropped): each
+        built one renewed (`BlockNLP.renew`), or dropped once it cannot be; `shapes` built now
+        if they are not."""
+        self._nlps = {shape: nlp for shape, nlp in self._nlps.items() if nlp.renew()}
         for shape in shapes:
             self(shape)
 

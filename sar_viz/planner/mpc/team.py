@@ -417,8 +417,9 @@ class TeamMPC:
     def reset(self) -> None:
         """Forget the previous solutions and plans (the next solve is a cold start), and the
         solvers' own state: FATROP keeps some from one solve to the next
-        (`sar_viz.planner.mpc.pool`), so after solves every shape is built afresh (~0.5 s for
-        the three every mission needs; larger groups when they next occur), and a reset mission
+        (`sar_viz.planner.mpc.pool`), so after solves every shape's solver is renewed
+        (`BlockNLP.renew`: a fresh state without loading it again; every `MAX_RENEWALS`-th
+        reset loads it anew, ~0.5 s for the three every mission needs), and a reset mission
         is the same as a new one."""
         self._warm.clear()
         self._fallbacks.clear()
@@ -442,9 +443,7 @@ class TeamMPC:
         total = 0.0
         for blk in blocks:
             nlp = blk.nlp
-            terms, objective, lat_flat = (
-                np.asarray(v).ravel() for v in nlp.terms_fn(blk.w, blk.p)
-            )
+            terms, objective, lat_flat = nlp.terms_call(blk.w, blk.p)
             total += float(objective[0])
             lat = lat_flat.reshape(nlp.n_bipeds, self.horizon)
             block_costs: dict[int, dict[str, float]] = {}
