@@ -6,13 +6,15 @@ out=$1; shift
 trees=${*:?give the source trees to compare, e.g. /path/to/before /path/to/after}
 mkdir -p $out
 grep -E "^cpu " /proc/stat > $out/stat_start.txt
-for spec in "paper_default 200" "large_area 1000" "bench_scenarios/area_120x80.toml 1000" "huge_area 500"; do
+# SPECS: "scenario steps;scenario steps;..." (default: the four below); MPC: --mpc-processes
+IFS=';' read -ra specs <<< "${SPECS:-paper_default 200;large_area 1000;bench_scenarios/area_120x80.toml 1000;huge_area 500}"
+for spec in "${specs[@]}"; do
   set -- $spec
   label=$(basename $1 .toml)
   for tree in $trees; do
     tag=$(basename $tree)
     echo "$(date +%T) $label $tag"
-    (OPENBLAS_NUM_THREADS=1 PYTHONPATH=$tree ${PYTHON:-python} -m sar_viz.cli bench --scenario $1 --steps $2 --no-components --json > $out/${label}_${tag}.json 2> $out/${label}_${tag}.err)
+    (OPENBLAS_NUM_THREADS=1 PYTHONPATH=$tree ${PYTHON:-python} -m sar_viz.cli bench --scenario $1 --steps $2 --no-components --json ${MPC:+--mpc-processes $MPC} > $out/${label}_${tag}.json 2> $out/${label}_${tag}.err)
   done
 done
 grep -E "^cpu " /proc/stat > $out/stat_end.txt

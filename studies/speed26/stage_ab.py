@@ -1,0 +1,57 @@
+"""Two source trees against each other on one scenario, one process (`mpc_processes=1`): a
+stage of the records (`stage_ms`) and the wall-clock tick over steps 20..STEPS, in alternating
+pairs (the host is shared: compare the per-pair ratios); prints each run, the per-pair ratios
+and the medians.
+
+usage: python studies/speed26/stage_ab.py TREE_A TREE_B PAIRS STEPS [SCENARIO [STAGE]]
+(defaults large_area, mpc; each tree is put first on PYTHONPATH)"""
+import json
+import statistics
+import subprocess
+import sys
+
+A, B, pairs, steps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+scenario = sys.argv[5] if len(sys.argv) > 5 else "large_area"
+stage = sys.argv[6] if len(sys.argv) > 6 else "mpc"
+child = r'''
+import os, sys, json, time
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from sar_viz.mission import Mission
+from sar_viz.scenario import load_scenario
+m = Mission(load_scenario(sys.argv[2]), seed=0, mpc_processes=1)
+stage, tick = [], []
+for s in range(int(sys.argv[1])):
+    t0 = time.perf_counter(); r = m.step(); dt = (time.perf_counter() - t0) * 1e3
+    if s >= 20:
+        stage.append(r.stage_ms.get(sys.argv[3], float("nan"))); tick.append(dt)
+    if m.done:
+        break
+m.close()
+print(json.dumps({"stage": stage, "tick": tick}))
+'''
+
+
+def run(tree):
+    out = subprocess.run([sys.executable, "-c", child, str(steps), scenario, stage],
+                         capture_output=True, text=True,
+                         env={"PYTHONPATH": tree, "PATH": "/usr/bin:/bin", "HOME": "/root",
+                              "OPENBLAS_NUM_THREADS": "1"})
+    if out.returncode:
+        print(out.stderr[-2000:])
+        raise SystemExit(1)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+res = {A: [], B: []}
+for i in range(pairs):
+    for t in ((A, B) if i % 2 == 0 else (B, A)):
+        r = run(t)
+        res[t].append({k: statistics.median(v) for k, v in r.items()})
+        print(t, f"{stage} p50 {res[t][-1]['stage']:.2f} tick p50 {res[t][-1]['tick']:.2f}",
+              flush=True)
+for key in ("stage", "tick"):
+    ratios = [b[key] / a[key] for a, b in zip(res[A], res[B])]
+    print(f"SUMMARY {stage if key == 'stage' else 'tick'}: "
+          f"A {statistics.median(r[key] for r in res[A]):.2f} ms, "
+          f"B {statistics.median(r[key] for r in res[B]):.2f} ms, B/A per pair "
+          + " ".join(f"{x:.2f}" for x in ratios) + f", median {statistics.median(ratios):.2f}")
