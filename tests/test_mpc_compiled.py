@@ -59,6 +59,21 @@ def test_a_shape_compiles_in_the_background_and_the_next_build_loads_it(monkeypa
     assert (folder / compiled.BLOB).stat().st_mtime_ns == blob_mtime  # loaded, not rebuilt
 
 
+def test_a_reset_takes_a_solver_compiled_since_the_mission_was_built(monkeypatch, cache):
+    """A reset renews a solver's state instead of loading it again (`BlockNLP.renew`), but a
+    solver in the virtual machine whose compiled twin has reached the cache since is refused,
+    so that the reset builds the block anew, on the compiled solver."""
+    sc = load_scenario("tiny")
+    models = BlockModels.for_team(sc.mpc, sc.biped, sc.quadrotor)
+    _use(monkeypatch, cache, "off")
+    in_vm = BlockNLP(0, 1, models, sc.mpc.solver)
+    assert not in_vm.compiled and in_vm.renew()  # nothing to load while the cache is off
+    _use(monkeypatch, cache, "wait")
+    loaded = BlockNLP(0, 1, models, sc.mpc.solver)  # compiled now if it was not yet
+    assert loaded.compiled and loaded.renew()
+    assert not in_vm.renew()
+
+
 def test_a_mission_on_compiled_solvers_has_the_same_records_to_the_bit(monkeypatch, cache):
     """tiny, 60 steps: every block of every shape on compiled solvers, against the virtual
     machine's; then a reset of the compiled mission (fresh compiled solvers) against a new

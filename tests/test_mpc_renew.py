@@ -125,3 +125,13 @@ def test_a_buffered_call_gives_what_casadis_call_gives_structural_zeros_included
         assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
     with pytest.raises(ValueError, match="input sizes"):
         call(np.zeros(2), np.zeros(2))
+
+
+def test_blocks_of_one_layout_keep_buffers_of_their_own(recorded):
+    """A layout is shared by every mission of a process (`BlockLayout.cached`) and missions may
+    step in different threads (the server builds one while another steps); a buffer holds the
+    pointers of the call under way, so each block has its own."""
+    mission, jobs = recorded
+    a, b = _new(mission, jobs[0].shape), _new(mission, jobs[0].shape)
+    assert a.terms_fn is b.terms_fn
+    assert a.terms_call is not b.terms_call and a._call is not b._call

@@ -421,11 +421,6 @@ class BlockLayout:
         )
 
     @functools.cached_property
-    def terms_call(self) -> BufferedCall:
-        """`terms_fn` on numpy arrays (stateless, so one buffer serves every block)."""
-        return BufferedCall(self.terms_fn)
-
-    @functools.cached_property
     def nlp_text(self) -> str:
         """The NLP function serialized: what a compiled solver of it is keyed by and built
         from (`sar_viz.planner.mpc.compiled`)."""
@@ -613,7 +608,9 @@ class BlockNLP:
         self.stage_nx, self.stage_nu = layout.stage_nx, layout.stage_nu
         self.stage_ng = layout.stage_ng
         self.terms_fn = layout.terms_fn
-        self.terms_call = layout.terms_call
+        self.terms_call = BufferedCall(layout.terms_fn)
+        """`terms_fn` on numpy arrays; this block's own buffer (a layout is shared by the
+        missions of a process, which may step in different threads)."""
         self.solver = self._make_solver(solver, solver_options or {})
         self._call = BufferedCall(self.solver, work_per_call=True)
         """The solver on numpy arrays, its state carried from call to call as CasADi's own
@@ -624,12 +621,20 @@ class BlockNLP:
         """Give the solver a fresh state, as a newly built solver has, without building it
         again (~0.2 s saved per shape and reset): the memory object that holds its state
         (FATROP's among it) is kept taken, and the next solve starts in a new one
-        (`BufferedCall.hold`). False once `MAX_RENEWALS` are held: build a new `BlockNLP`
-        then (dropping this one frees them all)."""
+        (`BufferedCall.hold`). False once `MAX_RENEWALS` are held, or when this solver runs
+        in the virtual machine and its compiled twin has reached the cache since: build a new
+        `BlockNLP` then (dropping this one frees the held memories)."""
         if self._call.held >= MAX_RENEWALS:
             return False
+        if not self.compiled and self._may_compile() and compiled_mod.COMPILED.cached(
+                self._plugin, self._layout.nlp_text, self._opts):
+            return False  # compiled since this was built: a new BlockNLP loads it
         self._call.hold()
         return True
+
+    def _may_compile(self) -> bool:
+        return (compiled_mod.policy() != "off"
+                and self.n_bipeds <= compiled_mod.MAX_COMPILED_BIPEDS)
 
     # -- solver ---------------------------------------------------------------------------------
     def _make_solver(self, solver: str, overrides: Mapping[str, object]) -> ca.Function:
@@ -646,8 +651,9 @@ class BlockNLP:
             opts.update(overrides)
             plugin = "ipopt" if solver == "ipopt" else "sqpmethod"
         compiled = None
+        self._plugin, self._opts = plugin, opts
         # checked here too so that with the cache off the NLP is not even serialized
-        if compiled_mod.policy() != "off" and self.n_bipeds <= compiled_mod.MAX_COMPILED_BIPEDS:
+        if self._may_compile():
             compiled = compiled_mod.COMPILED.solver(plugin, self._layout.nlp_text, opts)
         self.compiled = compiled is not None
         """The solver is the compiled one."""

@@ -133,6 +133,10 @@ class CompiledSolvers:
                 self._worker.start()
         return None
 
+    def cached(self, plugin: str, nlp_text: str, options: Mapping[str, Any]) -> bool:
+        """The compiled solver of this NLP and options is in the cache (nothing is loaded)."""
+        return (cache_dir() / solver_key(nlp_text, plugin, options) / BLOB).is_file()
+
     def _load(self, key: str, folder: Path) -> ca.Function | None:
         # read again each time (the page cache keeps it): a blob is 1-60 MB of text
         try:

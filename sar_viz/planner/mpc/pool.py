@@ -161,7 +161,8 @@ class BlockSolvers:
         self._models, self._solver, self._options = models, solver, dict(options)
         self._nlps: dict[Shape, BlockNLP] = {}
         self.builds: Counter[Shape] = Counter()
-        """How often each shape was built (once, and again after each `fresh`)."""
+        """How often each shape was built (once, and again after a `fresh` whose renewal it
+        refused: `BlockNLP.renew`)."""
 
     def __call__(self, shape: Shape) -> BlockNLP:
         nlp = self._nlps.get(shape)
