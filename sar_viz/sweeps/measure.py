@@ -5,8 +5,8 @@ A run's figures come from `summary.MissionMetrics` (their one definition) and de
 
 A process keeps the mission of its last run and resets it for the next run of the same
 scenario and options (`Mission.reset` gives what a new mission gives, to the bit: the tests'
-reset test): the MPC's block solvers, their layouts and the terrain windows' structures are
-built once per worker, not once per run (~0.5 s of a paper_default run's ~6 s).
+reset test): the planner, with the MPC's block solvers and their layouts, is built once for
+consecutive runs of one cell, not for every run (~0.5 s of a paper_default run's ~6 s).
 """
 
 from __future__ import annotations

@@ -66,10 +66,11 @@ class BufferedCall:
         for i, r in enumerate(raw):
             buf.set_res(i, r)
         buf._eval()  # the arrays above stay referenced until here: the buffer holds pointers
-        try:
-            self._stats = buf.stats()
-        except RuntimeError as exc:  # sqpmethod (3.8) cannot report a status its QP lacks
-            self._stats = exc
+        if self._buffer is None:  # read now: this call's buffer and its stats go with it
+            try:
+                self._stats = buf.stats()
+            except RuntimeError as exc:  # sqpmethod (3.8) cannot report a status its QP lacks
+                self._stats = exc
         if buf.ret() != 0:
             raise RuntimeError(f"Evaluation failed ({self._fn.name()}, flag {buf.ret()})")
         return [r if nz is None else _scatter(r, numel, nz)
@@ -78,6 +79,9 @@ class BufferedCall:
     def stats(self) -> dict[str, Any]:
         """The statistics of the last evaluation (a solver's status, iterations); raises the
         RuntimeError CasADi raised when it had none."""
+        if self._buffer is not None:  # a kept buffer keeps its last call's stats
+            kept: dict[str, Any] = self._buffer.stats()
+            return kept
         if isinstance(self._stats, RuntimeError):
             raise self._stats
         return self._stats
