@@ -284,3 +284,138 @@ def test_a_subject_that_cannot_be_drawn_clear_of_the_starts_is_a_clear_error(pap
     s = dataclasses.replace(paper, subjects=(SubjectConfig("S1", "S1", None, 0),))
     with pytest.raises(ValueError, match="could not draw subject S1 8 m from every robot"):
         draw_subject_positions(s, [((1.5, 1.5), 1.0)], np.random.default_rng(0))
+
+
+# --- the ground truth by map tiles (sar_viz.simulator.hill_tiles) ---------------------------
+
+MANY = MapConfig(size_m=(120.0, 90.0), rescue_xy_m=(110.0, 80.0))
+"""A map with enough hills and ridges for the tiles to cull (hills of 0.6-3 m, ridges up to
+0.9 of the map's side, one of zero length, explicit ones partly off the map)."""
+
+
+@pytest.fixture(scope="module")
+def many_features():
+    cfg = dataclasses.replace(
+        FLAT, tilt=(0.01, -0.02), n_random_hills=400, hill_width_m=(0.6, 3.0),
+        hill_height_m=(-1.5, 2.5), n_random_ridges=12, seed=11,
+        hills=(HillConfig(center_m=(-3.0, 40.0), height_m=2.0, width_m=2.0),),
+        ridges=(RidgeConfig(start_m=(5.0, 5.0), end_m=(110.0, 85.0), height_m=0.7, width_m=1.0),
+                RidgeConfig(start_m=(60.0, 30.0), end_m=(60.0, 30.0), height_m=0.5,
+                            width_m=1.2)))
+    return ProceduralTerrain(cfg, MANY)
+
+
+def _brute_force(terrain, pts):
+    """Every hill and ridge at every point, written out again: the elevation and gradient."""
+    z = terrain.config.base_m + pts @ np.asarray(terrain.config.tilt)
+    g = np.tile(np.asarray(terrain.config.tilt, dtype=float), (len(pts), 1))
+    for h in terrain.hills:
+        d = pts - np.asarray(h.center_m)
+        b = h.height_m * np.exp(-np.sum(d**2, axis=1) / (2 * h.width_m**2))
+        z = z + b
+        g -= (b / h.width_m**2)[:, None] * d
+    for r in terrain.ridges:
+        a, ab = np.asarray(r.start_m), np.subtract(r.end_m, r.start_m)
+        L2 = float(ab @ ab)
+        t = np.clip((pts - a) @ ab / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(pts))
+        d = pts - a - t[:, None] * ab
+        b = r.height_m * np.exp(-np.sum(d**2, axis=1) / (2 * r.width_m**2))
+        z = z + b
+        g -= (b / r.width_m**2)[:, None] * d
+    return z, g
+
+
+def test_tiled_ground_truth_matches_every_feature_to_round_off(many_features):
+    terrain = many_features
+    assert terrain._hill_lists is not None and terrain._ridge_lists is not None
+    # the tiles cull: a point sees a fraction of the hills
+    assert terrain._hill_lists.lists.shape[1] < 0.5 * len(terrain.hills)
+    rng = np.random.default_rng(3)
+    pts = np.vstack([rng.uniform(0.0, MANY.size_m, (4000, 2)),
+                     [[0.0, 0.0], [120.0, 90.0], [120.0, 0.0], [0.0, 90.0], [64.0, 90.0]],
+                     # off the map: every feature, as without tiles
+                     [[-0.5, 10.0], [121.0, 45.0], [30.0, -2.0], [200.0, 300.0]]])
+    z, g = terrain.elevation_and_gradient(pts)
+    z_ref, g_ref = _brute_force(terrain, pts)
+    assert np.abs(z).max() > 1.0 and np.abs(g).max() > 0.5  # a rough terrain
+    np.testing.assert_allclose(z, z_ref, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(terrain.elevation(pts), z)
+    # a query too small for the tiles to pay (one point) takes every feature: the same values
+    for q in pts[::400]:
+        z1, g1 = terrain.elevation_and_gradient(q[None, :])
+        np.testing.assert_allclose(z1, z_ref[pts[:, 0] == q[0]][:1], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(g1, g_ref[pts[:, 0] == q[0]][:1], rtol=0, atol=1e-13)
+
+
+def test_every_tile_lists_each_feature_that_reaches_it(many_features):
+    """Brute force over each tile: a hill or ridge left out of a tile's list adds less than
+    TAIL_BOUND_M / N anywhere on a dense grid of that tile (its edges included)."""
+    from sar_viz.simulator.hill_tiles import TAIL_BOUND_M
+
+    terrain = many_features
+    grid = terrain._grid
+    u = np.linspace(0.0, 1.0, 9)
+    for lists, features in ((terrain._hill_lists, terrain.hills),
+                            (terrain._ridge_lists, terrain.ridges)):
+        bound = TAIL_BOUND_M / len(features)
+        kept = 0
+        for j in range(grid.ny):
+            x_lo, x_hi, y_lo, y_hi = grid.row(j)
+            for i in range(grid.nx):
+                gx, gy = np.meshgrid(x_lo[i] + u * (x_hi[i] - x_lo[i]), y_lo + u * (y_hi - y_lo))
+                pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+                listed = set(lists.lists[j * grid.nx + i].tolist()) - {lists.pad}
+                kept += len(listed)
+                for f, feat in enumerate(features):
+                    if f in listed:
+                        continue
+                    if isinstance(feat, HillConfig):
+                        d2 = np.sum((pts - np.asarray(feat.center_m)) ** 2, axis=1)
+                    else:
+                        a, ab = np.asarray(feat.start_m), np.subtract(feat.end_m, feat.start_m)
+                        L2 = float(ab @ ab)
+                        t = np.clip((pts - a) @ ab / L2, 0, 1) if L2 > 0 else np.zeros(len(pts))
+                        d2 = np.sum((pts - a - t[:, None] * ab) ** 2, axis=1)
+                    worst = abs(feat.height_m) * np.exp(-d2.min() / (2 * feat.width_m**2))
+                    assert worst < bound, (j, i, f)
+        assert kept < 0.5 * len(features) * grid.nx * grid.ny  # and most are left out
+
+
+def test_terrain_without_enough_features_is_evaluated_in_full(paper):
+    """paper_default's 9 hills all reach every tile of its 20 m map: no lists, every hill at
+    every point, as before the tiles."""
+    terrain = ProceduralTerrain(paper.terrain, paper.map)
+    assert terrain._grid is None
+    pts = np.random.default_rng(4).uniform(0.0, 20.0, (500, 2))
+    z_ref, g_ref = _brute_force(terrain, pts)
+    np.testing.assert_allclose(terrain.elevation(pts), z_ref, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(terrain.gradient(pts), g_ref, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["paper_default", "large_area"])
+def test_a_teams_sensing_in_one_evaluation_equals_one_call_per_robot(name):
+    """Simulator.sense measures every robot's points at once; World.sense_terrain one robot
+    at a time: the same rng stream gives the same points and elevations, to the bit."""
+    from sar_viz.simulator.simulator import Simulator
+
+    sc = load_scenario(name)
+    rng_world = np.random.default_rng(0)
+    world = World(sc, draw_belief_points(sc, rng_world), rng_world)
+    sim = Simulator(sc, world)
+    tasks = {r.id: "search" for r in sc.robots}
+    for step in range(3):
+        got = sim.sense(step, tasks, set(), np.random.default_rng(step))
+        rng = np.random.default_rng(step)
+        xs, zs = [], []
+        for robot in sim.robots.values():
+            sensing = robot.profile.sensing(sc)
+            if step % sensing.terrain_every_steps == 0:
+                x, z = world.sense_terrain(robot.xy, robot.kind, rng,
+                                           sim.footprint_radius_m(robot.id))
+                xs.append(x)
+                zs.append(z)
+            world.no_subject_samples(robot.xy, robot.kind, rng)
+        assert len(xs) > 1
+        np.testing.assert_array_equal(got.terrain_xy, np.concatenate(xs))
+        np.testing.assert_array_equal(got.terrain_z, np.concatenate(zs))

@@ -126,25 +126,31 @@ class Simulator:
         the position of a subject it has not detected; one inside the footprint is detected).
         """
         xs: list[FloatArray] = []
-        zs: list[FloatArray] = []
+        noise: list[FloatArray] = []
         clear: list[FloatArray] = []
         detections: list[tuple[str, str]] = []
-        unknown = {sid: self.subjects[sid].hide_xy for sid in self.subjects if sid in hidden}
+        unknown_ids = tuple(sid for sid in self.subjects if sid in hidden)
+        unknown_xy = np.array([self.subjects[sid].hide_xy[:2] for sid in unknown_ids],
+                              dtype=float).reshape(-1, 2)
         for robot in self.robots.values():
             sensing = robot.profile.sensing(self.scenario)
             if step % sensing.terrain_every_steps == 0 and (
                 not sensing.terrain_tasks or tasks[robot.id] in sensing.terrain_tasks
             ):
-                pxy, pz = self.world.sense_terrain(robot.xy, robot.kind, rng,
-                                                   self.footprint_radius_m(robot.id))
+                pxy, pn = self.world.draw_terrain_samples(robot.xy, robot.kind, rng,
+                                                          self.footprint_radius_m(robot.id))
                 xs.append(pxy)
-                zs.append(pz)
+                noise.append(pn)
             clear.append(self.world.no_subject_samples(robot.xy, robot.kind, rng))
-            for sid in self.world.detect_subjects(robot.xy, robot.kind, unknown):
+            for sid in self.world.detect_among(robot.xy, robot.kind, unknown_ids, unknown_xy):
                 detections.append((robot.id, sid))
+        # every robot's points measured in one evaluation of the ground truth (the draws above
+        # are in `sense_terrain`'s order: the same points and noise as one call per robot)
+        terrain_xy = np.concatenate(xs) if xs else np.zeros((0, 2))
         return Measurements(
-            terrain_xy=np.concatenate(xs) if xs else np.zeros((0, 2)),
-            terrain_z=np.concatenate(zs) if zs else np.zeros(0),
+            terrain_xy=terrain_xy,
+            terrain_z=(self.world.measure_elevations(terrain_xy, np.concatenate(noise)) if xs
+                       else np.zeros(0)),
             clear_xy=np.concatenate(clear).reshape(-1, 2),
             detections=tuple(detections),
         )

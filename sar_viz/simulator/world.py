@@ -30,6 +30,7 @@ from sar_viz.geo.areas import Area, areas_of, contains
 from sar_viz.geo.surface import GridSurface, load_map_surface
 from sar_viz.grids import flat_points
 from sar_viz.kinds import profile
+from sar_viz.simulator.hill_tiles import TileGrid, TileLists, rectangle_distance, segment_distance
 
 __all__ = [
     "BELIEF_MARGIN_FRACTION",
@@ -43,9 +44,16 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 RIDGE_LENGTH_FRACTION = (0.25, 0.5)
 """Random ridges are this fraction of the map's smaller side long."""
+
+
+TILED_MIN_WORK = 512
+"""A query of fewer points x features than this takes every feature: looking up the tiles costs
+more than it saves (measured, one gradient per robot and step: large_area's 233 features x 1.26
+with tiles, huge_area's 1018 x 0.85)."""
 
 
 class ProceduralTerrain:
@@ -83,6 +91,23 @@ class ProceduralTerrain:
         self._ridge_len2 = np.sum(self._ridge_ab**2, axis=1)
         self._ridge_h = np.array([r.height_m for r in self.ridges], dtype=float)
         self._ridge_w2 = np.array([r.width_m for r in self.ridges], dtype=float) ** 2
+        self._build_tiles((float(size[0]), float(size[1])), ridge_b)
+
+    def _build_tiles(self, size: tuple[float, float], ridge_b: FloatArray) -> None:
+        """Per-tile lists of the hills and of the ridges that reach each tile (`hill_tiles`),
+        where they cull; and the tables they gather from, each with a last row of zero height
+        (the lists' pad: its bump is exactly 0)."""
+        grid = TileGrid(size)
+        self._hill_lists = TileLists.build(grid, rectangle_distance(self._hill_c),
+                                           self._hill_h, self._hill_w2)
+        self._ridge_lists = TileLists.build(grid, segment_distance(self._ridge_a, ridge_b),
+                                            self._ridge_h, self._ridge_w2)
+        self._grid = grid if self._hill_lists or self._ridge_lists else None
+        self._hill_table = np.vstack([
+            np.column_stack([self._hill_c, self._hill_h, self._hill_w2]), [[0.0, 0.0, 0.0, 1.0]]])
+        self._ridge_table = np.vstack([
+            np.column_stack([self._ridge_a, self._ridge_ab, self._ridge_len2, self._ridge_h,
+                             self._ridge_w2]), [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]]])
 
     def elevation_and_gradient(self, xy: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Elevation (...,) [m] and its gradient (..., 2) [m/m] at points of shape (..., 2)."""
@@ -90,27 +115,77 @@ class ProceduralTerrain:
 
     def _evaluate(self, xy: ArrayLike, with_gradient: bool) -> tuple[FloatArray, FloatArray]:
         """The elevation and, if asked, its gradient (else only the tilt's part, which no
-        caller reads): the sensors read only the elevation and skip the gradient's einsums."""
+        caller reads): the sensors read only the elevation and skip the gradient's einsums.
+
+        On the map, with tiles, each point takes only its tile's hills and ridges (the rest
+        add less than `hill_tiles.TAIL_BOUND_M`); off it, without tiles, or for a query
+        smaller than TILED_MIN_WORK, every one."""
         p, lead = flat_points(xy)
+        if self._grid is None or len(p) * (len(self.hills) + len(self.ridges)) < TILED_MIN_WORK:
+            z, grad = self._evaluate_points(p, with_gradient, None)
+        else:
+            on = self._grid.covers(p)
+            if on.all():
+                z, grad = self._evaluate_points(p, with_gradient, self._grid.tile_of(p))
+            else:
+                z, grad = np.empty(len(p)), np.empty((len(p), 2))
+                z[on], grad[on] = self._evaluate_points(p[on], with_gradient,
+                                                        self._grid.tile_of(p[on]))
+                z[~on], grad[~on] = self._evaluate_points(p[~on], with_gradient, None)
+        return z.reshape(lead), grad.reshape(lead + (2,))
+
+    def _evaluate_points(self, p: FloatArray, with_gradient: bool, tile: IntArray | None
+                         ) -> tuple[FloatArray, FloatArray]:
+        """`_evaluate` on points (k, 2), each against its tile's lists (`tile`, where there
+        are lists) or against every hill and ridge (None)."""
         z = self.config.base_m + p @ self._tilt
         grad = np.broadcast_to(self._tilt, p.shape).copy()
+        g = grad if with_gradient else None
         if len(self.hills):
-            diff = p[:, None, :] - self._hill_c[None, :, :]  # (k, H, 2)
-            bump = self._hill_h * np.exp(-np.sum(diff**2, axis=2) / (2.0 * self._hill_w2))
-            z = z + bump.sum(axis=1)
-            if with_gradient:
-                grad -= np.einsum("kh,khd->kd", bump / self._hill_w2, diff)
+            z = z + self._hills(p, tile, g)
         if len(self.ridges):
+            z = z + self._ridges(p, tile, g)
+        return z, grad
+
+    def _hills(self, p: FloatArray, tile: IntArray | None, grad: FloatArray | None
+               ) -> FloatArray:
+        """The hills' bumps summed at the points p (k, 2); their gradients subtracted from
+        `grad` (k, 2) in place if given."""
+        if tile is None or self._hill_lists is None:
+            c, h, w2 = self._hill_c[None, :, :], self._hill_h, self._hill_w2  # (1, H, ...)
+        else:
+            rows = self._hill_table[self._hill_lists.lists[tile]]  # (k, M, 4)
+            c, h, w2 = rows[..., :2], rows[..., 2], rows[..., 3]
+        diff = p[:, None, :] - c  # (k, H, 2)
+        bump = h * np.exp(-np.sum(diff**2, axis=2) / (2.0 * w2))
+        if grad is not None:
+            grad -= np.einsum("kh,khd->kd", bump / w2, diff)
+        out: FloatArray = bump.sum(axis=1)
+        return out
+
+    def _ridges(self, p: FloatArray, tile: IntArray | None, grad: FloatArray | None
+                ) -> FloatArray:
+        """As `_hills`, for the ridges: the distance is to each ridge's spine segment."""
+        if tile is None or self._ridge_lists is None:
             rel = p[:, None, :] - self._ridge_a[None, :, :]  # (k, R, 2)
-            safe_len2 = np.where(self._ridge_len2 > 0.0, self._ridge_len2, 1.0)
-            t = np.clip(np.einsum("krd,rd->kr", rel, self._ridge_ab) / safe_len2, 0.0, 1.0)
-            t = np.where(self._ridge_len2 > 0.0, t, 0.0)  # a zero-length ridge is a hill
-            diff = rel - t[:, :, None] * self._ridge_ab[None, :, :]  # p - proj(p)
-            bump = self._ridge_h * np.exp(-np.sum(diff**2, axis=2) / (2.0 * self._ridge_w2))
-            z = z + bump.sum(axis=1)
-            if with_gradient:
-                grad -= np.einsum("kr,krd->kd", bump / self._ridge_w2, diff)
-        return z.reshape(lead), grad.reshape(lead + (2,))
+            ab, len2 = self._ridge_ab, self._ridge_len2
+            h, w2 = self._ridge_h, self._ridge_w2
+            safe_len2 = np.where(len2 > 0.0, len2, 1.0)
+            t = np.clip(np.einsum("krd,rd->kr", rel, ab) / safe_len2, 0.0, 1.0)
+            ab = ab[None, :, :]
+        else:
+            rows = self._ridge_table[self._ridge_lists.lists[tile]]  # (k, M, 7)
+            rel = p[:, None, :] - rows[..., :2]
+            ab, len2, h, w2 = rows[..., 2:4], rows[..., 4], rows[..., 5], rows[..., 6]
+            safe_len2 = np.where(len2 > 0.0, len2, 1.0)
+            t = np.clip(np.einsum("krd,krd->kr", rel, ab) / safe_len2, 0.0, 1.0)
+        t = np.where(len2 > 0.0, t, 0.0)  # a zero-length ridge is a hill
+        diff = rel - t[:, :, None] * ab  # p - proj(p)
+        bump = h * np.exp(-np.sum(diff**2, axis=2) / (2.0 * w2))
+        if grad is not None:
+            grad -= np.einsum("kr,krd->kd", bump / w2, diff)
+        out: FloatArray = bump.sum(axis=1)
+        return out
 
     def elevation(self, xy: ArrayLike) -> FloatArray:
         """True elevation [m] at points of shape (..., 2) -> (...)."""
@@ -411,11 +486,25 @@ class World:
         `radius_m` (default: the kind's nominal footprint, 1.5 m biped, 3 m quadrotor) inside the
         map, each with Gaussian noise of std terrain_noise_std_m.
         """
+        xy, noise = self.draw_terrain_samples(robot_xy, kind, rng, radius_m)
+        return xy, self.measure_elevations(xy, noise)
+
+    def draw_terrain_samples(
+        self, robot_xy: ArrayLike, kind: str, rng: np.random.Generator,
+        radius_m: float | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The random part of `sense_terrain`, in its order: the points (k, 2), then their
+        standard-normal noise draws (k,). A team's points are then measured together
+        (`measure_elevations`): one evaluation of the ground truth, not one per robot."""
         n = profile(kind).sensing(self.scenario).terrain_samples
         radius = self.terrain_radius_m(kind) if radius_m is None else radius_m
         xy = sample_disk_in_map(robot_xy, radius, n, self.map.size_m, rng)
-        z = self.terrain.elevation(xy) + self.sensing.terrain_noise_std_m * rng.standard_normal(n)
-        return xy, z
+        return xy, rng.standard_normal(n)
+
+    def measure_elevations(self, xy: FloatArray, noise: FloatArray) -> FloatArray:
+        """Noisy elevations [m] at points (k, 2) from standard-normal draws (k,)."""
+        z: FloatArray = self.terrain.elevation(xy) + self.sensing.terrain_noise_std_m * noise
+        return z
 
     def detect_subjects(
         self,
@@ -428,15 +517,22 @@ class World:
         `subjects` maps id -> current (x, y); default: the true initial positions. Pass only
         the subjects that can still be found (e.g. not yet found ones) to get only those.
         """
-        radius = self.detect_radius_m(kind)
-        robot = np.asarray(robot_xy, dtype=float).reshape(-1)[:2]
         if subjects is None:
             subjects = dict(zip(self.subject_ids, self.subject_positions, strict=True))
-        return [
-            sid
-            for sid, pos in subjects.items()
-            if float(np.hypot(*(np.asarray(pos, dtype=float)[:2] - robot))) <= radius
-        ]
+        ids = tuple(subjects)
+        xy = np.array([np.asarray(p, dtype=float).reshape(-1)[:2] for p in subjects.values()],
+                      dtype=float).reshape(-1, 2)
+        return self.detect_among(robot_xy, kind, ids, xy)
+
+    def detect_among(self, robot_xy: ArrayLike, kind: str, ids: Sequence[str],
+                     xy: FloatArray) -> list[str]:
+        """`detect_subjects` for subjects given as ids and positions (n, 2): a team's sensing
+        builds the array once a step, not once per robot."""
+        radius = self.detect_radius_m(kind)
+        robot = np.asarray(robot_xy, dtype=float).reshape(-1)[:2]
+        d = xy - robot
+        near = np.hypot(d[:, 0], d[:, 1]) <= radius
+        return [sid for sid, hit in zip(ids, near, strict=True) if hit]
 
     def no_subject_samples(
         self,
