@@ -198,3 +198,37 @@ def test_grid_average_mean_and_grid_std_equal_pointwise_predictions():
             gp.remove([0, 5, 9])
     empty = GaussianProcess(1.75, 1.0, 0.01, prior_mean=0.2)
     assert empty.grid_average_mean(xs, ys) == 0.2
+
+
+def test_grid_average_mean_kept_per_point_equals_a_fresh_sum_to_the_bit():
+    """The per-point axis means kept across adds, removes, a refit, another grid and another
+    lengthscale give what the formula gives on the data from scratch, to the bit."""
+    rng = np.random.default_rng(5)
+    gp = GaussianProcess(1.75, 0.3**2, 0.1**2, prior_mean="data")
+    gp.fit(rng.uniform(0, 20, (80, 2)), rng.uniform(0, 1, 80))
+    xs = (np.arange(40) + 0.5) * 0.5
+    ys = (np.arange(40) + 0.5) * 0.5
+
+    def fresh(xs, ys):
+        X = gp.X
+        ex = np.exp((xs[None, :] - X[:, :1]) ** 2 * (-0.5 / gp.lengthscale**2)).mean(axis=1)
+        ey = np.exp((ys[None, :] - X[:, 1:]) ** 2 * (-0.5 / gp.lengthscale**2)).mean(axis=1)
+        return float(gp.mean_value + np.sum(gp.signal_var * gp.alpha * ex * ey))
+
+    for step in range(12):
+        assert gp.grid_average_mean(xs, ys) == fresh(xs, ys), step
+        if step % 3 == 0:
+            gp.add(rng.uniform(0, 20, (5, 2)), rng.uniform(0, 1, 5))
+        elif step % 3 == 1:
+            gp.remove(rng.choice(gp.n, 4, replace=False))
+        else:
+            gp.add(rng.uniform(0, 20, (1, 2)), rng.uniform(0, 1, 1))
+            gp.remove([gp.n - 1, 0])
+    other = xs[::2] + 0.1
+    assert gp.grid_average_mean(other, ys) == fresh(other, ys)
+    assert gp.grid_average_mean(xs, ys) == fresh(xs, ys)
+    gp.fit(rng.uniform(0, 20, (30, 2)), rng.uniform(0, 1, 30))
+    assert gp.grid_average_mean(xs, ys) == fresh(xs, ys)
+    gp.lengthscale = 2.5  # what fit_hyperparameters does before it refactorizes
+    gp.fit(gp.X, gp.y)
+    assert gp.grid_average_mean(xs, ys) == fresh(xs, ys)

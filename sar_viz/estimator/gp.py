@@ -35,6 +35,7 @@ incremental updates stay equal to a batch fit: we keep beta_y = L^{-1} y and bet
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -132,6 +133,32 @@ def _neg_lml(
     return -lml, -np.asarray(grads)
 
 
+class _AxisMeans:
+    """Per data point, the means over a grid's axes of its axis factors (`grid_average_mean`),
+    in the order of the data array `X` they were computed for."""
+
+    def __init__(self, X: NDArray[np.float64], ex: NDArray[np.float64],
+                 ey: NDArray[np.float64]) -> None:
+        self.X, self.ex, self.ey = X, ex, ey
+
+    def kept(self, rows: NDArray[np.int64], X_kept: NDArray[np.float64]) -> _AxisMeans:
+        """After a removal: the rows kept (X_kept is X[rows])."""
+        return _AxisMeans(X_kept, self.ex[rows], self.ey[rows])
+
+    def extended(self, X: NDArray[np.float64], xs: NDArray[np.float64],
+                 ys: NDArray[np.float64],
+                 factors: Callable[[NDArray[np.float64], NDArray[np.float64]],
+                                   NDArray[np.float64]]) -> _AxisMeans | None:
+        """For data X that appended rows to self.X (what `add` does), or None if X is
+        another data set."""
+        m = self.X.shape[0]
+        if X.shape[0] < m or not np.array_equal(X[:m], self.X):
+            return None
+        new = X[m:]
+        return _AxisMeans(X, np.concatenate([self.ex, factors(new[:, 0], xs).mean(axis=1)]),
+                          np.concatenate([self.ey, factors(new[:, 1], ys).mean(axis=1)]))
+
+
 class GaussianProcess:
     """Exact GP regression, RBF kernel, 2-D inputs, incremental add / remove."""
 
@@ -183,6 +210,7 @@ class GaussianProcess:
         self._alpha: NDArray[np.float64] | None = np.zeros(0)
         self._grids = TrackedGridVariances(self.lengthscale, self.signal_var,
                                            self.max_tracked_grids)
+        self._axis_means: dict[tuple[bytes, float], _AxisMeans] = {}
         # Two reusable flat buffers for the factor (ping-pong): growing or compacting L writes
         # the new layout into the buffer that does not hold the current L. Reusing memory avoids
         # the page faults of a fresh n^2 allocation (20 ms at n = 2000) on every tick.
@@ -358,7 +386,10 @@ class GaussianProcess:
         _chol_rank_update(L[t:, t:], V)
         X_rem = self._X[idx]
         self._L = L
+        X_old = self._X
         self._X = self._X[kept]
+        self._axis_means = {key: hit.kept(kept, self._X) for key, hit in self._axis_means.items()
+                            if hit.X is X_old}
         self._y = self._y[kept]
         self._beta_y = solve_triangular(L, self._y, lower=True, check_finite=False)
         self._beta_1 = solve_triangular(L, np.ones(kept.size), lower=True, check_finite=False)
@@ -493,9 +524,24 @@ class GaussianProcess:
         ys = np.asarray(ys, dtype=float).ravel()
         if self.n == 0:
             return float(self.mean_value)
-        ex = self._axis_factors(self._X[:, 0], xs).mean(axis=1)
-        ey = self._axis_factors(self._X[:, 1], ys).mean(axis=1)
+        ex, ey = self._grid_axis_means(xs, ys)
         return float(self.mean_value + np.sum(self.signal_var * self.alpha * ex * ey))
+
+    def _grid_axis_means(self, xs: NDArray[np.float64], ys: NDArray[np.float64]
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Each data point's mean_x(ex_i) and mean_y(ey_i) on the grid xs x ys, kept per grid:
+        a point's pair depends only on it, so an update computes the new points' only (the
+        metrics grid of every step: 0.7 -> ~0.1 ms at 1100 points), the same values to the
+        bit (a row's mean does not depend on the other rows)."""
+        key = (xs.tobytes() + b"|" + ys.tobytes(), self.lengthscale)
+        hit = self._axis_means.get(key)
+        if hit is not None and hit.X is not self._X:
+            hit = hit.extended(self._X, xs, ys, self._axis_factors)
+        if hit is None:
+            hit = _AxisMeans(self._X, self._axis_factors(self._X[:, 0], xs).mean(axis=1),
+                             self._axis_factors(self._X[:, 1], ys).mean(axis=1))
+        self._axis_means = {key: hit}  # one grid kept: the metrics'
+        return hit.ex, hit.ey
 
     # ------------------------------------------------------ hyperparameters
 
