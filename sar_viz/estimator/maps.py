@@ -247,8 +247,11 @@ class ExactBackend:
         cy = np.asarray(change_y, dtype=float).ravel()
         Xn = as_points(X_new, "X_new")
         yn = np.asarray(y_new, dtype=float).reshape(-1)
-        pos = {i: k for k, i in enumerate(self._ids)}
-        Xc = np.array([self.exact.X[pos[i]] for i in cid]).reshape(-1, 2)
+        # storage positions are only looked up for removals and changes (a terrain map's
+        # updates are additions: no O(n) index per update)
+        pos = {i: k for k, i in enumerate(self._ids)} if rid or cid else {}
+        X_held = self.exact.X
+        Xc = np.array([X_held[pos[i]] for i in cid]).reshape(-1, 2)
         drop = [pos[i] for i in rid + cid]
         if drop:
             self.exact.remove(drop)
