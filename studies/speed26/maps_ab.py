@@ -7,6 +7,7 @@ usage: python studies/speed26/maps_ab.py TREE_A TREE_B PAIRS STEPS
 import json, subprocess, sys, statistics
 A, B, pairs, steps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 child = r'''
+import sar_viz; print('sar_viz from', sar_viz.__file__)  # which tree ran
 import os, sys, json, time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from sar_viz.mission import Mission
@@ -21,10 +22,12 @@ m.close()
 print(json.dumps({"maps": maps, "tick": tick, "stages": list(r.stage_ms)}))
 '''
 def run(tree):
-    out = subprocess.run([sys.executable, "-c", child, str(steps)], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-P", "-c", child, str(steps)],
+                         capture_output=True, text=True,
                          env={"PYTHONPATH": tree, "PATH": "/usr/bin:/bin", "HOME": "/root",
                               "OPENBLAS_NUM_THREADS": "1"})
     if out.returncode: print(out.stderr[-2000:]); raise SystemExit(1)
+    print(out.stdout.splitlines()[0], flush=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 def q(v, p): v = sorted(v); return v[min(len(v) - 1, int(p * len(v)))]
 res = {A: [], B: []}

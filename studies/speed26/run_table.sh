@@ -1,7 +1,9 @@
 #!/bin/bash
 # Before/after pairs of `sar-viz bench --no-components --json`, one sitting.
 # usage (from the repository root): studies/speed26/run_table.sh OUTDIR BEFORE_TREE AFTER_TREE
-# (PYTHON: an interpreter with sar_viz installed; each tree is put first on PYTHONPATH)
+# (PYTHON: an interpreter with sar_viz installed; each tree is put first on PYTHONPATH, and
+# python -P keeps the working directory off sys.path: run from the repository root, -m would
+# otherwise import the working tree's sar_viz for both trees, as it did before this fix)
 out=$1; shift
 trees=${*:?give the source trees to compare, e.g. /path/to/before /path/to/after}
 mkdir -p $out
@@ -14,7 +16,7 @@ for spec in "${specs[@]}"; do
   for tree in $trees; do
     tag=$(basename $tree)
     echo "$(date +%T) $label $tag"
-    (OPENBLAS_NUM_THREADS=1 PYTHONPATH=$tree ${PYTHON:-python} -m sar_viz.cli bench --scenario $1 --steps $2 --no-components --json ${MPC:+--mpc-processes $MPC} > $out/${label}_${tag}.json 2> $out/${label}_${tag}.err)
+    (OPENBLAS_NUM_THREADS=1 PYTHONPATH=$tree ${PYTHON:-python} -P -m sar_viz.cli bench --scenario $1 --steps $2 --no-components --json ${MPC:+--mpc-processes $MPC} > $out/${label}_${tag}.json 2> $out/${label}_${tag}.err)
   done
 done
 grep -E "^cpu " /proc/stat > $out/stat_end.txt

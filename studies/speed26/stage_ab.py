@@ -15,6 +15,7 @@ A, B, pairs, steps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]
 scenario = sys.argv[5] if len(sys.argv) > 5 else "large_area"
 stages = (sys.argv[6] if len(sys.argv) > 6 else "mpc").split(",")
 child = r'''
+import sar_viz; print('sar_viz from', sar_viz.__file__)  # which tree ran
 import os, sys, json, time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from sar_viz.mission import Mission
@@ -36,13 +37,15 @@ print(json.dumps(out))
 
 
 def run(tree):
-    out = subprocess.run([sys.executable, "-c", child, str(steps), scenario, ",".join(stages)],
+    out = subprocess.run([sys.executable, "-P", "-c", child, str(steps), scenario,
+                          ",".join(stages)],
                          capture_output=True, text=True,
                          env={"PYTHONPATH": tree, "PATH": "/usr/bin:/bin", "HOME": "/root",
                               "OPENBLAS_NUM_THREADS": "1"})
     if out.returncode:
         print(out.stderr[-2000:])
         raise SystemExit(1)
+    print(out.stdout.splitlines()[0], flush=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
