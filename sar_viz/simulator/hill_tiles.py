@@ -148,16 +148,19 @@ class TileLists:
             return None
         reach = drop_radius(heights, widths2, TAIL_BOUND_M / n)
         limit = MAX_KEPT_FRACTION * n
-        keep: list[IntArray] = []
+        tiles, features, counts = [], [], []
         for j in range(grid.ny):  # a row of tiles at a time: N x nx distances, bounded
             near = distances(*grid.row(j)) < reach[:, None]  # (N, nx)
-            counts = near.sum(axis=0)
-            if counts.max() > limit:
+            count = near.sum(axis=0)
+            if count.max() > limit:
                 return None
-            keep.extend(np.flatnonzero(near[:, i]).astype(np.int32) for i in range(grid.nx))
-        width = max(1, max(idx.size for idx in keep))
-        lists = np.full((len(keep), width), n, dtype=np.int32)
-        for t, idx in enumerate(keep):
-            lists[t, : idx.size] = idx
+            tile, feature = np.nonzero(near.T)  # by tile, features ascending within each
+            tiles.append(tile + j * grid.nx)
+            features.append(feature)
+            counts.append(count)
+        tile, feature, count = (np.concatenate(a) for a in (tiles, features, counts))
+        lists = np.full((grid.nx * grid.ny, max(1, int(count.max()))), n, dtype=np.int32)
+        first = np.cumsum(count) - count  # each tile's first entry among the pairs
+        lists[tile, np.arange(tile.size) - first[tile]] = feature
         grad_bound = float(TAIL_BOUND_M * np.max(np.maximum(reach, np.sqrt(widths2)) / widths2))
         return cls(grid, lists, n, grad_bound)
