@@ -210,7 +210,8 @@ class GaussianProcess:
         self._alpha: NDArray[np.float64] | None = np.zeros(0)
         self._grids = TrackedGridVariances(self.lengthscale, self.signal_var,
                                            self.max_tracked_grids)
-        self._axis_means: dict[tuple[bytes, float], _AxisMeans] = {}
+        self._axis_means: tuple[tuple[bytes, float], _AxisMeans] | None = None
+        """The metrics grid's key (its axes and the lengthscale) and its per-point axis means."""
         # Two reusable flat buffers for the factor (ping-pong): growing or compacting L writes
         # the new layout into the buffer that does not hold the current L. Reusing memory avoids
         # the page faults of a fresh n^2 allocation (20 ms at n = 2000) on every tick.
@@ -388,8 +389,9 @@ class GaussianProcess:
         self._L = L
         X_old = self._X
         self._X = self._X[kept]
-        self._axis_means = {key: hit.kept(kept, self._X) for key, hit in self._axis_means.items()
-                            if hit.X is X_old}
+        if self._axis_means is not None:
+            key, hit = self._axis_means
+            self._axis_means = (key, hit.kept(kept, self._X)) if hit.X is X_old else None
         self._y = self._y[kept]
         self._beta_y = solve_triangular(L, self._y, lower=True, check_finite=False)
         self._beta_1 = solve_triangular(L, np.ones(kept.size), lower=True, check_finite=False)
@@ -534,13 +536,13 @@ class GaussianProcess:
         metrics grid of every step: 0.7 -> ~0.1 ms at 1100 points), the same values to the
         bit (a row's mean does not depend on the other rows)."""
         key = (xs.tobytes() + b"|" + ys.tobytes(), self.lengthscale)
-        hit = self._axis_means.get(key)
+        hit = self._axis_means[1] if self._axis_means and self._axis_means[0] == key else None
         if hit is not None and hit.X is not self._X:
             hit = hit.extended(self._X, xs, ys, self._axis_factors)
         if hit is None:
             hit = _AxisMeans(self._X, self._axis_factors(self._X[:, 0], xs).mean(axis=1),
                              self._axis_factors(self._X[:, 1], ys).mean(axis=1))
-        self._axis_means = {key: hit}  # one grid kept: the metrics'
+        self._axis_means = (key, hit)  # one grid kept: the metrics'
         return hit.ex, hit.ey
 
     # ------------------------------------------------------ hyperparameters
