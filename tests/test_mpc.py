@@ -501,7 +501,9 @@ def test_block_shapes_are_built_once_over_a_long_run() -> None:
     sc = make_scenario(n_bipeds=4, n_quads=1)
     mpc = TeamMPC.for_scenario(sc)
     built = dict(mpc.builds)
-    assert built == {(1, 0): 1, (2, 0): 1, (0, 1): 1}  # the shapes every mission needs
+    # the shapes every mission needs, and the first tick's: make_scenario's bipeds start 2 m
+    # apart, one group of four, which may split into three and one
+    assert built == {(1, 0): 1, (2, 0): 1, (0, 1): 1, (3, 0): 1, (4, 0): 1}
     nlps = dict(mpc._solvers.built)
     states = {
         "biped_0": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
@@ -534,7 +536,7 @@ def test_block_shapes_are_built_once_over_a_long_run() -> None:
     assert len(plans) == 200
     assert {1, 2, 4} <= sizes  # free bipeds, pairs and a group of all four occurred
     assert all(n == 1 for n in mpc.builds.values()), mpc.builds
-    assert set(mpc.builds) == {(1, 0), (2, 0), (0, 1)} | {(k, 0) for k in sizes if k > 2}
+    assert set(mpc.builds) == set(built) | {(k, 0) for k in sizes if k > 2}
     assert all(mpc._solvers.built[shape] is nlp for shape, nlp in nlps.items())
     assert sum(p.fallback is None for p in plans) >= 190
 
@@ -567,6 +569,49 @@ def test_prebuilt_group_shapes_are_not_built_again() -> None:
                      windows_for(mpc, states, wavy_gradient))
     assert plan.ok and [b.robots for b in plan.blocks] == [tuple(states)]
     assert dict(mpc.builds) == {(1, 0): 1, (2, 0): 1, (3, 0): 1}
+
+
+def test_the_first_ticks_block_shapes_are_built_with_the_mpc() -> None:
+    """Four bipeds that start together: their block's shape, and that of three of them, are
+    built with the MPC instead of in the first tick, and the plans are, to the bit, those of
+    an MPC that builds them in the tick they are first used (a solver built before its first
+    solve is as fresh as one built for it)."""
+    robots = [RobotConfig(f"biped_{i}", "biped", (1.0, 1.0 + 1.2 * i, 0.0)) for i in range(4)]
+    robots.append(RobotConfig("quad_0", "quadrotor", (8.0, 8.0, 0.0)))
+    sc = Scenario("group", "4 + 1", tuple(robots), (SubjectConfig("S1", "S1"),))
+    ahead = TeamMPC.for_scenario(sc)
+    assert dict(ahead.builds) == {(1, 0): 1, (2, 0): 1, (0, 1): 1, (3, 0): 1, (4, 0): 1}
+    late = TeamMPC(sc.mpc, sc.biped, sc.quadrotor, biped_ids=ahead.biped_ids,
+                   quad_ids=ahead.quad_ids)  # no start positions: nothing built ahead
+    assert dict(late.builds) == {(1, 0): 1, (2, 0): 1, (0, 1): 1}
+    states = {r.id: (np.array([*r.start[:2], 0.0, 0.0, 0.0]) if r.kind == "biped"
+                     else hover_at(*r.start[:2])) for r in robots}
+    targets = {rid: (float(x[0]) + 5.0, float(x[1])) for rid, x in states.items()}
+    _, first = closed_loop(ahead, states, targets, wavy_gradient, 3)
+    _, then = closed_loop(late, states, targets, wavy_gradient, 3)
+    assert [len(b.robots) for b in first[0].blocks] == [4, 1]
+    assert dict(late.builds) == {(1, 0): 1, (2, 0): 1, (0, 1): 1, (4, 0): 1}
+    for a, b in zip(first, then, strict=True):
+        assert a.ok and b.ok
+        for rid in states:
+            assert np.array_equal(a.states[rid], b.states[rid]), rid
+            assert np.array_equal(a.first_input(rid), b.first_input(rid)), rid
+
+
+def test_the_shapes_a_start_builds_per_lane() -> None:
+    """Seven bipeds together, three together elsewhere, one apart: lane 0 builds the first
+    tick's largest block and every group the seven can split into; lane 1, dealt the other
+    blocks, builds the splits no larger than the group of three or half of the seven."""
+    ids = [f"biped_{i}" for i in range(11)]
+    sc = make_scenario()
+    mpc = TeamMPC(sc.mpc, sc.biped, sc.quadrotor, biped_ids=ids, quad_ids=("quad_0",))
+    xy = {b: (1.0, 1.0 + 1.2 * i) for i, b in enumerate(ids[:7])}
+    xy |= {b: (30.0, 1.0 + 1.2 * i) for i, b in enumerate(ids[7:10])}
+    xy[ids[10]] = (60.0, 1.0)
+    lane0, lane1 = mpc._start_shapes(xy)
+    assert sorted(lane0) == [(3, 0), (4, 0), (5, 0), (6, 0), (7, 0)]
+    assert sorted(lane1) == [(0, 1), (1, 0), (3, 0)]
+    assert mpc._start_shapes(None) == [[], []]
 
 
 def test_blocks_of_one_shape_share_the_symbolic_nlp_and_get_their_own_solver():

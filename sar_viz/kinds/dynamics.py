@@ -218,6 +218,12 @@ def quad_step_plant(state: TwinIn, u: TwinIn, quad: QuadrotorConfig, step_s: flo
     return _rk4_plant(x, w, quad, step_s)
 
 
+def prepare_quad_plant(quad: QuadrotorConfig, step_s: float) -> None:
+    """Trace the plant's CasADi function now (~85 ms, once per process and configuration)
+    instead of in the first `quad_step_plant` call, which is in the mission's first tick."""
+    _plant_function(quad, step_s)
+
+
 @functools.lru_cache(maxsize=16)
 def _plant_function(quad: QuadrotorConfig, step_s: float) -> ca.Function:
     x, u = ca.SX.sym("x", QUAD_NX), ca.SX.sym("u", QUAD_NU)

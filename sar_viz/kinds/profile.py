@@ -86,3 +86,6 @@ class KindProfile:
     """Name of the viewer's mesh for this kind (`sar_viz.app.scene.meshes`)."""
     label_height_m: float
     """Height of a viewer's label above the robot's position [m]."""
+    prepare: Callable[[Scenario], None] = lambda scenario: None
+    """One-off work a simulator does for this kind when it is built rather than in the first
+    step (the quadrotor's plant function is traced here: 85 ms, once per process)."""

@@ -55,4 +55,5 @@ PROFILE = KindProfile(
     body_height_m=lambda s: s.quadrotor.cruise_altitude_m,
     mesh="quadrotor",
     label_height_m=0.4,
+    prepare=lambda s: models.prepare_quad_plant(s.quadrotor, s.mpc.step_s),
 )

@@ -107,6 +107,8 @@ class Simulator:
             prof = profile(r.kind)
             ground = float(world.terrain.elevation(np.array([[r.start[0], r.start[1]]]))[0])
             self.robots[r.id] = SimRobot(r, prof, prof.initial_state(scenario, r.start, ground))
+        for kind in dict.fromkeys(r.kind for r in scenario.robots):
+            profile(kind).prepare(scenario)
         self.subjects: dict[str, SimSubject] = {
             s.id: SimSubject(s.id, np.array(p, float), np.array(p, float))
             for s, p in zip(scenario.subjects, world.subject_positions, strict=True)

@@ -291,14 +291,8 @@ class BlockSolverPool:
         """Job indices per lane: the costliest expected solve first, each to the lane with the
         least expected work (ties: lane 0, then the blocks' order). Deterministic: the cost is
         the previous tick's iterations times a per-iteration cost of the shape."""
-        loads = [0.0] * LANES
-        lanes: list[list[int]] = [[] for _ in range(LANES)]
-        expected = [expected_cost(job.shape, self._iterations.get(key)) for key, job in keyed_jobs]
-        for i in sorted(range(len(keyed_jobs)), key=lambda i: -expected[i]):
-            lane = min(range(LANES), key=lambda k: loads[k])
-            lanes[lane].append(i)
-            loads[lane] += expected[i]
-        return [sorted(lane) for lane in lanes]
+        return deal_by_cost([expected_cost(job.shape, self._iterations.get(key))
+                             for key, job in keyed_jobs])
 
     def reset(self, fresh_solvers: bool) -> None:
         """A new mission: forget the iteration counts (the deal starts from the shapes) and,
@@ -314,6 +308,18 @@ class BlockSolverPool:
         """Stop the helper (also done when the pool is collected, and at exit); its lane goes
         on in this process, with new solvers."""
         self._finalizer()
+
+
+def deal_by_cost(expected: Sequence[float]) -> list[list[int]]:
+    """Indices per lane: the costliest first, each to the lane with the least expected work so
+    far (ties: lane 0, then the order given)."""
+    loads = [0.0] * LANES
+    lanes: list[list[int]] = [[] for _ in range(LANES)]
+    for i in sorted(range(len(expected)), key=lambda i: -expected[i]):
+        lane = min(range(LANES), key=lambda k: loads[k])
+        lanes[lane].append(i)
+        loads[lane] += expected[i]
+    return [sorted(lane) for lane in lanes]
 
 
 def expected_cost(shape: Shape, iterations: int | None) -> float:

@@ -53,11 +53,20 @@ from sar_viz.planner.mpc.block import (
     row_violation,
 )
 from sar_viz.planner.mpc.checks import VIOLATION_TOL_M, PlanChecks
+from sar_viz.planner.mpc.compiled import MAX_COMPILED_BIPEDS
 from sar_viz.planner.mpc.fallback import CONSISTENCY_TOL_M, Fallbacks
 from sar_viz.planner.mpc.instance import BlockInstance, severity
 from sar_viz.planner.mpc.no_go import NO_GO_MARGIN_M, half_planes
 from sar_viz.planner.mpc.partition import biped_blocks
-from sar_viz.planner.mpc.pool import BlockSolverPool, BlockSolvers, SolveJob, SolveOutcome
+from sar_viz.planner.mpc.pool import (
+    LANES,
+    BlockSolverPool,
+    BlockSolvers,
+    SolveJob,
+    SolveOutcome,
+    deal_by_cost,
+    expected_cost,
+)
 from sar_viz.planner.mpc.rollouts import Rollouts
 from sar_viz.planner.mpc.warm import WarmStarts
 from sar_viz.planner.mpc.window import (
@@ -114,10 +123,13 @@ class TeamMPC:
         split: bool = True,
         processes: int = 1,
         no_go_areas: Sequence[AreaConfig] = (),
+        start_xy: Mapping[str, Sequence[float]] | None = None,
     ):
         """The MPC of a team of bipeds `biped_ids` and quadrotors `quad_ids` (the plans'
         order), with the scenario's `mpc`, `biped` and `quadrotor` sections; bipeds keep out
         of `no_go_areas` (a half-plane row per step, `sar_viz.planner.mpc.no_go`).
+        `start_xy` (every biped's start position, standing) gives the blocks of the first
+        tick, whose shapes are then built here instead of in that tick (see `_start_shapes`).
 
         `solver_options` update the nlpsol options of every block (e.g. a tight reference
         solve); `solver` is one of `SOLVERS`, by default `mpc.solver`, or IPOPT when the options
@@ -165,9 +177,12 @@ class TeamMPC:
         self._checks = PlanChecks(self.cfg, self.biped, self.quad, self.biped_ids, self.quad_ids)
         self._fallbacks = Fallbacks(rollouts, self._checks)
         self._block_of: dict[str, frozenset[str]] = {}
-        # a helper process, if any, builds the same shapes meanwhile
+        self._start_lanes = self._start_shapes(start_xy)
+        """The first tick's block shapes by the lane the deal gives them (`_start_shapes`)."""
+        # a helper process, if any, builds its lane's shapes meanwhile
         self._pool = BlockSolverPool(self._solvers, self.models, self.solver,
-                                     self._solver_options, self._expected_shapes(), processes)
+                                     self._solver_options, self._expected_shapes(lane=1),
+                                     processes)
         for shape in self._expected_shapes():
             self._solvers(shape)
         self.build_ms = (time.perf_counter() - t0) * 1e3
@@ -190,6 +205,7 @@ class TeamMPC:
             quad_ids=tuple(r.id for r in scenario.robots_of("quadrotor")),
             solver_options=solver_options, solver=solver, split=split, processes=processes,
             no_go_areas=scenario.environment.no_go_areas,
+            start_xy={r.id: r.start[:2] for r in scenario.robots_of("biped")},
         )
 
     @property
@@ -199,16 +215,51 @@ class TeamMPC:
         return self._solvers.builds
 
     # -- blocks ----------------------------------------------------------------------------------
-    def _expected_shapes(self) -> list[tuple[int, int]]:
-        """Built up front: a free biped, a carrying pair, a free quadrotor (larger groups of
-        bipeds are built the first time they occur)."""
+    def _expected_shapes(self, lane: int | None = None) -> list[tuple[int, int]]:
+        """Built up front: a free biped, a carrying pair, a free quadrotor, and what
+        `_start_shapes` gives the lanes (`lane=1`: lane 1's only, the helper's). Other groups
+        of bipeds are built the first time they occur."""
         nb, nq = len(self.biped_ids), len(self.quad_ids)
         if not self.split:
             return [(nb, nq)]
         shapes = [(1, 0)] if nb else []
         shapes += [(2, 0)] if nb >= 2 else []
         shapes += [(0, 1)] if nq else []
+        lanes = range(len(self._start_lanes)) if lane is None else [lane]
+        for k in lanes:
+            shapes += [s for s in self._start_lanes[k] if s not in shapes]
         return shapes
+
+    def _start_shapes(self, start_xy: Mapping[str, Sequence[float]] | None
+                      ) -> list[list[tuple[int, int]]]:
+        """What each lane builds up front besides the three shapes every mission needs: the
+        shapes of the first tick's blocks that the first deal gives it (the bipeds stand at
+        `start_xy`: no speed, no carrying pair, no previous blocks; each quadrotor a block),
+        and the groups of three or more bipeds that the largest starting group can split into
+        (up to `MAX_COMPILED_BIPEDS`): every one of them in lane 0, which also lays out every
+        block, and in lane 1 those no larger than the second starting group or half the first.
+
+        A new shape costs a tick its build and the load of its solver: on huge_area, whose
+        ten bipeds start together, 1.4 s for ten at step 0 and 0.9 s for nine at step 33,
+        and 0.35-0.45 s for four and five on large_area. Built here, that cost moves to the
+        mission's start. A solver built before its first solve is in the state of one built
+        for it, so the records do not change (tests/test_mpc.py)."""
+        lanes: list[list[tuple[int, int]]] = [[] for _ in range(LANES)]
+        if not self.split or start_xy is None or any(b not in start_xy for b in self.biped_ids):
+            return lanes
+        xy = {b: np.asarray(start_xy[b], dtype=float)[:2] for b in self.biped_ids}
+        groups = biped_blocks(xy, dict.fromkeys(self.biped_ids, 0.0), (), self.biped, self.cfg)
+        shapes = [(len(g), 0) for g in groups] + [(0, 1)] * len(self.quad_ids)
+        for k, lane in enumerate(deal_by_cost([expected_cost(s, None) for s in shapes])):
+            lanes[k] = [shapes[i] for i in lane]
+        sizes = sorted((len(g) for g in groups), reverse=True) + [0, 0]
+        splits = [(k, 0) for k in range(3, min(sizes[0] - 1, MAX_COMPILED_BIPEDS) + 1)]
+        # the deal gives lane 0 the costliest block, mostly the largest, so lane 1 mostly gets
+        # the second largest: no more than the second starting group or half of the first
+        second = max(sizes[1], sizes[0] // 2)
+        lanes[0] += [s for s in splits if s not in lanes[0]]
+        lanes[1] += [s for s in splits if s not in lanes[1] and s[0] <= second]
+        return lanes
 
     @property
     def helper_pid(self) -> int | None:
