@@ -92,6 +92,45 @@ def test_remove_equals_batch_fit_of_kept_points():
     assert mean[0] == 0.0 and var[0] == pytest.approx(S2)
 
 
+def test_factor_grown_in_place_through_adds_and_removes_equals_a_fresh_factorization():
+    """The factor lies in a buffer with room to grow: additions write their rows in place
+    (the buffer is replaced only when full), removals compact into the spare buffer. Through
+    40 adds and 6 removals the factor stays the lower Cholesky factor of K + noise I (numpy's
+    own factorization), zero above the diagonal, its solves are scipy's on a contiguous copy
+    to the bit, and the posterior is a batch fit's."""
+    rng = np.random.default_rng(11)
+    gp = GaussianProcess(ELL, S2, NOISE, prior_mean="data")
+    X, y = _data(rng, 12)
+    gp.add(X, y)  # a fit: the factor is `cholesky`'s, Fortran-ordered, solved as scipy does
+    from scipy.linalg import solve_triangular
+
+    r = rng.normal(size=(gp.n, 3))
+    assert gp._L.flags.f_contiguous
+    assert np.array_equal(gp._solve(r), solve_triangular(gp._L, r, lower=True))
+    assert np.array_equal(gp._solve(r, trans=True), solve_triangular(gp._L, r, lower=True,
+                                                                     trans="T"))
+    buffers = []
+    for i in range(40):
+        Xn, yn = _data(rng, int(rng.integers(1, 9)))
+        gp.add(Xn, yn)
+        buffers.append(id(gp._Lbuf))
+        if i % 7 == 6:
+            gp.remove(rng.choice(gp.n, size=4, replace=False))
+    changes = sum(a != b for a, b in zip(buffers, buffers[1:], strict=False))
+    assert changes <= 12  # 6 removals and a few growths past the room, not one per addition
+    assert gp._Lbuf.shape[0] > gp.n  # room left: L is a view into a larger buffer
+    L = np.ascontiguousarray(gp._L)
+    K = gp.kernel(gp.X, gp.X) + NOISE * np.eye(gp.n)
+    np.testing.assert_allclose(L, np.linalg.cholesky(K), atol=1e-9, rtol=0)
+    assert not np.triu(L, 1).any()
+    rhs = rng.normal(size=(gp.n, 5))
+    assert np.array_equal(gp._solve(rhs), solve_triangular(L, rhs, lower=True))
+    assert np.array_equal(gp._solve(rhs[:, 0], trans=True),
+                          solve_triangular(L, rhs[:, 0], lower=True, trans="T"))
+    batch = GaussianProcess(ELL, S2, NOISE, prior_mean="data").fit(gp.X, gp.y)
+    _assert_same_posterior(gp, batch, rng.uniform(0.0, 20.0, (60, 2)))
+
+
 def test_blocked_cholesky_rank_update_matches_numpy():
     rng = np.random.default_rng(5)
     m, r = 150, 7  # more than two panels

@@ -13,7 +13,9 @@ sigma_f^2 in front of the kernel derivative; the finite-difference test pins the
 
 Cost model, n data points, k added, r removed:
 - `add`: block extension of the Cholesky factor, O(n^2 k) (one triangular solve with k right-hand
-  sides) plus an O(n^2) copy into the grown factor and an O(n^2) back-substitution for alpha.
+  sides) and an O(n^2) back-substitution for alpha. The factor grows in place: it lies in a
+  buffer with room for more rows, so an addition writes only its own rows (O(n k)); the
+  buffer is copied into a larger one when it is full (amortized: 25 % more room each time).
 - `remove`: the factor of the kept points is the kept rows/columns of L plus a rank-r update of
   the trailing block below the first removed index, done with blocked orthogonal transforms:
   O(t^2 (b + r)) with t the number of kept points after the first removed one (<= n) and
@@ -40,7 +42,8 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg import LinAlgError, cholesky, solve_triangular
+from scipy.linalg.lapack import dtrtrs
 from scipy.optimize import minimize
 
 from sar_viz.estimator.gp_grid_variance import TrackedGridVariances, axis_factors
@@ -204,7 +207,8 @@ class GaussianProcess:
     def _clear(self) -> None:
         self._X = np.zeros((0, 2))
         self._y = np.zeros(0)
-        self._L = np.zeros((0, 0))
+        self._Lbuf: NDArray[np.float64] = np.zeros((0, 0))
+        """The factor L is `_Lbuf[:n, :n]` (`_L`); the rest is room to grow, never read."""
         self._beta_y = np.zeros(0)  # L^{-1} y
         self._beta_1 = np.zeros(0)  # L^{-1} 1
         self._alpha: NDArray[np.float64] | None = np.zeros(0)
@@ -212,20 +216,46 @@ class GaussianProcess:
                                            self.max_tracked_grids)
         self._axis_means: tuple[tuple[bytes, float], _AxisMeans] | None = None
         """The metrics grid's key (its axes and the lengthscale) and its per-point axis means."""
-        # Two reusable flat buffers for the factor (ping-pong): growing or compacting L writes
-        # the new layout into the buffer that does not hold the current L. Reusing memory avoids
+        # A second buffer (ping-pong): compacting L, or growing it past its room, writes the
+        # new layout into the buffer that does not hold the current L. Reusing memory avoids
         # the page faults of a fresh n^2 allocation (20 ms at n = 2000) on every tick.
-        if not hasattr(self, "_bufs"):
-            self._bufs: list[NDArray[np.float64]] = [np.empty(0), np.empty(0)]
+        if not hasattr(self, "_spare"):
+            self._spare: NDArray[np.float64] = np.zeros((0, 0))
 
-    def _factor_target(self, m: int) -> NDArray[np.float64]:
-        """An (m, m) C-contiguous view into the buffer that does not hold the current L."""
-        for i, buf in enumerate(self._bufs):
-            if not np.shares_memory(buf, self._L):
-                if buf.size < m * m:
-                    self._bufs[i] = buf = np.empty(int(m * m * 1.25) + 64)
-                return buf[: m * m].reshape(m, m)
-        raise AssertionError("unreachable: L lives in at most one buffer")
+    @property
+    def _L(self) -> NDArray[np.float64]:
+        """The lower Cholesky factor (n, n): a view whose rows are the buffer's."""
+        n = self.n
+        return self._Lbuf[:n, :n]
+
+    def _other_buffer(self, m: int) -> NDArray[np.float64]:
+        """The buffer that does not hold L, with room for an (m, m) factor; it becomes L's
+        buffer (the caller fills it), and L's the spare."""
+        buf = self._spare
+        if buf.shape[0] < m:
+            side = int(m * 1.25) + 8
+            buf = np.empty((side, side))
+        self._spare, self._Lbuf = self._Lbuf, buf
+        return buf
+
+    def _solve(self, rhs: NDArray[np.float64], trans: bool = False) -> NDArray[np.float64]:
+        """L^-1 rhs, or L^-T rhs with `trans` (rhs (n,) or (n, k)).
+
+        LAPACK's trtrs on the factor where it lies, as scipy's `solve_triangular` calls it
+        (the same numbers): a Fortran-ordered factor (a fit's, from `cholesky`) as it is; else
+        L's rows, read as the columns of the upper-triangular L^T with the buffer's row length
+        as leading dimension, which is what scipy does for a C-ordered factor, less the copy
+        it would make of one that is a view into a larger buffer."""
+        n = self.n
+        L = self._L
+        if L.flags.f_contiguous:
+            x, info = dtrtrs(L, rhs, lower=1, trans=1 if trans else 0)
+        else:
+            x, info = dtrtrs(self._Lbuf.T[:, :n], rhs, lower=0, trans=0 if trans else 1)
+        if info != 0:
+            raise LinAlgError(f"triangular solve failed (LAPACK trtrs info {info})")
+        out: NDArray[np.float64] = x
+        return out
 
     @property
     def n(self) -> int:
@@ -258,7 +288,7 @@ class GaussianProcess:
         """(K + noise I)^{-1} (y - m), recomputed lazily after each change."""
         if self._alpha is None:
             rhs = self._beta_y - self.mean_value * self._beta_1
-            self._alpha = solve_triangular(self._L, rhs, lower=True, trans="T")
+            self._alpha = self._solve(rhs, trans=True)
         return self._alpha
 
     # ----------------------------------------------------------------- kernel
@@ -290,10 +320,10 @@ class GaussianProcess:
             return self
         K = self.kernel(X, X)
         K[np.diag_indices_from(K)] += self._noise_diag()
-        self._L = self._cholesky(K)
+        self._Lbuf = self._cholesky(K)
         self._X, self._y = X.copy(), y.copy()
-        self._beta_y = solve_triangular(self._L, y, lower=True)
-        self._beta_1 = solve_triangular(self._L, np.ones_like(y), lower=True)
+        self._beta_y = self._solve(y)
+        self._beta_1 = self._solve(np.ones_like(y))
         self._alpha = None
         return self
 
@@ -327,24 +357,26 @@ class GaussianProcess:
         K_on = self.kernel(self._X, Xn)
         K_nn = self.kernel(Xn, Xn)
         K_nn[np.diag_indices_from(K_nn)] += self._noise_diag()
-        B = solve_triangular(self._L, K_on, lower=True, check_finite=False)
+        B = self._solve(K_on)
         D = self._cholesky(K_nn - B.T @ B)
         if self._grids:
-            W = solve_triangular(self._L, B, lower=True, trans="T", check_finite=False)
+            W = self._solve(B, trans=True)
             self._grids.update(self._X, W, Xn, D, sign=-1.0)
-        L = self._factor_target(n + k)
-        L[:n, :n] = self._L
-        L[:n, n:] = 0.0
-        L[n:, :n] = B.T
-        L[n:, n:] = D
+        m = n + k
+        if self._Lbuf.shape[0] < m:  # no room left: into a larger buffer, amortized O(n^2)
+            old = self._Lbuf
+            self._other_buffer(m)[:n, :n] = old[:n, :n]
+        L = self._Lbuf
+        L[:n, n:m] = 0.0  # [[L, 0], [B^T, D]]: the blocks of the new rows and columns
+        L[n:m, :n] = B.T
+        L[n:m, n:m] = D
         self._beta_y = np.concatenate(
             [self._beta_y, solve_triangular(D, yn - B.T @ self._beta_y, lower=True)]
         )
         self._beta_1 = np.concatenate(
             [self._beta_1, solve_triangular(D, 1.0 - B.T @ self._beta_1, lower=True)]
         )
-        self._L = L
-        self._X = np.concatenate([self._X, Xn])
+        self._X = np.concatenate([self._X, Xn])  # n + k: `_L` is now the grown factor
         self._y = np.concatenate([self._y, yn])
         self._alpha = None
 
@@ -370,7 +402,8 @@ class GaussianProcess:
             grids.fill(self.signal_var)
             return
         t = int(idx[0])  # every index before the first removed one is kept
-        L = self._factor_target(kept.size)
+        old = self._L
+        L = self._other_buffer(kept.size)[: kept.size, : kept.size]
         # Copy L[kept, kept] run by run (runs of consecutive kept indices): a handful of block
         # copies instead of a fancy-indexed temporary.
         cuts = np.flatnonzero(np.diff(kept) != 1) + 1
@@ -382,24 +415,23 @@ class GaussianProcess:
                 if b0 > a0:
                     L[a0:a1, b0:b1] = 0.0
                 else:
-                    L[a0:a1, b0:b1] = self._L[src_a, kept[b0] : kept[b1 - 1] + 1]
-        V = self._L[np.ix_(kept[t:], idx)]
+                    L[a0:a1, b0:b1] = old[src_a, kept[b0] : kept[b1 - 1] + 1]
+        V = old[np.ix_(kept[t:], idx)]
         _chol_rank_update(L[t:, t:], V)
         X_rem = self._X[idx]
-        self._L = L
         X_old = self._X
         self._X = self._X[kept]
         if self._axis_means is not None:
             key, hit = self._axis_means
             self._axis_means = (key, hit.kept(kept, self._X)) if hit.X is X_old else None
         self._y = self._y[kept]
-        self._beta_y = solve_triangular(L, self._y, lower=True, check_finite=False)
-        self._beta_1 = solve_triangular(L, np.ones(kept.size), lower=True, check_finite=False)
+        self._beta_y = self._solve(self._y)
+        self._beta_1 = self._solve(np.ones(kept.size))
         self._alpha = None
         if self._grids:
             K_kr = self.kernel(self._X, X_rem)
-            B = solve_triangular(L, K_kr, lower=True, check_finite=False)
-            W = solve_triangular(L, B, lower=True, trans="T", check_finite=False)
+            B = self._solve(K_kr)
+            W = self._solve(B, trans=True)
             S = self.kernel(X_rem, X_rem) - B.T @ B
             S[np.diag_indices_from(S)] += self._noise_diag()
             D = self._cholesky(S)
@@ -420,7 +452,7 @@ class GaussianProcess:
         for s in range(0, m, step):
             Ks = self.kernel(self._X, Xs[s : s + step])  # (n, c)
             mean[s : s + step] += Ks.T @ alpha
-            V = solve_triangular(self._L, Ks, lower=True, check_finite=False)
+            V = self._solve(Ks)
             var[s : s + step] -= np.einsum("ij,ij->j", V, V)
         return mean, np.maximum(var, 0.0)
 
@@ -465,7 +497,7 @@ class GaussianProcess:
         for r0 in range(0, ys.size, rows):
             Ks = self.signal_var * (ey[:, r0 : r0 + rows, None] * ex[:, None, :])
             Ks = Ks.reshape(self.n, -1)
-            V = solve_triangular(self._L, Ks, lower=True, check_finite=False)
+            V = self._solve(Ks)
             var[r0 : r0 + rows] -= np.einsum("ij,ij->j", V, V).reshape(-1, xs.size)
         return var
 
