@@ -178,7 +178,7 @@ class TeamMPC:
         self._fallbacks = Fallbacks(rollouts, self._checks)
         self._block_of: dict[str, frozenset[str]] = {}
         self._start_lanes = self._start_shapes(start_xy)
-        """The first tick's block shapes by the lane the deal gives them (`_start_shapes`)."""
+        """Per lane, the shapes it builds up front besides the three (`_start_shapes`)."""
         # a helper process, if any, builds its lane's shapes meanwhile
         self._pool = BlockSolverPool(self._solvers, self.models, self.solver,
                                      self._solver_options, self._expected_shapes(lane=1),
