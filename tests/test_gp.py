@@ -113,12 +113,12 @@ def test_factor_grown_in_place_through_adds_and_removes_equals_a_fresh_factoriza
     for i in range(40):
         Xn, yn = _data(rng, int(rng.integers(1, 9)))
         gp.add(Xn, yn)
-        buffers.append(id(gp._Lbuf))
+        buffers.append(id(gp._factor._buf))
         if i % 7 == 6:
             gp.remove(rng.choice(gp.n, size=4, replace=False))
     changes = sum(a != b for a, b in zip(buffers, buffers[1:], strict=False))
     assert changes <= 12  # 6 removals and a few growths past the room, not one per addition
-    assert gp._Lbuf.shape[0] > gp.n  # room left: L is a view into a larger buffer
+    assert gp._factor._buf.shape[0] > gp.n  # room left: L is a view into a larger buffer
     L = np.ascontiguousarray(gp._L)
     K = gp.kernel(gp.X, gp.X) + NOISE * np.eye(gp.n)
     np.testing.assert_allclose(L, np.linalg.cholesky(K), atol=1e-9, rtol=0)

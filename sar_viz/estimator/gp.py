@@ -13,9 +13,9 @@ sigma_f^2 in front of the kernel derivative; the finite-difference test pins the
 
 Cost model, n data points, k added, r removed:
 - `add`: block extension of the Cholesky factor, O(n^2 k) (one triangular solve with k right-hand
-  sides) and an O(n^2) back-substitution for alpha. The factor grows in place: it lies in a
-  buffer with room for more rows, so an addition writes only its own rows (O(n k)); the
-  buffer is copied into a larger one when it is full (amortized: 25 % more room each time).
+  sides) and an O(n^2) back-substitution for alpha. The factor grows in place
+  (`sar_viz.estimator.gp_factor`): an addition writes only its own rows, O(n k), and the
+  factor's buffer is copied into a larger one when it is full (25 % more room each time).
 - `remove`: the factor of the kept points is the kept rows/columns of L plus a rank-r update of
   the trailing block below the first removed index, done with blocked orthogonal transforms:
   O(t^2 (b + r)) with t the number of kept points after the first removed one (<= n) and
@@ -42,10 +42,10 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import LinAlgError, cholesky, solve_triangular
-from scipy.linalg.lapack import dtrtrs
+from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import minimize
 
+from sar_viz.estimator.gp_factor import GrowingFactor
 from sar_viz.estimator.gp_grid_variance import TrackedGridVariances, axis_factors
 
 PriorMean = float | Literal["data"]
@@ -207,8 +207,10 @@ class GaussianProcess:
     def _clear(self) -> None:
         self._X = np.zeros((0, 2))
         self._y = np.zeros(0)
-        self._Lbuf: NDArray[np.float64] = np.zeros((0, 0))
-        """The factor L is `_Lbuf[:n, :n]` (`_L`); the rest is room to grow, never read."""
+        if not hasattr(self, "_factor"):
+            self._factor = GrowingFactor()
+            """L, the lower Cholesky factor of K + noise I (grown in place, `gp_factor`)."""
+        self._factor.clear()
         self._beta_y = np.zeros(0)  # L^{-1} y
         self._beta_1 = np.zeros(0)  # L^{-1} 1
         self._alpha: NDArray[np.float64] | None = np.zeros(0)
@@ -216,46 +218,15 @@ class GaussianProcess:
                                            self.max_tracked_grids)
         self._axis_means: tuple[tuple[bytes, float], _AxisMeans] | None = None
         """The metrics grid's key (its axes and the lengthscale) and its per-point axis means."""
-        # A second buffer (ping-pong): compacting L, or growing it past its room, writes the
-        # new layout into the buffer that does not hold the current L. Reusing memory avoids
-        # the page faults of a fresh n^2 allocation (20 ms at n = 2000) on every tick.
-        if not hasattr(self, "_spare"):
-            self._spare: NDArray[np.float64] = np.zeros((0, 0))
 
     @property
     def _L(self) -> NDArray[np.float64]:
-        """The lower Cholesky factor (n, n): a view whose rows are the buffer's."""
-        n = self.n
-        return self._Lbuf[:n, :n]
-
-    def _other_buffer(self, m: int) -> NDArray[np.float64]:
-        """The buffer that does not hold L, with room for an (m, m) factor; it becomes L's
-        buffer (the caller fills it), and L's the spare."""
-        buf = self._spare
-        if buf.shape[0] < m:
-            side = int(m * 1.25) + 8
-            buf = np.empty((side, side))
-        self._spare, self._Lbuf = self._Lbuf, buf
-        return buf
+        """The lower Cholesky factor (n, n)."""
+        return self._factor.L
 
     def _solve(self, rhs: NDArray[np.float64], trans: bool = False) -> NDArray[np.float64]:
-        """L^-1 rhs, or L^-T rhs with `trans` (rhs (n,) or (n, k)).
-
-        LAPACK's trtrs on the factor where it lies, as scipy's `solve_triangular` calls it
-        (the same numbers): a Fortran-ordered factor (a fit's, from `cholesky`) as it is; else
-        L's rows, read as the columns of the upper-triangular L^T with the buffer's row length
-        as leading dimension, which is what scipy does for a C-ordered factor, less the copy
-        it would make of one that is a view into a larger buffer."""
-        n = self.n
-        L = self._L
-        if L.flags.f_contiguous:
-            x, info = dtrtrs(L, rhs, lower=1, trans=1 if trans else 0)
-        else:
-            x, info = dtrtrs(self._Lbuf.T[:, :n], rhs, lower=0, trans=0 if trans else 1)
-        if info != 0:
-            raise LinAlgError(f"triangular solve failed (LAPACK trtrs info {info})")
-        out: NDArray[np.float64] = x
-        return out
+        """L^-1 rhs, or L^-T rhs with `trans`."""
+        return self._factor.solve(rhs, trans)
 
     @property
     def n(self) -> int:
@@ -320,7 +291,7 @@ class GaussianProcess:
             return self
         K = self.kernel(X, X)
         K[np.diag_indices_from(K)] += self._noise_diag()
-        self._Lbuf = self._cholesky(K)
+        self._factor.replace(self._cholesky(K))
         self._X, self._y = X.copy(), y.copy()
         self._beta_y = self._solve(y)
         self._beta_1 = self._solve(np.ones_like(y))
@@ -353,7 +324,6 @@ class GaussianProcess:
             self._grids = grids
             grids.recompute(self._grid_var_full)
             return
-        n = self.n
         K_on = self.kernel(self._X, Xn)
         K_nn = self.kernel(Xn, Xn)
         K_nn[np.diag_indices_from(K_nn)] += self._noise_diag()
@@ -362,21 +332,14 @@ class GaussianProcess:
         if self._grids:
             W = self._solve(B, trans=True)
             self._grids.update(self._X, W, Xn, D, sign=-1.0)
-        m = n + k
-        if self._Lbuf.shape[0] < m:  # no room left: into a larger buffer, amortized O(n^2)
-            old = self._Lbuf
-            self._other_buffer(m)[:n, :n] = old[:n, :n]
-        L = self._Lbuf
-        L[:n, n:m] = 0.0  # [[L, 0], [B^T, D]]: the blocks of the new rows and columns
-        L[n:m, :n] = B.T
-        L[n:m, n:m] = D
+        self._factor.append(B, D)  # [[L, 0], [B^T, D]], in place while there is room
         self._beta_y = np.concatenate(
             [self._beta_y, solve_triangular(D, yn - B.T @ self._beta_y, lower=True)]
         )
         self._beta_1 = np.concatenate(
             [self._beta_1, solve_triangular(D, 1.0 - B.T @ self._beta_1, lower=True)]
         )
-        self._X = np.concatenate([self._X, Xn])  # n + k: `_L` is now the grown factor
+        self._X = np.concatenate([self._X, Xn])
         self._y = np.concatenate([self._y, yn])
         self._alpha = None
 
@@ -402,8 +365,7 @@ class GaussianProcess:
             grids.fill(self.signal_var)
             return
         t = int(idx[0])  # every index before the first removed one is kept
-        old = self._L
-        L = self._other_buffer(kept.size)[: kept.size, : kept.size]
+        old, L = self._factor.compact(kept.size)
         # Copy L[kept, kept] run by run (runs of consecutive kept indices): a handful of block
         # copies instead of a fancy-indexed temporary.
         cuts = np.flatnonzero(np.diff(kept) != 1) + 1
