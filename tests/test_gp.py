@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import solve_triangular
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 from sklearn.gaussian_process.kernels import ConstantKernel as C
@@ -102,8 +103,6 @@ def test_factor_grown_in_place_through_adds_and_removes_equals_a_fresh_factoriza
     gp = GaussianProcess(ELL, S2, NOISE, prior_mean="data")
     X, y = _data(rng, 12)
     gp.add(X, y)  # a fit: the factor is `cholesky`'s, Fortran-ordered, solved as scipy does
-    from scipy.linalg import solve_triangular
-
     r = rng.normal(size=(gp.n, 3))
     assert gp._L.flags.f_contiguous
     assert np.array_equal(gp._solve(r), solve_triangular(gp._L, r, lower=True))
