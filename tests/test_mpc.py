@@ -587,10 +587,14 @@ def test_the_first_ticks_block_shapes_are_built_with_the_mpc() -> None:
     states = {r.id: (np.array([*r.start[:2], 0.0, 0.0, 0.0]) if r.kind == "biped"
                      else hover_at(*r.start[:2])) for r in robots}
     targets = {rid: (float(x[0]) + 5.0, float(x[1])) for rid, x in states.items()}
+    # one process: lane 1's solvers are this process's too, built with the MPC as well
+    lane1 = {(1, 0): 1, (2, 0): 1, (0, 1): 1}
+    assert dict(ahead._pool._lane1.builds) == lane1
     _, first = closed_loop(ahead, states, targets, wavy_gradient, 3)
     _, then = closed_loop(late, states, targets, wavy_gradient, 3)
     assert [len(b.robots) for b in first[0].blocks] == [4, 1]
     assert dict(late.builds) == {(1, 0): 1, (2, 0): 1, (0, 1): 1, (4, 0): 1}
+    assert dict(ahead._pool._lane1.builds) == lane1  # the quadrotor's block ran in lane 1
     for a, b in zip(first, then, strict=True):
         assert a.ok and b.ok
         for rid in states:

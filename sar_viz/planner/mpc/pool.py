@@ -223,11 +223,11 @@ class BlockSolverPool:
     process or two, on any machine.
 
     `lane0` are this process's lane-0 solvers (the `TeamMPC`'s own, which also give every
-    block its layout); lane 1's are built on first use here or, with `processes=2`, in the
-    helper from the same `models`, `solver` and `options`. A helper that cannot be started
-    leaves its lane to this process (the same records); one that fails mid-mission too, but
-    the lane's solvers then start afresh, so the mission goes on but no longer matches an
-    uninterrupted run.
+    block its layout); lane 1's are built here or, with `processes=2`, in the helper from the
+    same `models`, `solver` and `options`: `shapes` up front, the others on first use. A
+    helper that cannot be started leaves its lane to this process (the same records); one
+    that fails mid-mission too, but the lane's solvers then start afresh, so the mission goes
+    on but no longer matches an uninterrupted run.
     """
 
     def __init__(self, lane0: BlockSolvers, models: BlockModels, solver: str,
@@ -236,9 +236,13 @@ class BlockSolverPool:
             raise ValueError(f"MPC processes must be 1 to {LANES}, got {processes}")
         self._lane0 = lane0
         self._lane1 = BlockSolvers(models, solver, options)
-        """Lane 1's solvers when this process runs that lane (built on first use)."""
+        """Lane 1's solvers when this process runs that lane."""
         self.processes = processes
+        self._shapes = list(shapes)
+        """Lane 1's shapes built up front (the rest on first use), here or in the helper."""
         self._helper = _Helper.start(models, solver, options, shapes) if processes > 1 else None
+        if self._helper is None:  # this process runs lane 1: build its shapes now, not in a tick
+            self._lane1.fresh(self._shapes)
         self._iterations: dict[Any, int] = {}
         """Iterations of each block key (its robots) last tick: the deal's cost estimate."""
         self._lane1_moved = False
@@ -300,7 +304,7 @@ class BlockSolverPool:
         solves again; the caller rebuilds lane 0's)."""
         self._iterations = {}
         if fresh_solvers:
-            self._lane1.fresh()
+            self._lane1.fresh(() if self.helpers_running else self._shapes)
             if self._helper is not None and self._helper.alive:
                 self._helper.send(("rebuild", None))
 
