@@ -198,6 +198,29 @@ def test_distance_band_upper_bound_holds_only_while_carrying(fresh: TeamMPC) -> 
     assert max(distances(history)) > d_hi + 0.5  # without the carry the band has no top
 
 
+@pytest.mark.parametrize("apart_m", [0.3, 3.0])
+def test_one_band_slack_is_the_violated_bounds_violation(fresh: TeamMPC, apart_m: float) -> None:
+    """The band has one slack per pair and step for both bounds (d^2 + s >= lower^2,
+    d^2 - s <= upper^2, `BlockLayout._build_band`). At a solution it must be the violation of
+    the bound that is violated and 0 where none is: then the penalty is the one a slack per
+    bound gives (at most one bound is violated), and so are the plans."""
+    mpc = fresh
+    states = default_states()
+    states["biped_1"] = np.array([1.0, 1.0 + apart_m, 0.0, 0.0, 0.0])
+    targets = {"biped_0": (6.0, 1.0), "biped_1": (6.0, 1.0 + apart_m)}
+    plan = mpc.solve(states, targets, windows_for(mpc, states, wavy_gradient),
+                     carrying_pairs={BAND})
+    assert plan.ok
+    lower2 = (mpc.cfg.d_lower_m - mpc.cfg.eps_m) ** 2
+    upper2 = (mpc.cfg.d_upper_m + mpc.cfg.eps_m) ** 2
+    d2 = np.sum((plan.states["biped_0"][1:, :2] - plan.states["biped_1"][1:, :2]) ** 2, axis=1)
+    slack = mpc._warm.pairs[BAND]["w"]["slack"][:, 0]
+    least = np.maximum(np.maximum(lower2 - d2, d2 - upper2), 0.0)
+    assert least[0] > 0.1  # the first planned step still violates the band
+    np.testing.assert_allclose(slack, least, atol=1e-4)
+    assert np.any(least == 0.0)  # ... and the plan reaches the band within the horizon
+
+
 def _mean_lateral_slope(history: list[dict[str, np.ndarray]], rid: str) -> float:
     xs = np.array([s[rid] for s in history])
     grad = side_slope_gradient(xs[:, :2])
@@ -456,8 +479,8 @@ def test_block_solution_equals_the_monolithic_team_solution() -> None:
             for term, value in a.costs[rid].items():
                 assert value == pytest.approx(b.costs[rid][term], rel=1e-6, abs=1e-8)
         # the objectives differ only by the monolithic NLP's extra (inactive) band slacks, each
-        # relaxed to -1e-8 by IPOPT's bound_relax_factor: 1e4 * 1e-8 * 10 steps * 2 per pair
-        extra_slacks = 2 * sc.mpc.horizon * (len(mono.pairs) - 1)
+        # relaxed to -1e-8 by IPOPT's bound_relax_factor: 1e4 * 1e-8 * 10 steps * 1 per pair
+        extra_slacks = sc.mpc.horizon * (len(mono.pairs) - 1)
         assert a.total_cost - b.total_cost == pytest.approx(
             extra_slacks * 1e-8 * BAND_PENALTY, rel=0.05)
         states = {rid: xs[1] for rid, xs in a.states.items()}

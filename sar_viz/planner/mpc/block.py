@@ -140,7 +140,8 @@ class PairSlot:
     b: int
     """Index of the second biped's slot (a < b)."""
     w: dict[str, np.ndarray]
-    """`lo`, `hi`: (N, 1) indices of the slacks of the lower and upper band."""
+    """`slack`: (N, 1) indices of the band's slack, one per step for both bounds (see
+    `BlockLayout._build_band`)."""
     g: dict[str, np.ndarray]
     """`band`: (N, 2) row indices, column 0 the lower bound, column 1 the upper (switched per
     tick through ubg)."""
@@ -549,22 +550,28 @@ class BlockLayout:
 
         The upper bound is switched per tick through ubg (inf unless the pair carries a
         subject): a solver argument, so switching it rebuilds nothing.
+
+        One slack per pair and step serves both bounds: d^2 + s >= (d_l - eps)^2 and
+        d^2 - s <= (d_u + eps)^2. The band is wider than zero, so at most one bound can be
+        violated and the least s is that bound's violation; the penalty of a trajectory is the
+        one two slacks (one per bound) give, and so are the solutions. What it saves is the
+        solver's work: the slacks are controls of FATROP's stages, and ten bipeds have 45
+        pairs, so one slack instead of two takes their stage from 110 controls to 65, and a
+        Riccati iteration from ~28 to ~12 ms (studies/speed26/band_slacks.py).
         """
         cfg, penalty = self.models.cfg, ca.SX(0)
         lower2 = (cfg.d_lower_m - cfg.eps_m) ** 2
         parts = []
         for a in range(len(positions)):
             for b in range(a + 1, len(positions)):
-                s_lo, v_lo = nlp.variable(f"band{a}_{b}_lo", 1, 0.0, np.inf, 1, "u")
-                s_hi, v_hi = nlp.variable(f"band{a}_{b}_hi", 1, 0.0, np.inf, 1, "u")
+                s, v = nlp.variable(f"band{a}_{b}_slack", 1, 0.0, np.inf, 1, "u")
                 rows = []
                 for q in range(self.horizon):
                     d2 = ca.sumsqr(positions[a][:, q + 1] - positions[b][:, q + 1])
-                    rows.append([(d2 + s_lo[q], lower2, np.inf), (d2 - s_hi[q], -np.inf, np.inf)])
+                    rows.append([(d2 + s[q], lower2, np.inf), (d2 - s[q], -np.inf, np.inf)])
                 band = nlp.constrain_steps(rows, first_stage=1, role="path")
-                parts.append((a, b, {"lo": v_lo, "hi": v_hi}, {"band": band}))
-                penalty += BAND_PENALTY * (ca.sum2(s_lo) + ca.sum2(s_hi))
-                penalty += SLACK_QUADRATIC * (ca.sumsqr(s_lo) + ca.sumsqr(s_hi))
+                parts.append((a, b, {"slack": v}, {"band": band}))
+                penalty += BAND_PENALTY * ca.sum2(s) + SLACK_QUADRATIC * ca.sumsqr(s)
         return parts, penalty
 
 

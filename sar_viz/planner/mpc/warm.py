@@ -86,8 +86,9 @@ class WarmStarts:
                 continue
             xa, xb = (w0[nlp.slots[i].w["x"][:, :2]] for i in (pair.a, pair.b))
             d2 = np.sum((xa - xb) ** 2, axis=1)
-            w0[pair.w["lo"][:, 0]] = np.maximum(lower2 - d2, 0.0)
-            w0[pair.w["hi"][:, 0]] = np.maximum(d2 - blk.ubg[pair.g["band"][:, 1]], 0.0)
+            # the least slack that satisfies both bounds (one of the two is 0)
+            upper2 = blk.ubg[pair.g["band"][:, 1]]
+            w0[pair.w["slack"][:, 0]] = np.maximum(np.maximum(lower2 - d2, d2 - upper2), 0.0)
         return w0, lam_x0, lam_g0
 
 
