@@ -180,6 +180,33 @@ def test_a_script_without_a_main_guard_runs_once(tmp_path: Path):
     assert "Traceback" not in out.stderr
 
 
+def test_the_helper_imports_the_parents_sar_viz_not_one_in_the_working_directory(
+        tmp_path: Path):
+    """Run from a folder holding another `sar_viz` (a checkout of another version), the helper
+    must still run the parent's code: `python -m` alone would import the folder's."""
+    decoy = tmp_path / "sar_viz"
+    (decoy / "planner" / "mpc").mkdir(parents=True)
+    for init in (decoy, decoy / "planner", decoy / "planner" / "mpc"):
+        (init / "__init__.py").write_text("")
+    (decoy / "planner" / "mpc" / "pool.py").write_text("raise SystemExit('the decoy ran')\n")
+    scripts = tmp_path / "scripts"
+    scripts.mkdir()
+    script = scripts / "two.py"
+    script.write_text(textwrap.dedent("""
+        import sar_viz
+        from sar_viz.mission import Mission
+        from sar_viz.scenario import load_scenario
+
+        m = Mission(load_scenario("tiny"), seed=0, mpc_processes=2)
+        m.step()
+        print("from", sar_viz.__file__, "processes", m.planner.mpc.processes, flush=True)
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr
+    assert f"from {ROOT / 'sar_viz' / '__init__.py'} processes 2" in out.stdout, out.stderr
+
+
 def test_the_helper_leaves_signals_to_its_parent():
     """A SIGTERM to the process group (a service manager stopping `sar-viz run`) must not cut
     the helper off mid-step: the parent finishes the step, then closes the pipe."""

@@ -3,7 +3,9 @@
 # usage (from the repository root): studies/speed26/run_table.sh OUTDIR BEFORE_TREE AFTER_TREE
 # (PYTHON: an interpreter with sar_viz installed; each tree is put first on PYTHONPATH, and
 # python -P keeps the working directory off sys.path: run from the repository root, -m would
-# otherwise import the working tree's sar_viz for both trees, as it did before this fix)
+# otherwise import the working tree's sar_viz for both trees, as it did before this fix; and
+# run trees older than 8deb0e0's successor from a folder without a sar_viz in it, e.g. /tmp:
+# their MPC helper process ran `python -m` without -P and imported the working directory's)
 out=$1; shift
 trees=${*:?give the source trees to compare, e.g. /path/to/before /path/to/after}
 mkdir -p $out

@@ -369,7 +369,9 @@ class _Helper:
                "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
         try:
             process = subprocess.Popen(
-                [sys.executable, "-m", "sar_viz.planner.mpc.pool", str(theirs.fileno())],
+                # -P: `-m` would put the working directory first on sys.path, and a folder
+                # named sar_viz there (a checkout) would be the helper's sar_viz
+                [sys.executable, "-P", "-m", "sar_viz.planner.mpc.pool", str(theirs.fileno())],
                 pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL, env=env, close_fds=True,
                 # its own session: a terminal's Ctrl-C or a signal to the parent's process
