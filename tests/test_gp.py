@@ -270,3 +270,45 @@ def test_grid_average_mean_kept_per_point_equals_a_fresh_sum_to_the_bit():
     gp.lengthscale = 2.5  # what fit_hyperparameters does before it refactorizes
     gp.fit(gp.X, gp.y)
     assert gp.grid_average_mean(xs, ys) == fresh(xs, ys)
+
+
+def test_tracked_grids_keep_the_datas_axis_factors_and_give_the_fresh_variances_to_the_bit():
+    """A tracked grid keeps its data's axis factors from update to update (only new points'
+    are computed): through adds, removes and single-point adds on two grids, the variances are
+    those of a twin GP whose grids compute every factor afresh, to the bit, and the kept
+    factors are the formula's on the data they were kept for."""
+    from sar_viz.estimator.gp_grid_variance import _DataFactors, axis_factors
+
+    rng = np.random.default_rng(8)
+    X0, y0 = _data(rng, 120)
+    kept, fresh = (GaussianProcess(ELL, S2, NOISE, prior_mean="data").fit(X0, y0)
+                   for _ in range(2))
+    grids = [(np.linspace(0.0, 20.0, 31), np.linspace(-1.0, 21.0, 27)),
+             (np.linspace(2.0, 12.0, 11), np.linspace(3.0, 9.0, 7))]
+
+    def forget(gp: GaussianProcess) -> None:
+        for g in gp._grids._grids.values():
+            g.factors, g.block = _DataFactors(), None
+
+    def same() -> None:
+        for xs, ys in grids:
+            np.testing.assert_array_equal(kept.grid_std(xs, ys), fresh.grid_std(xs, ys))
+        for g in kept._grids._grids.values():
+            if g.factors.X is not None:
+                ex, ey = g.factors.for_data(g.factors.X, g.xs, g.ys, ELL, None)
+                np.testing.assert_array_equal(ex, axis_factors(g.factors.X[:, 0], g.xs, ELL))
+                np.testing.assert_array_equal(ey, axis_factors(g.factors.X[:, 1], g.ys, ELL))
+
+    same()
+    for step in range(15):
+        X, y = _data(rng, 1 + 7 * (step % 3))
+        ops = [("add", X, y)] if step % 4 else [("remove", rng.choice(kept.n, 6, replace=False))]
+        for op in ops:
+            for gp in (kept, fresh):
+                forget(fresh)
+                if op[0] == "add":
+                    gp.add(op[1], op[2])
+                else:
+                    gp.remove(op[1])
+        same()
+    assert any(g.factors._ex.shape[0] > g.factors._n for g in kept._grids._grids.values())
