@@ -33,48 +33,6 @@ def axis_factors(centres: FloatArray, grid: FloatArray, lengthscale: float) -> F
     return out
 
 
-class _DataFactors:
-    """The axis factors of the data on a grid's two axes, rows in the order of the data array
-    they were computed for, in buffers with room for more rows (25 % more each time they fill).
-
-    An exact GP's update passes the data before the change (`GaussianProcess.add` appends rows,
-    so each update's data extend the last one's), so only new points' factors are computed; the
-    others are the same arrays, so what is computed from them is the same to the bit (a row of
-    exp(-(g - c)^2 / 2 l^2) depends only on its own centre)."""
-
-    def __init__(self) -> None:
-        self.X: FloatArray | None = None
-        self._ex = np.zeros((0, 0))
-        self._ey = np.zeros((0, 0))
-        self._n = 0
-
-    def for_data(self, X: FloatArray, xs: FloatArray, ys: FloatArray, ell: float,
-                 known: tuple[FloatArray, FloatArray, FloatArray] | None
-                 ) -> tuple[FloatArray, FloatArray]:
-        """(ex, ey) of the data X on the axes xs, ys: (n, nx) and (n, ny). `known`: a block of
-        points (X_blk, ex_blk, ey_blk) whose factors were computed already, reused when X
-        appended them."""
-        m = self._n
-        if self.X is not X:
-            if self.X is None or X.shape[0] < m or not np.array_equal(X[:m], self.X):
-                m = self._n = 0  # another data set (after a removal): from scratch
-            new = X[m:]
-            if known is not None and np.array_equal(new, known[0]):
-                ex_new, ey_new = known[1], known[2]
-            else:
-                ex_new, ey_new = axis_factors(new[:, 0], xs, ell), axis_factors(new[:, 1], ys, ell)
-            if X.shape[0] > self._ex.shape[0]:
-                room = max(int(1.25 * X.shape[0]), 16)
-                ex, ey = np.empty((room, xs.size)), np.empty((room, ys.size))
-                if m:
-                    ex[:m], ey[:m] = self._ex[:m], self._ey[:m]
-                self._ex, self._ey = ex, ey
-            self._ex[m : X.shape[0]] = ex_new
-            self._ey[m : X.shape[0]] = ey_new
-            self.X, self._n = X, X.shape[0]
-        return self._ex[: self._n], self._ey[: self._n]
-
-
 class TrackedGrid:
     """Variance of one grid kept up to date, plus low-rank bases of its axis factors.
 
@@ -88,11 +46,6 @@ class TrackedGrid:
         self.xs, self.ys, self.var = xs, ys, var
         self.Vx = self._basis(xs, lengthscale)
         self.Vy = self._basis(ys, lengthscale)
-        self.factors = _DataFactors()
-        """The data's axis factors on this grid, kept from update to update."""
-        self.block: tuple[FloatArray, FloatArray, FloatArray] | None = None
-        """The last update's block of points and their axis factors (the next update's data
-        end with them when the update was an addition)."""
 
     @staticmethod
     def _basis(g: FloatArray, ell: float) -> FloatArray:
@@ -161,16 +114,16 @@ class TrackedGridVariances:
         Wd = W @ Dinv.T  # (nb, k)
         for g in self._grids.values():
             xs, ys, Vx, Vy = g.xs, g.ys, g.Vx, g.Vy
-            ex, ey = g.factors.for_data(X_base, xs, ys, ell, g.block)
-            ux = ex @ Vx  # (nb, rx)
-            uy = ey @ Vy  # (nb, ry)
+            ux = axis_factors(X_base[:, 0], xs, ell) @ Vx  # (nb, rx)
+            uy = axis_factors(X_base[:, 1], ys, ell) @ Vy  # (nb, ry)
             # M[b] = uy^T diag(Wd[:, b]) ux, then P[b] = Vy M[b] Vx^T = sum_i Wd_ib ey_i ex_i^T.
             M = np.empty((k, Vy.shape[1], Vx.shape[1]))
             for b in range(k):
                 np.matmul((uy * Wd[:, b : b + 1]).T, ux, out=M[b])
             P = Vy @ (M @ Vx.T)  # (k, ny, nx)
-            ex_blk, ey_blk = axis_factors(X_blk[:, 0], xs, ell), axis_factors(X_blk[:, 1], ys, ell)
-            g.block = (X_blk, ex_blk, ey_blk)
-            kb = (ey_blk[:, :, None] * ex_blk[:, None, :]).reshape(k, -1)
+            kb = (
+                axis_factors(X_blk[:, 1], ys, ell)[:, :, None]
+                * axis_factors(X_blk[:, 0], xs, ell)[:, None, :]
+            ).reshape(k, -1)
             Z = self.signal_var * (Dinv @ kb - P.reshape(k, -1))
             g.var += sign * np.einsum("ij,ij->j", Z, Z).reshape(ys.size, xs.size)
