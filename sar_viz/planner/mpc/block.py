@@ -556,8 +556,9 @@ class BlockLayout:
         violated and the least s is that bound's violation; the penalty of a trajectory is the
         one two slacks (one per bound) give, and so are the solutions. What it saves is the
         solver's work: the slacks are controls of FATROP's stages, and ten bipeds have 45
-        pairs, so one slack instead of two takes their stage from 110 controls to 65, and a
-        Riccati iteration from ~28 to ~12 ms (studies/speed26/band_slacks.py).
+        pairs, so one slack instead of two takes their stage from 110 controls to 65 and
+        FATROP's own work per iteration to less than half (28 -> 12 ms in the virtual machine,
+        43 -> 19 ms compiled on a busy host: studies/speed26/band_slacks.py).
         """
         cfg, penalty = self.models.cfg, ca.SX(0)
         lower2 = (cfg.d_lower_m - cfg.eps_m) ** 2
