@@ -122,7 +122,7 @@ class ServerProcess:
                 self.proc.wait(timeout=10)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def server() -> Iterator[ServerProcess]:
     proc = ServerProcess()
     try:
@@ -140,6 +140,22 @@ def browser() -> Iterator[object]:
             yield chromium
         finally:
             chromium.close()
+
+
+@pytest.fixture(autouse=True)
+def close_what_the_test_opened(browser) -> Iterator[None]:
+    """Close every browser context (and so page) a test opened, passed or failed.
+
+    A page left open after its server stopped keeps trying to reconnect and redraws in software
+    all the while: one such page takes a whole core of a headless Chromium (measured: 1.07
+    cores, against 0.15 for an open page of a live, paused server). A CI run on a 2-core host
+    had three of them, and the last tests' pages then took over 60 s to draw their panels.
+    Pages of class-scoped fixtures are older than the test and stay open."""
+    before = set(map(id, browser.contexts))
+    yield
+    for context in browser.contexts:
+        if id(context) not in before:
+            context.close()
 
 
 class SentButtons:
@@ -206,7 +222,7 @@ def open_page(browser, url: str, context=None, viewport: tuple[int, int] = (960,
     return page
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def page(server: ServerProcess, browser) -> Iterator[object]:
     page = open_page(browser, server.wait_ready())
     yield page
@@ -238,85 +254,6 @@ def subject_row(page, subject_id: str) -> list[str] | None:
     return next((r for r in rows if r and r[0] == subject_id), None)
 
 
-def test_gui_and_robot_nodes_render(page) -> None:
-    for label in ("Play", "Pause", "Step", "Reset"):
-        assert page.get_by_text(label, exact=True).first.is_visible()
-    page.wait_for_function(
-        "() => window.__viserSceneTree &&"
-        " '/robots/biped_0' in window.__viserSceneTree.getState()", timeout=30_000, polling=250)
-    nodes = set(page.evaluate("() => Object.keys(window.__viserSceneTree.getState())"))
-    robots = {n for n in nodes if re.fullmatch(r"/robots/[^/]+", n)}
-    assert {"/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1"} <= robots
-    for child in ("body", "label"):
-        assert f"/robots/biped_0/{child}" in nodes
-    assert {"/terrain/estimate", "/terrain/truth", "/candidates/scores", "/subjects/S1",
-            "/candidates/chosen/quad_0"} <= nodes
-    assert node_position(page, "/robots/biped_0") is not None
-
-
-def test_play_moves_robots_and_counts_steps(page) -> None:
-    start_step = status_step(page)
-    start_pos = node_position(page, "/robots/quad_0")
-    click_button(page, "Play")
-    page.wait_for_function(
-        f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
-        f" return m && Number(m[1]) >= {start_step + 5}; }}", timeout=60_000, polling=250)
-    moved = node_position(page, "/robots/quad_0")
-    assert moved is not None and start_pos is not None
-    assert max(abs(a - b) for a, b in zip(moved, start_pos, strict=True)) > 0.05
-
-    ARTIFACTS.mkdir(exist_ok=True)
-    shot = ARTIFACTS / "browser_scene.png"
-    page.screenshot(path=str(shot))
-    # The 3D view really rendered: its pixels are far from uniform (a blank or failed WebGL
-    # canvas is one colour).
-    from PIL import Image
-
-    image = Image.open(shot).convert("RGB").crop((0, 0, 850, 800)).resize((250, 225))
-    assert len(set(image.get_flattened_data())) > 200
-
-
-def test_wind_toggle_shows_in_status(page) -> None:
-    row = subject_row(page, "S1")
-    assert row is not None and row[4] == "no", row
-    page.get_by_text("Wind (O_E1)", exact=True).click()
-    # Applied between steps; a subject already being carried keeps its last environment, so
-    # accept either wind at S1 or S1 already on its way / delivered.
-    page.wait_for_function(
-        "() => { const r = [...document.querySelectorAll('table tr')]"
-        ".map(tr => [...tr.cells].map(c => c.innerText.trim())).find(r => r[0] === 'S1');"
-        " return r && (r[4] === 'yes' || /carried|rescued/.test(r[1])); }",
-        timeout=60_000, polling=250)
-    click_button(page, "Pause")
-
-
-def test_second_browser_sees_the_same_mission(server: ServerProcess, browser, page) -> None:
-    """A second browser shows the mission the first one drives: the same step and every robot
-    at the same place."""
-    click_button(page, "Pause")
-    other = open_page(browser, server.wait_ready())
-    try:
-        other.wait_for_function("() => /2 browsers connected/.test(document.body.innerText)",
-                                timeout=30_000, polling=250)
-        step = status_step(page) + 1
-        page.get_by_text("Step", exact=True).click()  # one more step, seen by both
-        robots = ("/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1")
-        for view in (page, other):
-            view.wait_for_function(
-                "(n) => { const m = /Step (\\d+)/.exec(document.body.innerText);"
-                " return m !== null && Number(m[1]) === n; }",
-                arg=step, timeout=30_000, polling=250)
-        for name in robots:
-            other.wait_for_function("(name) => !!window.__viserMutable.nodePoseData[name]",
-                                    arg=name, timeout=30_000, polling=250)
-        first = {name: node_position(page, name) for name in robots}
-        second = {name: node_position(other, name) for name in robots}
-        assert all(p is not None for p in first.values()), first
-        assert first == second
-    finally:
-        other.close()
-
-
 ROBOT_NODES = ("/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1")
 
 
@@ -327,6 +264,382 @@ def step_until(page, target: int) -> None:
         page.wait_for_function(
             "(n) => { const m = /Step (\\d+)/.exec(document.body.innerText);"
             " return m !== null && Number(m[1]) > n; }", arg=now, timeout=30_000, polling=100)
+
+
+# -- the scene a person reads at a glance --------------------------------------------------------
+
+SCREEN_JS = """
+(args) => {
+  // Where a point (viser world coordinates, in the frame of node `args.name`) is drawn.
+  const m = window.__viserMutable;
+  const o = m.nodeRefFromName[args.name];
+  if (!o || !m.camera || !m.canvas) return null;
+  o.updateWorldMatrix(true, false);
+  const v = new o.position.constructor(args.x || 0, args.y || 0, args.z || 0);
+  o.localToWorld(v);
+  v.project(m.camera);
+  const r = m.canvas.getBoundingClientRect();
+  return {px: r.left + (v.x + 1) / 2 * r.width, py: r.top + (1 - v.y) / 2 * r.height,
+          x: v.x, y: v.y, z: v.z, width: r.width, height: r.height};
+}
+"""
+
+
+def screen_point(page, name: str, x: float = 0.0, y: float = 0.0, z: float = 0.0):
+    return page.evaluate(SCREEN_JS, {"name": name, "x": x, "y": y, "z": z})
+
+
+def automaton_marks(page) -> dict[str, dict[str, object]]:
+    """Per subject drawn in the Automata panel: its state nodes and the marked one."""
+    return page.evaluate(
+        "() => Object.fromEntries([...document.querySelectorAll("
+        "'.automaton-block > svg.automaton')].map(svg => [svg.dataset.subject, {"
+        " states: [...svg.querySelectorAll('g.state')].map(g => Number(g.dataset.state)),"
+        " current: [...svg.querySelectorAll('g.state.current')]"
+        ".map(g => Number(g.dataset.state))}]))")
+
+
+def expected_states() -> dict[str, int]:
+    """Number of states of each subject's minimal automaton, compiled here from the formulas."""
+    from sar_viz.config import DEFAULT_FORMULAS
+    from sar_viz.supervisor.scltl import compile_scltl
+
+    return {sid: len(compile_scltl(DEFAULT_FORMULAS[sid]).states) for sid in ("S1", "S2")}
+
+
+def status_state(page, subject_id: str) -> int | None:
+    row = subject_row(page, subject_id)
+    return int(row[2].lstrip("q")) if row else None
+
+
+def _map_corners_on_screen(page, size_m: tuple[float, float]) -> list[dict[str, float]]:
+    return [screen_point(page, "/map/boundary", x, y, 0.0)
+            for x in (0.0, size_m[0]) for y in (0.0, size_m[1])]
+
+
+def _assert_framed(page, size_m: tuple[float, float]) -> None:
+    # The left edge of viser's control panel (the scroll area holding the Play button).
+    panel = page.evaluate(
+        "() => { const b = [...document.querySelectorAll('button')]"
+        ".find(b => b.innerText.trim() === 'Play');"
+        " const e = b && b.closest('.mantine-ScrollArea-root');"
+        " return e ? e.getBoundingClientRect().left : window.innerWidth; }")
+    corners = _map_corners_on_screen(page, size_m)
+    assert all(c is not None for c in corners), corners
+    xs = [c["px"] for c in corners]
+    ys = [c["py"] for c in corners]
+    width, height = corners[0]["width"], corners[0]["height"]
+    assert min(xs) >= 0 and max(xs) <= min(width, panel), (xs, panel)
+    assert min(ys) >= 0 and max(ys) <= height, ys
+    # Readable: the map covers a good part of the free view, not a speck in the distance.
+    assert (max(xs) - min(xs)) > 0.5 * panel or (max(ys) - min(ys)) > 0.5 * height, (xs, ys)
+
+
+class TestOneLiveServer:
+    """The tests that share one `sar-viz serve` and one page of it. The fixtures are
+    class-scoped, so that page is closed once these tests are done: an open page of a paused
+    server still takes ~0.15 of a core in a headless Chromium, which the later tests need."""
+
+    def test_gui_and_robot_nodes_render(self, page) -> None:
+        for label in ("Play", "Pause", "Step", "Reset"):
+            assert page.get_by_text(label, exact=True).first.is_visible()
+        page.wait_for_function(
+            "() => window.__viserSceneTree &&"
+            " '/robots/biped_0' in window.__viserSceneTree.getState()", timeout=30_000, polling=250)
+        nodes = set(page.evaluate("() => Object.keys(window.__viserSceneTree.getState())"))
+        robots = {n for n in nodes if re.fullmatch(r"/robots/[^/]+", n)}
+        assert {"/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1"} <= robots
+        for child in ("body", "label"):
+            assert f"/robots/biped_0/{child}" in nodes
+        assert {"/terrain/estimate", "/terrain/truth", "/candidates/scores", "/subjects/S1",
+                "/candidates/chosen/quad_0"} <= nodes
+        assert node_position(page, "/robots/biped_0") is not None
+
+
+    def test_play_moves_robots_and_counts_steps(self, page) -> None:
+        start_step = status_step(page)
+        start_pos = node_position(page, "/robots/quad_0")
+        click_button(page, "Play")
+        page.wait_for_function(
+            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+            f" return m && Number(m[1]) >= {start_step + 5}; }}", timeout=60_000, polling=250)
+        moved = node_position(page, "/robots/quad_0")
+        assert moved is not None and start_pos is not None
+        assert max(abs(a - b) for a, b in zip(moved, start_pos, strict=True)) > 0.05
+
+        ARTIFACTS.mkdir(exist_ok=True)
+        shot = ARTIFACTS / "browser_scene.png"
+        page.screenshot(path=str(shot))
+        # The 3D view really rendered: its pixels are far from uniform (a blank or failed WebGL
+        # canvas is one colour).
+        from PIL import Image
+
+        image = Image.open(shot).convert("RGB").crop((0, 0, 850, 800)).resize((250, 225))
+        assert len(set(image.get_flattened_data())) > 200
+
+
+    def test_wind_toggle_shows_in_status(self, page) -> None:
+        row = subject_row(page, "S1")
+        assert row is not None and row[4] == "no", row
+        page.get_by_text("Wind (O_E1)", exact=True).click()
+        # Applied between steps; a subject already being carried keeps its last environment, so
+        # accept either wind at S1 or S1 already on its way / delivered.
+        page.wait_for_function(
+            "() => { const r = [...document.querySelectorAll('table tr')]"
+            ".map(tr => [...tr.cells].map(c => c.innerText.trim())).find(r => r[0] === 'S1');"
+            " return r && (r[4] === 'yes' || /carried|rescued/.test(r[1])); }",
+            timeout=60_000, polling=250)
+        click_button(page, "Pause")
+
+
+    def test_second_browser_sees_the_same_mission(self, server: ServerProcess, browser,
+                                                  page) -> None:
+        """A second browser shows the mission the first one drives: the same step and every robot
+        at the same place."""
+        click_button(page, "Pause")
+        other = open_page(browser, server.wait_ready())
+        try:
+            other.wait_for_function("() => /2 browsers connected/.test(document.body.innerText)",
+                                    timeout=30_000, polling=250)
+            step = status_step(page) + 1
+            page.get_by_text("Step", exact=True).click()  # one more step, seen by both
+            robots = ("/robots/biped_0", "/robots/biped_1", "/robots/quad_0", "/robots/quad_1")
+            for view in (page, other):
+                view.wait_for_function(
+                    "(n) => { const m = /Step (\\d+)/.exec(document.body.innerText);"
+                    " return m !== null && Number(m[1]) === n; }",
+                    arg=step, timeout=30_000, polling=250)
+            for name in robots:
+                other.wait_for_function("(name) => !!window.__viserMutable.nodePoseData[name]",
+                                        arg=name, timeout=30_000, polling=250)
+            first = {name: node_position(page, name) for name in robots}
+            second = {name: node_position(other, name) for name in robots}
+            assert all(p is not None for p in first.values()), first
+            assert first == second
+        finally:
+            other.close()
+
+
+    def test_a_page_from_another_origin_cannot_connect(self, server: ServerProcess,
+                                                       browser) -> None:
+        # A page from another local origin opens a websocket to our server, as a malicious page
+        # (or one of the researcher's other local tools) would. It is served from loopback: Chromium
+        # itself keeps public pages from reaching loopback, so only a local page tests our check.
+        import http.server
+
+        import viser
+
+        class EvilPage(http.server.BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                body = b"<html><body>another origin</body></html>"
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args: object) -> None:
+                pass
+
+        evil_server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), EvilPage)
+        threading.Thread(target=evil_server.serve_forever, daemon=True).start()
+        evil = f"http://localhost:{evil_server.server_address[1]}"
+        ws_url = server.wait_ready().replace("http://", "ws://")
+        page = browser.new_page()
+        try:
+            page.goto(f"{evil}/")
+            outcome = page.evaluate(
+                """([wsUrl, protocol]) => new Promise((resolve) => {
+                     const ws = new WebSocket(wsUrl, [protocol]);
+                     ws.onopen = () => { ws.close(); resolve("open"); };
+                     ws.onerror = () => resolve("refused");
+                     setTimeout(() => resolve("timeout"), 10000);
+                   })""", [ws_url, f"viser-v{viser.__version__}"])
+            assert outcome == "refused"
+        finally:
+            page.close()
+            evil_server.shutdown()
+        # ...refused by the server (403), not by the browser.
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and f"Origin '{evil}'" not in server.log():
+            time.sleep(0.1)
+        assert re.search(f"refused a request .*Origin '{evil}'", server.log()), server.log()
+
+
+    def test_plot_axes_count_steps_not_dates(self, page) -> None:
+        page.wait_for_function(
+            "() => window.__viserTestpoints && window.__viserTestpoints.uplots &&"
+            " Object.keys(window.__viserTestpoints.uplots).length >= 2", timeout=30_000)
+        charts = page.evaluate(
+            "() => Object.values(window.__viserTestpoints.uplots).map(({chart}) => ({"
+            " time: chart.scales.x.time, xlabel: chart.axes[0].label,"
+            " ticks: chart.axes[0]._values || [], n: chart.data[0].length,"
+            " labels: chart.series.map(s => s.label)}))")
+        assert charts
+        for c in charts:
+            assert c["time"] is False and c["xlabel"] == "step", c
+            assert c["ticks"], c
+            for tick in c["ticks"]:
+                assert re.fullmatch(r"-?[\d,.]+", str(tick)), c  # no "1/1/70", no "12:00am"
+            assert "t [s]" in c["labels"], c
+        # Hovering shows the step and the time in seconds in the plot's legend.
+        text = page.evaluate(
+            "() => { const {chart} = Object.values(window.__viserTestpoints.uplots)[0];"
+            " chart.setCursor({left: chart.bbox.width / devicePixelRatio * 0.8, top: 10});"
+            " return chart.root.querySelector('.u-legend').innerText; }")
+        assert re.search(r"step\s*:?\s*\d+", text), text
+        assert re.search(r"t \[s\]\s*:?\s*[\d.]+", text), text
+        assert not re.search(r"\d+/\d+/\d+|am|pm", text), text
+
+
+    def test_legend_shows_colour_bars_with_units(self, page) -> None:
+        def bars():
+            return page.evaluate(
+                "() => [...document.querySelectorAll('.scene-legend .colour-bar')].map(b => ({"
+                " layer: b.dataset.layer, title: b.querySelector('.title').innerText,"
+                " lo: b.querySelector('.lo').innerText, hi: b.querySelector('.hi').innerText}))")
+
+        page.wait_for_function("() => document.querySelector('.scene-legend .colour-bar')",
+                               timeout=30_000)
+        first = {b["layer"]: b for b in bars()}
+        assert "Belief" in first["belief"]["title"] and "[-]" in first["belief"]["title"], first
+        assert (first["belief"]["lo"], first["belief"]["hi"]) == ("0", "1")
+        assert "Candidate scores" in first["candidate_scores"]["title"]
+        choose(page, "Terrain colour", "std")
+        page.wait_for_function(
+            "() => document.querySelector('.scene-legend .colour-bar[data-layer=terrain_std]')",
+            timeout=30_000)
+        std = {b["layer"]: b for b in bars()}["terrain_std"]
+        assert "Terrain std" in std["title"] and "[m]" in std["title"], std
+        choose(page, "Terrain colour", "belief")
+        page.wait_for_function(
+            "() => document.querySelector('.scene-legend .colour-bar[data-layer=belief]')",
+            timeout=30_000)
+
+
+    def test_automaton_drawings_follow_the_automata(self, page) -> None:
+        expected = expected_states()
+        click_button(page, "Pause")
+        page.get_by_text("Reset", exact=True).click()
+        page.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)", timeout=60_000)
+        page.wait_for_function(
+            "() => document.querySelectorAll('.automaton-block > svg.automaton').length >= 2",
+            timeout=30_000)
+        marks = automaton_marks(page)
+        for sid, n in expected.items():
+            assert sorted(marks[sid]["states"]) == list(range(n)), marks
+            assert marks[sid]["current"] == [0], marks  # the initial state, after the reset
+
+        # Reset gave the scenario's own settings back (the wind unchecked): check it, so a found S1
+        # goes to q2 (bipeds rescue); unchecking the wind before the bipeds pick it up steps it to
+        # q1 (the quadrotor's turn), and the drawing follows each step.
+        wind = page.get_by_role("checkbox", name="Wind (O_E1)")
+        assert not wind.is_checked()
+        page.get_by_text("Wind (O_E1)", exact=True).click()
+        click_button(page, "Play")
+        page.wait_for_function(
+            "() => { const svg = document.querySelector("
+            "'.automaton-block > svg.automaton[data-subject=S1]');"
+            " return svg && svg.dataset.current !== '0'; }", timeout=120_000, polling=200)
+        marks = automaton_marks(page)
+        assert marks["S1"]["current"] == [2], marks  # found & wind & !untraversable
+        page.get_by_text("Wind (O_E1)", exact=True).click()
+        page.wait_for_function(
+            "() => { const svg = document.querySelector("
+            "'.automaton-block > svg.automaton[data-subject=S1]');"
+            " return svg && svg.dataset.current === '1'; }", timeout=60_000, polling=200)
+        # ...and the edge it took is the highlighted one.
+        taken = page.evaluate(
+            "() => [...document.querySelectorAll("
+            "'.automaton-block > svg.automaton[data-subject=S1] g.edge.taken')]"
+            ".map(g => [g.dataset.src, g.dataset.dst])")
+        assert taken == [["2", "1"]], taken
+        click_button(page, "Pause")
+        # Drawing and Status table agree once the table catches up (it refreshes at 4 Hz).
+        page.wait_for_function(
+            "() => { const svg = document.querySelector("
+            "'.automaton-block > svg.automaton[data-subject=S1]');"
+            " const r = [...document.querySelectorAll('table tr')].map(tr => [...tr.cells]"
+            ".map(c => c.innerText.trim())).find(r => r[0] === 'S1');"
+            " return svg && r && r[2] === 'q' + svg.dataset.current; }", timeout=30_000)
+        for sid in expected:
+            assert automaton_marks(page)[sid]["current"] == [status_state(page, sid)]
+
+
+    def test_click_robot_and_subject_show_details(self, page) -> None:
+        click_button(page, "Pause")
+        time.sleep(1.0)
+        where = screen_point(page, "/robots/quad_0/body")
+        assert where is not None and abs(where["x"]) < 1 and abs(where["y"]) < 1, where
+        page.mouse.click(where["px"], where["py"])
+        page.wait_for_function(
+            "() => document.querySelector('.selection[data-kind=robot][data-id=quad_0]')",
+            timeout=30_000)
+        text = page.locator(".selection").first.inner_text()
+        for word in ("task", "target", "score of target", "MPC plan cost"):
+            assert word in text, text
+        # A subject being carried hangs between its bipeds, which may hide it: click one that is
+        # not, trying each in turn.
+        for sid in sorted(expected_states(), key=lambda k: subject_row(page, k)[1] == "carried"):
+            where = screen_point(page, f"/subjects/{sid}")
+            page.mouse.click(where["px"], where["py"])
+            try:
+                page.wait_for_function(
+                    f"() => document.querySelector('.selection[data-kind=subject][data-id={sid}]"
+                    " svg.automaton')", timeout=10_000)
+                break
+            except sync_api.TimeoutError:
+                continue
+        else:
+            page.screenshot(path=str(ARTIFACTS / "browser_click_failed.png"))
+            pytest.fail("clicking a subject did not select it")
+        text = page.locator(".selection").first.inner_text()
+        assert "status" in text and "automaton" in text, text
+        page.get_by_text("Clear selection", exact=True).click()
+        page.wait_for_function("() => !document.querySelector('.selection')", timeout=30_000)
+
+
+    def test_follow_keeps_the_robot_in_view(self, page) -> None:
+        # From a fresh start: the module's earlier tests may have run tiny's mission to its end
+        # (81 steps), and a complete mission does not play.
+        page.get_by_text("Reset", exact=True).click()
+        page.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)", timeout=60_000,
+                               polling=250)
+        page.get_by_label("Follow").first.click()
+        page.get_by_role("option", name="quad_0", exact=True).click()
+        click_button(page, "Play")
+        start = status_step(page)
+        page.wait_for_function(
+            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+            f" return m && Number(m[1]) >= {start + 4}; }}", timeout=60_000, polling=250)
+        # The camera keeps quad_0 at the middle of the view while it flies.
+        for _ in range(3):
+            time.sleep(0.7)
+            p = screen_point(page, "/robots/quad_0")
+            assert p is not None and abs(p["x"]) < 0.2 and abs(p["y"]) < 0.2, p
+        click_button(page, "Pause")
+        page.get_by_label("Follow").first.click()
+        page.get_by_role("option", name="none", exact=True).click()
+
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "browser_scene_follow.png"))
+
+
+    def test_opening_view_frames_the_whole_map(self, server: ServerProcess, browser) -> None:
+        other = browser.new_page(viewport={"width": 1280, "height": 800})
+        try:
+            other.goto(server.wait_ready())
+            other.get_by_text("Play", exact=True).wait_for(timeout=60_000)
+            other.wait_for_function("() => window.__viserMutable && window.__viserMutable.camera &&"
+                                    " window.__viserMutable.nodeRefFromName['/map/boundary']",
+                                    timeout=60_000)
+            time.sleep(1.5)
+            size = (20.0, 20.0) if os.environ.get("SAR_VIZ_BROWSER_BACKEND") == "fake" else (
+                10.0, 10.0)
+            _assert_framed(other, size)
+        finally:
+            other.close()
+
 
 
 def test_reset_gives_the_mission_a_fresh_server_gives(browser) -> None:
@@ -351,51 +664,6 @@ def test_reset_gives_the_mission_a_fresh_server_gives(browser) -> None:
     finally:
         steered.kill()
         fresh.kill()
-
-
-def test_a_page_from_another_origin_cannot_connect(server: ServerProcess, browser) -> None:
-    # A page from another local origin opens a websocket to our server, as a malicious page
-    # (or one of the researcher's other local tools) would. It is served from loopback: Chromium
-    # itself keeps public pages from reaching loopback, so only a local page tests our check.
-    import http.server
-
-    import viser
-
-    class EvilPage(http.server.BaseHTTPRequestHandler):
-        def do_GET(self) -> None:
-            body = b"<html><body>another origin</body></html>"
-            self.send_response(200)
-            self.send_header("Content-Type", "text/html")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, *args: object) -> None:
-            pass
-
-    evil_server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), EvilPage)
-    threading.Thread(target=evil_server.serve_forever, daemon=True).start()
-    evil = f"http://localhost:{evil_server.server_address[1]}"
-    ws_url = server.wait_ready().replace("http://", "ws://")
-    page = browser.new_page()
-    try:
-        page.goto(f"{evil}/")
-        outcome = page.evaluate(
-            """([wsUrl, protocol]) => new Promise((resolve) => {
-                 const ws = new WebSocket(wsUrl, [protocol]);
-                 ws.onopen = () => { ws.close(); resolve("open"); };
-                 ws.onerror = () => resolve("refused");
-                 setTimeout(() => resolve("timeout"), 10000);
-               })""", [ws_url, f"viser-v{viser.__version__}"])
-        assert outcome == "refused"
-    finally:
-        page.close()
-        evil_server.shutdown()
-    # ...refused by the server (403), not by the browser.
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and f"Origin '{evil}'" not in server.log():
-        time.sleep(0.1)
-    assert re.search(f"refused a request .*Origin '{evil}'", server.log()), server.log()
 
 
 def test_token_url_works_and_is_needed(browser) -> None:
@@ -469,249 +737,6 @@ def test_the_token_reaches_no_other_port(browser) -> None:
         proc.kill()
         other.shutdown()
         other.server_close()
-
-
-# -- the scene a person reads at a glance --------------------------------------------------------
-
-SCREEN_JS = """
-(args) => {
-  // Where a point (viser world coordinates, in the frame of node `args.name`) is drawn.
-  const m = window.__viserMutable;
-  const o = m.nodeRefFromName[args.name];
-  if (!o || !m.camera || !m.canvas) return null;
-  o.updateWorldMatrix(true, false);
-  const v = new o.position.constructor(args.x || 0, args.y || 0, args.z || 0);
-  o.localToWorld(v);
-  v.project(m.camera);
-  const r = m.canvas.getBoundingClientRect();
-  return {px: r.left + (v.x + 1) / 2 * r.width, py: r.top + (1 - v.y) / 2 * r.height,
-          x: v.x, y: v.y, z: v.z, width: r.width, height: r.height};
-}
-"""
-
-
-def screen_point(page, name: str, x: float = 0.0, y: float = 0.0, z: float = 0.0):
-    return page.evaluate(SCREEN_JS, {"name": name, "x": x, "y": y, "z": z})
-
-
-def automaton_marks(page) -> dict[str, dict[str, object]]:
-    """Per subject drawn in the Automata panel: its state nodes and the marked one."""
-    return page.evaluate(
-        "() => Object.fromEntries([...document.querySelectorAll("
-        "'.automaton-block > svg.automaton')].map(svg => [svg.dataset.subject, {"
-        " states: [...svg.querySelectorAll('g.state')].map(g => Number(g.dataset.state)),"
-        " current: [...svg.querySelectorAll('g.state.current')]"
-        ".map(g => Number(g.dataset.state))}]))")
-
-
-def expected_states() -> dict[str, int]:
-    """Number of states of each subject's minimal automaton, compiled here from the formulas."""
-    from sar_viz.config import DEFAULT_FORMULAS
-    from sar_viz.supervisor.scltl import compile_scltl
-
-    return {sid: len(compile_scltl(DEFAULT_FORMULAS[sid]).states) for sid in ("S1", "S2")}
-
-
-def status_state(page, subject_id: str) -> int | None:
-    row = subject_row(page, subject_id)
-    return int(row[2].lstrip("q")) if row else None
-
-
-def test_plot_axes_count_steps_not_dates(page) -> None:
-    page.wait_for_function(
-        "() => window.__viserTestpoints && window.__viserTestpoints.uplots &&"
-        " Object.keys(window.__viserTestpoints.uplots).length >= 2", timeout=30_000)
-    charts = page.evaluate(
-        "() => Object.values(window.__viserTestpoints.uplots).map(({chart}) => ({"
-        " time: chart.scales.x.time, xlabel: chart.axes[0].label,"
-        " ticks: chart.axes[0]._values || [], n: chart.data[0].length,"
-        " labels: chart.series.map(s => s.label)}))")
-    assert charts
-    for c in charts:
-        assert c["time"] is False and c["xlabel"] == "step", c
-        assert c["ticks"], c
-        for tick in c["ticks"]:
-            assert re.fullmatch(r"-?[\d,.]+", str(tick)), c  # no "1/1/70", no "12:00am"
-        assert "t [s]" in c["labels"], c
-    # Hovering shows the step and the time in seconds in the plot's legend.
-    text = page.evaluate(
-        "() => { const {chart} = Object.values(window.__viserTestpoints.uplots)[0];"
-        " chart.setCursor({left: chart.bbox.width / devicePixelRatio * 0.8, top: 10});"
-        " return chart.root.querySelector('.u-legend').innerText; }")
-    assert re.search(r"step\s*:?\s*\d+", text) and re.search(r"t \[s\]\s*:?\s*[\d.]+", text), text
-    assert not re.search(r"\d+/\d+/\d+|am|pm", text), text
-
-
-def test_legend_shows_colour_bars_with_units(page) -> None:
-    def bars():
-        return page.evaluate(
-            "() => [...document.querySelectorAll('.scene-legend .colour-bar')].map(b => ({"
-            " layer: b.dataset.layer, title: b.querySelector('.title').innerText,"
-            " lo: b.querySelector('.lo').innerText, hi: b.querySelector('.hi').innerText}))")
-
-    page.wait_for_function("() => document.querySelector('.scene-legend .colour-bar')",
-                           timeout=30_000)
-    first = {b["layer"]: b for b in bars()}
-    assert "Belief" in first["belief"]["title"] and "[-]" in first["belief"]["title"], first
-    assert (first["belief"]["lo"], first["belief"]["hi"]) == ("0", "1")
-    assert "Candidate scores" in first["candidate_scores"]["title"]
-    choose(page, "Terrain colour", "std")
-    page.wait_for_function(
-        "() => document.querySelector('.scene-legend .colour-bar[data-layer=terrain_std]')",
-        timeout=30_000)
-    std = {b["layer"]: b for b in bars()}["terrain_std"]
-    assert "Terrain std" in std["title"] and "[m]" in std["title"], std
-    choose(page, "Terrain colour", "belief")
-    page.wait_for_function(
-        "() => document.querySelector('.scene-legend .colour-bar[data-layer=belief]')",
-        timeout=30_000)
-
-
-def test_automaton_drawings_follow_the_automata(page) -> None:
-    expected = expected_states()
-    click_button(page, "Pause")
-    page.get_by_text("Reset", exact=True).click()
-    page.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)", timeout=60_000)
-    page.wait_for_function(
-        "() => document.querySelectorAll('.automaton-block > svg.automaton').length >= 2",
-        timeout=30_000)
-    marks = automaton_marks(page)
-    for sid, n in expected.items():
-        assert sorted(marks[sid]["states"]) == list(range(n)), marks
-        assert marks[sid]["current"] == [0], marks  # the initial state, after the reset
-
-    # Reset gave the scenario's own settings back (the wind unchecked): check it, so a found S1
-    # goes to q2 (bipeds rescue); unchecking the wind before the bipeds pick it up steps it to
-    # q1 (the quadrotor's turn), and the drawing follows each step.
-    wind = page.get_by_role("checkbox", name="Wind (O_E1)")
-    assert not wind.is_checked()
-    page.get_by_text("Wind (O_E1)", exact=True).click()
-    click_button(page, "Play")
-    page.wait_for_function(
-        "() => { const svg = document.querySelector("
-        "'.automaton-block > svg.automaton[data-subject=S1]');"
-        " return svg && svg.dataset.current !== '0'; }", timeout=120_000, polling=200)
-    marks = automaton_marks(page)
-    assert marks["S1"]["current"] == [2], marks  # found & wind & !untraversable
-    page.get_by_text("Wind (O_E1)", exact=True).click()
-    page.wait_for_function(
-        "() => { const svg = document.querySelector("
-        "'.automaton-block > svg.automaton[data-subject=S1]');"
-        " return svg && svg.dataset.current === '1'; }", timeout=60_000, polling=200)
-    # ...and the edge it took is the highlighted one.
-    taken = page.evaluate(
-        "() => [...document.querySelectorAll("
-        "'.automaton-block > svg.automaton[data-subject=S1] g.edge.taken')]"
-        ".map(g => [g.dataset.src, g.dataset.dst])")
-    assert taken == [["2", "1"]], taken
-    click_button(page, "Pause")
-    # Drawing and Status table agree once the table catches up (it refreshes at 4 Hz).
-    page.wait_for_function(
-        "() => { const svg = document.querySelector("
-        "'.automaton-block > svg.automaton[data-subject=S1]');"
-        " const r = [...document.querySelectorAll('table tr')].map(tr => [...tr.cells]"
-        ".map(c => c.innerText.trim())).find(r => r[0] === 'S1');"
-        " return svg && r && r[2] === 'q' + svg.dataset.current; }", timeout=30_000)
-    for sid in expected:
-        assert automaton_marks(page)[sid]["current"] == [status_state(page, sid)]
-
-
-def test_click_robot_and_subject_show_details(page) -> None:
-    click_button(page, "Pause")
-    time.sleep(1.0)
-    where = screen_point(page, "/robots/quad_0/body")
-    assert where is not None and abs(where["x"]) < 1 and abs(where["y"]) < 1, where
-    page.mouse.click(where["px"], where["py"])
-    page.wait_for_function(
-        "() => document.querySelector('.selection[data-kind=robot][data-id=quad_0]')",
-        timeout=30_000)
-    text = page.locator(".selection").first.inner_text()
-    for word in ("task", "target", "score of target", "MPC plan cost"):
-        assert word in text, text
-    # A subject being carried hangs between its bipeds, which may hide it: click one that is
-    # not, trying each in turn.
-    for sid in sorted(expected_states(), key=lambda k: subject_row(page, k)[1] == "carried"):
-        where = screen_point(page, f"/subjects/{sid}")
-        page.mouse.click(where["px"], where["py"])
-        try:
-            page.wait_for_function(
-                f"() => document.querySelector('.selection[data-kind=subject][data-id={sid}]"
-                " svg.automaton')", timeout=10_000)
-            break
-        except sync_api.TimeoutError:
-            continue
-    else:
-        page.screenshot(path=str(ARTIFACTS / "browser_click_failed.png"))
-        pytest.fail("clicking a subject did not select it")
-    text = page.locator(".selection").first.inner_text()
-    assert "status" in text and "automaton" in text, text
-    page.get_by_text("Clear selection", exact=True).click()
-    page.wait_for_function("() => !document.querySelector('.selection')", timeout=30_000)
-
-
-def test_follow_keeps_the_robot_in_view(page) -> None:
-    # From a fresh start: the module's earlier tests may have run tiny's mission to its end
-    # (81 steps), and a complete mission does not play.
-    page.get_by_text("Reset", exact=True).click()
-    page.wait_for_function("() => /Step 0\\b/.test(document.body.innerText)", timeout=60_000,
-                           polling=250)
-    page.get_by_label("Follow").first.click()
-    page.get_by_role("option", name="quad_0", exact=True).click()
-    click_button(page, "Play")
-    start = status_step(page)
-    page.wait_for_function(
-        f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
-        f" return m && Number(m[1]) >= {start + 4}; }}", timeout=60_000, polling=250)
-    # The camera keeps quad_0 at the middle of the view while it flies.
-    for _ in range(3):
-        time.sleep(0.7)
-        p = screen_point(page, "/robots/quad_0")
-        assert p is not None and abs(p["x"]) < 0.2 and abs(p["y"]) < 0.2, p
-    click_button(page, "Pause")
-    page.get_by_label("Follow").first.click()
-    page.get_by_role("option", name="none", exact=True).click()
-
-    ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "browser_scene_follow.png"))
-
-
-def _map_corners_on_screen(page, size_m: tuple[float, float]) -> list[dict[str, float]]:
-    return [screen_point(page, "/map/boundary", x, y, 0.0)
-            for x in (0.0, size_m[0]) for y in (0.0, size_m[1])]
-
-
-def _assert_framed(page, size_m: tuple[float, float]) -> None:
-    # The left edge of viser's control panel (the scroll area holding the Play button).
-    panel = page.evaluate(
-        "() => { const b = [...document.querySelectorAll('button')]"
-        ".find(b => b.innerText.trim() === 'Play');"
-        " const e = b && b.closest('.mantine-ScrollArea-root');"
-        " return e ? e.getBoundingClientRect().left : window.innerWidth; }")
-    corners = _map_corners_on_screen(page, size_m)
-    assert all(c is not None for c in corners), corners
-    xs = [c["px"] for c in corners]
-    ys = [c["py"] for c in corners]
-    width, height = corners[0]["width"], corners[0]["height"]
-    assert min(xs) >= 0 and max(xs) <= min(width, panel), (xs, panel)
-    assert min(ys) >= 0 and max(ys) <= height, ys
-    # Readable: the map covers a good part of the free view, not a speck in the distance.
-    assert (max(xs) - min(xs)) > 0.5 * panel or (max(ys) - min(ys)) > 0.5 * height, (xs, ys)
-
-
-def test_opening_view_frames_the_whole_map(server: ServerProcess, browser) -> None:
-    other = browser.new_page(viewport={"width": 1280, "height": 800})
-    try:
-        other.goto(server.wait_ready())
-        other.get_by_text("Play", exact=True).wait_for(timeout=60_000)
-        other.wait_for_function("() => window.__viserMutable && window.__viserMutable.camera &&"
-                                " window.__viserMutable.nodeRefFromName['/map/boundary']",
-                                timeout=60_000)
-        time.sleep(1.5)
-        size = (20.0, 20.0) if os.environ.get("SAR_VIZ_BROWSER_BACKEND") == "fake" else (
-            10.0, 10.0)
-        _assert_framed(other, size)
-    finally:
-        other.close()
 
 
 def test_opening_view_frames_a_100_m_map(browser) -> None:
@@ -1113,7 +1138,7 @@ class ReplayProcess(ServerProcess):
                 self.url = match.group(1)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def replay_page(recorded_run: Path, browser) -> Iterator[object]:
     proc = ReplayProcess(recorded_run)
     try:
@@ -1160,77 +1185,84 @@ def _wait_for_pose(page, name: str, want: tuple[float, ...]) -> list[float]:
     raise AssertionError(f"{name} is at {got}, the log says {want}")
 
 
-def test_replay_step_slider_moves_the_robots(replay_page, recorded_run: Path) -> None:
-    page = replay_page
-    assert page.get_by_text("Replay", exact=False).first.is_visible()
-    assert not page.get_by_text("Reset", exact=True).is_visible()  # no steering in a replay
-    assert not page.get_by_text("Seed", exact=True).is_visible()  # nor a seed to reset with
-    _go_to_step(page, 40)
-    at_40 = _wait_for_pose(page, "/robots/quad_0", _recorded_position(recorded_run, 40, "quad_0"))
-    _go_to_step(page, 10)
-    at_10 = _wait_for_pose(page, "/robots/quad_0", _recorded_position(recorded_run, 10, "quad_0"))
-    assert max(abs(a - b) for a, b in zip(at_40, at_10, strict=True)) > 0.1
-    _wait_for_pose(page, "/robots/biped_1", _recorded_position(recorded_run, 10, "biped_1"))
+class TestReplay:
+    """The tests that share one `sar-viz replay` of the recorded run and one page of it (closed
+    after them, as `TestOneLiveServer`'s)."""
 
-    ARTIFACTS.mkdir(exist_ok=True)
-    shot = ARTIFACTS / "replay.png"
-    page.screenshot(path=str(shot))
-    from PIL import Image
+    def test_replay_step_slider_moves_the_robots(self, replay_page, recorded_run: Path) -> None:
+        page = replay_page
+        assert page.get_by_text("Replay", exact=False).first.is_visible()
+        assert not page.get_by_text("Reset", exact=True).is_visible()  # no steering in a replay
+        assert not page.get_by_text("Seed", exact=True).is_visible()  # nor a seed to reset with
+        _go_to_step(page, 40)
+        def quad_at(step: int) -> tuple[float, ...]:
+            return _recorded_position(recorded_run, step, "quad_0")
 
-    image = Image.open(shot).convert("RGB").crop((0, 0, 600, 600)).resize((200, 200))
-    assert len(set(image.get_flattened_data())) > 200  # the scene rendered
+        at_40 = _wait_for_pose(page, "/robots/quad_0", quad_at(40))
+        _go_to_step(page, 10)
+        at_10 = _wait_for_pose(page, "/robots/quad_0", quad_at(10))
+        assert max(abs(a - b) for a, b in zip(at_40, at_10, strict=True)) > 0.1
+        _wait_for_pose(page, "/robots/biped_1", _recorded_position(recorded_run, 10, "biped_1"))
 
+        ARTIFACTS.mkdir(exist_ok=True)
+        shot = ARTIFACTS / "replay.png"
+        page.screenshot(path=str(shot))
+        from PIL import Image
 
-def test_replay_play_advances_the_step(replay_page, recorded_run: Path) -> None:
-    from sar_viz.runs.statelog import read_state_log
-
-    with read_state_log(recorded_run) as log:
-        last_step = log.last_step
-    page = replay_page
-    _go_to_step(page, 5)
-    click_button(page, "Play")
-    page.wait_for_function(
-        "() => { const m = document.body.innerText.match(/Step (\\d+)/);"
-        " return m && Number(m[1]) >= 15; }", timeout=60_000, polling=200)
-    click_button(page, "Pause")
-    # The Pause travels through the command queue; on a loaded machine a step or two may still
-    # be drawn after the click. Paused means: the step stops moving, well before the log's end.
-    deadline = time.monotonic() + 20
-    paused_at, settled = status_step(page), False
-    while time.monotonic() < deadline and not settled:
-        time.sleep(1.0)
-        now = status_step(page)
-        settled, paused_at = now == paused_at, now
-    assert settled, f"the replay kept playing after Pause (step {paused_at})"
-    assert paused_at < last_step - 10  # stopped by the Pause, not by the end of the log
-    time.sleep(1.5)
-    assert status_step(page) == paused_at
+        image = Image.open(shot).convert("RGB").crop((0, 0, 600, 600)).resize((200, 200))
+        assert len(set(image.get_flattened_data())) > 200  # the scene rendered
 
 
-def test_replay_next_event_lands_on_an_event(replay_page, recorded_run: Path) -> None:
-    from sar_viz.app.replay.replay_app import JUMP_KINDS
-    from sar_viz.runs.statelog import read_state_log
+    def test_replay_play_advances_the_step(self, replay_page, recorded_run: Path) -> None:
+        from sar_viz.runs.statelog import read_state_log
 
-    with read_state_log(recorded_run) as log:
-        events = log.event_steps(JUMP_KINDS)
-        first_event = {k: next(e for e in log.events_between(k, k) if e.kind in JUMP_KINDS)
-                       for k in events}
-    page = replay_page
-    _go_to_step(page, 0)
-    for expected in [s for s in events if s > 0][:3]:
-        page.get_by_text("Next event", exact=True).click()
+        with read_state_log(recorded_run) as log:
+            last_step = log.last_step
+        page = replay_page
+        _go_to_step(page, 5)
+        click_button(page, "Play")
         page.wait_for_function(
-            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
-            f" return m && Number(m[1]) === {expected}; }}", timeout=30_000, polling=200)
-        _wait_for_pose(page, "/robots/quad_1",
-                       _recorded_position(recorded_run, expected, "quad_1"))
-        # the page says which event it landed on: its step, kind and message
-        event = first_event[expected]
-        page.wait_for_function(
-            "([title, said]) => document.body.innerText.includes(title)"
-            " && document.body.innerText.includes(said)",
-            arg=[f"Step {expected}: ", f"{event.kind}: {event.message}"], timeout=30_000,
-            polling=200)
+            "() => { const m = document.body.innerText.match(/Step (\\d+)/);"
+            " return m && Number(m[1]) >= 15; }", timeout=60_000, polling=200)
+        click_button(page, "Pause")
+        # The Pause travels through the command queue; on a loaded machine a step or two may still
+        # be drawn after the click. Paused means: the step stops moving, well before the log's end.
+        deadline = time.monotonic() + 20
+        paused_at, settled = status_step(page), False
+        while time.monotonic() < deadline and not settled:
+            time.sleep(1.0)
+            now = status_step(page)
+            settled, paused_at = now == paused_at, now
+        assert settled, f"the replay kept playing after Pause (step {paused_at})"
+        assert paused_at < last_step - 10  # stopped by the Pause, not by the end of the log
+        time.sleep(1.5)
+        assert status_step(page) == paused_at
+
+
+    def test_replay_next_event_lands_on_an_event(self, replay_page, recorded_run: Path) -> None:
+        from sar_viz.app.replay.replay_app import JUMP_KINDS
+        from sar_viz.runs.statelog import read_state_log
+
+        with read_state_log(recorded_run) as log:
+            events = log.event_steps(JUMP_KINDS)
+            first_event = {k: next(e for e in log.events_between(k, k) if e.kind in JUMP_KINDS)
+                           for k in events}
+        page = replay_page
+        _go_to_step(page, 0)
+        for expected in [s for s in events if s > 0][:3]:
+            page.get_by_text("Next event", exact=True).click()
+            page.wait_for_function(
+                f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+                f" return m && Number(m[1]) === {expected}; }}", timeout=30_000, polling=200)
+            _wait_for_pose(page, "/robots/quad_1",
+                           _recorded_position(recorded_run, expected, "quad_1"))
+            # the page says which event it landed on: its step, kind and message
+            event = first_event[expected]
+            page.wait_for_function(
+                "([title, said]) => document.body.innerText.includes(title)"
+                " && document.body.innerText.includes(said)",
+                arg=[f"Step {expected}: ", f"{event.kind}: {event.message}"], timeout=30_000,
+                polling=200)
 
 
 def test_exported_folder_plays_from_a_plain_static_server(recorded_run: Path, browser,
