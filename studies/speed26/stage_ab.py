@@ -1,12 +1,13 @@
-"""Two source trees against each other on one scenario, one process (`mpc_processes=1`): a
-stage of the records (`stage_ms`) and the wall-clock tick over steps 20..STEPS, in alternating
-pairs (the host is shared: compare the per-pair ratios); prints each run, the per-pair ratios
-and the medians.
+"""Two source trees against each other on one scenario, one process (`mpc_processes=1`, or
+PROCESSES): a stage of the records (`stage_ms`) and the wall-clock tick over steps 20..STEPS,
+in alternating pairs (the host is shared: compare the per-pair ratios); prints each run, the
+per-pair ratios and the medians.
 
 usage: python studies/speed26/stage_ab.py TREE_A TREE_B PAIRS STEPS [SCENARIO [STAGES]]
 (defaults large_area, mpc; STAGES may be several, comma-separated: sense,move; each tree is put
-first on PYTHONPATH)"""
+first on PYTHONPATH; PROCESSES=2 in the environment gives the missions mpc_processes=2)"""
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -20,7 +21,7 @@ import os, sys, json, time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from sar_viz.mission import Mission
 from sar_viz.scenario import load_scenario
-m = Mission(load_scenario(sys.argv[2]), seed=0, mpc_processes=1)
+m = Mission(load_scenario(sys.argv[2]), seed=0, mpc_processes=int(sys.argv[4]))
 names = sys.argv[3].split(",")
 out = {name: [] for name in names + ["tick"]}
 for s in range(int(sys.argv[1])):
@@ -38,7 +39,7 @@ print(json.dumps(out))
 
 def run(tree):
     out = subprocess.run([sys.executable, "-P", "-c", child, str(steps), scenario,
-                          ",".join(stages)],
+                          ",".join(stages), os.environ.get("PROCESSES", "1")],
                          capture_output=True, text=True,
                          env={"PYTHONPATH": tree, "PATH": "/usr/bin:/bin", "HOME": "/root",
                               "OPENBLAS_NUM_THREADS": "1"})
