@@ -11,6 +11,7 @@ app's fake mission, e.g. while the real one is broken).
 
 from __future__ import annotations
 
+import http.server
 import os
 import re
 import shutil
@@ -204,6 +205,31 @@ def click_button(page, label: str, attempts: int = 3) -> None:
                 return
             page.wait_for_timeout(100)  # (Playwright delivers the page's events meanwhile)
     pytest.fail(f"{attempts} clicks on {label!r} sent nothing to the server")
+
+
+def serve_html(body: bytes, seen: list[tuple[str, str, str]] | None = None
+               ) -> http.server.ThreadingHTTPServer:
+    """Another local web server, on 127.0.0.1 and a free port, answering every GET with the
+    page `body`; each request's (path, Cookie, Referer) is appended to `seen`. The caller
+    shuts it down."""
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            if seen is not None:
+                seen.append((self.path, self.headers.get("Cookie", ""),
+                             self.headers.get("Referer", "")))
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    html = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=html.serve_forever, daemon=True).start()
+    return html
 
 
 def open_page(browser, url: str, context=None, viewport: tuple[int, int] = (960, 640)):
@@ -425,24 +451,9 @@ class TestOneLiveServer:
         # A page from another local origin opens a websocket to our server, as a malicious page
         # (or one of the researcher's other local tools) would. It is served from loopback: Chromium
         # itself keeps public pages from reaching loopback, so only a local page tests our check.
-        import http.server
-
         import viser
 
-        class EvilPage(http.server.BaseHTTPRequestHandler):
-            def do_GET(self) -> None:
-                body = b"<html><body>another origin</body></html>"
-                self.send_response(200)
-                self.send_header("Content-Type", "text/html")
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
-
-            def log_message(self, *args: object) -> None:
-                pass
-
-        evil_server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), EvilPage)
-        threading.Thread(target=evil_server.serve_forever, daemon=True).start()
+        evil_server = serve_html(b"<html><body>another origin</body></html>")
         evil = f"http://localhost:{evil_server.server_address[1]}"
         ws_url = server.wait_ready().replace("http://", "ws://")
         page = browser.new_page()
@@ -459,6 +470,7 @@ class TestOneLiveServer:
         finally:
             page.close()
             evil_server.shutdown()
+            evil_server.server_close()
         # ...refused by the server (403), not by the browser.
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and f"Origin '{evil}'" not in server.log():
@@ -687,26 +699,8 @@ def test_token_url_works_and_is_needed(browser) -> None:
 def test_the_token_reaches_no_other_port(browser) -> None:
     """Cookies are per host, not per port: a token kept in one would reach every other server
     on 127.0.0.1 (another user's, too) with each request this browser makes to it."""
-    import http.server
-
     seen: list[tuple[str, str, str]] = []  # (path, Cookie, Referer) of each request
-
-    class OtherLocalServer(http.server.BaseHTTPRequestHandler):
-        def do_GET(self) -> None:
-            seen.append((self.path, self.headers.get("Cookie", ""),
-                         self.headers.get("Referer", "")))
-            body = b"<html><body>another local server</body></html>"
-            self.send_response(200)
-            self.send_header("Content-Type", "text/html")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, *args: object) -> None:
-            pass
-
-    other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), OtherLocalServer)
-    threading.Thread(target=other.serve_forever, daemon=True).start()
+    other = serve_html(b"<html><body>another local server</body></html>", seen)
     other_url = f"http://127.0.0.1:{other.server_address[1]}"
     proc = ServerProcess(("--token",), backend="fake")
     try:
