@@ -201,6 +201,32 @@ def test_far_data_do_not_change_local_updates():
     assert mem_a["band"] == mem_b["band"]  # the precision band is sized by the area, not n
 
 
+def test_the_point_cache_finds_every_point_asked_for_and_adds_each_once():
+    """`points_mean_var` over changing, overlapping subsets (repeats, any order): each point's
+    row holds that very point, every distinct point gets exactly one row (a dict of (x, y)
+    pairs as the reference), and the values are those of a model asked for the points once."""
+    rng = np.random.default_rng(11)
+    grid = _grid(12.0, 0.75)
+    gp = LocalGP(ELL, S2, NOISE, 0.0, bounds_m=(0.0, 0.0, 20.0, 20.0))
+    X = rng.uniform(0.0, 12.0, (120, 2))
+    gp.add(X, np.sin(X[:, 0]))
+    seen: dict[tuple[float, float], None] = {}
+    for _ in range(12):
+        Q = grid[rng.choice(grid.shape[0], 60)]  # with repeats
+        Q = np.vstack([Q, Q[:5], [[0.0, -0.0]]])  # a repeat within the call, and -0.0 == 0.0
+        mean, var = gp.points_mean_var(Q)
+        t, idx = gp._tracked.points_index(Q)
+        np.testing.assert_array_equal(t.xs[idx], Q[:, 0])
+        np.testing.assert_array_equal(t.ys[idx], Q[:, 1])
+        seen.update({(float(a), float(b)): None for a, b in Q})
+        assert t.xs.size == len(seen)
+        fresh = LocalGP(ELL, S2, NOISE, 0.0, bounds_m=(0.0, 0.0, 20.0, 20.0))
+        fresh.add(X, np.sin(X[:, 0]))
+        m2, v2 = fresh.points_mean_var(Q)
+        np.testing.assert_allclose(mean, m2, atol=1e-12)
+        np.testing.assert_allclose(var, v2, atol=1e-12)
+
+
 def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="lengthscale"):
         LocalGP(0.0, S2, NOISE)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,8 +44,9 @@ class LatticeBasis:
     h: float
     """Lattice spacing [input units]."""
 
-    @property
+    @cached_property
     def c(self) -> float:
+        """The bumps' scale (once: it is read ~200 times a step on `large_area`)."""
         return math.sqrt(2.0 * self.signal_var * self.h**2 / (math.pi * self.lengthscale**2))
 
     def node(self, x: FloatArray) -> IntArray:

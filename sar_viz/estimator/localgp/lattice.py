@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numpy.lib.stride_tricks import as_strided, sliding_window_view
 from numpy.typing import NDArray
 
 from sar_viz.estimator.localgp.basis import BAND, HALF, PATCH, STENCIL_WIDTH, LatticeBasis
@@ -118,14 +118,18 @@ class Lattice:
         na, nb = self.shape
         ar = np.arange(PATCH)
         step = 4096
+        patches = self._patches()
         for s in range(0, n, step):
             sl = slice(s, s + step)
-            A = (ia[sl] - self.a0)[:, None, None] + ar[None, :, None]
-            B = (ib[sl] - self.b0)[:, None, None] + ar[None, None, :]
-            ok = (A >= 0) & (A < na) & (B >= 0) & (B < nb)
-            M = self.mu[np.clip(A, 0, na - 1), np.clip(B, 0, nb - 1)]  # (m, PATCH, PATCH, ncol)
-            if not ok.all():
-                M = M * ok[..., None]
+            ra, rb = ia[sl] - self.a0, ib[sl] - self.b0
+            if (ra.min() >= 0 and ra.max() + PATCH <= na and rb.min() >= 0
+                    and rb.max() + PATCH <= nb):
+                M = patches[ra, rb]  # (m, PATCH, PATCH, ncol), one block copy per point
+            else:  # a patch reaches past the lattice: its missing nodes count as zero
+                A = ra[:, None, None] + ar[None, :, None]
+                B = rb[:, None, None] + ar[None, None, :]
+                ok = (A >= 0) & (A < na) & (B >= 0) & (B < nb)
+                M = self.mu[np.clip(A, 0, na - 1), np.clip(B, 0, nb - 1)] * ok[..., None]
             # contract one axis at a time: 5-7x faster than the three-operand einsum
             Mx = np.einsum("np,npqc->nqc", ex[sl], M)
             out[sl] = b.c * np.einsum("nq,nqc->nc", ey[sl], Mx)
@@ -138,6 +142,15 @@ class Lattice:
                                          np.einsum("np,npqc->nqc", dex, M))
                 gy[sl] = b.c * np.einsum("nq,nqc->nc", dey, Mx)
         return out, gx, gy
+
+    def _patches(self) -> FloatArray:
+        """A read-only view of mu as every node's PATCH x PATCH block: [a, b] is mu[a : a +
+        PATCH, b : b + PATCH] (gathering a point's patch is then one block copy, ~5-10x faster
+        than indexing its 121 nodes one by one)."""
+        na, nb = self.shape
+        s0, s1, s2 = self.mu.strides
+        return as_strided(self.mu, (max(na - PATCH + 1, 0), max(nb - PATCH + 1, 0), PATCH,
+                                    PATCH, self.ncol), (s0, s1, s0, s1, s2), writeable=False)
 
     def field_on_grid(self, xs: FloatArray, ys: FloatArray
                       ) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -277,9 +277,13 @@ class WindowSolver:
             self._store.apply(X[add], y[add], ids[add], signs[add])
             self._lattice.band_update(X[add], 1.0)
             ia_add, ib_add = ia[add], ib[add]
+            X_add, s_add = X[add], signs[add]
+            # the node box the points' patches reach, once for all the windows told
+            reach = (int(ia_add.min()) - HALF, int(ia_add.max()) + HALF + 1,
+                     int(ib_add.min()) - HALF, int(ib_add.max()) + HALF + 1)
             for key, other in self._windows.items():
-                if other is not w and not self._windows.defer(other, X[add], signs[add], ia_add,
-                                                              ib_add, now):
+                if other is not w and not self._windows.defer(other, X_add, s_add, ia_add,
+                                                              ib_add, now, reach):
                     self._windows.drop(key)
             self.kalman(w, X[add], T[add], signs[add])
         while self._pending_propagation:

@@ -31,17 +31,23 @@ class _Bucket:
         self.ids = np.zeros(16, dtype=np.int64)
         self.n = 0
 
-    def push(self, x: FloatArray, y: float, i: int) -> int:
-        if self.n == self.y.size:
-            cap = 2 * self.y.size
-            self.X = np.concatenate([self.X, np.zeros((cap - self.n, 2))])
-            self.y = np.concatenate([self.y, np.zeros(cap - self.n)])
-            self.ids = np.concatenate([self.ids, np.zeros(cap - self.n, dtype=np.int64)])
-        self.X[self.n] = x
-        self.y[self.n] = y
-        self.ids[self.n] = i
-        self.n += 1
-        return self.n - 1
+    def extend(self, X: FloatArray, y: FloatArray, ids: IntArray) -> int:
+        """Append entries (the capacity doubled until they fit); returns the first one's
+        position."""
+        first, m = self.n, y.size
+        cap = self.y.size
+        while first + m > cap:
+            cap *= 2
+        if cap > self.y.size:
+            grow = cap - self.y.size
+            self.X = np.concatenate([self.X, np.zeros((grow, 2))])
+            self.y = np.concatenate([self.y, np.zeros(grow)])
+            self.ids = np.concatenate([self.ids, np.zeros(grow, dtype=np.int64)])
+        self.X[first : first + m] = X
+        self.y[first : first + m] = y
+        self.ids[first : first + m] = ids
+        self.n = first + m
+        return first
 
     def pop(self, pos: int) -> int | None:
         """Remove the entry at pos; returns the id moved into pos (or None)."""
@@ -110,17 +116,22 @@ class DataStore:
             self._append(X[add], y[add], ids[add])
         return old
 
-    def _bucket(self, xy: FloatArray) -> tuple[int, int]:
-        return (int(math.floor(xy[0] / self._bucket_m)), int(math.floor(xy[1] / self._bucket_m)))
-
     def _append(self, X: FloatArray, y: FloatArray, ids: IntArray) -> None:
-        for j in range(X.shape[0]):
-            key = self._bucket(X[j])
+        # per bucket at once, each bucket's points in their order: the same arrays and
+        # positions as pushing them one by one
+        cells = np.floor(X / self._bucket_m).astype(np.int64)
+        order = np.lexsort((cells[:, 1], cells[:, 0]))  # stable: keeps the order within
+        cuts = np.flatnonzero(np.any(np.diff(cells[order], axis=0) != 0, axis=1)) + 1
+        # buckets taken in the order of their first point: new ones are made in the order
+        # one-by-one pushes made them (`all` reads them in that order)
+        for part in sorted(np.split(order, cuts), key=lambda p: int(p[0])):
+            key = (int(cells[part[0], 0]), int(cells[part[0], 1]))
             bk = self._buckets.get(key)
             if bk is None:
                 bk = self._buckets[key] = _Bucket()
-            pos = bk.push(X[j], float(y[j]), int(ids[j]))
-            self._where[int(ids[j])] = (key, pos)
+            first = bk.extend(X[part], y[part], ids[part])
+            for pos, i in enumerate(ids[part].tolist(), start=first):
+                self._where[i] = (key, pos)
         self.n += X.shape[0]
         self.sum_y += float(y.sum())
 

@@ -78,6 +78,14 @@ def grid_axis(v: ArrayLike) -> FloatArray:
     return a
 
 
+def _complex_keys(pts: FloatArray) -> NDArray[np.complex128]:
+    """Points (n, 2) as complex numbers x + iy, exactly (both parts are copied, not computed)."""
+    keys = np.empty(pts.shape[0], dtype=np.complex128)
+    keys.real = pts[:, 0]
+    keys.imag = pts[:, 1]
+    return keys
+
+
 def _grid_key(xs: FloatArray, ys: FloatArray) -> bytes:
     return b"g" + np.int64(xs.size).tobytes() + xs.tobytes() + ys.tobytes()
 
@@ -95,7 +103,10 @@ class TrackedSets:
         self._scratch_var = scratch_var
         self._ncol = lattice.ncol
         self._sets: OrderedDict[bytes, TrackedSet] = OrderedDict()
-        self._pc_index: dict[tuple[float, float], int] = {}
+        # the point cache's points as complex keys x + iy, sorted (NumPy orders complex
+        # numbers lexicographically: real part, then imaginary), and each one's row
+        self._pc_keys = np.zeros(0, dtype=np.complex128)
+        self._pc_rows = np.zeros(0, dtype=np.int64)
 
     # ---------------------------------------------------------------- starting sets
 
@@ -142,33 +153,49 @@ class TrackedSets:
 
     def points_index(self, pts: FloatArray) -> tuple[TrackedSet, IntArray]:
         """(the point cache, indices of pts in it): points asked for repeatedly, also as
-        changing subsets, share one tracked set; the missing ones are added."""
+        changing subsets, share one tracked set; the missing ones are added.
+
+        A point is found by a sorted search of its complex key x + iy (equal exactly when
+        both coordinates are, as a dict of (x, y) pairs would find it): the candidate targets
+        are ~1000-2500 points asked for at every assignment, where one dict look-up each
+        cost ~1.5 ms a call on `large_area`."""
         t = self._sets.get(POINT_CACHE)
         if t is None:
-            self._pc_index.clear()
-        keys = [(float(a), float(b)) for a, b in pts]
-        missing = [i for i, k in enumerate(keys) if k not in self._pc_index]
-        if missing:
-            new = np.ascontiguousarray(pts[np.unique(missing)])
-            new = np.unique(new, axis=0)
+            self._pc_keys = np.zeros(0, dtype=np.complex128)
+            self._pc_rows = np.zeros(0, dtype=np.int64)
+        keys = _complex_keys(pts)
+        found, idx = self._pc_lookup(keys)
+        if not found.all():
+            new = np.unique(np.ascontiguousarray(pts[~found]), axis=0)
             f, gx, gy = self._lattice.field_at_points(new, deriv=True)
             var = self._scratch_var(new)
             if t is None:
                 t = TrackedSet(new[:, 0].copy(), new[:, 1].copy(), False, var, f, gx, gy, True,
                                True, self.basis.node(new[:, 0]), self.basis.node(new[:, 1]))
+                base = 0
             else:
+                base = t.xs.size
                 t = TrackedSet(np.concatenate([t.xs, new[:, 0]]),
                                np.concatenate([t.ys, new[:, 1]]),
                                False, np.concatenate([t.var, var]), np.concatenate([t.f, f]),
                                np.concatenate([t.gx, gx]), np.concatenate([t.gy, gy]), True,
                                True, np.concatenate([t.nodes_x, self.basis.node(new[:, 0])]),
                                np.concatenate([t.nodes_y, self.basis.node(new[:, 1])]))
-            base = len(self._pc_index)
-            for j, (a, b) in enumerate(new):
-                self._pc_index[(float(a), float(b))] = base + j
+            all_keys = np.concatenate([self._pc_keys, _complex_keys(new)])
+            all_rows = np.concatenate([self._pc_rows, base + np.arange(new.shape[0])])
+            order = np.argsort(all_keys, kind="stable")
+            self._pc_keys, self._pc_rows = all_keys[order], all_rows[order]
             self._sets[POINT_CACHE] = t
-        idx = np.fromiter((self._pc_index[k] for k in keys), dtype=np.int64, count=len(keys))
+            found, idx = self._pc_lookup(keys)
         return self._sets[POINT_CACHE], idx
+
+    def _pc_lookup(self, keys: NDArray[np.complex128]) -> tuple[NDArray[np.bool_], IntArray]:
+        """(which keys the point cache holds, their rows there; 0 where not held)."""
+        if self._pc_keys.size == 0:
+            return np.zeros(keys.size, dtype=bool), np.zeros(keys.size, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(self._pc_keys, keys), self._pc_keys.size - 1)
+        found = self._pc_keys[pos] == keys
+        return found, np.where(found, self._pc_rows[pos], 0)
 
     def _store(self, key: bytes, t: TrackedSet) -> None:
         self._sets[key] = t
@@ -303,9 +330,10 @@ class TrackedSets:
                 T1 = (Ex @ w.sigma.reshape(n, n**3)).reshape(jx.size, n, n, n)  # [x, b, c, d]
                 T2 = np.matmul(Ex[:, None, None, :], T1)[:, :, 0, :]  # [x, b, d]
                 V = np.sum((Ey[None, :, :] @ T2) * Ey[None, :, :], axis=2).T  # [y, x]
-                gx, gy = np.meshgrid(t.xs[jx], t.ys[jy])
-                d2 = np.min((gx[..., None] - X[None, None, :, 0]) ** 2
-                            + (gy[..., None] - X[None, None, :, 1]) ** 2, axis=-1)
+                # squared distance of each grid point [y, x] to the nearest new datum (the
+                # axes broadcast: no meshgrid)
+                d2 = np.min((t.xs[jx][None, :, None] - X[None, None, :, 0]) ** 2
+                            + (t.ys[jy][:, None, None] - X[None, None, :, 1]) ** 2, axis=-1)
                 near = d2 <= r * r
                 sub = t.var[np.ix_(jy, jx)]
                 sub[near] = V[near]

@@ -203,12 +203,15 @@ class HotWindows:
         self._stats["folds"] += 1
 
     def defer(self, w: HotWindow, X: FloatArray, signs: FloatArray, ia: IntArray,
-              ib: IntArray, now: int) -> bool:
+              ib: IntArray, now: int, reach: tuple[int, int, int, int] | None = None) -> bool:
         """Queue observations (at nodes ia, ib) owned by another window for w's covariance;
         False if w should be dropped instead (too many queued, or idle since before `now`,
-        the current `update` call)."""
-        if not w.touches(int(ia.min()) - HALF, int(ia.max()) + HALF + 1,
-                         int(ib.min()) - HALF, int(ib.max()) + HALF + 1):
+        the current `update` call). `reach`: the node box (a_lo, a_hi, b_lo, b_hi) the
+        points' patches reach, when the caller tells many windows about the same points."""
+        if reach is None:
+            reach = (int(ia.min()) - HALF, int(ia.max()) + HALF + 1,
+                     int(ib.min()) - HALF, int(ib.max()) + HALF + 1)
+        if not w.touches(*reach):
             return True  # no point's patch reaches the window
         near = ((ia + HALF >= w.a0) & (ia - HALF < w.a0 + w.n)
                 & (ib + HALF >= w.b0) & (ib - HALF < w.b0 + w.n))
