@@ -22,8 +22,9 @@ from numpy.typing import NDArray
 
 from sar_viz.config import MAX_WIND_ZONES, ROBOT_KINDS, Scenario, TaskConfig, WindZoneConfig
 from sar_viz.enums import EventKind, SubjectStatus
+from sar_viz.estimator.belief_process import BeliefProcess, RemoteBeliefMap
 from sar_viz.estimator.estimator import METRICS_GRID, Estimator
-from sar_viz.estimator.maps import BeliefMap, TerrainMap
+from sar_viz.estimator.maps import BeliefMap, TerrainMap, uses_local_gp
 from sar_viz.events import EventLog
 from sar_viz.kinds import profile
 from sar_viz.messages import CarryTeam, PickUp, RescueTeam
@@ -96,22 +97,31 @@ class Mission:
     over: a reset mission is the same as a new one, to the bit)."""
 
     def __init__(self, scenario: Scenario, seed: int | None = None,
-                 options: MissionOptions | None = None, *, mpc_processes: int = 1) -> None:
+                 options: MissionOptions | None = None, *, mpc_processes: int = 1,
+                 belief_process: bool = False) -> None:
         """`mpc_processes=2` solves the MPC's blocks on two processes, this one and a helper
-        (the same records as one, to the bit: `sar_viz.planner.mpc.pool`); `close()` stops the
-        helper, as do collecting the mission and leaving the interpreter."""
+        (the same records as one, to the bit: `sar_viz.planner.mpc.pool`); `belief_process`
+        keeps a large map's belief in a helper process, which learns a step's data while this
+        one learns the terrain's (the same records, to the bit:
+        `sar_viz.estimator.belief_process`). `close()` stops the helpers, as do collecting the
+        mission and leaving the interpreter."""
         self.scenario = scenario
         self.options = options or MissionOptions()
         self.events = EventLog()
         self.planner = Planner(scenario, mpc_processes=mpc_processes)
+        # only a map on the local GP learns in the helper (an exact-GP map is cheap)
+        self._belief_host = (BeliefProcess.start() if belief_process and uses_local_gp(
+            scenario.map, scenario.belief.cell_m) else None)
         self._pending: list[Command] = []
         self.seed = scenario.seed if seed is None else seed
         self.reset(self.seed)
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
-        """Stop the MPC's helper process, if any (the mission still steps, in one process)."""
+        """Stop the helper processes, if any (the mission still steps, in one process)."""
         self.planner.close()
+        if self._belief_host is not None:
+            self._belief_host.close()
 
     def reset(self, seed: int | None = None) -> StepRecord:
         """A new mission with `seed` (None: the current one); returns its step-0 record."""
@@ -126,7 +136,7 @@ class Mission:
         self.world = World(sc, belief_points, self._rng)
         self.simulator = Simulator(sc, self.world)
         self.estimator = Estimator(sc, self.world.initial_terrain_data(self._rng), belief_points,
-                                   self._rng)
+                                   self._rng, belief_host=self._belief_host)
         self.supervisor = Supervisor(sc, self.events,
                                      {"wind": opt.wind, "untraversable": opt.untraversable})
         self.planner.reset(
@@ -178,9 +188,21 @@ class Mission:
         return self.estimator.terrain_map
 
     @property
-    def belief_map(self) -> BeliefMap:
-        """The subject-location belief."""
+    def belief_map(self) -> BeliefMap | RemoteBeliefMap:
+        """The subject-location belief (with `belief_process`, on a large map, a
+        `RemoteBeliefMap`: the same methods, its state in the helper process)."""
         return self.estimator.belief_map
+
+    @property
+    def belief_helper_pid(self) -> int | None:
+        """The belief map's helper process while it runs (`belief_process`)."""
+        host = self._belief_host
+        return None if host is None else host.pid
+
+    def belief_helper_peak_rss_mb(self) -> float | None:
+        """The belief map's helper's peak resident memory so far [MB] (None: none runs)."""
+        host = self._belief_host
+        return None if host is None or not host.alive else host.peak_rss_mb()
 
     @property
     def terrain(self) -> TerrainMap:
@@ -189,7 +211,7 @@ class Mission:
         return self.terrain_map
 
     @property
-    def belief(self) -> BeliefMap:
+    def belief(self) -> BeliefMap | RemoteBeliefMap:
         warnings.warn("Mission.belief is deprecated; use Mission.belief_map",
                       DeprecationWarning, stacklevel=2)
         return self.belief_map

@@ -33,7 +33,10 @@ OWN_FILES = ("runs/", "sweeps/", "scenario.py", "planner/mpc/compiled.py",
              "geo/raster.py",
              # reads the GeoJSON a scenario names (`geo.features`): loader work, called only
              # by scenario.py, beside the geo frame it converts with; it never writes
-             "geo/features.py")
+             "geo/features.py",
+             # reads /proc/self/status for a helper process's own peak memory (VmHWM: the
+             # helper's ru_maxrss starts from its parent's); never a file a user names
+             "helper_process.py")
 """The layers that read and write files; everything else goes through them. The MPC's solver
 cache is the one module outside them: it keeps its own folder (`~/.cache/sar_viz/mpc`), never
 a file a user names."""

@@ -81,7 +81,9 @@ def default_mission_factory(scenario: Scenario, seed: int | None,
                             mpc_processes: int = 1) -> SteerableMission:
     from sar_viz.mission import Mission
 
-    return Mission(scenario, seed=seed, mpc_processes=mpc_processes)
+    # two processes: the MPC's second lane and (on a large map) the belief in helpers
+    return Mission(scenario, seed=seed, mpc_processes=mpc_processes,
+                   belief_process=mpc_processes > 1)
 
 
 def close_mission(mission: object) -> None:

@@ -13,7 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sar_viz.config import BeliefPointConfig, Scenario
-from sar_viz.estimator.maps import BeliefMap, PriorElevation, TerrainMap
+from sar_viz.estimator.belief_process import BeliefProcess, RemoteBeliefMap
+from sar_viz.estimator.maps import BeliefMap, PriorElevation, TerrainMap, uses_local_gp
 from sar_viz.geo.surface import load_map_surface
 from sar_viz.messages import Measurements
 from sar_viz.record import GridView, Metrics
@@ -40,9 +41,12 @@ class Estimator:
     """The terrain and belief maps of one mission."""
 
     def __init__(self, scenario: Scenario, initial_terrain: tuple[FloatArray, FloatArray],
-                 belief_points: Sequence[BeliefPointConfig], rng: np.random.Generator) -> None:
+                 belief_points: Sequence[BeliefPointConfig], rng: np.random.Generator,
+                 belief_host: BeliefProcess | None = None) -> None:
         """`initial_terrain` is the a-priori data T (paper Sec. II), `belief_points` the initial
         belief B; `rng` draws the belief GP's training samples around B (paper Sec. III-C).
+        With `belief_host`, a large map's belief lives in that helper process (the same
+        results: `sar_viz.estimator.belief_process`).
 
         The scenario's three sections the estimator uses (`terrain_gp`, `belief`, `map`) are
         read here, once, and each map is handed its own: nothing below sees the `Scenario`."""
@@ -50,7 +54,11 @@ class Estimator:
         self.terrain_map = TerrainMap(scenario.terrain_gp, map_cfg,
                                       prior=prior_elevation(scenario))
         self.terrain_map.initialize(*initial_terrain)
-        self.belief_map = BeliefMap(scenario.belief, map_cfg, belief_points, rng)
+        self.belief_map: BeliefMap | RemoteBeliefMap
+        if belief_host is not None and uses_local_gp(map_cfg, scenario.belief.cell_m):
+            self.belief_map = belief_host.belief_map(scenario.belief, map_cfg, belief_points, rng)
+        else:
+            self.belief_map = BeliefMap(scenario.belief, map_cfg, belief_points, rng)
         sx, sy = map_cfg.size_m
         self._metrics_xs = (np.arange(METRICS_GRID) + 0.5) * sx / METRICS_GRID
         self._metrics_ys = (np.arange(METRICS_GRID) + 0.5) * sy / METRICS_GRID
@@ -58,8 +66,10 @@ class Estimator:
     def update(self, y: Measurements) -> bool:
         """Add one step's measurements; True when the terrain estimate changed."""
         version = self.terrain_map.version
-        self.terrain_map.add_samples(y.terrain_xy, y.terrain_z)
+        # the belief first: a belief map in a helper process learns while this one learns the
+        # terrain (the two maps are independent: the order changes no result)
         self.belief_map.add_no_subject(y.clear_xy)
+        self.terrain_map.add_samples(y.terrain_xy, y.terrain_z)
         return self.terrain_map.version != version
 
     def metrics(self) -> Metrics:

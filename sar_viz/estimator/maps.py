@@ -332,14 +332,20 @@ batched: max mean difference 0.010 m of 0.03; tests/test_localgp.py checks the m
 maps)."""
 
 
-def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean: PriorMean,
-            map_cfg: MapConfig, cell_m: float, backend: str | None) -> MapGP:
-    sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
+def uses_local_gp(map_cfg: MapConfig, cell_m: float, backend: str | None = None) -> bool:
+    """A map of `map_cfg` with `cell_m` cells runs the local GP (not the exact one)."""
     backend = backend or DEFAULT_BACKEND
     if backend not in ("auto", "exact", "local"):
         raise ValueError(f"backend must be 'auto', 'exact' or 'local', got {backend!r}")
+    sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
     cells = math.ceil(sx / cell_m) * math.ceil(sy / cell_m)
-    if backend == "exact" or (backend == "auto" and cells <= EXACT_MAX_CELLS):
+    return backend == "local" or (backend == "auto" and cells > EXACT_MAX_CELLS)
+
+
+def _map_gp(lengthscale: float, signal_var: float, noise_var: float, prior_mean: PriorMean,
+            map_cfg: MapConfig, cell_m: float, backend: str | None) -> MapGP:
+    sx, sy = float(map_cfg.size_m[0]), float(map_cfg.size_m[1])
+    if not uses_local_gp(map_cfg, cell_m, backend):
         return ExactBackend(lengthscale, signal_var, noise_var, prior_mean)
     return LocalGP(lengthscale, signal_var, noise_var, prior_mean,
                    bounds_m=(0.0, 0.0, sx, sy), settings=LOCAL_MAP_SETTINGS)
@@ -604,10 +610,15 @@ class BeliefMap(_DisplayTiles):
         cfg: BeliefConfig,
         map_cfg: MapConfig,
         points: Sequence[BeliefPointConfig],
-        rng: np.random.Generator,
+        rng: np.random.Generator | None,
         display_grid: int = 100,
         backend: str | None = None,
+        *,
+        samples: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     ) -> None:
+        """`samples`: the training set (xy, targets) as `initial_samples` drew it elsewhere
+        (a helper process's copy of a map: `sar_viz.estimator.belief_process`); else it is
+        drawn from `rng`."""
         self.cfg = cfg
         self.backend = backend or DEFAULT_BACKEND
         """As `TerrainMap.backend`."""
@@ -618,7 +629,11 @@ class BeliefMap(_DisplayTiles):
         keep = "newest" if isinstance(gp, ExactBackend) else "newest_value"
         self._data = _CellBoundedGP(gp, cfg.cell_m, map_cfg, display_grid, keep=keep)
         self.points = tuple(points)  # drawn by `world.draw_belief_points` when not configured
-        xy, target = self.initial_samples(self.points, cfg.samples_per_point, rng)
+        if samples is None:
+            if rng is None:
+                raise ValueError("a belief map needs an rng or its initial samples")
+            samples = self.initial_samples(self.points, cfg.samples_per_point, rng)
+        xy, target = samples
         self.initial_xy, self.initial_target = xy, target
         self._data.put(xy, target)
         self._grid: BeliefGrid | None = None

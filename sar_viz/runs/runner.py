@@ -72,7 +72,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     `commands` steer the run as a viewer did: each is given to the mission right before its
     step (`steering.ApplyCommands`), appears as a `command` event of that step, and the
     schedule is written to `out/commands.jsonl`; a command the mission refuses ends the run
-    with a SteeringError. `mpc_processes` as in `Mission` (the same rows either way)."""
+    with a SteeringError. `mpc_processes` as in `Mission`; 2 also keeps a large map's belief
+    in a helper process (`Mission(belief_process=True)`; the same rows either way)."""
     schedule = CommandSchedule(commands)
     with stop_signals() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
@@ -91,7 +92,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
                 recorder = StateRecorder(out, seed, options.as_dict())
                 writers.append(recorder)
             mission = Mission(scenario, seed=seed, options=options,
-                              mpc_processes=mpc_processes)
+                              mpc_processes=mpc_processes,
+                              belief_process=int(mpc_processes) > 1)
             rule = StopRule.of(mission, steps)
             observers: list[Observer] = [ApplyCommands(mission, schedule),
                                          CommandEvents(writers, schedule),
@@ -168,10 +170,12 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
                   mpc_processes: int = 1) -> dict[str, Any]:
     """Run `steps` headless and report p50/p99 of each stage and of the whole tick.
 
-    `peak_rss_mb` is this process's peak resident memory plus the MPC helper's, if any (an
-    upper bound of the two together; each is also reported)."""
+    With `mpc_processes=2` a large map's belief also lives in a helper process
+    (`Mission(belief_process=True)`). `peak_rss_mb` is this process's peak resident memory
+    plus the helpers', if any (an upper bound of them together; each is also reported)."""
     t_start = time.perf_counter()
-    mission = Mission(scenario, seed=seed, mpc_processes=mpc_processes)
+    mission = Mission(scenario, seed=seed, mpc_processes=mpc_processes,
+                      belief_process=int(mpc_processes) > 1)
     build_s = time.perf_counter() - t_start
     times = _StageTimes()
     t_run = time.perf_counter()
@@ -184,6 +188,8 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
         processes = mpc.processes if mpc is not None else 1
         helper_rss = (mpc.helper_peak_rss_mb() if mpc is not None else None) or 0.0
         shapes = mpc.compiled_shapes() if mpc is not None else {}
+        belief_rss = mission.belief_helper_peak_rss_mb() or 0.0
+        belief_helper = mission.belief_helper_pid is not None
     finally:
         mission.close()
     ticks = times.ticks
@@ -214,7 +220,10 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
     result["mpc_vm_shapes"] = sorted(f"{b}+{q}" for (b, q), c in shapes.items() if not c)
     result["main_peak_rss_mb"] = peak_rss_mb()
     result["helper_peak_rss_mb"] = helper_rss
-    result["peak_rss_mb"] = result["main_peak_rss_mb"] + helper_rss
+    # the belief map in its own process (a large map, two processes asked): its peak memory
+    result["belief_process"] = belief_helper
+    result["belief_helper_peak_rss_mb"] = belief_rss
+    result["peak_rss_mb"] = result["main_peak_rss_mb"] + helper_rss + belief_rss
     return result
 
 

@@ -23,22 +23,22 @@ from __future__ import annotations
 import logging
 import multiprocessing.connection
 import os
-import resource
-import signal
-import socket
-import subprocess
-import sys
 import time
 import weakref
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
+from sar_viz.helper_process import (
+    HelperProcess,
+    helper_connection,
+    ignore_the_parents_signals,
+    own_peak_rss_mb,
+)
 from sar_viz.planner.mpc import second_core
 from sar_viz.planner.mpc.block import FEASIBILITY_TOL, BlockModels, BlockNLP, row_violation
 
@@ -188,11 +188,9 @@ class BlockSolvers:
 def _helper_main(conn: multiprocessing.connection.Connection) -> None:
     """The helper's loop: take the models, build the shapes, then solve what it is sent, in
     order, until told to stop (or until the pipe closes: the parent is gone)."""
-    # Ctrl-C, and a SIGTERM or SIGHUP sent to the whole process group, are the parent's to
-    # handle: it finishes the step it is in (this lane's half included, so an interrupted run
-    # is a prefix of an uninterrupted one), then closes the pipe, which ends this loop
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, signal.SIG_IGN)
+    # the parent finishes the step it is in (this lane's half included, so an interrupted
+    # run is a prefix of an uninterrupted one), then closes the pipe, which ends this loop
+    ignore_the_parents_signals()
     try:
         models, solver, options, shapes = conn.recv()
         nlp_for = BlockSolvers(models, solver, options)
@@ -205,8 +203,8 @@ def _helper_main(conn: multiprocessing.connection.Connection) -> None:
                 conn.send(("solved", [solve_block(nlp_for(job.shape), job) for job in payload]))
             elif kind == "rebuild":  # a reset: fresh solvers (FATROP keeps state between solves)
                 nlp_for.fresh(shapes)
-            elif kind == "peak_rss":  # Linux reports ru_maxrss in KiB
-                conn.send(("peak_rss", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+            elif kind == "peak_rss":
+                conn.send(("peak_rss", own_peak_rss_mb()))
     except (EOFError, OSError, KeyboardInterrupt):
         return
 
@@ -240,7 +238,9 @@ class BlockSolverPool:
         self.processes = processes
         self._shapes = list(shapes)
         """Lane 1's shapes built up front (the rest on first use), here or in the helper."""
-        self._helper = _Helper.start(models, solver, options, shapes) if processes > 1 else None
+        self._helper = HelperProcess.start(
+            "sar_viz.planner.mpc.pool", (models, solver, dict(options), tuple(shapes)),
+            "MPC helper", _log) if processes > 1 else None
         if self._helper is None:  # this process runs lane 1: build its shapes now, not in a tick
             self._lane1.fresh(self._shapes)
         self._iterations: dict[Any, int] = {}
@@ -336,113 +336,13 @@ def expected_cost(shape: Shape, iterations: int | None) -> float:
     return per_iteration * (2 + (10 if iterations is None else iterations))
 
 
-def _stop_helper(helper: _Helper | None) -> None:
+def _stop_helper(helper: HelperProcess | None) -> None:
     if helper is not None:
         helper.stop()
-
-
-class _Helper:
-    """One helper process and its end of the pipe."""
-
-    def __init__(self, process: subprocess.Popen[bytes],
-                 conn: multiprocessing.connection.Connection):
-        self.process = process
-        self.conn = conn
-        self.alive = True
-
-    @property
-    def pid(self) -> int | None:
-        return self.process.pid
-
-    @classmethod
-    def start(cls, models: BlockModels, solver: str, options: Mapping[str, object],
-              shapes: Sequence[Shape]) -> _Helper | None:
-        # a fresh interpreter running this module, not multiprocessing's spawn or fork: spawn
-        # re-imports the parent's main script (an unguarded user script would run again) and
-        # fork would copy the threads of a running server mid-operation
-        ours, theirs = socket.socketpair()
-        # the helper imports this very sar_viz, however the parent found it (sys.path edits)
-        package_root = str(Path(__file__).resolve().parents[1])
-        python_path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH"))
-                                      if p)
-        env = {**os.environ, "PYTHONPATH": python_path,
-               "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
-        try:
-            process = subprocess.Popen(
-                # -P: `-m` would put the working directory first on sys.path, and a folder
-                # named sar_viz there (a checkout) would be the helper's sar_viz
-                [sys.executable, "-P", "-m", "sar_viz.planner.mpc.pool", str(theirs.fileno())],
-                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL, env=env, close_fds=True,
-                # its own session: a terminal's Ctrl-C or a signal to the parent's process
-                # group does not reach it, not even before `_helper_main` ignores them
-                start_new_session=True,
-            )
-        except OSError as err:
-            _log.info("MPC helper process not started (%s): solving in one process", err)
-            ours.close()
-            theirs.close()
-            return None
-        theirs.close()
-        conn = multiprocessing.connection.Connection(ours.detach())
-        helper = cls(process, conn)
-        try:
-            conn.send((models, solver, dict(options), tuple(shapes)))
-        except OSError:
-            helper._fail("its pipe closed at start")
-            return None
-        return helper
-
-    def send(self, message: tuple[str, Any]) -> bool:
-        try:
-            self.conn.send(message)
-            return True
-        except (OSError, ValueError):
-            self._fail("its pipe closed")
-            return False
-
-    def ask(self, message: tuple[str, Any], answer: str, timeout_s: float) -> Any:
-        """Send `message`, return the payload of the `answer` (None if the helper failed)."""
-        return self.receive(answer, timeout_s) if self.send(message) else None
-
-    def receive(self, expected: str, timeout_s: float) -> Any:
-        """The payload of the answer to the last request, of kind `expected` (None if the
-        helper failed: it is stopped)."""
-        try:
-            if not self.conn.poll(timeout_s):
-                self._fail(f"no answer in {timeout_s:g} s")
-                return None
-            kind, payload = self.conn.recv()
-        except (EOFError, OSError, ValueError):
-            self._fail("its pipe closed")
-            return None
-        if kind != expected:
-            self._fail(f"unexpected answer {kind!r}")
-            return None
-        return payload
-
-    def _fail(self, why: str) -> None:
-        if self.alive:
-            _log.warning("MPC helper process %s stopped being used: %s", self.pid, why)
-        self.alive = False
-        self.stop()
-
-    def stop(self) -> None:
-        self.alive = False
-        try:
-            self.conn.send(("stop", None))
-        except (OSError, ValueError):
-            pass
-        try:
-            self.process.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait(timeout=2.0)
-        self.conn.close()
 
 
 if __name__ == "__main__":  # the helper: `python -m sar_viz.planner.mpc.pool FD`
     # run the loop of the imported module, so what it pickles names `sar_viz.planner.mpc.pool.*`,
     # not `__main__.*` (which the parent could not unpickle)
     from sar_viz.planner.mpc import pool as mpc_pool
-    mpc_pool._helper_main(multiprocessing.connection.Connection(int(sys.argv[1])))
+    mpc_pool._helper_main(helper_connection())
