@@ -56,9 +56,16 @@ def test_the_helper_gives_the_same_records_to_the_bit_through_a_reset(reference)
         assert isinstance(m.belief_map, RemoteBeliefMap) and m.belief_helper_pid is not None
         assert _digest(_records(m, 30)) == _digest(reference["first"])
         pid = m.belief_helper_pid
+        earlier = m.belief_map
+        X, b = earlier.data()
         m.reset(4)  # the same helper holds the new mission's map
         assert m.belief_helper_pid == pid and m.belief_map.in_helper  # type: ignore[union-attr]
         assert _digest(_records(m, 12)) == _digest(reference["after_reset"])
+        # the earlier mission's map still answers, rebuilt here from what it was sent
+        X2, b2 = earlier.data()
+        np.testing.assert_array_equal(X2, X)
+        np.testing.assert_array_equal(b2, b)
+        assert not earlier.in_helper and m.belief_map.in_helper  # type: ignore[union-attr]
         assert 50.0 < (m.belief_helper_peak_rss_mb() or 0.0) < 1000.0
     finally:
         m.close()

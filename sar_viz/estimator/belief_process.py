@@ -247,9 +247,13 @@ class RemoteBeliefMap:
 
     def _rebuild(self) -> BeliefMap:
         if self._local is None:
-            _log.warning("the belief map continues in this process: its tracked variances start "
-                         "afresh, so the mission's records may differ from an uninterrupted "
-                         "run's in round-off")
+            if self._host.alive and self._host.generation != self._generation:
+                _log.info("an earlier mission's belief map (its helper now holds a newer one) "
+                          "continues in this process")
+            else:
+                _log.warning("the belief map continues in this process: its tracked variances "
+                             "start afresh, so the mission's records may differ from an "
+                             "uninterrupted run's in round-off")
             self._local = self._spec.build()
             for xy in self._sent:
                 self._local.add_no_subject(xy)
