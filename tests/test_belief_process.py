@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from processes import alive
 
 from sar_viz.estimator.belief_process import RemoteBeliefMap
 from sar_viz.estimator.maps import BeliefMap
@@ -28,14 +29,6 @@ def _records(mission: Mission, steps: int) -> list[bytes]:
 
 def _digest(records: list[bytes]) -> str:
     return hashlib.sha256(b"".join(records)).hexdigest()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 @pytest.fixture(scope="module")
@@ -146,15 +139,15 @@ def test_bad_points_are_refused_here_and_the_helper_keeps_serving():
 def test_close_and_collection_stop_the_helper_and_a_small_map_starts_none():
     m = Mission(load_scenario("large_area"), seed=0, belief_process=True)
     pid = m.belief_helper_pid
-    assert pid is not None and _alive(pid)
+    assert pid is not None and alive(pid)
     m.close()
-    assert m.belief_helper_pid is None and not _alive(pid)
+    assert m.belief_helper_pid is None and not alive(pid)
     m = Mission(load_scenario("large_area"), seed=0, belief_process=True)
     pid = m.belief_helper_pid
     assert pid is not None
     del m
     gc.collect()
-    assert not _alive(pid)
+    assert not alive(pid)
     small = Mission(load_scenario("paper_default"), seed=0, belief_process=True)
     assert small.belief_helper_pid is None and isinstance(small.belief_map, BeliefMap)
     small.close()

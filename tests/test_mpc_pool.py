@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import alive
 
 from sar_viz.mission import Mission
 from sar_viz.planner.mpc import second_core
@@ -112,14 +113,6 @@ def test_processes_are_checked():
         Mission(load_scenario("tiny"), mpc_processes=3)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def test_a_killed_helper_leaves_the_mission_running_in_one_process(caplog):
     mission = Mission(load_scenario("paper_default"), seed=0, mpc_processes=2)
     try:
@@ -145,9 +138,9 @@ def test_close_and_collection_stop_the_helper():
     mission = Mission(load_scenario("tiny"), seed=0, mpc_processes=2)
     mission.step()
     pid = mission.planner.mpc.helper_pid
-    assert pid is not None and _alive(pid)
+    assert pid is not None and alive(pid)
     mission.close()
-    assert mission.planner.mpc.helper_pid is None and not _alive(pid)
+    assert mission.planner.mpc.helper_pid is None and not alive(pid)
     mission.step()  # a closed mission still steps, in one process
 
     mission = Mission(load_scenario("tiny"), seed=0, mpc_processes=2)
@@ -226,11 +219,11 @@ def test_the_helper_leaves_signals_to_its_parent():
         for _ in range(5):
             a, b = one.step(), two.step()
             assert pickle.dumps(replace(a, stage_ms={})) == pickle.dumps(replace(b, stage_ms={}))
-        assert two.planner.mpc.helper_pid == pid and _alive(pid)
+        assert two.planner.mpc.helper_pid == pid and alive(pid)
     finally:
         one.close()
         two.close()
-    assert not _alive(pid)
+    assert not alive(pid)
 
 
 def test_auto_keeps_one_process_when_the_second_core_is_taken() -> None:

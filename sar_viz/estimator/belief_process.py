@@ -270,21 +270,22 @@ class RemoteBeliefMap:
 
     # ------------------------------------------------------------ BeliefMap's interface
 
-    @property
-    def version(self) -> int:
+    def _state(self) -> tuple[int, int]:
+        """(version, n) once every update sent is learnt."""
         if self._local is None:
             state = self._host.state(self._generation)
             if state is not None:
-                return state[0]
-        return self._here().version
+                return state
+        here = self._here()
+        return here.version, here.n
+
+    @property
+    def version(self) -> int:
+        return self._state()[0]
 
     @property
     def n(self) -> int:
-        if self._local is None:
-            state = self._host.state(self._generation)
-            if state is not None:
-                return state[1]
-        return self._here().n
+        return self._state()[1]
 
     @property
     def max_points(self) -> int:
