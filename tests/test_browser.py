@@ -26,6 +26,7 @@ from pathlib import Path
 
 import msgspec
 import pytest
+from processes import alive
 
 pytestmark = pytest.mark.browser
 
@@ -954,6 +955,58 @@ def test_large_area_opening_view_at_1600_px(browser) -> None:
         page.close()
     finally:
         srv.kill()
+
+
+
+def _children_running(pid: int, module: str) -> list[int]:
+    """Process ids of `pid`'s children whose command line runs `module`."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue  # gone meanwhile
+        if ppid == pid and module in cmdline:
+            found.append(int(entry.name))
+    return found
+
+
+def test_large_area_plays_with_the_belief_map_in_its_helper(browser) -> None:
+    """`serve --mpc-processes 2` on large_area: the belief map learns in its own helper process
+    (a child running `sar_viz.estimator.belief_helper`) beside the MPC's, Play advances the
+    mission and the scene follows, no helper fails, and stopping the server stops both."""
+    srv = ServerProcess(("--mpc-processes", "2"), scenario="large_area")
+    helpers: list[int] = []
+    try:
+        page = open_page(browser, srv.wait_ready(), viewport=WIDE)
+        helpers = _children_running(srv.proc.pid, "sar_viz.estimator.belief_helper")
+        assert len(helpers) == 1, srv.log()
+        assert len(_children_running(srv.proc.pid, "sar_viz.planner.mpc.pool")) == 1
+        start_step = status_step(page)
+        start_pos = node_position(page, "/robots/quad_0")
+        click_button(page, "Play")
+        page.wait_for_function(
+            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
+            f" return m && Number(m[1]) >= {start_step + 10}; }}", timeout=120_000, polling=250)
+        click_button(page, "Pause")
+        moved = node_position(page, "/robots/quad_0")
+        assert moved is not None and start_pos is not None
+        assert max(abs(a - b) for a, b in zip(moved, start_pos, strict=True)) > 0.05
+        _close_notifications(page)
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "browser_large_area_belief_helper.png"))
+        page.close()
+        log = "".join(srv.output)
+        assert "stopped being used" not in log and "Traceback" not in log, srv.log()
+    finally:
+        srv.kill()
+    deadline = time.monotonic() + 10.0
+    while any(alive(pid) for pid in helpers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(pid) for pid in helpers)
 
 
 # -- planning the mission in the browser --------------------------------------------------------

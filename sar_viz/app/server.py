@@ -87,8 +87,8 @@ def default_mission_factory(scenario: Scenario, seed: int | None,
 
 
 def close_mission(mission: object) -> None:
-    """Stop what a replaced or finished mission still runs (its MPC helper process), if it
-    can say so (`Mission.close`; other factories' missions need not)."""
+    """Stop what a replaced or finished mission still runs (its helper processes: the MPC's,
+    the belief map's), if it can say so (`Mission.close`; other factories' missions need not)."""
     close = getattr(mission, "close", None)
     if callable(close):
         close()
