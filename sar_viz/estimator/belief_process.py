@@ -127,8 +127,12 @@ class BeliefProcess:
         """Make the helper hold a new map built from `spec`; its generation (None: the helper
         failed)."""
         with self._lock:
+            try:  # the earlier map's updates end first: their errors are not the new map's
+                if not self._drain():
+                    return None
+            except (ValueError, RuntimeError):
+                pass
             self.generation += 1
-            self._error = None
             if not self._post(("init", spec)):
                 return None
             return self.generation
@@ -298,9 +302,12 @@ class RemoteBeliefMap:
     def add_no_subject(self, xy: ArrayLike) -> None:
         """As `BeliefMap.add_no_subject`, learnt by the helper while this process goes on."""
         pts = np.array(as_points(xy, "xy"), dtype=np.float64)  # a bad batch is refused here
-        if self._local is None and self._host.update(self._generation, pts):
-            self._sent.append(pts)
-            return
+        # under the rebuild's lock: a viewer's call that finds the helper gone rebuilds the
+        # map from `_sent`, which must then hold every batch the helper was sent
+        with self._rebuild_lock:
+            if self._local is None and self._host.update(self._generation, pts):
+                self._sent.append(pts)
+                return
         self._here().add_no_subject(pts)
 
     def data(self) -> tuple[FloatArray, FloatArray]:
