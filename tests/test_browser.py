@@ -387,9 +387,7 @@ class TestOneLiveServer:
         start_step = status_step(page)
         start_pos = node_position(page, "/robots/quad_0")
         click_button(page, "Play")
-        page.wait_for_function(
-            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
-            f" return m && Number(m[1]) >= {start_step + 5}; }}", timeout=60_000, polling=250)
+        _wait_step(page, start_step + 5, timeout_ms=60_000)
         moved = node_position(page, "/robots/quad_0")
         assert moved is not None and start_pos is not None
         assert max(abs(a - b) for a, b in zip(moved, start_pos, strict=True)) > 0.05
@@ -988,9 +986,7 @@ def test_large_area_plays_with_the_belief_map_in_its_helper(browser) -> None:
         start_step = status_step(page)
         start_pos = node_position(page, "/robots/quad_0")
         click_button(page, "Play")
-        page.wait_for_function(
-            f"() => {{ const m = document.body.innerText.match(/Step (\\d+)/);"
-            f" return m && Number(m[1]) >= {start_step + 10}; }}", timeout=120_000, polling=250)
+        _wait_step(page, start_step + 10)
         click_button(page, "Pause")
         moved = node_position(page, "/robots/quad_0")
         assert moved is not None and start_pos is not None
