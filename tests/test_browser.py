@@ -26,7 +26,7 @@ from pathlib import Path
 
 import msgspec
 import pytest
-from processes import alive
+from processes import alive, children_running
 
 pytestmark = pytest.mark.browser
 
@@ -955,23 +955,6 @@ def test_large_area_opening_view_at_1600_px(browser) -> None:
         srv.kill()
 
 
-
-def _children_running(pid: int, module: str) -> list[int]:
-    """Process ids of `pid`'s children whose command line runs `module`."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except (OSError, IndexError, ValueError):
-            continue  # gone meanwhile
-        if ppid == pid and module in cmdline:
-            found.append(int(entry.name))
-    return found
-
-
 def test_large_area_plays_with_the_belief_map_in_its_helper(browser) -> None:
     """`serve --mpc-processes 2` on large_area: the belief map learns in its own helper process
     (a child running `sar_viz.estimator.belief_helper`) beside the MPC's, Play advances the
@@ -980,9 +963,9 @@ def test_large_area_plays_with_the_belief_map_in_its_helper(browser) -> None:
     helpers: list[int] = []
     try:
         page = open_page(browser, srv.wait_ready(), viewport=WIDE)
-        helpers = _children_running(srv.proc.pid, "sar_viz.estimator.belief_helper")
+        helpers = children_running(srv.proc.pid, "sar_viz.estimator.belief_helper")
         assert len(helpers) == 1, srv.log()
-        assert len(_children_running(srv.proc.pid, "sar_viz.planner.mpc.pool")) == 1
+        assert len(children_running(srv.proc.pid, "sar_viz.planner.mpc.pool")) == 1
         start_step = status_step(page)
         start_pos = node_position(page, "/robots/quad_0")
         click_button(page, "Play")

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from sar_viz.config import BeliefConfig, BeliefPointConfig, MapConfig
 from sar_viz.estimator.gp import as_points
 from sar_viz.estimator.localgp import TileGrid, TileId
-from sar_viz.estimator.maps import DEFAULT_BACKEND, BeliefGrid, BeliefMap
+from sar_viz.estimator.maps import DEFAULT_BACKEND, BeliefGrid, BeliefMap, uses_local_gp
 from sar_viz.helper_process import HelperProcess, ignore_the_parents_signals, own_peak_rss_mb
 
 _log = logging.getLogger(__name__)
@@ -87,7 +87,7 @@ class BeliefProcess:
         """An update the helper's map refused (raised at the next request)."""
         self.generation = 0
         """Which map the helper holds (one more at each `serve`)."""
-        self._finalizer = weakref.finalize(self, _stop, helper)
+        self._finalizer = weakref.finalize(self, helper.stop)
 
     @classmethod
     def start(cls) -> BeliefProcess | None:
@@ -113,11 +113,12 @@ class BeliefProcess:
                    display_grid: int = 100, backend: str | None = None
                    ) -> BeliefMap | RemoteBeliefMap:
         """A belief map as `BeliefMap(cfg, map_cfg, points, rng, ...)` would be (the same draws
-        from `rng`), held by the helper; a `BeliefMap` here if the helper is gone."""
+        from `rng`), held by the helper; a `BeliefMap` here if the map is small enough for the
+        exact GP (`uses_local_gp`) or the helper is gone."""
         pts = tuple(points)
         xy, target = BeliefMap.initial_samples(pts, cfg.samples_per_point, rng)
         spec = BeliefSpec(cfg, map_cfg, pts, xy, target, display_grid, backend)
-        if not self.alive:
+        if not self.alive or not uses_local_gp(map_cfg, cfg.cell_m, backend):
             return spec.build()
         return RemoteBeliefMap(self, spec)
 
@@ -160,9 +161,7 @@ class BeliefProcess:
         with self._lock:
             if generation != self.generation or not self._drain():
                 return False, None
-            if not self._helper.send(("call", (name, args))):
-                return False, None
-            answer = self._helper.receive("answer", HELPER_TIMEOUT_S)
+            answer = self._helper.ask(("call", (name, args)), "answer", HELPER_TIMEOUT_S)
             if answer is None:
                 return False, None
             ok, value = answer
@@ -173,9 +172,9 @@ class BeliefProcess:
     def peak_rss_mb(self) -> float | None:
         """The helper's peak resident memory so far [MB] (None: it is gone)."""
         with self._lock:
-            if not self._drain() or not self._helper.send(("peak_rss", None)):
+            if not self._drain():
                 return None
-            answer = self._helper.receive("answer", HELPER_TIMEOUT_S)
+            answer = self._helper.ask(("peak_rss", None), "answer", HELPER_TIMEOUT_S)
             return None if answer is None else float(answer[1])
 
     def _post(self, message: tuple[str, Any]) -> bool:
@@ -208,10 +207,6 @@ def _raise(name: str, error: tuple[str, str]) -> None:
     if kind == "ValueError":
         raise ValueError(message)
     raise RuntimeError(f"belief map {name}: {kind}: {message}")
-
-
-def _stop(helper: HelperProcess) -> None:
-    helper.stop()
 
 
 class RemoteBeliefMap:

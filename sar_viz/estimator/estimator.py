@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from sar_viz.config import BeliefPointConfig, Scenario
 from sar_viz.estimator.belief_process import BeliefProcess, RemoteBeliefMap
-from sar_viz.estimator.maps import BeliefMap, PriorElevation, TerrainMap, uses_local_gp
+from sar_viz.estimator.maps import BeliefMap, PriorElevation, TerrainMap
 from sar_viz.geo.surface import load_map_surface
 from sar_viz.messages import Measurements
 from sar_viz.record import GridView, Metrics
@@ -46,7 +46,7 @@ class Estimator:
         """`initial_terrain` is the a-priori data T (paper Sec. II), `belief_points` the initial
         belief B; `rng` draws the belief GP's training samples around B (paper Sec. III-C).
         With `belief_host`, a large map's belief lives in that helper process (the same
-        results: `sar_viz.estimator.belief_process`).
+        results: `sar_viz.estimator.belief_process`; a small map's stays here).
 
         The scenario's three sections the estimator uses (`terrain_gp`, `belief`, `map`) are
         read here, once, and each map is handed its own: nothing below sees the `Scenario`."""
@@ -55,7 +55,7 @@ class Estimator:
                                       prior=prior_elevation(scenario))
         self.terrain_map.initialize(*initial_terrain)
         self.belief_map: BeliefMap | RemoteBeliefMap
-        if belief_host is not None and uses_local_gp(map_cfg, scenario.belief.cell_m):
+        if belief_host is not None:
             self.belief_map = belief_host.belief_map(scenario.belief, map_cfg, belief_points, rng)
         else:
             self.belief_map = BeliefMap(scenario.belief, map_cfg, belief_points, rng)
