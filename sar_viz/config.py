@@ -658,7 +658,15 @@ class MPCConfig:
     """Solver iteration cap per tick."""
     solver: Literal["fatrop", "ipopt"] = "fatrop"
     """NLP solver of the MPC blocks: FATROP exploits their stage-wise structure (about twice
-    as fast as IPOPT here, same plans within 0.03 % of a converged solve; docs/speed.md)."""
+    as fast as IPOPT here, same plans within 0.03 % of a converged solve; docs/speed.md),
+    except on blocks of `ipopt_from_bipeds` bipeds or more."""
+    ipopt_from_bipeds: int = field(default=7, metadata=int_range(1, MAX_ROBOTS + 1))
+    """With `solver = "fatrop"`, a block of at least this many bipeds (bipeds standing close
+    together: a large team's start) solves with IPOPT. FATROP factors each stage densely, and
+    a stage of k bipeds holds k(k - 1) / 2 band slacks, so its iterations grow about as k^6
+    (ten bipeds: 7.5 ms an iteration, against 1.2 at six); IPOPT's sparse factorization and
+    its warm-started multipliers solve ten bipeds' blocks in a fifth of FATROP's time at the
+    median and half at the worst (docs/speed.md). `MAX_ROBOTS + 1`: never."""
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sar_viz.config import RobotConfig, Scenario, SubjectConfig
+from sar_viz.config import MAX_ROBOTS, RobotConfig, Scenario, SubjectConfig
 from sar_viz.kinds.dynamics import lip_step, local_slopes, quad_hover_input, quad_step_plant
 from sar_viz.messages import Plan
+from sar_viz.planner.mpc.block import block_solver
 from sar_viz.planner.mpc.partition import horizon_reach_m
 from sar_viz.planner.mpc.team import BAND_PENALTY, SlopeWindow, TeamMPC, window_points
 
@@ -658,3 +659,55 @@ def test_blocks_of_one_shape_share_the_symbolic_nlp_and_get_their_own_solver():
     assert c.terms_fn is not a.terms_fn and c.n_w < a.n_w
     with pytest.raises(ValueError):  # the shared bounds are read-only
         a.lbw[0] = 1.0
+
+
+def _standing_together(n: int, **mpc_changes: object) -> tuple[Scenario, dict[str, np.ndarray],
+                                                                  dict[str, tuple[float, float]]]:
+    """n bipeds standing 1.2 m apart in two rows, facing +x (one block: a large team's start),
+    each walking 6 m ahead, the rows fanning out."""
+    robots = tuple(RobotConfig(f"biped_{i}", "biped", (1.2 * (i // 2), 1.2 * (i % 2), 0.0))
+                   for i in range(n))
+    sc = Scenario("together", f"{n} bipeds", robots, (SubjectConfig("S1", "S1"),))
+    sc = replace(sc, mpc=replace(sc.mpc, **mpc_changes))
+    states = {r.id: np.array([*r.start[:2], 0.0, 0.0, 0.0]) for r in robots}
+    targets = {rid: (float(x[0]) + 6.0, 2.0 * float(x[1]) - 0.6) for rid, x in states.items()}
+    return sc, states, targets
+
+
+def test_a_block_of_seven_bipeds_solves_with_ipopt_and_agrees_with_fatrop() -> None:
+    """Under `solver = "fatrop"`, a block of `ipopt_from_bipeds` (7) bipeds or more goes to
+    IPOPT: its plans keep the band and reach the targets, and its first plan's cost is the
+    one FATROP finds for the same problem (two solvers, one optimum: within the 0.2 % that
+    IPOPT's acceptable stop allows)."""
+    sc, states, targets = _standing_together(7)
+    assert sc.mpc.solver == "fatrop" and sc.mpc.ipopt_from_bipeds == 7
+    mpc = TeamMPC.for_scenario(sc)
+    history, plans = closed_loop(mpc, states, targets, wavy_gradient, 8)
+    assert [len(b.robots) for b in plans[0].blocks] == [7]
+    assert {s: n.solver_name for s, n in mpc._solvers.built.items()}[(7, 0)] == "ipopt"
+    d_min = sc.mpc.d_lower_m - sc.mpc.eps_m
+    for plan, st in zip(plans, history[1:], strict=True):
+        assert plan.ok and plan.feasible and plan.fallback is None, plan.status
+        ids = sorted(st)
+        assert min(np.linalg.norm(st[a][:2] - st[b][:2])
+                   for i, a in enumerate(ids) for b in ids[i + 1:]) >= d_min - 1e-3
+    for rid, goal in targets.items():  # every one walked towards its target
+        before = np.linalg.norm(states[rid][:2] - np.array(goal))
+        assert np.linalg.norm(history[-1][rid][:2] - np.array(goal)) < before - 0.5
+    # the same first problem solved by FATROP (never handing blocks to IPOPT)
+    sc_f, _, _ = _standing_together(7, ipopt_from_bipeds=MAX_ROBOTS + 1)
+    fat = TeamMPC.for_scenario(sc_f)
+    plan_f = fat.solve(states, targets, windows_for(fat, states, wavy_gradient))
+    assert {s: n.solver_name for s, n in fat._solvers.built.items()}[(7, 0)] == "fatrop"
+    assert plan_f.ok and plans[0].ok
+    assert plans[0].total_cost == pytest.approx(plan_f.total_cost, rel=2e-3)
+
+
+def test_which_blocks_go_to_ipopt() -> None:
+    cfg = make_scenario().mpc
+    assert block_solver("fatrop", {"fatrop": {"tol": 1e-6}}, 6, cfg) == (
+        "fatrop", {"fatrop": {"tol": 1e-6}})
+    assert block_solver("fatrop", {"fatrop": {"tol": 1e-6}}, 7, cfg) == ("ipopt", {})
+    assert block_solver("ipopt", {"ipopt.tol": 1e-8}, 2, cfg) == ("ipopt", {"ipopt.tol": 1e-8})
+    never = replace(cfg, ipopt_from_bipeds=MAX_ROBOTS + 1)
+    assert block_solver("fatrop", {}, MAX_ROBOTS, never) == ("fatrop", {})

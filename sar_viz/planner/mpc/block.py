@@ -280,6 +280,16 @@ def window_gradient_sx(
     return ca.mtimes([bx, coef_x, by.T]), ca.mtimes([bx, coef_y, by.T])
 
 
+def block_solver(solver: str, options: Mapping[str, object], n_bipeds: int,
+                 cfg: MPCConfig) -> tuple[str, Mapping[str, object]]:
+    """The solver of a block of `n_bipeds` bipeds and its option overrides: the team's, except
+    that FATROP leaves blocks of `cfg.ipopt_from_bipeds` bipeds or more to IPOPT, with IPOPT's
+    default options (the team's overrides are FATROP's)."""
+    if solver == "fatrop" and n_bipeds >= cfg.ipopt_from_bipeds:
+        return "ipopt", {}
+    return solver, options
+
+
 def default_solver_options(solver: str, cfg: MPCConfig) -> dict[str, Any]:
     """nlpsol options of each solver (see benchmarks/mpc.py for what they were measured at)."""
     if solver == "ipopt":

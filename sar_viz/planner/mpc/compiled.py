@@ -4,7 +4,7 @@ in a per-machine cache.
 CasADi evaluates a block's objective, constraints and their derivatives in its virtual machine
 by default; with `jit` it generates C for them and compiles it (gcc), which makes a FATROP solve
 of a pair block 3-5x faster (measured: 13-18 ms -> 3.6-4.0 ms, the same iterate to the bit, the
-same iterations). Compiling costs 2 s (a quadrotor block) to 196 s (ten bipeds) of gcc per
+same iterations). Compiling costs 2 s (a quadrotor block) to 94 s (ten bipeds, IPOPT's) of gcc per
 block shape, so it is done once per machine and kept: a compiled solver is serialized with
 `jit_serialize = "link"` (the blob names the shared library it loads) under `cache_dir()`,
 keyed by a hash of the NLP, the solver and its options, and CasADi's version. A solver built
@@ -53,8 +53,9 @@ COMPILE_FLAGS = ("-O1",)
 MAX_COMPILED_BIPEDS = 10
 """Blocks of more bipeds solve in the virtual machine: their C grows with the pairs (measured:
 6 bipeds, 15 pairs, ~80 s of gcc and 1 GB of compiler memory; 10 bipeds, 45 pairs, 196 s and
-2.5 GB; the loader's 24 would be 276 pairs), and such blocks are the transient start of a large
-team, when its bipeds stand together in the start corner."""
+2.5 GB for FATROP, 94 s and 1.9 GB for IPOPT, which solves such blocks; the loader's 24 would be
+276 pairs), and such blocks are the transient start of a large team, when its bipeds stand
+together in the start corner."""
 LOCK_STALE_S = 1800.0
 """A compile lock older than this is taken to be left by a process that died."""
 COMPILE_TIMEOUT_S = 3600.0

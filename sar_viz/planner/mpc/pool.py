@@ -40,7 +40,13 @@ from sar_viz.helper_process import (
     own_peak_rss_mb,
 )
 from sar_viz.planner.mpc import second_core
-from sar_viz.planner.mpc.block import FEASIBILITY_TOL, BlockModels, BlockNLP, row_violation
+from sar_viz.planner.mpc.block import (
+    FEASIBILITY_TOL,
+    BlockModels,
+    BlockNLP,
+    block_solver,
+    row_violation,
+)
 
 _log = logging.getLogger(__name__)
 
@@ -167,7 +173,9 @@ class BlockSolvers:
     def __call__(self, shape: Shape) -> BlockNLP:
         nlp = self._nlps.get(shape)
         if nlp is None:
-            nlp = self._nlps[shape] = BlockNLP(*shape, self._models, self._solver, self._options)
+            solver, options = block_solver(self._solver, self._options, shape[0],
+                                           self._models.cfg)
+            nlp = self._nlps[shape] = BlockNLP(*shape, self._models, solver, options)
             self.builds[shape] += 1
         return nlp
 
