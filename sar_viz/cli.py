@@ -424,6 +424,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"  MPC block shapes (bipeds+quadrotors) compiled: "
           f"{', '.join(result['mpc_compiled_shapes']) or 'none'}; in CasADi's virtual machine: "
           f"{', '.join(result['mpc_vm_shapes']) or 'none'} (SAR_VIZ_MPC_COMPILE, docs/speed.md)")
+    if result.get("mpc_ipopt_shapes"):
+        print(f"  MPC block shapes solved with IPOPT: {', '.join(result['mpc_ipopt_shapes'])} "
+              f"(mpc.ipopt_from_bipeds, docs/choices.md)")
     print(f"  belief map in a helper process: {'yes' if result['belief_process'] else 'no'}")
     for key in ("tick_p50_ms_at_100", "tick_p50_ms_at_end", "tick_growth_ratio", "peak_rss_mb",
                 "helper_peak_rss_mb", "belief_helper_peak_rss_mb"):

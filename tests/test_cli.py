@@ -139,6 +139,7 @@ def test_bench_json_has_the_documented_shape():
     assert (result["helper_peak_rss_mb"] > 0) == (result["mpc_processes"] == 2)
     # the tests run with SAR_VIZ_MPC_COMPILE=off (conftest): every shape in the virtual machine
     assert result["mpc_compiled_shapes"] == [] and "2+0" in result["mpc_vm_shapes"]
+    assert result["mpc_ipopt_shapes"] == []  # FATROP's, no block of seven bipeds
 
 
 def test_bench_in_one_process_says_so():

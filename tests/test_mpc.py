@@ -684,7 +684,7 @@ def test_a_block_of_seven_bipeds_solves_with_ipopt_and_agrees_with_fatrop() -> N
     mpc = TeamMPC.for_scenario(sc)
     history, plans = closed_loop(mpc, states, targets, wavy_gradient, 8)
     assert [len(b.robots) for b in plans[0].blocks] == [7]
-    assert mpc._solvers.built[(7, 0)].solver_name == "ipopt"
+    assert mpc.block_solvers()[(7, 0)] == "ipopt"
     d_min = sc.mpc.d_lower_m - sc.mpc.eps_m
     for plan, st in zip(plans, history[1:], strict=True):
         assert plan.ok and plan.feasible and plan.fallback is None, plan.status
@@ -698,7 +698,7 @@ def test_a_block_of_seven_bipeds_solves_with_ipopt_and_agrees_with_fatrop() -> N
     sc_f, _, _ = _standing_together(7, ipopt_from_bipeds=MAX_ROBOTS + 1)
     fat = TeamMPC.for_scenario(sc_f)
     plan_f = fat.solve(states, targets, windows_for(fat, states, wavy_gradient))
-    assert fat._solvers.built[(7, 0)].solver_name == "fatrop"
+    assert fat.block_solvers()[(7, 0)] == "fatrop"
     assert plan_f.ok and plans[0].ok
     assert plans[0].total_cost == pytest.approx(plan_f.total_cost, rel=2e-3)
 

@@ -188,6 +188,7 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
         processes = mpc.processes if mpc is not None else 1
         helper_rss = (mpc.helper_peak_rss_mb() if mpc is not None else None) or 0.0
         shapes = mpc.compiled_shapes() if mpc is not None else {}
+        solvers = mpc.block_solvers() if mpc is not None else {}
         belief_rss = mission.belief_helper_peak_rss_mb() or 0.0
         belief_helper = mission.belief_helper_pid is not None
     finally:
@@ -218,6 +219,9 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
     # which block shapes solved compiled (the rest in CasADi's virtual machine), as "n_b+n_q"
     result["mpc_compiled_shapes"] = sorted(f"{b}+{q}" for (b, q), c in shapes.items() if c)
     result["mpc_vm_shapes"] = sorted(f"{b}+{q}" for (b, q), c in shapes.items() if not c)
+    # which of them IPOPT solves (under FATROP: blocks of `mpc.ipopt_from_bipeds` bipeds or more)
+    result["mpc_ipopt_shapes"] = sorted(f"{b}+{q}" for (b, q), s in solvers.items()
+                                        if s == "ipopt")
     result["main_peak_rss_mb"] = peak_rss_mb()
     result["helper_peak_rss_mb"] = helper_rss
     # the belief map in its own process (a large map, two processes asked): its peak memory

@@ -275,6 +275,11 @@ class TeamMPC:
         compiled one (`sar_viz.planner.mpc.compiled`; the helper loads the same cache)."""
         return {shape: nlp.compiled for shape, nlp in self._solvers.built.items()}
 
+    def block_solvers(self) -> dict[tuple[int, int], str]:
+        """Each block shape built in this process so far, and its solver ("fatrop" or
+        "ipopt": FATROP's teams leave large biped blocks to IPOPT, `block.block_solver`)."""
+        return {shape: nlp.solver_name for shape, nlp in self._solvers.built.items()}
+
     @property
     def processes(self) -> int:
         """Processes solving the blocks: this one, and the helper while it runs."""
