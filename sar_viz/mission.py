@@ -116,6 +116,15 @@ class Mission:
         self.seed = scenario.seed if seed is None else seed
         self.reset(self.seed)
 
+    @classmethod
+    def on_processes(cls, scenario: Scenario, processes: int, *, seed: int | None = None,
+                     options: MissionOptions | None = None) -> Mission:
+        """A mission on `processes` processes, as `serve`, `run` and `bench` run one: with
+        two, both helpers, the MPC's second lane and (on a large map) the belief map's. They
+        work in different stages of the tick, so two cores suffice for both."""
+        return cls(scenario, seed=seed, options=options, mpc_processes=processes,
+                   belief_process=int(processes) > 1)
+
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
         """Stop the helper processes, if any (the mission still steps, in one process)."""

@@ -81,9 +81,7 @@ def default_mission_factory(scenario: Scenario, seed: int | None,
                             mpc_processes: int = 1) -> SteerableMission:
     from sar_viz.mission import Mission
 
-    # two processes: the MPC's second lane and (on a large map) the belief in helpers
-    return Mission(scenario, seed=seed, mpc_processes=mpc_processes,
-                   belief_process=mpc_processes > 1)
+    return Mission.on_processes(scenario, mpc_processes, seed=seed)
 
 
 def close_mission(mission: object) -> None:

@@ -72,8 +72,8 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
     `commands` steer the run as a viewer did: each is given to the mission right before its
     step (`steering.ApplyCommands`), appears as a `command` event of that step, and the
     schedule is written to `out/commands.jsonl`; a command the mission refuses ends the run
-    with a SteeringError. `mpc_processes` as in `Mission`; 2 also keeps a large map's belief
-    in a helper process (`Mission(belief_process=True)`; the same rows either way)."""
+    with a SteeringError. `mpc_processes` as in `Mission.on_processes` (2: the MPC's second
+    lane and a large map's belief in helper processes; the same rows either way)."""
     schedule = CommandSchedule(commands)
     with stop_signals() as interrupted:
         writer = RunWriter(out, scenario, scenario_to_toml(scenario), seed, options.as_dict(),
@@ -91,9 +91,7 @@ def run_mission(scenario: Scenario, seed: int, options: MissionOptions, out: Pat
             if record:
                 recorder = StateRecorder(out, seed, options.as_dict())
                 writers.append(recorder)
-            mission = Mission(scenario, seed=seed, options=options,
-                              mpc_processes=mpc_processes,
-                              belief_process=int(mpc_processes) > 1)
+            mission = Mission.on_processes(scenario, mpc_processes, seed=seed, options=options)
             rule = StopRule.of(mission, steps)
             observers: list[Observer] = [ApplyCommands(mission, schedule),
                                          CommandEvents(writers, schedule),
@@ -171,11 +169,10 @@ def bench_mission(scenario: Scenario, steps: int = 200, seed: int | None = None,
     """Run `steps` headless and report p50/p99 of each stage and of the whole tick.
 
     With `mpc_processes=2` a large map's belief also lives in a helper process
-    (`Mission(belief_process=True)`). `peak_rss_mb` is this process's peak resident memory
+    (`Mission.on_processes`). `peak_rss_mb` is this process's peak resident memory
     plus the helpers', if any (an upper bound of them together; each is also reported)."""
     t_start = time.perf_counter()
-    mission = Mission(scenario, seed=seed, mpc_processes=mpc_processes,
-                      belief_process=int(mpc_processes) > 1)
+    mission = Mission.on_processes(scenario, mpc_processes, seed=seed)
     build_s = time.perf_counter() - t_start
     times = _StageTimes()
     t_run = time.perf_counter()
